@@ -1,0 +1,610 @@
+"""Controller designs of the paper, on the linearisation at upright.
+
+Every design uses the control law ``u = -K x`` on ``x = [theta, alpha,
+theta_dot, alpha_dot]`` and reports its closed-loop poles:
+
+* :func:`acker` / :func:`fsf` -- full state feedback by Ackermann's formula,
+  ``K = [0 ... 0 1] Mc^-1 phi_d(A)``, with the ITAE prototype poles of the
+  paper's Fig. 5 scaled by ``omega0`` (:func:`itae_poles`) or any poles.
+* :func:`lqr` -- the linear quadratic regulator from ``Q = diag(q)``, ``R``.
+* :func:`swingup_pd` -- the paper's inner PD position loop (eq. 21-23).
+* :func:`pid_cascade` -- the discrete two-degree-of-freedom PID cascade of
+  section C at sample time ``ts``: ``C1(z) = Ki (z-za)(z-zb) / (z (z-1))`` on
+  alpha and ``C2(z) = Ko (z-zc) / z`` on theta, ``V = -(C1 alpha + C2 theta)``,
+  with the inner loop's root locus and the outer loop's frequency response.
+
+Inputs are checked once, in :class:`DesignSpec`; design failures raise
+:class:`DesignError`. The numerical work avoids python-control on purpose:
+everything here runs in a few milliseconds so the dashboard can redesign on
+every slider event, and the tests check it against python-control.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from rip_dash.model import linearize
+from rip_dash.params import PlantParams
+
+__all__ = [
+    "ITAE_TABLE",
+    "DesignError",
+    "DesignSpec",
+    "Designs",
+    "PIDDesign",
+    "StateFeedback",
+    "SwingUpDesign",
+    "acker",
+    "c2d_zoh",
+    "design_all",
+    "fsf",
+    "itae_poles",
+    "lqr",
+    "pid_cascade",
+    "swingup_pd",
+]
+
+
+class DesignError(ValueError):
+    """A design request is impossible or its inputs are invalid."""
+
+
+#: ITAE prototype characteristic polynomials of the paper's Fig. 5, as the
+#: coefficients of ``omega0^k`` from ``s^n`` down to ``s^0`` (these are the
+#: Graham & Lathrop ITAE forms for zero velocity error, which the paper uses).
+ITAE_TABLE: dict[int, tuple[float, ...]] = {
+    2: (1.0, 3.2, 1.0),
+    3: (1.0, 1.75, 3.25, 1.0),
+    4: (1.0, 2.41, 4.93, 5.14, 1.0),
+    5: (1.0, 2.19, 6.50, 6.30, 5.24, 1.0),
+    6: (1.0, 6.12, 13.42, 17.16, 14.14, 6.76, 1.0),
+}
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise DesignError(f"{name} must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise DesignError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise DesignError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _vector(name: str, value: Any, n: int) -> tuple[float, ...]:
+    try:
+        items = list(value)
+    except TypeError:
+        raise DesignError(f"{name} must have {n} numbers, got {value!r}") from None
+    if len(items) != n:
+        raise DesignError(f"{name} must have {n} numbers, got {len(items)}")
+    return tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+@dataclass(frozen=True, slots=True)
+class DesignSpec:
+    """Every design input, validated at construction. Defaults are the paper's.
+
+    Parameters
+    ----------
+    omega0 : float
+        ITAE natural frequency [rad/s], > 0.
+    poles : tuple of complex, optional
+        Explicit FSF poles [1/s]; when given they replace the ITAE poles.
+    q : 4 floats
+        LQR state weights ``diag(q11, q22, q33, q44)``, each >= 0.
+    R : float
+        LQR input weight [1/V^2], > 0.
+    pid_inner : (Ki, za, zb)
+        ``C1`` gain [V/rad] and zeros.
+    pid_outer : (Ko, zc)
+        ``C2`` gain [V/rad] and zero.
+    ts : float
+        PID sample time [s], > 0.
+    zeta, tp : float
+        Swing-up inner position loop damping ratio (0 < zeta < 1) and peak time [s].
+    energy_gain : float
+        Energy swing-up gain ``mu`` [rad/(s^2 J)], >= 0.
+    energy_target : float
+        Pendulum energy aimed at, ``E_r`` [J] (0 is upright at rest).
+    accel_max : float
+        Limit of the commanded arm acceleration during swing-up [rad/s^2], > 0.
+    centring : float
+        Arm-centring stiffness during swing-up [1/s^2], >= 0 (damping follows
+        as ``2 sqrt(centring)``).
+    catch_enter_deg, catch_exit_deg : float
+        Catch controller window [deg]: balance starts when |alpha| < enter and
+        is kept while |alpha| < exit; 0 < enter <= exit < 90.
+    """
+
+    omega0: float = 10.0
+    poles: tuple[complex, ...] | None = None
+    q: tuple[float, float, float, float] = (6.0, 1.0, 1.0, 0.0)
+    R: float = 1.0
+    pid_inner: tuple[float, float, float] = (80.0, 0.8, 0.9)
+    pid_outer: tuple[float, float] = (-15.0, 0.94)
+    ts: float = 0.01
+    zeta: float = 0.8
+    tp: float = 0.115
+    energy_gain: float = 30.0
+    energy_target: float = 0.02
+    accel_max: float = 60.0
+    centring: float = 2.0
+    catch_enter_deg: float = 5.0
+    catch_exit_deg: float = 25.0
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "omega0", _finite("omega0", self.omega0))
+        if self.omega0 <= 0:
+            raise DesignError(f"omega0 must be > 0 rad/s, got {self.omega0:g}")
+        if self.poles is not None:
+            poles = tuple(complex(p) for p in self.poles)
+            if not all(math.isfinite(p.real) and math.isfinite(p.imag) for p in poles):
+                raise DesignError("poles must be finite")
+            s(self, "poles", poles)
+        s(self, "q", _vector("q", self.q, 4))
+        if min(self.q) < 0:
+            raise DesignError(f"Q weights must be >= 0, got {list(self.q)}")
+        s(self, "R", _finite("R", self.R))
+        if self.R <= 0:
+            raise DesignError(f"R must be > 0, got {self.R:g}")
+        s(self, "pid_inner", _vector("pid_inner (Ki, za, zb)", self.pid_inner, 3))
+        s(self, "pid_outer", _vector("pid_outer (Ko, zc)", self.pid_outer, 2))
+        for name in ("ts", "zeta", "tp", "energy_gain", "energy_target", "accel_max", "centring"):
+            s(self, name, _finite(name, getattr(self, name)))
+        s(self, "catch_enter_deg", _finite("catch_enter_deg", self.catch_enter_deg))
+        s(self, "catch_exit_deg", _finite("catch_exit_deg", self.catch_exit_deg))
+        if not 0 < self.ts <= 1.0:
+            raise DesignError(f"ts must be in (0, 1] s, got {self.ts:g}")
+        if not 0 < self.zeta < 1:
+            raise DesignError(f"zeta must be in (0, 1), got {self.zeta:g}")
+        if self.tp <= 0:
+            raise DesignError(f"tp must be > 0 s, got {self.tp:g}")
+        if self.energy_gain < 0 or self.accel_max <= 0 or self.centring < 0:
+            raise DesignError("energy_gain and centring must be >= 0 and accel_max > 0")
+        if not 0 < self.catch_enter_deg <= self.catch_exit_deg < 90:
+            raise DesignError(
+                "catch angles must satisfy 0 < enter <= exit < 90 deg, got "
+                f"enter={self.catch_enter_deg:g}, exit={self.catch_exit_deg:g}"
+            )
+
+    def replace(self, **changes: Any) -> DesignSpec:
+        """Copy with some fields changed (validated)."""
+        try:
+            return replace(self, **changes)
+        except TypeError as exc:
+            raise DesignError(str(exc)) from None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready mapping (poles as ``[re, im]`` pairs)."""
+        out: dict[str, Any] = {}
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if name == "poles":
+                v = None if v is None else [[p.real, p.imag] for p in v]
+            elif isinstance(v, tuple):
+                v = list(v)
+            out[name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DesignSpec:
+        """Inverse of :meth:`to_dict`; unknown keys raise :class:`DesignError`."""
+        data = dict(data)
+        unknown = sorted(set(data) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise DesignError(f"unknown design input {unknown[0]!r}")
+        if data.get("poles") is not None:
+            data["poles"] = tuple(complex(*p) if isinstance(p, list | tuple) else complex(p) for p in data["poles"])
+        for k in ("q", "pid_inner", "pid_outer"):
+            if k in data and isinstance(data[k], list):
+                data[k] = tuple(data[k])
+        return cls(**data)
+
+
+# --- results ---------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class StateFeedback:
+    """A state-feedback gain ``u = -K x`` and the poles of ``A - B K``."""
+
+    K: np.ndarray  # shape (4,) [V/rad, V/rad, V s/rad, V s/rad]
+    poles: np.ndarray  # closed-loop eigenvalues [1/s], sorted
+    requested: np.ndarray | None = None  # poles asked for (FSF only)
+
+
+@dataclass(frozen=True, slots=True)
+class SwingUpDesign:
+    """The paper's PD position loop plus the energy swing-up constants."""
+
+    Kp: float  # [V/rad]
+    Kd: float  # [V s/rad]
+    wn: float  # [rad/s]
+    a_m: float  # eq. 22 [rad/(s^2 V)]
+    b_m: float  # eq. 22 [1/s]
+    poles: np.ndarray  # of s^2 + (Kd a_m + b_m) s + Kp a_m
+    energy_gain: float
+    energy_target: float
+    accel_max: float
+    centring: float
+    catch_enter: float  # [rad]
+    catch_exit: float  # [rad]
+
+
+@dataclass(frozen=True, slots=True)
+class PIDDesign:
+    """The section-C discrete cascade and its analysis data."""
+
+    ts: float
+    Ki: float
+    za: float
+    zb: float
+    Ko: float
+    zc: float
+    Ad: np.ndarray  # ZOH plant (4, 4)
+    Bd: np.ndarray  # (4, 1)
+    G_alpha: tuple[np.ndarray, np.ndarray]  # alpha/V (num, den) in z, z = 1 pair cancelled
+    G_theta: tuple[np.ndarray, np.ndarray]  # theta/V (num, den) in z
+    closed_loop_poles: np.ndarray  # eigenvalues in z of the 8-state loop, by |z| descending
+    locus_gains: np.ndarray  # inner-loop gains k, shape (n,)
+    locus_poles: np.ndarray  # closed inner-loop poles for each k, shape (n, deg)
+    inner_poles: np.ndarray  # the inner loop's poles at k = Ki
+    bode_omega: np.ndarray  # [rad/s]
+    bode_mag_db: np.ndarray  # outer loop |L| [dB]
+    bode_phase_deg: np.ndarray  # outer loop arg L [deg], unwrapped
+    gain_margin_db: float  # nan when the phase never crosses -180 deg
+    phase_margin_deg: float  # nan when |L| never crosses 0 dB
+    w_gain_cross: float
+    w_phase_cross: float
+
+    @property
+    def stable(self) -> bool:
+        """True when every closed-loop pole lies inside the unit circle, up to 1e-9."""
+        return bool(np.all(np.abs(self.closed_loop_poles) < 1.0 + 1e-9))
+
+
+@dataclass(frozen=True, slots=True)
+class Designs:
+    """All designs for one plant and one :class:`DesignSpec`."""
+
+    params: PlantParams
+    spec: DesignSpec
+    A: np.ndarray
+    B: np.ndarray
+    fsf: StateFeedback
+    lqr: StateFeedback
+    swingup: SwingUpDesign
+    pid: PIDDesign
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+# --- state feedback ----------------------------------------------------------
+
+
+def itae_poles(order: int, omega0: float) -> np.ndarray:
+    """Roots of the ITAE prototype of the paper's Fig. 5, scaled by omega0.
+
+    Parameters
+    ----------
+    order : int
+        2 to 6.
+    omega0 : float
+        Natural frequency [rad/s], > 0.
+
+    Returns
+    -------
+    ndarray of complex, shape (order,)
+        Sorted poles [1/s].
+    """
+    if order not in ITAE_TABLE:
+        raise DesignError(f"ITAE order must be one of {sorted(ITAE_TABLE)}, got {order}")
+    omega0 = _finite("omega0", omega0)
+    if omega0 <= 0:
+        raise DesignError(f"omega0 must be > 0 rad/s, got {omega0:g}")
+    coeffs = np.array(ITAE_TABLE[order]) * omega0 ** np.arange(order + 1)
+    return np.sort_complex(np.roots(coeffs))
+
+
+def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``Mc = [B, AB, ..., A^(n-1) B]``."""
+    cols = [B]
+    for _ in range(A.shape[0] - 1):
+        cols.append(A @ cols[-1])
+    return np.hstack(cols)
+
+
+def _char_poly_from_poles(poles: np.ndarray, n: int) -> np.ndarray:
+    poles = np.asarray(poles, dtype=complex).ravel()
+    if poles.size != n:
+        raise DesignError(f"need exactly {n} poles for this plant, got {poles.size}")
+    coeffs = np.poly(poles)
+    if np.max(np.abs(coeffs.imag)) > 1e-9 * max(1.0, np.max(np.abs(coeffs.real))):
+        raise DesignError("complex poles must come in conjugate pairs")
+    return coeffs.real
+
+
+def acker(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Ackermann's formula ``K = [0 ... 0 1] Mc^-1 phi_d(A)`` (single input).
+
+    Raises
+    ------
+    DesignError
+        Wrong number of poles, non-conjugate poles, or an uncontrollable plant.
+    """
+    n = A.shape[0]
+    phi = _char_poly_from_poles(poles, n)
+    Mc = controllability_matrix(A, B)
+    sv = np.linalg.svd(Mc, compute_uv=False)
+    if sv[-1] <= 1e-10 * sv[0]:
+        raise DesignError("the plant is not controllable (rank-deficient controllability matrix)")
+    phiA = np.zeros_like(A)
+    for c in phi:  # Horner: phi(A) = (...((A + c1 I) A + c2 I) ...)
+        phiA = phiA @ A + c * np.eye(n)
+    en = np.zeros(n)
+    en[-1] = 1.0
+    return np.linalg.solve(Mc.T, en) @ phiA
+
+
+def fsf(A: np.ndarray, B: np.ndarray, spec: DesignSpec) -> StateFeedback:
+    """Full state feedback: ITAE poles at ``spec.omega0`` unless ``spec.poles``."""
+    n = A.shape[0]
+    requested = np.asarray(spec.poles, dtype=complex) if spec.poles is not None else itae_poles(n, spec.omega0)
+    K = acker(A, B, requested)
+    return StateFeedback(K=K, poles=_eig_sorted(A - B @ K[None, :]), requested=np.sort_complex(requested))
+
+
+def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float | np.ndarray) -> StateFeedback:
+    """Continuous LQR: ``K = R^-1 B^T P`` with ``P`` the stabilising ARE solution.
+
+    Raises
+    ------
+    DesignError
+        When the Riccati equation has no stabilising solution.
+    """
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    try:
+        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"LQR failed: {exc}") from None
+    K = np.linalg.solve(R, B.T @ P).ravel()
+    poles = _eig_sorted(A - B @ K[None, :])
+    if not np.all(np.isfinite(K)) or np.max(poles.real) >= 0:
+        raise DesignError("LQR failed: no stabilising solution (is (A, Q) detectable?)")
+    return StateFeedback(K=K, poles=poles)
+
+
+def _eig_sorted(M: np.ndarray) -> np.ndarray:
+    return np.sort_complex(np.linalg.eigvals(M))
+
+
+# --- swing-up inner loop (paper eq. 21-23) ----------------------------------
+
+
+def swingup_pd(params: PlantParams, spec: DesignSpec) -> SwingUpDesign:
+    """The paper's PD position loop ``V = Kp (theta_i - theta) - KD theta_dot``.
+
+    ``omega_n = pi / (tp sqrt(1 - zeta^2))``, ``Kp = omega_n^2 / a_m`` and
+    ``KD = (2 zeta omega_n - b_m) / a_m`` with ``a_m = eta Km Kg / (Rm Jeq)``
+    and ``b_m = Beq / Jeq + eta Km^2 Kg^2 / (Rm Jeq)`` (eq. 22; NOTES section 3).
+    """
+    wn = math.pi / (spec.tp * math.sqrt(1.0 - spec.zeta**2))
+    a_m = params.K1 / params.Jeq
+    b_m = params.p / params.Jeq
+    if a_m <= 0:
+        raise DesignError("the motor has no authority (eta Kt Kg / Rm = 0): swing-up impossible")
+    Kp = wn**2 / a_m
+    Kd = (2.0 * spec.zeta * wn - b_m) / a_m
+    poles = np.sort_complex(np.roots([1.0, Kd * a_m + b_m, Kp * a_m]))
+    return SwingUpDesign(
+        Kp=Kp,
+        Kd=Kd,
+        wn=wn,
+        a_m=a_m,
+        b_m=b_m,
+        poles=poles,
+        energy_gain=spec.energy_gain,
+        energy_target=spec.energy_target,
+        accel_max=spec.accel_max,
+        centring=spec.centring,
+        catch_enter=math.radians(spec.catch_enter_deg),
+        catch_exit=math.radians(spec.catch_exit_deg),
+    )
+
+
+# --- discrete PID cascade (paper section C) ---------------------------------
+
+
+def c2d_zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation ``(Ad, Bd)`` via one matrix exponential."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = scipy.linalg.expm(M * ts)
+    return E[:n, :n], E[:n, n:]
+
+
+def _ss2tf_siso(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SISO transfer function of ``(Ad, Bd, C, 0)``: num, den as real polynomials."""
+    den = np.poly(Ad).real
+    # C adj(zI - A) B = det(zI - A + B C) - det(zI - A)
+    num = np.poly(Ad - Bd @ C).real - den
+    num = num[1:]  # leading coefficient cancels exactly (D = 0)
+    return num, den
+
+
+def _cancel_at_one(num: np.ndarray, den: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Cancel a common factor ``(z - 1)`` if both polynomials have it."""
+    if abs(np.polyval(num, 1.0)) < tol * np.sum(np.abs(num)) and abs(np.polyval(den, 1.0)) < tol * np.sum(np.abs(den)):
+        num, _ = np.polydiv(num, [1.0, -1.0])
+        den, _ = np.polydiv(den, [1.0, -1.0])
+    return num, den
+
+
+def _companion_roots(polys: np.ndarray) -> np.ndarray:
+    """Roots of many monic-normalised polynomials of one degree, batched.
+
+    ``polys`` has shape (k, deg + 1); returns shape (k, deg).
+    """
+    polys = polys / polys[:, :1]
+    k, n1 = polys.shape
+    deg = n1 - 1
+    comp = np.zeros((k, deg, deg))
+    comp[:, 0, :] = -polys[:, 1:]
+    if deg > 1:
+        comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+    return np.linalg.eigvals(comp)
+
+
+def _integer_crossings(levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``i`` and fractions ``f`` where ``levels`` passes an integer between samples i, i+1."""
+    i = np.nonzero(np.diff(np.floor(levels)) != 0)[0]
+    target = np.maximum(np.floor(levels[i]), np.floor(levels[i + 1]))
+    f = (target - levels[i]) / (levels[i + 1] - levels[i])
+    return i, f
+
+
+def _margins(w: np.ndarray, L: np.ndarray) -> tuple[float, float, float, float]:
+    """Gain margin [dB], phase margin [deg] and their crossover frequencies.
+
+    Read off a sampled frequency response with linear interpolation; where
+    there are several crossovers, the one closest to instability (smallest
+    magnitude margin) is reported, as python-control's ``stability_margins``
+    does. NaN where a curve never crosses.
+    """
+    mag_db = 20.0 * np.log10(np.maximum(np.abs(L), 1e-300))
+    phase = np.degrees(np.unwrap(np.angle(L)))
+    gm = pm = wg = wp = math.nan
+    # phase crossovers: phase passes -180 + 360 k  <=>  (phase + 180) / 360 passes an integer
+    i, f = _integer_crossings((phase + 180.0) / 360.0)
+    if i.size:
+        gms = -(mag_db[i] + f * (mag_db[i + 1] - mag_db[i]))
+        j = int(np.argmin(np.abs(gms)))
+        gm, wp = float(gms[j]), float(w[i[j]] + f[j] * (w[i[j] + 1] - w[i[j]]))
+    # gain crossovers: |L| passes 0 dB
+    i = np.nonzero(np.diff(np.sign(mag_db)) != 0)[0]
+    if i.size:
+        f = mag_db[i] / (mag_db[i] - mag_db[i + 1])
+        ph = phase[i] + f * (phase[i + 1] - phase[i])
+        pms = (ph + 360.0) % 360.0 - 180.0
+        j = int(np.argmin(np.abs(pms)))
+        pm, wg = float(pms[j]), float(w[i[j]] + f[j] * (w[i[j] + 1] - w[i[j]]))
+    return gm, pm, wg, wp
+
+
+def pid_cascade(A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 240, n_bode: int = 400) -> PIDDesign:
+    """Analyse the section-C cascade on the ZOH-discretised plant.
+
+    The loop is ``V_k = -(u1_k + u2_k)`` with
+    ``u1_k = u1_{k-1} + Ki (alpha_k - (za+zb) alpha_{k-1} + za zb alpha_{k-2})`` (C1)
+    and ``u2_k = Ko (theta_k - zc theta_{k-1})`` (C2), held over ``[k T, (k+1) T)``.
+    Closed-loop poles are the eigenvalues of the resulting 8-state matrix.
+    The root locus is the inner loop ``1 + k (z-za)(z-zb) / (z (z-1)) G_alpha(z)``
+    for ``k`` from 0 to ``4 |Ki|`` (with Ki's sign); the Bode data is the outer
+    loop ``L(z) = C2(z) G_theta(z) / (1 + C1(z) G_alpha(z))`` on ``z = exp(j w T)``.
+    """
+    ts = spec.ts
+    Ki, za, zb = spec.pid_inner
+    Ko, zc = spec.pid_outer
+    Ad, Bd = c2d_zoh(A, B, ts)
+    C_th = np.array([[1.0, 0.0, 0.0, 0.0]])
+    C_al = np.array([[0.0, 1.0, 0.0, 0.0]])
+
+    # closed loop, state [x (4), u1_{k-1}, alpha_{k-1}, alpha_{k-2}, theta_{k-1}]
+    s1, p1 = za + zb, za * zb
+    u1 = np.zeros(8)  # u1_k as a row on the state
+    u1[:4] = Ki * C_al[0]
+    u1[4] = 1.0
+    u1[5] = -Ki * s1
+    u1[6] = Ki * p1
+    u2 = np.zeros(8)
+    u2[:4] = Ko * C_th[0]
+    u2[7] = -Ko * zc
+    F = -(u1 + u2)
+    Acl = np.zeros((8, 8))
+    Acl[:4, :4] = Ad
+    Acl[:4, :] += Bd @ F[None, :]
+    Acl[4] = u1
+    Acl[5, :4] = C_al[0]
+    Acl[6, 5] = 1.0
+    Acl[7, :4] = C_th[0]
+    cl = np.linalg.eigvals(Acl)
+    cl = cl[np.argsort(-np.abs(cl), kind="stable")]
+
+    num_a, den = _ss2tf_siso(Ad, Bd, C_al)
+    num_t, _ = _ss2tf_siso(Ad, Bd, C_th)
+    num_a_c, den_a_c = _cancel_at_one(num_a, den)
+
+    # inner loop root locus
+    nc = np.polymul([1.0, -za], [1.0, -zb])
+    dc = np.array([1.0, -1.0, 0.0])
+    open_den = np.polymul(dc, den_a_c)
+    open_num = np.polymul(nc, num_a_c)
+    open_num = np.concatenate([np.zeros(open_den.size - open_num.size), open_num])
+    kmax = 4.0 * (abs(Ki) if Ki != 0 else 100.0)
+    sign = -1.0 if Ki < 0 else 1.0
+    gains = sign * kmax * np.concatenate([[0.0], np.geomspace(1e-3, 1.0, n_locus - 1)])
+    locus = _companion_roots(open_den[None, :] + gains[:, None] * open_num[None, :])
+    inner = np.roots(open_den + Ki * open_num)
+
+    # outer loop L = Ko (z - zc)(z - 1) Nth / (z (z - 1) D + Ki Nc Na)
+    w = np.geomspace(0.05, math.pi / ts, n_bode)
+    z = np.exp(1j * w * ts)
+    Lnum = Ko * np.polymul(np.polymul([1.0, -zc], [1.0, -1.0]), num_t)
+    Lden = np.polyadd(np.polymul(dc, den), Ki * np.polymul(nc, num_a))
+    L = np.polyval(Lnum, z) / np.polyval(Lden, z)
+    gm, pm, wg, wp = _margins(w, L)
+    return PIDDesign(
+        ts=ts,
+        Ki=Ki,
+        za=za,
+        zb=zb,
+        Ko=Ko,
+        zc=zc,
+        Ad=Ad,
+        Bd=Bd,
+        G_alpha=(num_a_c, den_a_c),
+        G_theta=(num_t, den),
+        closed_loop_poles=cl,
+        locus_gains=gains,
+        locus_poles=locus,
+        inner_poles=inner,
+        bode_omega=w,
+        bode_mag_db=20.0 * np.log10(np.maximum(np.abs(L), 1e-300)),
+        bode_phase_deg=np.degrees(np.unwrap(np.angle(L))),
+        gain_margin_db=gm,
+        phase_margin_deg=pm,
+        w_gain_cross=wg,
+        w_phase_cross=wp,
+    )
+
+
+def design_all(params: PlantParams, spec: DesignSpec | None = None) -> Designs:
+    """Every design of the paper for one plant.
+
+    Raises
+    ------
+    DesignError
+        If any design is impossible (e.g. an uncontrollable plant).
+    """
+    spec = DesignSpec() if spec is None else spec
+    A, B = linearize(params)
+    return Designs(
+        params=params,
+        spec=spec,
+        A=A,
+        B=B,
+        fsf=fsf(A, B, spec),
+        lqr=lqr(A, B, np.diag(spec.q), spec.R),
+        swingup=swingup_pd(params, spec),
+        pid=pid_cascade(A, B, spec),
+    )

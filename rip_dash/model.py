@@ -1,0 +1,156 @@
+"""Equations of motion of the rotary inverted pendulum (Furuta pendulum).
+
+State ``x = [theta, alpha, theta_dot, alpha_dot]`` (rad, rad, rad/s, rad/s):
+``theta`` is the arm angle, ``alpha`` the pendulum angle, 0 upright and
+``+-pi`` hanging. Input ``V`` is the motor voltage [V]. Coefficients (all
+derived in :class:`rip_dash.params.PlantParams`)::
+
+    a = Jeq + m r^2      b = m L r / 2      c = m L^2 / 3      d = m g L / 2
+    K1 = eta Kt Kg / Rm  K2 = eta Kt Km Kg^2 / Rm   p = Beq + K2
+
+Two models
+----------
+``paper``
+    Kumar & Rao, eq. 18-19 with their typos mended (NOTES section 1)::
+
+        a th'' - b cos(al) al'' + b sin(al) al'^2 = K1 V - p th'
+        c al'' - b cos(al) th'' - d sin(al)        = 0
+
+``full``
+    The complete Furuta dynamics (Cazzolato & Prime, J. Control Sci. Eng. 2011,
+    art. 528341, slender rod), which keeps the pendulum's inertia about the
+    vertical axis, ``c sin^2(al)``::
+
+        (a + c sin^2 al) th'' - b cos(al) al'' + b sin(al) al'^2
+            + 2 c sin(al) cos(al) al' th'          = K1 V - p th'
+        c al'' - b cos(al) th'' - c sin(al) cos(al) th'^2 - d sin(al) = 0
+
+Both share the linearisation at upright (the paper's A, B, section II), and
+with ``Beq = eta = 0`` and ``V = 0`` each conserves ``E = T + d cos(al)``.
+
+The right-hand side is written once, as a scalar function compiled by numba,
+and serves the simulator kernel, the tests and any SciPy integrator alike.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit
+
+from rip_dash.params import PlantParams
+
+__all__ = [
+    "MODELS",
+    "accelerations",
+    "energy",
+    "linearize",
+    "model_id",
+    "rhs",
+]
+
+#: Model names, in the order of their integer ids used by the compiled kernel.
+MODELS: tuple[str, ...] = ("paper", "full")
+
+
+def model_id(model: str) -> int:
+    """Integer id of a model name, for the compiled kernel."""
+    try:
+        return MODELS.index(model)
+    except ValueError:
+        raise ValueError(f"unknown model {model!r}; choose one of: {', '.join(MODELS)}") from None
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
+    """Arm and pendulum angular accelerations ``(th'', al'')`` [rad/s^2].
+
+    Solves the 2x2 mass-matrix system of the model ``mid`` (0 paper, 1 full)
+    by Cramer's rule. ``theta`` itself does not appear (the arm angle is
+    cyclic), so it is not an argument.
+    """
+    s = math.sin(al)
+    co = math.cos(al)
+    f1 = K1 * V - p * thd - b * s * ald * ald
+    f2 = d * s
+    m11 = a
+    if mid == 1:
+        sc = s * co
+        m11 = a + c * s * s
+        f1 -= 2.0 * c * sc * ald * thd
+        f2 += c * sc * thd * thd
+    m12 = b * co  # the mass matrix is [[m11, -m12], [-m12, c]]
+    det = m11 * c - m12 * m12
+    thdd = (c * f1 + m12 * f2) / det
+    aldd = (m12 * f1 + m11 * f2) / det
+    return thdd, aldd
+
+
+def _coefficients(params: PlantParams) -> tuple[float, ...]:
+    return (params.a, params.b, params.c, params.d, params.K1, params.p)
+
+
+def rhs(params: PlantParams, model: str = "paper") -> Callable[[float, np.ndarray, float], np.ndarray]:
+    """State derivative ``f(t, x, V)`` of a model, for SciPy or a Jacobian.
+
+    Parameters
+    ----------
+    params : PlantParams
+        Plant.
+    model : {'paper', 'full'}
+        Which nonlinear model.
+
+    Returns
+    -------
+    callable
+        ``f(t, x, V) -> x_dot`` with ``x`` of shape (4,) and ``V`` in volts.
+    """
+    mid = model_id(model)
+    coef = _coefficients(params)
+
+    def f(t: float, x: np.ndarray, V: float) -> np.ndarray:
+        thdd, aldd = accelerations(mid, x[1], x[2], x[3], V, *coef)
+        return np.array([x[2], x[3], thdd, aldd])
+
+    return f
+
+
+def energy(params: PlantParams, x: np.ndarray, model: str = "paper") -> np.ndarray:
+    """Total mechanical energy ``E = T + d cos(alpha)`` [J] of states ``x``.
+
+    ``x`` may be one state (4,) or a trajectory (N, 4). The kinetic energy is
+    ``T = 1/2 a th'^2 - b cos(al) th' al' + 1/2 c al'^2`` for ``paper`` and
+    has ``a + c sin^2(al)`` in place of ``a`` for ``full``.
+    """
+    model_id(model)
+    x = np.asarray(x, dtype=float)
+    al, thd, ald = x[..., 1], x[..., 2], x[..., 3]
+    a, b, c, d = params.a, params.b, params.c, params.d
+    a_eff = a + c * np.sin(al) ** 2 if model == "full" else a
+    T = 0.5 * a_eff * thd**2 - b * np.cos(al) * thd * ald + 0.5 * c * ald**2
+    return T + d * np.cos(al)
+
+
+def linearize(params: PlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic linearisation at upright, the paper's section II.
+
+    Returns
+    -------
+    A : ndarray, shape (4, 4)
+        ``[[0,0,1,0],[0,0,0,1],[0,bd/e,-pc/e,0],[0,ad/e,-pb/e,0]]`` [1/s, 1/s^2].
+    B : ndarray, shape (4, 1)
+        ``[0, 0, c K1/e, b K1/e]^T`` [rad/(s^2 V)].
+    """
+    a, b, c, d, K1, p, e = (params.a, params.b, params.c, params.d, params.K1, params.p, params.e)
+    A = np.array(
+        [
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, b * d / e, -p * c / e, 0.0],
+            [0.0, a * d / e, -p * b / e, 0.0],
+        ]
+    )
+    B = np.array([[0.0], [0.0], [c * K1 / e], [b * K1 / e]])
+    return A, B
