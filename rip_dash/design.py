@@ -117,8 +117,9 @@ class DesignSpec:
     accel_max : float
         Limit of the commanded arm acceleration during swing-up [rad/s^2], > 0.
     centring : float
-        Arm-centring stiffness during swing-up [1/s^2], >= 0 (damping follows
-        as ``2 sqrt(centring)``).
+        Arm-centring stiffness ``kc`` during swing-up [1/s^2], >= 0.
+    centring_damping : float
+        Arm-velocity damping ``kd`` during swing-up [1/s], >= 0.
     catch_enter_deg, catch_exit_deg : float
         Catch controller window [deg]: balance starts when |alpha| < enter and
         is kept while |alpha| < exit; 0 < enter <= exit < 90.
@@ -133,10 +134,11 @@ class DesignSpec:
     ts: float = 0.01
     zeta: float = 0.8
     tp: float = 0.115
-    energy_gain: float = 30.0
-    energy_target: float = 0.02
+    energy_gain: float = 100.0
+    energy_target: float = 0.2
     accel_max: float = 60.0
-    centring: float = 2.0
+    centring: float = 4.0
+    centring_damping: float = 4.0
     catch_enter_deg: float = 5.0
     catch_exit_deg: float = 25.0
 
@@ -158,7 +160,7 @@ class DesignSpec:
             raise DesignError(f"R must be > 0, got {self.R:g}")
         s(self, "pid_inner", _vector("pid_inner (Ki, za, zb)", self.pid_inner, 3))
         s(self, "pid_outer", _vector("pid_outer (Ko, zc)", self.pid_outer, 2))
-        for name in ("ts", "zeta", "tp", "energy_gain", "energy_target", "accel_max", "centring"):
+        for name in ("ts", "zeta", "tp", "energy_gain", "energy_target", "accel_max", "centring", "centring_damping"):
             s(self, name, _finite(name, getattr(self, name)))
         s(self, "catch_enter_deg", _finite("catch_enter_deg", self.catch_enter_deg))
         s(self, "catch_exit_deg", _finite("catch_exit_deg", self.catch_exit_deg))
@@ -168,8 +170,8 @@ class DesignSpec:
             raise DesignError(f"zeta must be in (0, 1), got {self.zeta:g}")
         if self.tp <= 0:
             raise DesignError(f"tp must be > 0 s, got {self.tp:g}")
-        if self.energy_gain < 0 or self.accel_max <= 0 or self.centring < 0:
-            raise DesignError("energy_gain and centring must be >= 0 and accel_max > 0")
+        if min(self.energy_gain, self.centring, self.centring_damping) < 0 or self.accel_max <= 0:
+            raise DesignError("energy_gain, centring and centring_damping must be >= 0 and accel_max > 0")
         if not 0 < self.catch_enter_deg <= self.catch_exit_deg < 90:
             raise DesignError(
                 "catch angles must satisfy 0 < enter <= exit < 90 deg, got "
@@ -236,6 +238,7 @@ class SwingUpDesign:
     energy_target: float
     accel_max: float
     centring: float
+    centring_damping: float
     catch_enter: float  # [rad]
     catch_exit: float  # [rad]
 
@@ -415,6 +418,7 @@ def swingup_pd(params: PlantParams, spec: DesignSpec) -> SwingUpDesign:
         energy_target=spec.energy_target,
         accel_max=spec.accel_max,
         centring=spec.centring,
+        centring_damping=spec.centring_damping,
         catch_enter=math.radians(spec.catch_enter_deg),
         catch_exit=math.radians(spec.catch_exit_deg),
     )
