@@ -1,0 +1,481 @@
+"""Export the chosen gains and design inputs, and load a JSON export back.
+
+Four formats, each self-describing (units and provenance in comments):
+
+``json``
+    One object with the preset, the plant parameters, the nonlinear model, the
+    design and simulation inputs, and the results (A, B, FSF and LQR gains and
+    poles, swing-up PD gains, PID coefficients and closed-loop poles). Poles are
+    ``[re, im]`` pairs and non-finite numbers are written as ``null``. It is
+    the only format that :func:`load_json` reads back.
+``m``
+    A MATLAB / Octave script defining ``K_fsf``, ``K_lqr``, ``A``, ``B``,
+    ``Kp_swing``, ``Kd_swing``, the PID coefficients ``Ts, Ki, za, zb, Ko, zc``
+    and the plant parameters (``Rm, Km, ...``) as variables, plus the design
+    inputs in the structs ``design_inputs`` and ``sim_inputs``.
+``h``
+    A C header of ``static const double`` scalars and arrays (``RIP_K_FSF[4]``,
+    ``RIP_K_LQR[4]``, ``RIP_A[4][4]``, ``RIP_B[4]``, ``RIP_PID_TS`` ...) with an
+    include guard; it compiles with ``gcc -Wall -Werror``.
+``py``
+    A plain Python module (no numpy) of floats and lists with the same names as
+    the MATLAB script, and the inputs as dicts ``params``, ``design``, ``sim``.
+
+State ``x = [theta, alpha, theta_dot, alpha_dot]`` [rad, rad, rad/s, rad/s],
+control law ``u = -K x`` [V] throughout.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from rip_dash import __version__
+from rip_dash.design import DesignError, Designs, DesignSpec
+from rip_dash.params import PARAM_INFO, ParamError, PlantParams
+from rip_dash.simulate import SimError, SimSpec
+
+__all__ = [
+    "EXPORT_FORMATS",
+    "ExportError",
+    "LoadedState",
+    "default_filename",
+    "export_text",
+    "load_json",
+]
+
+#: Export formats, by file extension.
+EXPORT_FORMATS: tuple[str, ...] = ("json", "m", "h", "py")
+
+_FORMAT_NAMES = {"json": "JSON", "m": "MATLAB/Octave script", "h": "C header", "py": "Python module"}
+_GAIN_UNITS = "[V/rad, V/rad, V s/rad, V s/rad]"
+
+
+class ExportError(ValueError):
+    """An export request or a file to load is invalid (one-line message)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LoadedState:
+    """Everything :func:`load_json` restores from a JSON export.
+
+    Attributes
+    ----------
+    preset : str
+        Name of the preset the parameters came from (informational).
+    params : PlantParams
+        Plant parameters.
+    design : DesignSpec
+        Design inputs.
+    sim : SimSpec
+        Simulation inputs (defaults, with the file's model, when it had none).
+    """
+
+    preset: str
+    params: PlantParams
+    design: DesignSpec
+    sim: SimSpec
+
+
+def _check_format(fmt: str) -> str:
+    if fmt not in EXPORT_FORMATS:
+        raise ExportError(f"unknown export format {fmt!r}; choose one of: {', '.join(EXPORT_FORMATS)}")
+    return fmt
+
+
+def default_filename(fmt: str) -> str:
+    """File name offered for an export, e.g. ``'rip_gains.json'``.
+
+    Raises
+    ------
+    ExportError
+        If ``fmt`` is not one of :data:`EXPORT_FORMATS`.
+    """
+    return f"rip_gains.{_check_format(fmt)}"
+
+
+# --- the data, as plain JSON-ready values -----------------------------------
+
+
+def _clean(value: Any) -> Any:
+    """Convert numpy values to plain Python ones, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, complex | np.complexfloating):
+        return _clean([value.real, value.imag])
+    return value
+
+
+def _pairs(poles: Any) -> list[list[float]]:
+    return [[float(p.real), float(p.imag)] for p in np.asarray(poles, dtype=complex).ravel()]
+
+
+def _payload(designs: Designs, sim: SimSpec | None, preset: str) -> dict[str, Any]:
+    """Everything the exports contain, as one JSON-ready dict."""
+    d = designs
+    model = sim.model if sim is not None else SimSpec().model
+    fsf: dict[str, Any] = {"K": d.fsf.K, "poles": _pairs(d.fsf.poles)}
+    if d.fsf.requested is not None:
+        fsf["requested_poles"] = _pairs(d.fsf.requested)
+    su, pid = d.swingup, d.pid
+    return _clean(
+        {
+            "rip_dash_version": __version__,
+            "preset": str(preset),
+            "state": ["theta", "alpha", "theta_dot", "alpha_dot"],
+            "control_law": "u = -K x [V]",
+            "params": d.params.to_dict(),
+            "model": model,
+            "design": d.spec.to_dict(),
+            "sim": None if sim is None else sim.to_dict(),
+            "A": d.A,
+            "B": np.asarray(d.B).reshape(-1, 1),
+            "fsf": fsf,
+            "lqr": {"K": d.lqr.K, "poles": _pairs(d.lqr.poles)},
+            "swingup": {"Kp": su.Kp, "Kd": su.Kd, "wn": su.wn, "poles": _pairs(su.poles)},
+            "pid": {
+                "ts": pid.ts,
+                "Ki": pid.Ki,
+                "za": pid.za,
+                "zb": pid.zb,
+                "Ko": pid.Ko,
+                "zc": pid.zc,
+                "closed_loop_poles": _pairs(pid.closed_loop_poles),
+                "stable": pid.stable,
+                "gain_margin_db": pid.gain_margin_db,
+                "phase_margin_deg": pid.phase_margin_deg,
+            },
+        }
+    )
+
+
+# --- formats ----------------------------------------------------------------
+
+
+def _num(x: float) -> str:
+    """Shortest round-trip literal of a finite float (valid C, MATLAB and Python)."""
+    return repr(float(x))
+
+
+def _header_lines(p: dict[str, Any], comment: str) -> list[str]:
+    how = (
+        f"FSF: Ackermann, ITAE poles at omega0 = {p['design'].get('omega0')} rad/s"
+        if p["design"].get("poles") is None
+        else "FSF: Ackermann, user poles"
+    )
+    lines = [
+        f"Rotary inverted pendulum gains, exported by rip-dash {p['rip_dash_version']}.",
+        f"Preset: {p['preset']}; nonlinear model: {p['model']}.",
+        "State x = [theta, alpha, theta_dot, alpha_dot] [rad, rad, rad/s, rad/s],",
+        "alpha = 0 upright; control law u = -K x [V], saturated at +-Vmax.",
+        how + ".",
+        f"LQR: Q = diag({p['design'].get('q')}), R = {p['design'].get('R')}.",
+        "Swing-up inner PD loop (paper eq. 21-23): V = Kp (theta_i - theta) - Kd theta_dot.",
+        "PID (paper section C), sample time Ts: V = -(C1 alpha + C2 theta) with",
+        "C1(z) = Ki (z - za)(z - zb) / (z (z - 1)), C2(z) = Ko (z - zc) / z.",
+        "Design inputs: " + json.dumps(p["design"]),
+    ]
+    if p["sim"] is not None:
+        lines.append("Simulation inputs: " + json.dumps(p["sim"]))
+    # one physical line each, whatever a preset name contains
+    return [f"{comment} {' '.join(line.split())}".rstrip() for line in lines]
+
+
+def _m_value(v: Any) -> str | None:
+    """MATLAB literal of a JSON-ready value, or None if it has none."""
+    if v is None:
+        return "[]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return _num(v)
+    if isinstance(v, str):
+        return "'" + v.replace("'", "''") + "'"
+    if isinstance(v, list):
+        if all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+            return "[" + ", ".join(_num(x) for x in v) + "]"
+        if all(isinstance(x, list) and len(x) == 2 for x in v):  # [re, im] pairs
+            return "[" + "; ".join(f"complex({_num(a)}, {_num(b)})" for a, b in v) + "]"
+    return None
+
+
+def _m_matrix(rows: list[list[float]]) -> str:
+    return "[" + "; ".join(", ".join(_num(x) for x in row) for row in rows) + "]"
+
+
+def _m_poles(pairs: list[list[float]]) -> str:
+    return "[" + "; ".join(f"complex({_num(a)}, {_num(b)})" for a, b in pairs) + "]"
+
+
+def _export_m(p: dict[str, Any]) -> str:
+    out = [*_header_lines(p, "%"), "% Every number is in SI units.", ""]
+    out.append("% --- plant parameters")
+    for name, value in p["params"].items():
+        unit, desc = PARAM_INFO[name][:2] if name in PARAM_INFO else ("", "")
+        out.append(f"{name} = {_num(value)};  % {desc} [{unit}]")
+    out += ["", "% --- linearisation at upright, x' = A x + B u"]
+    out.append(f"A = {_m_matrix(p['A'])};")
+    out.append(f"B = {_m_matrix(p['B'])};  % [rad/(s^2 V)]")
+    out += ["", "% --- state feedback, u = -K x"]
+    out.append(f"K_fsf = {_m_matrix([p['fsf']['K']])};  % {_GAIN_UNITS}")
+    out.append(f"poles_fsf = {_m_poles(p['fsf']['poles'])};  % eig(A - B K_fsf) [1/s]")
+    out.append(f"K_lqr = {_m_matrix([p['lqr']['K']])};  % {_GAIN_UNITS}")
+    out.append(f"poles_lqr = {_m_poles(p['lqr']['poles'])};  % eig(A - B K_lqr) [1/s]")
+    out += ["", "% --- swing-up inner PD position loop"]
+    out.append(f"Kp_swing = {_num(p['swingup']['Kp'])};  % [V/rad]")
+    out.append(f"Kd_swing = {_num(p['swingup']['Kd'])};  % [V s/rad]")
+    out += ["", "% --- discrete PID cascade"]
+    pid = p["pid"]
+    out.append(f"Ts = {_num(pid['ts'])};  % sample time [s]")
+    out.append(f"Ki = {_num(pid['Ki'])};  % C1 gain on alpha [V/rad]")
+    out.append(f"za = {_num(pid['za'])};  % C1 zero")
+    out.append(f"zb = {_num(pid['zb'])};  % C1 zero")
+    out.append(f"Ko = {_num(pid['Ko'])};  % C2 gain on theta [V/rad]")
+    out.append(f"zc = {_num(pid['zc'])};  % C2 zero")
+    out.append(f"poles_pid = {_m_poles(pid['closed_loop_poles'])};  % closed-loop poles in z")
+    out += ["", "% --- inputs the gains were designed from"]
+    for struct, values in (("design_inputs", p["design"]), ("sim_inputs", p["sim"] or {})):
+        for key, value in values.items():
+            lit = _m_value(value)
+            if lit is not None:
+                out.append(f"{struct}.{key} = {lit};")
+    out.append(f"model = {_m_value(p['model'])};  % nonlinear model simulated")
+    out.append(f"preset = {_m_value(p['preset'])};")
+    return "\n".join(out) + "\n"
+
+
+def _c_name(*parts: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", "_".join(parts)).upper()
+
+
+def _c_array(v: list[Any]) -> str:
+    return "{" + ", ".join(_num(x) for x in v) + "}"
+
+
+def _export_h(p: dict[str, Any]) -> str:
+    out = ["/*"]
+    out += [line.replace("*/", "* /").replace("/*", "/ *") for line in _header_lines(p, " *")]
+    out += [" * Every number is in SI units.", " */", "#ifndef RIP_GAINS_H", "#define RIP_GAINS_H", ""]
+    seen: set[str] = set()
+
+    def decl(name: str, dims: str, value: str, comment: str) -> None:
+        if name in seen:
+            raise ExportError(f"C export: two values map to the symbol {name}")
+        seen.add(name)
+        out.append(f"static const double {name}{dims} = {value};  /* {comment} */")
+
+    out.append("/* plant parameters */")
+    for key, value in p["params"].items():
+        unit, desc = PARAM_INFO[key][:2] if key in PARAM_INFO else ("", key)
+        decl(_c_name("RIP_PARAM", key), "", _num(value), f"{key}: {desc} [{unit}]")
+    out += ["", "/* linearisation at upright, x' = A x + B u */"]
+    decl("RIP_A", "[4][4]", "{" + ", ".join(_c_array(r) for r in p["A"]) + "}", "row-major")
+    decl("RIP_B", "[4]", _c_array([r[0] for r in p["B"]]), "column [rad/(s^2 V)]")
+    out += ["", "/* state feedback, u = -K x */"]
+    decl("RIP_K_FSF", "[4]", _c_array(p["fsf"]["K"]), f"full state feedback {_GAIN_UNITS}")
+    decl("RIP_K_LQR", "[4]", _c_array(p["lqr"]["K"]), f"LQR {_GAIN_UNITS}")
+    for tag in ("fsf", "lqr"):
+        poles = p[tag]["poles"]
+        n = len(poles)
+        decl(_c_name("RIP_POLES", tag, "RE"), f"[{n}]", _c_array([a for a, _ in poles]), "real parts [1/s]")
+        decl(
+            _c_name("RIP_POLES", tag, "IM"),
+            f"[{n}]",
+            _c_array([b for _, b in poles]),
+            "imaginary parts [1/s]",
+        )
+    out += ["", "/* swing-up inner PD position loop */"]
+    decl("RIP_KP_SWING", "", _num(p["swingup"]["Kp"]), "[V/rad]")
+    decl("RIP_KD_SWING", "", _num(p["swingup"]["Kd"]), "[V s/rad]")
+    out += ["", "/* discrete PID cascade */"]
+    pid = p["pid"]
+    decl("RIP_PID_TS", "", _num(pid["ts"]), "sample time [s]")
+    decl("RIP_PID_KI", "", _num(pid["Ki"]), "C1 gain on alpha [V/rad]")
+    decl("RIP_PID_ZA", "", _num(pid["za"]), "C1 zero")
+    decl("RIP_PID_ZB", "", _num(pid["zb"]), "C1 zero")
+    decl("RIP_PID_KO", "", _num(pid["Ko"]), "C2 gain on theta [V/rad]")
+    decl("RIP_PID_ZC", "", _num(pid["zc"]), "C2 zero")
+    cl = pid["closed_loop_poles"]
+    decl("RIP_PID_POLES_RE", f"[{len(cl)}]", _c_array([a for a, _ in cl]), "closed-loop poles in z, real")
+    decl("RIP_PID_POLES_IM", f"[{len(cl)}]", _c_array([b for _, b in cl]), "closed-loop poles in z, imag")
+    out += ["", "/* numeric design and simulation inputs */"]
+    for prefix, values in (("RIP_DESIGN", p["design"]), ("RIP_SIM", p["sim"] or {})):
+        for key, value in values.items():
+            name = _c_name(prefix, key)
+            if isinstance(value, bool):
+                decl(name, "", "1.0" if value else "0.0", f"{key} (boolean)")
+            elif isinstance(value, int | float):
+                decl(name, "", _num(value), key)
+            elif (
+                isinstance(value, list)
+                and value
+                and all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
+            ):
+                decl(name, f"[{len(value)}]", _c_array(value), key)
+    out += ["", "#endif /* RIP_GAINS_H */"]
+    return "\n".join(out) + "\n"
+
+
+def _export_py(p: dict[str, Any]) -> str:
+    out = [
+        '"""Rotary inverted pendulum gains exported by rip-dash (plain floats and lists, no numpy)."""',
+        "",
+        *_header_lines(p, "#"),
+        "# Every number is in SI units.",
+        "",
+    ]
+
+    def var(name: str, value: Any, comment: str = "") -> None:
+        out.append(f"{name} = {value!r}" + (f"  # {comment}" if comment else ""))
+
+    var("rip_dash_version", p["rip_dash_version"])
+    var("preset", p["preset"])
+    var("model", p["model"], "nonlinear model")
+    out += ["", "# plant parameters"]
+    out.append("params = {")
+    for key, value in p["params"].items():
+        unit, desc = PARAM_INFO[key][:2] if key in PARAM_INFO else ("", "")
+        out.append(f"    {key!r}: {value!r},  # {desc} [{unit}]")
+    out.append("}")
+    out += ["", "# linearisation at upright, x' = A x + B u"]
+    var("A", p["A"])
+    var("B", p["B"], "4 x 1 [rad/(s^2 V)]")
+    out += ["", "# state feedback u = -K x; poles as [re, im] pairs [1/s]"]
+    var("K_fsf", p["fsf"]["K"], _GAIN_UNITS)
+    var("poles_fsf", p["fsf"]["poles"])
+    var("K_lqr", p["lqr"]["K"], _GAIN_UNITS)
+    var("poles_lqr", p["lqr"]["poles"])
+    out += ["", "# swing-up inner PD position loop"]
+    var("Kp_swing", p["swingup"]["Kp"], "[V/rad]")
+    var("Kd_swing", p["swingup"]["Kd"], "[V s/rad]")
+    out += ["", "# discrete PID cascade"]
+    pid = p["pid"]
+    var("Ts", pid["ts"], "sample time [s]")
+    var("Ki", pid["Ki"], "C1 gain on alpha [V/rad]")
+    var("za", pid["za"], "C1 zero")
+    var("zb", pid["zb"], "C1 zero")
+    var("Ko", pid["Ko"], "C2 gain on theta [V/rad]")
+    var("zc", pid["zc"], "C2 zero")
+    var("poles_pid", pid["closed_loop_poles"], "closed-loop poles in z, [re, im]")
+    out += ["", "# inputs the gains were designed from"]
+    var("design", p["design"])
+    var("sim", p["sim"])
+    return "\n".join(out) + "\n"
+
+
+def _compact_json(data: Any) -> str:
+    """Indented JSON with every innermost list of numbers on one line."""
+    text = json.dumps(data, indent=2, allow_nan=False)
+    return re.sub(
+        r"\[[^\[\]{}\"]*\]",
+        lambda m: "[" + ", ".join(m.group(0)[1:-1].split()).replace(",,", ",") + "]",
+        text,
+    )
+
+
+def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: str = "paper") -> str:
+    """The chosen gains and their design inputs as the text of one file.
+
+    Parameters
+    ----------
+    fmt : {'json', 'm', 'h', 'py'}
+        Output format (see the module docstring).
+    designs : Designs
+        From :func:`rip_dash.design.design_all`.
+    sim : SimSpec, optional
+        Simulation inputs to record (its ``model`` is written as ``model``).
+    preset : str
+        Name of the preset the parameters came from.
+
+    Returns
+    -------
+    str
+        The file's text, ending with a newline.
+
+    Raises
+    ------
+    ExportError
+        If ``fmt`` is unknown.
+    """
+    _check_format(fmt)
+    p = _payload(designs, sim, preset)
+    if fmt == "json":
+        return _compact_json(p) + "\n"
+    return {"m": _export_m, "h": _export_h, "py": _export_py}[fmt](p)
+
+
+# --- loading ------------------------------------------------------------------
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def load_json(text: str) -> LoadedState:
+    """Restore preset, parameters, design and simulation inputs from JSON.
+
+    Reads what ``export_text("json", ...)`` (or ``rip-dash design --json``)
+    writes; a preset file ``{"params": {...}}`` is accepted too, and its
+    design and simulation inputs are then the defaults. Result fields of an
+    export (gains, poles) are ignored: they are recomputed from the inputs.
+
+    Raises
+    ------
+    ExportError
+        Invalid JSON, a missing or malformed section, or an invalid value, with
+        a one-line message.
+    """
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ExportError(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})") from None
+    except (TypeError, ValueError) as exc:
+        raise ExportError(f"not valid JSON: {_one_line(exc)}") from None
+    if not isinstance(data, dict):
+        raise ExportError("expected a JSON object with a 'params' section")
+    if "params" not in data:
+        raise ExportError("the JSON has no 'params' section (is it a rip-dash export or preset file?)")
+    preset = data.get("preset", data.get("name", "custom"))
+    if not isinstance(preset, str):
+        raise ExportError(f"'preset' must be a string, got {preset!r}")
+    sections: dict[str, Any] = {}
+    for key in ("params", "design", "sim"):
+        value = data.get(key)
+        if value is not None and not isinstance(value, dict):
+            raise ExportError(f"'{key}' must be a JSON object, got {type(value).__name__}")
+        sections[key] = value
+    model = data.get("model")
+    if model is not None and not isinstance(model, str):
+        raise ExportError(f"'model' must be a string, got {model!r}")
+    try:
+        params = PlantParams.from_dict(sections["params"])
+    except (ParamError, TypeError, ValueError) as exc:
+        raise ExportError(f"invalid params: {_one_line(exc)}") from None
+    try:
+        design = DesignSpec() if sections["design"] is None else DesignSpec.from_dict(sections["design"])
+    except (DesignError, TypeError, ValueError) as exc:
+        raise ExportError(f"invalid design inputs: {_one_line(exc)}") from None
+    try:
+        if sections["sim"] is not None:
+            sim = SimSpec.from_dict(sections["sim"])
+        else:
+            sim = SimSpec() if model is None else SimSpec(model=model)
+    except (SimError, TypeError, ValueError) as exc:
+        raise ExportError(f"invalid simulation inputs: {_one_line(exc)}") from None
+    return LoadedState(preset=preset, params=params, design=design, sim=sim)
