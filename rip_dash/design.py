@@ -505,7 +505,7 @@ def _margins(w: np.ndarray, L: np.ndarray) -> tuple[float, float, float, float]:
     return gm, pm, wg, wp
 
 
-def pid_cascade(A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 240, n_bode: int = 400) -> PIDDesign:
+def pid_cascade(A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 150, n_bode: int = 400) -> PIDDesign:
     """Analyse the section-C cascade on the ZOH-discretised plant.
 
     The loop is ``V_k = -(u1_k + u2_k)`` with
@@ -560,11 +560,16 @@ def pid_cascade(A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 2
     locus = _companion_roots(open_den[None, :] + gains[:, None] * open_num[None, :])
     inner = np.roots(open_den + Ki * open_num)
 
-    # outer loop L = Ko (z - zc)(z - 1) Nth / (z (z - 1) D + Ki Nc Na)
+    # outer loop L = C2 G_theta / (1 + C1 G_alpha). G_theta = N_theta / ((z - 1) D') and
+    # G_alpha = N_alpha' / D' once the common (z - 1) of alpha/V is cancelled, so
+    # L = Ko (z - zc) N_theta / (z (z - 1) D' + Ki (z - za)(z - zb) N_alpha'), free of the
+    # near-DC cancellation the uncancelled polynomials would suffer.
+    if den_a_c.size != den.size - 1:
+        raise DesignError("alpha/V has no zero at z = 1: not the rotary pendulum structure")
     w = np.geomspace(0.05, math.pi / ts, n_bode)
     z = np.exp(1j * w * ts)
-    Lnum = Ko * np.polymul(np.polymul([1.0, -zc], [1.0, -1.0]), num_t)
-    Lden = np.polyadd(np.polymul(dc, den), Ki * np.polymul(nc, num_a))
+    Lnum = Ko * np.polymul([1.0, -zc], num_t)
+    Lden = np.polyadd(np.polymul(dc, den_a_c), Ki * np.polymul(nc, num_a_c))
     L = np.polyval(Lnum, z) / np.polyval(Lden, z)
     gm, pm, wg, wp = _margins(w, L)
     return PIDDesign(

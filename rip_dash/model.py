@@ -45,11 +45,16 @@ from rip_dash.params import PlantParams
 __all__ = [
     "MODELS",
     "accelerations",
+    "accelerations_sc",
     "energy",
     "linearize",
     "model_id",
     "rhs",
 ]
+
+#: LLVM fast-math flags for the compiled kernels: reassociation and contraction
+#: (FMA), but not "no NaN / no Inf", so a diverging run is still detected.
+FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 
 #: Model names, in the order of their integer ids used by the compiled kernel.
 MODELS: tuple[str, ...] = ("paper", "full")
@@ -63,16 +68,14 @@ def model_id(model: str) -> int:
         raise ValueError(f"unknown model {model!r}; choose one of: {', '.join(MODELS)}") from None
 
 
-@njit(cache=True, fastmath=False, inline="always")
-def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def accelerations_sc(mid, s, co, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
     """Arm and pendulum angular accelerations ``(th'', al'')`` [rad/s^2].
 
-    Solves the 2x2 mass-matrix system of the model ``mid`` (0 paper, 1 full)
-    by Cramer's rule. ``theta`` itself does not appear (the arm angle is
-    cyclic), so it is not an argument.
+    Solves the 2x2 mass-matrix system of model ``mid`` (0 paper, 1 full) by
+    Cramer's rule, given ``s = sin(alpha)`` and ``co = cos(alpha)``. ``theta``
+    itself does not appear (the arm angle is cyclic).
     """
-    s = math.sin(al)
-    co = math.cos(al)
     f1 = K1 * V - p * thd - b * s * ald * ald
     f2 = d * s
     m11 = a
@@ -82,10 +85,32 @@ def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
         f1 -= 2.0 * c * sc * ald * thd
         f2 += c * sc * thd * thd
     m12 = b * co  # the mass matrix is [[m11, -m12], [-m12, c]]
-    det = m11 * c - m12 * m12
-    thdd = (c * f1 + m12 * f2) / det
-    aldd = (m12 * f1 + m11 * f2) / det
-    return thdd, aldd
+    inv_det = 1.0 / (m11 * c - m12 * m12)
+    return (c * f1 + m12 * f2) * inv_det, (m12 * f1 + m11 * f2) * inv_det
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
+    """:func:`accelerations_sc` at the pendulum angle ``al`` [rad]."""
+    return accelerations_sc(mid, math.sin(al), math.cos(al), thd, ald, V, a, b, c, d, K1, p)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def rotate(s, co, delta):
+    """``(sin(al + delta), cos(al + delta))`` from ``s = sin(al)``, ``co = cos(al)``.
+
+    For ``|delta| <= 0.05`` rad the Taylor series of ``sin(delta)`` to delta^5 and
+    ``cos(delta)`` to delta^6 are exact to 2e-13, far below the integration
+    error; larger steps fall back to ``sin``/``cos``. This saves three of the
+    four ``sin``/``cos`` pairs of an RK4 step.
+    """
+    if abs(delta) > 0.05:
+        al = math.atan2(s, co) + delta
+        return math.sin(al), math.cos(al)
+    d2 = delta * delta
+    sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    return s * cd + co * sd, co * cd - s * sd
 
 
 def _coefficients(params: PlantParams) -> tuple[float, ...]:

@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 
 from rip_dash.design import Designs
-from rip_dash.model import MODELS, accelerations, model_id
+from rip_dash.model import FASTMATH, MODELS, accelerations_sc, model_id, rotate
 
 __all__ = [
     "CONTROLLERS",
@@ -209,7 +209,7 @@ def _wrap(a):
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _kernel(  # noqa: PLR0913, PLR0915
     x0, n, dt, nsub, mid, a, b, c, d, K1, p, vmax,
     ctrl, K, pid, pid_every, swing, sw, imp_k, imp, qstep, noise,
@@ -298,14 +298,22 @@ def _kernel(  # noqa: PLR0913, PLR0915
             break
         # --- integrate one sample period, V held (classical RK4)
         for _ in range(nsub):
-            k1t, k1a = accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p)
-            k2t, k2a = accelerations(mid, al + 0.5 * h * ald, thd + 0.5 * h * k1t, ald + 0.5 * h * k1a, V, a, b, c, d, K1, p)
-            al2, thd2, ald2 = al + 0.5 * h * (ald + 0.5 * h * k1a), thd + 0.5 * h * k2t, ald + 0.5 * h * k2a
-            k3t, k3a = accelerations(mid, al2, thd2, ald2, V, a, b, c, d, K1, p)
-            al3, thd3, ald3 = al + h * ald2, thd + h * k3t, ald + h * k3a
-            k4t, k4a = accelerations(mid, al3, thd3, ald3, V, a, b, c, d, K1, p)
-            th += h / 6.0 * (thd + 2.0 * (thd + 0.5 * h * k1t) + 2.0 * thd2 + thd3)
-            al += h / 6.0 * (ald + 2.0 * (ald + 0.5 * h * k1a) + 2.0 * ald2 + ald3)
+            s0, c0 = math.sin(al), math.cos(al)
+            k1t, k1a = accelerations_sc(mid, s0, c0, thd, ald, V, a, b, c, d, K1, p)
+            d2 = 0.5 * h * ald
+            s2, c2 = rotate(s0, c0, d2)
+            thd2, ald2 = thd + 0.5 * h * k1t, ald + 0.5 * h * k1a
+            k2t, k2a = accelerations_sc(mid, s2, c2, thd2, ald2, V, a, b, c, d, K1, p)
+            d3 = 0.5 * h * ald2
+            s3, c3 = rotate(s0, c0, d3)
+            thd3, ald3 = thd + 0.5 * h * k2t, ald + 0.5 * h * k2a
+            k3t, k3a = accelerations_sc(mid, s3, c3, thd3, ald3, V, a, b, c, d, K1, p)
+            d4 = h * ald3
+            s4, c4 = rotate(s0, c0, d4)
+            thd4, ald4 = thd + h * k3t, ald + h * k3a
+            k4t, k4a = accelerations_sc(mid, s4, c4, thd4, ald4, V, a, b, c, d, K1, p)
+            th += h / 6.0 * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4)
+            al += h / 6.0 * (ald + 2.0 * ald2 + 2.0 * ald3 + ald4)
             thd += h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
             ald += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
         if not (math.isfinite(thd) and math.isfinite(ald)) or abs(thd) > DIVERGENCE_RATE or abs(ald) > DIVERGENCE_RATE:

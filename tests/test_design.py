@@ -1,0 +1,238 @@
+"""Designs against the paper's printed numbers and against python-control.
+
+Reference values: Kumar & Rao, section III-A (FSF and LQR gains) and section C
+(transfer functions), with the errata of NOTES section 2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg
+
+from rip_dash.design import (
+    ITAE_TABLE,
+    DesignError,
+    DesignSpec,
+    acker,
+    design_all,
+    fsf,
+    itae_poles,
+    lqr,
+)
+from rip_dash.params import PlantParams
+
+PAPER_K_FSF = np.array([-8.9144, 32.6339, -5.1506, 5.7392])  # section III-A-1
+PAPER_K_LQR = np.array([-2.4495, 27.5815, -2.5505, 3.9197])  # section III-A-2
+# the printed gains have 4-5 significant digits and the fitted Jeq, eta reproduce them to ~1e-4
+GAIN_RTOL = 5e-4
+
+
+def test_fsf_reproduces_the_papers_gains(designs):
+    np.testing.assert_allclose(designs.fsf.K, PAPER_K_FSF, rtol=GAIN_RTOL)
+
+
+def test_lqr_reproduces_the_papers_gains(designs):
+    np.testing.assert_allclose(designs.lqr.K, PAPER_K_LQR, rtol=GAIN_RTOL)
+
+
+def test_itae_order_4_is_the_papers_polynomial():
+    # paper: s^4 + 24.1 s^3 + 493 s^2 + 5140 s + 10000 at omega0 = 10 rad/s
+    np.testing.assert_allclose(np.poly(itae_poles(4, 10.0)).real, [1, 24.1, 493, 5140, 10000], rtol=1e-12)
+
+
+@pytest.mark.parametrize("order", sorted(ITAE_TABLE))
+def test_itae_table_orders_scale_with_omega0(order):
+    w = 7.0
+    coeffs = np.poly(itae_poles(order, w)).real
+    expected = np.array(ITAE_TABLE[order]) * w ** np.arange(order + 1)
+    np.testing.assert_allclose(coeffs, expected, rtol=1e-10)
+
+
+@pytest.mark.parametrize("omega0", [3.0, 10.0, 25.0])
+def test_closed_loop_poles_equal_the_requested_itae_poles(paper, omega0):
+    d = design_all(paper, DesignSpec(omega0=omega0))
+    # eigenvalues of a 4x4 are accurate to ~1e-9 relative for these well-separated poles
+    np.testing.assert_allclose(d.fsf.poles, itae_poles(4, omega0), rtol=1e-7)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(d.A - d.B @ d.fsf.K[None])), d.fsf.poles, rtol=1e-7)
+
+
+def test_user_poles_match_python_control_acker_and_place(designs):
+    A, B = designs.A, designs.B
+    poles = np.array([-2.0, -3.0, -4 + 1j, -4 - 1j])
+    K = acker(A, B, poles)
+    np.testing.assert_allclose(K, np.asarray(ct.acker(A, B, poles)).ravel(), rtol=1e-9)
+    np.testing.assert_allclose(K, np.asarray(ct.place(A, B, poles)).ravel(), rtol=1e-6)
+    sf = fsf(A, B, DesignSpec(poles=tuple(poles)))
+    np.testing.assert_allclose(sf.poles, np.sort_complex(poles), rtol=1e-8)
+
+
+def test_lqr_matches_scipy_riccati_and_python_control(designs):
+    A, B = designs.A, designs.B
+    Q, R = np.diag([6.0, 1.0, 1.0, 0.0]), np.array([[1.0]])
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    # the ARE residual is zero at the solution
+    res = A.T @ P + P @ A - P @ B @ np.linalg.solve(R, B.T @ P) + Q
+    assert np.max(np.abs(res)) < 1e-9
+    np.testing.assert_allclose(designs.lqr.K, (np.linalg.solve(R, B.T @ P)).ravel(), rtol=1e-12)
+    Kc, _, Ec = ct.lqr(A, B, Q, R)
+    np.testing.assert_allclose(designs.lqr.K, np.asarray(Kc).ravel(), rtol=1e-8)
+    np.testing.assert_allclose(designs.lqr.poles, np.sort_complex(Ec), rtol=1e-8)
+    assert np.all(designs.lqr.poles.real < 0)
+
+
+def test_lqr_weights_change_the_gain_as_expected(paper):
+    base = design_all(paper).lqr.K
+    heavier = design_all(paper, DesignSpec(q=(6, 20, 1, 0))).lqr.K
+    assert abs(heavier[1]) > abs(base[1])  # more weight on alpha -> stiffer alpha feedback
+    cheaper = design_all(paper, DesignSpec(R=0.1)).lqr.K
+    assert np.linalg.norm(cheaper) > np.linalg.norm(base)
+
+
+def test_uncontrollable_plant_is_a_clear_error():
+    with pytest.raises(DesignError, match="not controllable"):
+        design_all(PlantParams(eta=0.0))
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"omega0": 0.0}, "omega0"),
+        ({"omega0": -3.0}, "omega0"),
+        ({"omega0": math.nan}, "omega0"),
+        ({"R": 0.0}, "R must be > 0"),
+        ({"q": (1, -1, 1, 1)}, "Q weights"),
+        ({"q": (1, 1, 1)}, "q must have 4"),
+        ({"pid_inner": (80, 0.8)}, "pid_inner"),
+        ({"ts": 0.0}, "ts"),
+        ({"zeta": 1.2}, "zeta"),
+        ({"catch_enter_deg": 30.0}, "catch angles"),
+    ],
+)
+def test_bad_design_inputs_raise(changes, match):
+    with pytest.raises(DesignError, match=match):
+        DesignSpec().replace(**changes)
+
+
+def test_impossible_pole_requests_raise(designs):
+    with pytest.raises(DesignError, match="exactly 4"):
+        acker(designs.A, designs.B, [-1.0, -2.0])
+    with pytest.raises(DesignError, match="conjugate"):
+        acker(designs.A, designs.B, [-1.0, -2.0, -3 + 1j, -3 + 2j])
+    with pytest.raises(DesignError, match="ITAE order"):
+        itae_poles(7, 10.0)
+
+
+def test_lqr_without_detectability_is_an_error(designs):
+    # Q = 0 still has a stabilising solution; a non-stabilisable weight pair must not pass silently
+    with pytest.raises(DesignError):
+        lqr(designs.A, np.zeros((4, 1)), np.eye(4), 1.0)
+
+
+def test_swingup_pd_meets_zeta_and_peak_time(designs, paper):
+    su = designs.swingup
+    zeta, tp = 0.8, 0.115
+    wn = math.pi / (tp * math.sqrt(1 - zeta**2))
+    assert su.wn == pytest.approx(wn)
+    a_m = paper.eta * paper.Km * paper.Kg / (paper.Rm * paper.Jeq)
+    b_m = paper.Beq / paper.Jeq + paper.eta * paper.Km**2 * paper.Kg**2 / (paper.Rm * paper.Jeq)
+    assert su.Kp == pytest.approx(wn**2 / a_m, rel=1e-12)
+    assert su.Kd == pytest.approx((2 * zeta * wn - b_m) / a_m, rel=1e-12)
+    # the closed position loop has the requested damping ratio and peak time
+    s = su.poles[0]
+    assert -s.real / abs(s) == pytest.approx(zeta, rel=1e-9)
+    assert math.pi / abs(s.imag) == pytest.approx(tp, rel=1e-9)
+
+
+# --- section C ----------------------------------------------------------------
+
+
+def test_section_c_continuous_transfer_function(designs_pid):
+    """G_alpha,V(s) = 33.51 s^2 / (s^4 + 22.52 s^3 - 91.17 s^2 - 945.6 s), fit to 3e-4 (NOTES)."""
+    sys = ct.ss2tf(ct.ss(designs_pid.A, designs_pid.B, [[0, 1, 0, 0]], 0))
+    num = np.asarray(sys.num[0][0])
+    den = np.asarray(sys.den[0][0])
+    num = num / den[0]
+    den = den / den[0]
+    np.testing.assert_allclose(num[np.abs(num) > 1e-6], [33.51], rtol=3e-4)
+    np.testing.assert_allclose(den[:4], [1, 22.52, -91.17, -945.6], rtol=4e-4)
+
+
+def test_section_c_zoh_discretisation_matches_the_corrected_coefficients(designs_pid):
+    """NOTES section 2: (0.001558 z^2 - 0.0001126 z - 0.001445) / (z^3 - 2.807 z^2 + 2.604 z - 0.7984)."""
+    num, den = designs_pid.pid.G_alpha
+    # printed with 4 significant digits
+    np.testing.assert_allclose(num, [0.001558, -0.0001126, -0.001445], rtol=1e-3)
+    np.testing.assert_allclose(den, [1, -2.807, 2.604, -0.7984], rtol=5e-4)
+    # and python-control's own ZOH of the same plant agrees
+    dsys = ct.c2d(ct.ss(designs_pid.A, designs_pid.B, [[0, 1, 0, 0]], 0), 0.01, method="zoh")
+    np.testing.assert_allclose(designs_pid.pid.Ad, dsys.A, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(designs_pid.pid.Bd, dsys.B, rtol=1e-10, atol=1e-14)
+
+
+def test_pid_closed_loop_poles_solve_the_characteristic_equation(designs_pid):
+    """Independent check: 1 + C1 G_alpha + C2 G_theta = 0, with python-control's discrete TFs."""
+    pid = designs_pid.pid
+    dsys = ct.c2d(ct.ss(designs_pid.A, designs_pid.B, np.eye(4)[:2], 0), pid.ts, method="zoh")
+    tf = ct.ss2tf(dsys)
+    Nt, D = np.asarray(tf.num[0][0]), np.asarray(tf.den[0][0])
+    Na = np.asarray(tf.num[1][0])
+    nc = np.polymul([1, -pid.za], [1, -pid.zb])
+    char = np.polyadd(
+        np.polyadd(np.polymul([1, -1, 0], D), pid.Ki * np.polymul(nc, Na)),
+        pid.Ko * np.polymul(np.polymul([1, -pid.zc], [1, -1]), Nt),
+    )
+    for root in np.roots(char):
+        assert np.min(np.abs(pid.closed_loop_poles - root)) < 1e-5
+
+
+def test_pid_closed_loop_has_the_documented_poles(designs_pid):
+    """NOTES section 2: one pole at z = 1 (theta drifts) and another at |z| ~ 0.997."""
+    mags = np.abs(designs_pid.pid.closed_loop_poles)
+    assert mags[0] == pytest.approx(1.0, abs=1e-9)
+    assert mags[1] == pytest.approx(0.997, abs=1e-3)
+    assert designs_pid.pid.stable
+
+
+def test_root_locus_starts_at_open_loop_poles_and_passes_the_design_gain(designs_pid):
+    pid = designs_pid.pid
+    assert pid.locus_gains[0] == 0.0
+    open_poles = np.concatenate([[0.0, 1.0], np.roots(pid.G_alpha[1])])
+    for p in open_poles:
+        assert np.min(np.abs(pid.locus_poles[0] - p)) < 1e-6
+    # the inner loop at the design gain Ki is stable
+    assert np.all(np.abs(pid.inner_poles) <= 1 + 1e-9)
+    assert pid.locus_gains.max() > pid.Ki
+
+
+def test_outer_loop_margins_agree_with_the_frequency_response(designs_pid):
+    pid = designs_pid.pid
+    w, mag, ph = pid.bode_omega, pid.bode_mag_db, pid.bode_phase_deg
+    if math.isfinite(pid.phase_margin_deg):
+        # at the gain crossover |L| = 1 and the phase is PM - 180 (mod 360)
+        assert np.interp(pid.w_gain_cross, w, mag) == pytest.approx(0.0, abs=0.05)
+        phase = np.interp(pid.w_gain_cross, w, ph)
+        assert ((phase - pid.phase_margin_deg + 180) % 360) == pytest.approx(0.0, abs=0.5)
+    assert math.isfinite(pid.gain_margin_db) or math.isfinite(pid.phase_margin_deg)
+
+
+def test_outer_loop_bode_and_margins_agree_with_python_control(designs_pid):
+    """The same loop built from python-control state-space blocks: C2 * theta/r, V = r - C1 alpha."""
+    pid = designs_pid.pid
+    P = ct.c2d(ct.ss(designs_pid.A, designs_pid.B, np.eye(4)[:2], 0), pid.ts, method="zoh")
+    C1 = ct.tf2ss(ct.tf(pid.Ki * np.polymul([1, -pid.za], [1, -pid.zb]), [1, -1, 0], pid.ts))
+    pick_alpha = np.array([[0.0, 1.0]])
+    inner = ct.feedback(P, ct.ss(C1.A, C1.B @ pick_alpha, C1.C, C1.D @ pick_alpha, pid.ts))
+    L = ct.series(inner[0, 0], ct.tf2ss(ct.tf([pid.Ko, -pid.Ko * pid.zc], [1, 0], pid.ts)))
+    w = pid.bode_omega[::20]
+    resp = L(np.exp(1j * w * pid.ts))
+    np.testing.assert_allclose(20 * np.log10(np.abs(resp)), pid.bode_mag_db[::20], atol=1e-6)
+    gm, pm, w_pc, w_gc = ct.margin(L)
+    # margins are interpolated on a 400-point grid: 0.01 dB, 0.01 deg, 0.1 % in frequency
+    assert pid.gain_margin_db == pytest.approx(20 * np.log10(gm), abs=0.01)
+    assert pid.phase_margin_deg == pytest.approx(pm, abs=0.01)
+    assert pid.w_gain_cross == pytest.approx(w_gc, rel=1e-3)
+    assert pid.w_phase_cross == pytest.approx(w_pc, rel=1e-3)
