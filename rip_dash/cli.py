@@ -1,0 +1,669 @@
+"""The ``rip-dash`` command line (also ``python -m rip_dash``).
+
+Commands
+--------
+``design``
+    Every design of the paper for one plant; ``--json`` prints one JSON object
+    (the same as ``export --format json``), otherwise a readable summary.
+``simulate``
+    One nonlinear closed-loop run: metrics and status (``--json``), and the
+    trajectory as CSV (``--csv PATH`` or ``--csv -`` for stdout).
+``export``
+    Gains and design inputs as JSON, a MATLAB/Octave script, a C header or a
+    Python module (:mod:`rip_dash.export`).
+``serve``
+    The browser dashboard (:mod:`rip_dash.ui`, imported only here).
+
+Bad input of any kind prints one line ``rip-dash: error: <what is wrong>`` to
+stderr and exits with status 2. The numba-compiled simulator is imported only
+by ``simulate``, so ``design`` starts quickly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
+
+from rip_dash import __version__
+from rip_dash.design import DesignSpec, design_all
+from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, load_preset
+
+if TYPE_CHECKING:
+    from rip_dash.design import Designs
+    from rip_dash.simulate import SimSpec
+
+__all__ = ["main"]
+
+PROG = "rip-dash"
+EXIT_USAGE = 2
+
+#: Long options that take a value; a following token such as ``-15,0.94`` is
+#: then glued to them (``--pid-outer=-15,0.94``) so argparse does not take it
+#: for an option.
+_VALUE_OPTIONS: set[str] = set()
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+class UsageError(Exception):
+    """Bad command-line input; its message is printed as one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser that raises :class:`UsageError` instead of exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+# --- value parsers (argparse ``type=``) ---------------------------------------
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
+def _split(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",")]
+
+
+def _numbers(n: int, names: str) -> Callable[[str], tuple[float, ...]]:
+    """Parser of exactly ``n`` comma-separated finite numbers."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        parts = _split(text)
+        if len(parts) != n:
+            raise argparse.ArgumentTypeError(
+                f"expected {n} comma-separated numbers {names}, got {len(parts)} in {text!r}"
+            )
+        return tuple(_number(p) for p in parts)
+
+    parse.__name__ = f"{n} numbers"
+    return parse
+
+
+def _complex(text: str) -> complex:
+    try:
+        value = complex(re.sub(r"i$", "j", text.replace(" ", "")))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number such as -5 or -3+4j, got {text!r}") from None
+    if not (math.isfinite(value.real) and math.isfinite(value.imag)):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _poles(text: str) -> tuple[complex, ...]:
+    return tuple(_complex(p) for p in _split(text))
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), value.strip()
+
+
+# --- parser -------------------------------------------------------------------
+
+
+def _add(group: Any, *flags: str, **kwargs: Any) -> argparse.Action:
+    action = group.add_argument(*flags, **kwargs)
+    if action.nargs != 0:
+        _VALUE_OPTIONS.update(f for f in action.option_strings if f.startswith("--"))
+    return action
+
+
+def _add_design_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("plant and design inputs (defaults: the paper's)")
+    src = g.add_mutually_exclusive_group()
+    _add(src, "--preset", metavar="NAME", help=f"built-in plant preset: {', '.join(PRESETS)} (default paper)")
+    _add(
+        src,
+        "--params",
+        metavar="FILE",
+        help='plant from a JSON file: a preset file {"params": {...}} or a file written by '
+        "'export --format json' (whose design and simulation inputs are restored too)",
+    )
+    _add(
+        g,
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        type=_key_value,
+        default=[],
+        help="change one plant parameter (" + ", ".join(PARAM_INFO) + ") or design input "
+        "(e.g. zeta, tp, energy_gain, catch_enter_deg); repeatable",
+    )
+    _add(g, "--omega0", metavar="W", type=_number, help="FSF: ITAE natural frequency [rad/s] (default 10)")
+    _add(
+        g,
+        "--poles",
+        metavar="P1,P2,P3,P4",
+        type=_poles,
+        help="FSF: explicit poles instead of ITAE, e.g. -5,-6,-3+4j,-3-4j",
+    )
+    _add(
+        g,
+        "--q",
+        metavar="Q11,Q22,Q33,Q44",
+        type=_numbers(4, "(Q11,Q22,Q33,Q44)"),
+        help="LQR: Q diagonal (default 6,1,1,0)",
+    )
+    _add(g, "--r", dest="R", metavar="R", type=_number, help="LQR: input weight R > 0 (default 1)")
+    _add(
+        g,
+        "--pid-inner",
+        metavar="KI,ZA,ZB",
+        type=_numbers(3, "(KI,ZA,ZB)"),
+        help="PID C1 gain and zeros (default 80,0.8,0.9)",
+    )
+    _add(
+        g,
+        "--pid-outer",
+        metavar="KO,ZC",
+        type=_numbers(2, "(KO,ZC)"),
+        help="PID C2 gain and zero (default -15,0.94)",
+    )
+    _add(g, "--ts", metavar="T", type=_number, help="PID sample time [s] (default 0.01)")
+
+
+def _add_sim_options(p: argparse.ArgumentParser, title: str) -> None:
+    g = p.add_argument_group(title)
+    _add(g, "--controller", metavar="NAME", help="stabiliser: none, fsf, lqr or pid (default lqr)")
+    _add(
+        g, "--swingup", action=argparse.BooleanOptionalAction, default=None, help="energy swing-up and catch"
+    )
+    _add(g, "--model", metavar="NAME", help="nonlinear model: paper or full (default paper)")
+    _add(
+        g,
+        "--x0",
+        metavar="TH,AL,THD,ALD",
+        type=_numbers(4, "(TH,AL,THD,ALD)"),
+        help="initial state [rad, rad, rad/s, rad/s]; alpha = 0 upright, pi hanging (default 0,0.0873,0,0)",
+    )
+    _add(g, "--duration", metavar="S", type=_number, help="simulated time [s] (default 5)")
+    _add(g, "--dt", metavar="S", type=_number, help="FSF/LQR/swing-up sample period [s] (default 0.001)")
+    _add(g, "--impulse-time", metavar="S", type=_number, help="time of a tap on the pendulum [s]")
+    _add(g, "--impulse", metavar="RAD_S", type=_number, help="the tap, a step in alpha_dot [rad/s]")
+    _add(g, "--quantize", action=argparse.BooleanOptionalAction, default=None, help="4096-count encoders")
+    _add(
+        g,
+        "--noise",
+        dest="noise_std",
+        metavar="RAD",
+        type=_number,
+        help="std of angle measurement noise [rad]",
+    )
+    _add(g, "--seed", metavar="N", type=_integer, help="seed of the measurement noise")
+
+
+#: argparse dest of each simulation option -> SimSpec field.
+_SIM_FIELDS = {
+    "controller": "controller",
+    "swingup": "swingup",
+    "model": "model",
+    "x0": "x0",
+    "duration": "duration",
+    "dt": "dt",
+    "impulse_time": "impulse_time",
+    "impulse": "impulse",
+    "quantize": "quantize",
+    "noise_std": "noise_std",
+    "seed": "seed",
+}
+#: argparse dest of each design option -> DesignSpec field.
+_DESIGN_FIELDS = {
+    "omega0": "omega0",
+    "poles": "poles",
+    "q": "q",
+    "R": "R",
+    "pid_inner": "pid_inner",
+    "pid_outer": "pid_outer",
+    "ts": "ts",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``rip-dash`` argument parser."""
+    parser = _Parser(
+        prog=PROG,
+        allow_abbrev=False,
+        description="Rotary inverted pendulum (Furuta pendulum): designs, simulation, export and dashboard "
+        "(Kumar & Rao's paper, reproduced).",
+        epilog="Vector options take comma-separated numbers, negative ones included: --pid-outer=-15,0.94 "
+        "or --pid-outer -15,0.94. All numbers are SI units (rad, s, V).",
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("design", allow_abbrev=False, help="compute FSF, LQR, swing-up and PID designs")
+    _add_design_options(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    p.set_defaults(func=_cmd_design)
+
+    p = sub.add_parser("simulate", allow_abbrev=False, help="simulate the nonlinear closed loop")
+    _add_design_options(p)
+    _add_sim_options(p, "simulation")
+    out = p.add_argument_group("output")
+    _add(out, "--csv", metavar="PATH", help="write the trajectory as CSV to PATH ('-' for stdout)")
+    out.add_argument("--json", action="store_true", help="print metrics and status as JSON")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("export", allow_abbrev=False, help="export gains and design inputs")
+    _add(
+        p,
+        "--format",
+        required=True,
+        metavar="FMT",
+        help="json, m (MATLAB/Octave), h (C header) or py (Python)",
+    )
+    _add(p, "-o", "--output", metavar="PATH", help="output file (default: stdout)")
+    _add_design_options(p)
+    _add_sim_options(p, "simulation inputs recorded in the export")
+    p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser("serve", allow_abbrev=False, help="start the browser dashboard")
+    _add(p, "--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1; 0.0.0.0 for all)")
+    _add(p, "--port", type=_integer, default=8080, help="TCP port (default 8080)")
+    _add(
+        p,
+        "--preset",
+        metavar="NAME",
+        default="paper",
+        help=f"initial preset: {', '.join(PRESETS)} (default paper)",
+    )
+    p.add_argument("--shared", action="store_true", help="one shared set of controls for every browser tab")
+    p.set_defaults(func=_cmd_serve)
+    return parser
+
+
+def _glue_negative_values(argv: Sequence[str]) -> list[str]:
+    """Turn ``--opt -1,2`` into ``--opt=-1,2`` for options that take a value."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok == "--":
+            out.extend(argv[i:])
+            break
+        if tok in _VALUE_OPTIONS and i + 1 < len(argv) and _NEGATIVE_VALUE.match(argv[i + 1]):
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
+# --- building the inputs --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    """Preset name, plant, design spec and (optional) simulation base of a command."""
+
+    preset: str
+    params: PlantParams
+    design: DesignSpec
+    sim: SimSpec | None
+
+
+def _read_params_file(path: str) -> _Inputs:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"cannot read {path!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"{path!r} is not a UTF-8 text file") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{path!r} is not valid JSON: {exc.msg} (line {exc.lineno})") from None
+    if isinstance(data, dict) and "params" in data:
+        from rip_dash.export import load_json  # imports the simulator
+
+        try:
+            state = load_json(text)
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
+        return _Inputs(state.preset, state.params, state.design, state.sim)
+    try:
+        params = load_preset(path)  # a bare {name: value} mapping
+    except ValueError as exc:
+        raise UsageError(f"{path}: {exc}") from None
+    return _Inputs(Path(path).stem, params, DesignSpec(), None)
+
+
+def _parse_set_value(key: str, text: str, default: Any) -> Any:
+    """A ``--set`` value, shaped like the design input's default."""
+    parts = _split(text)
+    try:
+        if key == "poles" or any("j" in p for p in parts):
+            if text.lower() in ("none", "null", ""):
+                return None
+            return tuple(_complex(p) for p in parts)
+        if isinstance(default, list | tuple) or len(parts) > 1:
+            return tuple(_number(p) for p in parts)
+        if isinstance(default, bool):
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+        if isinstance(default, int):
+            return _integer(text)
+        return _number(text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"--set {key}: {exc}") from None
+
+
+def _inputs(args: argparse.Namespace) -> _Inputs:
+    """Plant and design inputs from ``--preset/--params``, ``--set`` and the design options."""
+    if args.params is not None:
+        base = _read_params_file(args.params)
+    else:
+        name = args.preset if args.preset is not None else "paper"
+        base = _Inputs(name, load_preset(name), DesignSpec(), None)
+    design_defaults = base.design.to_dict()
+    param_changes: dict[str, float] = {}
+    design_changes: dict[str, Any] = {}
+    for key, text in args.set:
+        if key in PARAM_INFO:
+            try:
+                param_changes[key] = _number(text)
+            except argparse.ArgumentTypeError as exc:
+                raise UsageError(f"--set {key}: {exc}") from None
+        elif key in design_defaults:
+            design_changes[key] = _parse_set_value(key, text, design_defaults[key])
+        else:
+            raise UsageError(
+                f"unknown --set key {key!r}; plant parameters: {', '.join(PARAM_INFO)}; "
+                f"design inputs: {', '.join(design_defaults)}"
+            )
+    for dest, fld in _DESIGN_FIELDS.items():
+        value = getattr(args, dest)
+        if value is not None:
+            design_changes[fld] = value
+    params = base.params.replace(**param_changes) if param_changes else base.params
+    design = base.design.replace(**design_changes) if design_changes else base.design
+    return _Inputs(base.preset, params, design, base.sim)
+
+
+def _sim_spec(args: argparse.Namespace, base: SimSpec | None) -> SimSpec:
+    from rip_dash.simulate import SimSpec  # numba kernel: only when needed
+
+    changes = {
+        fld: getattr(args, dest) for dest, fld in _SIM_FIELDS.items() if getattr(args, dest) is not None
+    }
+    spec = base if base is not None else SimSpec()
+    return spec.replace(**changes) if changes else spec
+
+
+def _has_sim_options(args: argparse.Namespace) -> bool:
+    return any(getattr(args, dest, None) is not None for dest in _SIM_FIELDS)
+
+
+# --- output helpers ---------------------------------------------------------------
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON values: numpy to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy array or scalar
+        return _jsonable(value.tolist())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return value
+
+
+def _print_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def _fmt_vec(v: Any) -> str:
+    return "[" + ", ".join(f"{float(x):.4f}" for x in v) + "]"
+
+
+def _fmt_poles(poles: Any) -> str:
+    out = []
+    for p in poles:
+        p = complex(p)
+        if abs(p.imag) < 1e-12 * max(1.0, abs(p.real)):
+            out.append(f"{p.real:.4f}")
+        elif p.imag > 0:
+            out.append(f"{p.real:.4f} +/- {p.imag:.4f}j")
+    return ", ".join(out)
+
+
+def _fmt(x: float, spec: str = ".4g", unit: str = "") -> str:
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    return f"{x:{spec}}" + (f" {unit}" if unit else "")
+
+
+def _design_summary(inp: _Inputs, d: Designs) -> str:
+    s = d.spec
+    plant = ", ".join(f"{k} = {v:g}" for k, v in d.params.to_dict().items())
+    fsf_how = f"ITAE poles at omega0 = {s.omega0:g} rad/s" if s.poles is None else "user poles"
+    pid = d.pid
+    max_z = max(abs(complex(z)) for z in pid.closed_loop_poles)
+    lines = [
+        f"rip-dash {__version__}: designs for preset {inp.preset!r}",
+        f"plant: {plant}",
+        "state x = [theta, alpha, theta_dot, alpha_dot]; u = -K x [V]",
+        "",
+        f"FSF ({fsf_how}, Ackermann)",
+        f"  K     = {_fmt_vec(d.fsf.K)}",
+        f"  poles = {_fmt_poles(d.fsf.poles)}",
+        f"LQR (Q = diag({', '.join(f'{q:g}' for q in s.q)}), R = {s.R:g})",
+        f"  K     = {_fmt_vec(d.lqr.K)}",
+        f"  poles = {_fmt_poles(d.lqr.poles)}",
+        f"swing-up PD position loop (zeta = {s.zeta:g}, tp = {s.tp:g} s)",
+        f"  Kp = {d.swingup.Kp:.4f} V/rad, Kd = {d.swingup.Kd:.4f} V s/rad",
+        f"discrete PID cascade (Ts = {pid.ts:g} s)",
+        f"  C1(z) = {pid.Ki:g} (z - {pid.za:g})(z - {pid.zb:g}) / (z (z - 1)) on alpha,"
+        f" C2(z) = {pid.Ko:g} (z - {pid.zc:g}) / z on theta",
+        f"  closed loop: {'stable' if pid.stable else 'UNSTABLE'}, largest |z| = {max_z:.4f}",
+        f"  outer loop: gain margin {_fmt(pid.gain_margin_db, '.2f', 'dB')},"
+        f" phase margin {_fmt(pid.phase_margin_deg, '.2f', 'deg')}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+# --- commands -----------------------------------------------------------------------
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    inp = _inputs(args)
+    designs = design_all(inp.params, inp.design)
+    if args.json:
+        from rip_dash.export import export_text
+
+        sys.stdout.write(export_text("json", designs, inp.sim, inp.preset))
+    else:
+        sys.stdout.write(_design_summary(inp, designs))
+    return 0
+
+
+def _write_csv(result: Any, target: str) -> None:
+    from rip_dash.simulate import MODE_NAMES
+
+    rows = ["t,theta,alpha,theta_dot,alpha_dot,u,mode"]
+    t, x, u = result.t.tolist(), result.x.tolist(), result.u.tolist()
+    names = [MODE_NAMES[int(m)] for m in result.mode]
+    for k in range(len(t)):
+        th, al, thd, ald = x[k]
+        rows.append(f"{t[k]:.6f},{th:.10g},{al:.10g},{thd:.10g},{ald:.10g},{u[k]:.10g},{names[k]}")
+    text = "\n".join(rows) + "\n"
+    if target == "-":
+        sys.stdout.write(text)
+        return
+    try:
+        Path(target).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"cannot write {target!r}: {exc.strerror or exc}") from None
+
+
+def _metrics_summary(result: Any, metrics: Any) -> str:
+    spec = result.spec
+    lines = [
+        f"simulated {spec.duration:g} s of the {spec.model!r} model, controller {spec.controller!r}"
+        + (" with swing-up" if spec.swingup else "")
+        + f": {result.status}, {result.message}",
+        f"peak |V| = {_fmt(metrics.peak_voltage, '.3f', 'V')},"
+        f" catch time = {_fmt(metrics.catch_time, '.3f', 's')}",
+        f"{'':8}{'rise [s]':>10}{'settle [s]':>12}{'overshoot [%]':>15}"
+        f"{'ss error [deg]':>16}{'peak [deg]':>12}",
+    ]
+    for name in ("alpha", "theta"):
+        m = getattr(metrics, name)
+        lines.append(
+            f"{name:8}{_fmt(m.rise_time, '.4f'):>10}{_fmt(m.settling_time, '.4f'):>12}"
+            f"{_fmt(m.overshoot, '.2f'):>15}{_fmt(m.ss_error, '.4f'):>16}{_fmt(m.peak, '.3f'):>12}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    if args.json and args.csv == "-":
+        raise UsageError("--csv - and --json both write to stdout; give --csv a file name")
+    inp = _inputs(args)
+    spec = _sim_spec(args, inp.sim)
+    designs = design_all(inp.params, inp.design)
+    from rip_dash.metrics import table1
+    from rip_dash.simulate import simulate
+
+    result = simulate(designs, spec)
+    metrics = table1(result)
+    if args.csv is not None:
+        _write_csv(result, args.csv)
+    if args.json:
+        _print_json(
+            {
+                "status": result.status,
+                "message": result.message,
+                "balanced": result.balanced,
+                "catch_times": list(result.catch_times),
+                "metrics": metrics.to_dict(),
+                "samples": int(result.t.size),
+                "final_time": float(result.t[-1]) if result.t.size else None,
+                "final_state": result.x[-1] if result.t.size else None,
+                "preset": inp.preset,
+                "params": inp.params.to_dict(),
+                "design": inp.design.to_dict(),
+                "sim": spec.to_dict(),
+            }
+        )
+    elif args.csv != "-":
+        sys.stdout.write(_metrics_summary(result, metrics))
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from rip_dash.export import default_filename, export_text
+
+    filename = default_filename(args.format)  # checks the format first
+    inp = _inputs(args)
+    sim = _sim_spec(args, inp.sim) if (inp.sim is not None or _has_sim_options(args)) else None
+    designs = design_all(inp.params, inp.design)
+    text = export_text(args.format, designs, sim, inp.preset)
+    if args.output is None or args.output == "-":
+        sys.stdout.write(text)
+        return 0
+    target = Path(args.output)
+    if target.is_dir():
+        target = target / filename
+    try:
+        target.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"cannot write {str(target)!r}: {exc.strerror or exc}") from None
+    print(f"wrote {target}", file=sys.stderr)
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port must be in [0, 65535], got {args.port}")
+    load_preset(args.preset)  # fail here, in one line, on an unknown preset
+    try:
+        from rip_dash.ui import serve  # viser: only for the dashboard
+    except ImportError as exc:
+        raise UsageError(f"the dashboard is not available: {exc}") from None
+    try:
+        serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+# --- entry point ----------------------------------------------------------------------
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``rip-dash`` with ``argv`` (default ``sys.argv[1:]``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments after the program name.
+
+    Returns
+    -------
+    int
+        Exit status: 0 on success, 2 on bad input (after printing one line
+        ``rip-dash: error: ...`` to stderr).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(_glue_negative_values(argv))
+        if args.command is None:
+            raise UsageError("choose a command: design, simulate, export or serve (see rip-dash --help)")
+        return int(args.func(args))
+    except SystemExit as exc:  # --help and --version
+        return exc.code if isinstance(exc.code, int) else 0
+    except UsageError as exc:
+        return _fail(_one_line(exc))
+    except BrokenPipeError:  # e.g. `rip-dash simulate --csv - | head`: stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except (ValueError, OSError) as exc:  # ParamError, DesignError, SimError, ExportError ...
+        return _fail(_one_line(exc))
+    except KeyboardInterrupt:
+        return 130
