@@ -61,7 +61,7 @@ MODE_NAMES: tuple[str, ...] = ("off", "swing", "balance")
 STATUS_OK, STATUS_DIVERGED = 0, 1
 ENCODER_STEP = 2.0 * math.pi / 4096.0  # SRV02 / ROTPEN encoders, 4096 counts/rev [rad]
 VELOCITY_FILTER_WC = 2.0 * math.pi * 10.0  # Quanser's high-pass velocity filter [rad/s]
-DIVERGENCE_RATE = 500.0  # |theta_dot| or |alpha_dot| beyond this ends a run [rad/s]
+DIVERGENCE_RATE = 200.0  # |theta_dot| or |alpha_dot| beyond this ends a run [rad/s]; 10x what 10 V can reach
 
 
 class SimError(ValueError):
