@@ -422,10 +422,6 @@ def _sim_spec(args: argparse.Namespace, base: SimSpec | None) -> SimSpec:
     return spec.replace(**changes) if changes else spec
 
 
-def _has_sim_options(args: argparse.Namespace) -> bool:
-    return any(getattr(args, dest, None) is not None for dest in _SIM_FIELDS)
-
-
 # --- output helpers ---------------------------------------------------------------
 
 
@@ -590,7 +586,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     filename = default_filename(args.format)  # checks the format first
     inp = _inputs(args)
-    sim = _sim_spec(args, inp.sim) if (inp.sim is not None or _has_sim_options(args)) else None
+    sim = _sim_spec(args, inp.sim)  # the export records the model and simulation inputs
     designs = design_all(inp.params, inp.design)
     text = export_text(args.format, designs, sim, inp.preset)
     if args.output is None or args.output == "-":

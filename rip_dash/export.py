@@ -31,14 +31,16 @@ import json
 import math
 import re
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rip_dash import __version__
 from rip_dash.design import DesignError, Designs, DesignSpec
 from rip_dash.params import PARAM_INFO, ParamError, PlantParams
-from rip_dash.simulate import SimError, SimSpec
+
+if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
+    from rip_dash.simulate import SimSpec
 
 __all__ = [
     "EXPORT_FORMATS",
@@ -129,7 +131,7 @@ def _pairs(poles: Any) -> list[list[float]]:
 def _payload(designs: Designs, sim: SimSpec | None, preset: str) -> dict[str, Any]:
     """Everything the exports contain, as one JSON-ready dict."""
     d = designs
-    model = sim.model if sim is not None else SimSpec().model
+    model = sim.model if sim is not None else None
     fsf: dict[str, Any] = {"K": d.fsf.K, "poles": _pairs(d.fsf.poles)}
     if d.fsf.requested is not None:
         fsf["requested_poles"] = _pairs(d.fsf.requested)
@@ -181,7 +183,7 @@ def _header_lines(p: dict[str, Any], comment: str) -> list[str]:
     )
     lines = [
         f"Rotary inverted pendulum gains, exported by rip-dash {p['rip_dash_version']}.",
-        f"Preset: {p['preset']}; nonlinear model: {p['model']}.",
+        f"Preset: {p['preset']}; nonlinear model: {p['model'] or 'not chosen'}.",
         "State x = [theta, alpha, theta_dot, alpha_dot] [rad, rad, rad/s, rad/s],",
         "alpha = 0 upright; control law u = -K x [V], saturated at +-Vmax.",
         how + ".",
@@ -399,7 +401,8 @@ def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: 
     designs : Designs
         From :func:`rip_dash.design.design_all`.
     sim : SimSpec, optional
-        Simulation inputs to record (its ``model`` is written as ``model``).
+        Simulation inputs to record; its ``model`` is written as ``model``
+        (``null``/empty when there are none, as for ``rip-dash design``).
     preset : str
         Name of the preset the parameters came from.
 
@@ -441,6 +444,8 @@ def load_json(text: str) -> LoadedState:
         Invalid JSON, a missing or malformed section, or an invalid value, with
         a one-line message.
     """
+    from rip_dash.simulate import SimError, SimSpec  # lazily: see the imports above
+
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
