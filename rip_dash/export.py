@@ -207,8 +207,8 @@ def _m_value(v: Any) -> str | None:
         return "true" if v else "false"
     if isinstance(v, int | float):
         return _num(v)
-    if isinstance(v, str):
-        return "'" + v.replace("'", "''") + "'"
+    if isinstance(v, str):  # one line, quotes doubled
+        return "'" + " ".join(v.split()).replace("'", "''") + "'"
     if isinstance(v, list):
         if all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
             return "[" + ", ".join(_num(x) for x in v) + "]"

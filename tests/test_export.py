@@ -1,0 +1,401 @@
+"""Exports (JSON, MATLAB, C, Python) and loading a JSON export back."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rip_dash.design import Designs, DesignSpec, design_all
+from rip_dash.export import (
+    EXPORT_FORMATS,
+    ExportError,
+    LoadedState,
+    default_filename,
+    export_text,
+    load_json,
+)
+from rip_dash.params import PARAM_INFO, PlantParams, load_preset
+from rip_dash.simulate import SimSpec
+
+PAPER_FSF = [-8.9144, 32.6339, -5.1506, 5.7392]
+PAPER_LQR = [-2.4495, 27.5815, -2.5505, 3.9197]
+NASTY_PRESET = 'my */ /* "preset" \'x\' """ \\ %\nline'
+
+
+def _no_nan(text: str) -> Any:
+    def reject(name: str) -> None:
+        raise AssertionError(f"non-JSON constant {name} in output")
+
+    return json.loads(text, parse_constant=reject)
+
+
+@pytest.fixture(scope="module")
+def custom() -> tuple[Designs, SimSpec]:
+    """Non-default inputs everywhere, negative numbers and complex poles included."""
+    params = load_preset("paper").replace(m=0.13, Beq=0.0035)
+    spec = DesignSpec(
+        poles=(-5.0, -6.0, complex(-3, 4), complex(-3, -4)),
+        q=(2.0, 1.5, 0.5, 0.1),
+        R=0.7,
+        pid_outer=(-12.0, 0.9),
+        zeta=0.7,
+    )
+    sim = SimSpec(controller="fsf", model="full", x0=(-0.1, 0.05, 0.0, -0.2), duration=2.0, impulse_time=1.0)
+    return design_all(params, spec), sim
+
+
+# --- API basics ------------------------------------------------------------------
+
+
+def test_formats_and_default_filenames() -> None:
+    assert EXPORT_FORMATS == ("json", "m", "h", "py")
+    assert [default_filename(f) for f in EXPORT_FORMATS] == [
+        "rip_gains.json",
+        "rip_gains.m",
+        "rip_gains.h",
+        "rip_gains.py",
+    ]
+
+
+@pytest.mark.parametrize("fmt", ["xls", "", "JSON", ".m"])
+def test_unknown_format_raises(designs: Designs, fmt: str) -> None:
+    with pytest.raises(ExportError, match="unknown export format") as info:
+        export_text(fmt, designs)
+    assert "json, m, h, py" in str(info.value)
+    with pytest.raises(ExportError):
+        default_filename(fmt)
+    assert issubclass(ExportError, ValueError)
+
+
+@pytest.mark.parametrize("fmt", EXPORT_FORMATS)
+def test_every_format_is_text_ending_in_newline(designs: Designs, fmt: str) -> None:
+    text = export_text(fmt, designs, SimSpec(), "paper")
+    assert text.endswith("\n")
+    assert "nan" not in text.lower().replace("nonlinear", "")
+
+
+# --- JSON --------------------------------------------------------------------------
+
+
+def test_json_contents(designs: Designs) -> None:
+    sim = SimSpec(model="full")
+    data = _no_nan(export_text("json", designs, sim, "paper"))
+    assert data["preset"] == "paper"
+    assert data["model"] == "full"
+    assert data["params"] == designs.params.to_dict()
+    assert set(data["params"]) == set(PARAM_INFO)
+    assert data["design"] == designs.spec.to_dict()
+    assert data["sim"] == sim.to_dict()
+    assert isinstance(data["rip_dash_version"], str)
+    np.testing.assert_allclose(data["A"], designs.A, rtol=0, atol=0)
+    assert np.shape(data["B"]) == (4, 1)
+    np.testing.assert_allclose(np.ravel(data["B"]), np.ravel(designs.B), rtol=0, atol=0)
+    np.testing.assert_allclose(data["fsf"]["K"], PAPER_FSF, rtol=5e-4)
+    np.testing.assert_allclose(data["lqr"]["K"], PAPER_LQR, rtol=5e-4)
+    for tag in ("fsf", "lqr"):
+        pairs = np.array(data[tag]["poles"])
+        assert pairs.shape == (4, 2)
+        np.testing.assert_allclose(pairs[:, 0] + 1j * pairs[:, 1], getattr(designs, tag).poles)
+    assert data["swingup"]["Kp"] == pytest.approx(designs.swingup.Kp, rel=1e-15)
+    assert data["swingup"]["Kd"] == pytest.approx(designs.swingup.Kd, rel=1e-15)
+    pid = data["pid"]
+    assert (pid["ts"], pid["Ki"], pid["za"], pid["zb"], pid["Ko"], pid["zc"]) == (
+        0.01,
+        80.0,
+        0.8,
+        0.9,
+        -15.0,
+        0.94,
+    )
+    cl = np.array(pid["closed_loop_poles"])
+    assert cl.shape == (8, 2)
+    np.testing.assert_allclose(cl[:, 0] + 1j * cl[:, 1], designs.pid.closed_loop_poles)
+
+
+def test_json_without_sim_has_null_sim_and_model(designs: Designs) -> None:
+    data = _no_nan(export_text("json", designs))
+    assert data["sim"] is None and data["model"] is None
+    state = load_json(export_text("json", designs))
+    assert state.sim == SimSpec()
+
+
+def test_json_writes_nan_as_null(designs: Designs) -> None:
+    # the PID margins are NaN when the outer loop never crosses; force it
+    d = dataclasses.replace(designs, pid=dataclasses.replace(designs.pid, gain_margin_db=math.nan))
+    data = _no_nan(export_text("json", d))
+    assert data["pid"]["gain_margin_db"] is None
+
+
+def test_json_round_trip(custom: tuple[Designs, SimSpec]) -> None:
+    d, sim = custom
+    state = load_json(export_text("json", d, sim, "my-plant"))
+    assert isinstance(state, LoadedState)
+    assert state.preset == "my-plant"
+    assert state.params == d.params
+    assert state.design == d.spec
+    assert state.sim == sim
+    redesigned = design_all(state.params, state.design)
+    np.testing.assert_array_equal(redesigned.fsf.K, d.fsf.K)
+    np.testing.assert_array_equal(redesigned.lqr.K, d.lqr.K)
+    with pytest.raises(AttributeError):
+        state.preset = "x"  # frozen
+
+
+def test_load_json_accepts_a_preset_file() -> None:
+    text = (Path(__file__).parents[1] / "rip_dash" / "data" / "presets" / "paper-pid.json").read_text()
+    state = load_json(text)
+    assert state.preset == "paper-pid"
+    assert state.params == load_preset("paper-pid")
+    assert state.design == DesignSpec()
+    assert state.sim == SimSpec()
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("{not json", "not valid JSON"),
+        ("", "not valid JSON"),
+        ("[1, 2]", "JSON object"),
+        ('{"design": {}}', "no 'params' section"),
+        ('{"params": [1, 2]}', "'params' must be a JSON object"),
+        ('{"params": {"m": -1}}', "invalid params: parameter m"),
+        ('{"params": {"m": "heavy"}}', "invalid params: parameter m must be a number"),
+        ('{"params": {"mass": 1}}', "invalid params: unknown parameter 'mass'"),
+        ('{"params": {}, "design": {"R": 0}}', "invalid design inputs: R must be > 0"),
+        ('{"params": {}, "design": {"omega0": null}}', "invalid design inputs"),
+        ('{"params": {}, "design": {"colour": 1}}', "invalid design inputs: unknown design input 'colour'"),
+        ('{"params": {}, "design": {"poles": [[1, 2, 3]]}}', "invalid design inputs"),
+        ('{"params": {}, "design": {"q": [1, 2]}}', "invalid design inputs: q must have 4 numbers"),
+        ('{"params": {}, "design": 5}', "'design' must be a JSON object"),
+        ('{"params": {}, "sim": {"controller": "magic"}}', "invalid simulation inputs: unknown controller"),
+        ('{"params": {}, "sim": {"duration": -1}}', "invalid simulation inputs: duration"),
+        ('{"params": {}, "sim": {"x0": [1]}}', "invalid simulation inputs: x0"),
+        ('{"params": {}, "sim": {"speed": 1}}', "invalid simulation inputs: unknown simulation input"),
+        ('{"params": {}, "model": "toy"}', "invalid simulation inputs: unknown model"),
+        ('{"params": {}, "model": 3}', "'model' must be a string"),
+        ('{"params": {}, "preset": 3}', "'preset' must be a string"),
+    ],
+)
+def test_load_json_errors_are_one_line(text: str, match: str) -> None:
+    with pytest.raises(ExportError, match=re.escape(match)) as info:
+        load_json(text)
+    msg = str(info.value)
+    assert "\n" not in msg and msg.strip() == msg and msg
+
+
+# --- C header ------------------------------------------------------------------------
+
+GCC = shutil.which("gcc")
+
+
+def _header_symbols(text: str) -> list[tuple[str, list[int]]]:
+    """(name, dims) of every ``static const double`` in a header."""
+    out = []
+    for name, dims in re.findall(r"static const double (\w+)((?:\[\d+\])*) =", text):
+        out.append((name, [int(n) for n in re.findall(r"\d+", dims)]))
+    return out
+
+
+def _c_program(symbols: list[tuple[str, list[int]]]) -> str:
+    lines = [
+        "#include <stdio.h>",
+        '#include "rip_gains.h"',
+        '#include "rip_gains.h"  /* guard */',
+        "",
+        "int main(void) {",
+    ]
+    for name, dims in symbols:
+        if not dims:
+            lines.append(f'    printf("{name} %.17g\\n", {name});')
+        elif len(dims) == 1:
+            lines.append(
+                f'    for (int i = 0; i < {dims[0]}; ++i) printf("{name}[%d] %.17g\\n", i, {name}[i]);'
+            )
+        else:
+            lines.append(
+                f"    for (int i = 0; i < {dims[0]}; ++i) for (int j = 0; j < {dims[1]}; ++j)"
+                f' printf("{name}[%d][%d] %.17g\\n", i, j, {name}[i][j]);'
+            )
+    lines += ["    return 0;", "}", ""]
+    return "\n".join(lines)
+
+
+@pytest.mark.skipif(GCC is None, reason="gcc is not installed")
+@pytest.mark.parametrize("preset", ["paper", NASTY_PRESET])
+def test_c_header_compiles_and_holds_the_values(
+    tmp_path: Path, custom: tuple[Designs, SimSpec], preset: str
+) -> None:
+    d, sim = custom
+    header = export_text("h", d, sim, preset)
+    assert "#ifndef RIP_GAINS_H" in header and "#define RIP_GAINS_H" in header and "#endif" in header
+    (tmp_path / "rip_gains.h").write_text(header)
+    symbols = _header_symbols(header)
+    names = [n for n, _ in symbols]
+    assert len(names) == len(set(names))
+    for required in (
+        "RIP_K_FSF", "RIP_K_LQR", "RIP_A", "RIP_B", "RIP_KP_SWING", "RIP_KD_SWING",
+        "RIP_PID_TS", "RIP_PID_KI", "RIP_PID_ZA", "RIP_PID_ZB", "RIP_PID_KO", "RIP_PID_ZC",
+    ):  # fmt: skip
+        assert required in names
+    for key in PARAM_INFO:
+        assert f"RIP_PARAM_{key.upper()}" in names
+    # a file that uses every symbol, compiled exactly as documented
+    (tmp_path / "use.c").write_text(_c_program(symbols))
+    flags = ["-Wall", "-Werror", "-Wextra", "-pedantic", "-std=c99"]
+    for src in ("use.c",):
+        proc = subprocess.run([GCC, *flags, "-c", src], cwd=tmp_path, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+    # a file that includes the header and uses nothing must not warn either
+    (tmp_path / "bare.c").write_text('#include "rip_gains.h"\nint f(void);\nint f(void) { return 0; }\n')
+    proc = subprocess.run([GCC, *flags, "-c", "bare.c"], cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    # link, run and read every value back
+    proc = subprocess.run([GCC, *flags, "use.o", "-o", "use"], cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    run = subprocess.run([str(tmp_path / "use")], capture_output=True, text=True, check=True)
+    values = dict(line.rsplit(" ", 1) for line in run.stdout.splitlines())
+    got = {k: float(v) for k, v in values.items()}
+    for i in range(4):
+        assert got[f"RIP_K_FSF[{i}]"] == d.fsf.K[i]
+        assert got[f"RIP_K_LQR[{i}]"] == d.lqr.K[i]
+        assert got[f"RIP_B[{i}]"] == np.ravel(d.B)[i]
+        for j in range(4):
+            assert got[f"RIP_A[{i}][{j}]"] == d.A[i, j]
+    assert got["RIP_KP_SWING"] == d.swingup.Kp and got["RIP_KD_SWING"] == d.swingup.Kd
+    assert got["RIP_PID_KO"] == -12.0 and got["RIP_PID_ZC"] == 0.9 and got["RIP_PID_TS"] == 0.01
+    assert got["RIP_PARAM_M"] == 0.13 and got["RIP_PARAM_R"] == d.params.r
+
+
+# --- Python module ----------------------------------------------------------------------
+
+
+def _import_file(path: Path) -> Any:
+    spec = importlib.util.spec_from_file_location("rip_gains_export", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _plain(value: Any) -> bool:
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _plain(v) for k, v in value.items())
+    if isinstance(value, list):
+        return all(_plain(v) for v in value)
+    return value is None or isinstance(value, bool | int | float | str)
+
+
+@pytest.mark.parametrize("preset", ["paper", NASTY_PRESET])
+def test_python_module_imports_with_equal_values(
+    tmp_path: Path, custom: tuple[Designs, SimSpec], preset: str
+) -> None:
+    d, sim = custom
+    text = export_text("py", d, sim, preset)
+    assert "import" not in text
+    path = tmp_path / "rip_gains.py"
+    path.write_text(text)
+    mod = _import_file(path)
+    assert mod.preset == preset
+    assert mod.model == "full"
+    assert mod.K_fsf == d.fsf.K.tolist()
+    assert mod.K_lqr == d.lqr.K.tolist()
+    assert mod.A == d.A.tolist()
+    assert mod.B == np.asarray(d.B).reshape(4, 1).tolist()
+    assert (mod.Kp_swing, mod.Kd_swing) == (d.swingup.Kp, d.swingup.Kd)
+    assert (mod.Ts, mod.Ki, mod.za, mod.zb, mod.Ko, mod.zc) == (0.01, 80.0, 0.8, 0.9, -12.0, 0.9)
+    assert mod.params == d.params.to_dict()
+    assert mod.design == d.spec.to_dict()
+    assert mod.sim == sim.to_dict()
+    assert [complex(*p) for p in mod.poles_fsf] == pytest.approx(list(d.fsf.poles))
+    assert len(mod.poles_pid) == 8
+    public = {k: v for k, v in vars(mod).items() if not k.startswith("__")}
+    assert all(_plain(v) for v in public.values()), "export must hold plain Python values only"
+    # and the design inputs in it rebuild the same gains
+    again = design_all(PlantParams.from_dict(mod.params), DesignSpec.from_dict(mod.design))
+    np.testing.assert_array_equal(again.fsf.K, d.fsf.K)
+
+
+# --- MATLAB / Octave ---------------------------------------------------------------------
+
+M_VARIABLES = (
+    "K_fsf", "K_lqr", "A", "B", "Kp_swing", "Kd_swing", "Ts", "Ki", "za", "zb", "Ko", "zc",
+    "poles_fsf", "poles_lqr", "poles_pid", *PARAM_INFO,
+)  # fmt: skip
+
+
+def _matlab_value(rhs: str) -> Any:
+    """Evaluate the restricted MATLAB literals the exporter writes."""
+    rhs = rhs.strip()
+    if rhs.startswith("'"):
+        assert rhs.endswith("'")
+        return rhs[1:-1].replace("''", "'")
+    if rhs in ("true", "false"):
+        return rhs == "true"
+    if rhs.startswith("["):
+        assert rhs.endswith("]") and rhs.count("[") == 1 and rhs.count("]") == 1
+        body = rhs[1:-1].strip()
+        if not body:
+            return []
+        rows = [row.strip() for row in body.split(";")]
+        assert re.fullmatch(r"[-+0-9.e, ()complex]*", body.replace(";", ","))
+        vals = [eval("[" + row + "]", {"__builtins__": {}}, {"complex": complex}) for row in rows]
+        return vals[0] if len(vals) == 1 else vals
+    assert re.fullmatch(r"-?[0-9.]+(e[-+]?[0-9]+)?", rhs), rhs
+    return float(rhs)
+
+
+def _parse_matlab(text: str) -> dict[str, Any]:
+    """Check the script's syntax line by line and return its variables."""
+    out: dict[str, Any] = {}
+    for line in text.splitlines():
+        if not line.strip() or line.startswith("%"):
+            continue
+        m = re.fullmatch(r"([A-Za-z]\w*(?:\.[A-Za-z]\w*)?) = (.+?);(?:  % .*)?", line)
+        assert m, f"not a MATLAB assignment: {line!r}"
+        rhs = m.group(2)
+        if not rhs.startswith("'"):
+            assert "%" not in rhs
+        out[m.group(1)] = _matlab_value(rhs)
+    return out
+
+
+@pytest.mark.parametrize("preset", ["paper", NASTY_PRESET])
+def test_matlab_script_defines_every_variable(custom: tuple[Designs, SimSpec], preset: str) -> None:
+    d, sim = custom
+    text = export_text("m", d, sim, preset)
+    v = _parse_matlab(text)
+    for name in M_VARIABLES:
+        assert name in v, name
+    assert v["K_fsf"] == d.fsf.K.tolist()
+    assert v["K_lqr"] == d.lqr.K.tolist()
+    assert v["A"] == d.A.tolist()
+    assert v["B"] == [[b] for b in np.ravel(d.B)]  # a column vector
+    assert (v["Kp_swing"], v["Kd_swing"]) == (d.swingup.Kp, d.swingup.Kd)
+    assert (v["Ts"], v["Ki"], v["za"], v["zb"], v["Ko"], v["zc"]) == (0.01, 80.0, 0.8, 0.9, -12.0, 0.9)
+    for key, value in d.params.to_dict().items():
+        assert v[key] == value
+    assert [p for (p,) in v["poles_fsf"]] == pytest.approx(list(d.fsf.poles))
+    assert v["design_inputs.R"] == 0.7 and v["design_inputs.pid_outer"] == [-12.0, 0.9]
+    assert v["sim_inputs.model"] == "full" and v["sim_inputs.impulse_time"] == 1.0
+    assert v["preset"] == " ".join(preset.split())
+    # units and provenance are in the comments
+    assert "[V/rad, V/rad, V s/rad, V s/rad]" in text and "Ackermann" in text
+    assert "% armature resistance [ohm]" in text
+
+
+def test_exports_describe_how_the_gains_were_made(designs: Designs) -> None:
+    for fmt in ("m", "h", "py"):
+        text = export_text(fmt, designs, SimSpec(), "paper")
+        assert "ITAE poles at omega0 = 10.0 rad/s" in text
+        assert "Q = diag([6.0, 1.0, 1.0, 0.0]), R = 1.0" in text
+        assert "Preset: paper; nonlinear model: paper." in text
