@@ -126,10 +126,21 @@ def test_impossible_pole_requests_raise(designs):
         itae_poles(7, 10.0)
 
 
-def test_lqr_without_detectability_is_an_error(designs):
-    # Q = 0 still has a stabilising solution; a non-stabilisable weight pair must not pass silently
-    with pytest.raises(DesignError):
+def test_lqr_without_stabilisability_or_detectability_is_an_error(designs):
+    with pytest.raises(DesignError, match="no stabilising solution"):
         lqr(designs.A, np.zeros((4, 1)), np.eye(4), 1.0)
+    # Q = 0 leaves the arm's integrator (a pole at s = 0) unweighted: not detectable
+    with pytest.raises(DesignError, match="no stabilising solution"):
+        lqr(designs.A, designs.B, np.zeros((4, 4)), 1.0)
+
+
+@pytest.mark.parametrize("q", [(1, 1, 1, 1), (1e4, 1e-4, 0, 0), (0.01, 100, 0, 5)])
+def test_care_agrees_with_scipy_over_decades_of_weights(designs, q):
+    from rip_dash.design import care
+
+    Q, R = np.diag(q).astype(float), np.array([[0.5]])
+    P = care(designs.A, designs.B, Q, R)
+    np.testing.assert_allclose(P, scipy.linalg.solve_continuous_are(designs.A, designs.B, Q, R), rtol=1e-8, atol=1e-10)
 
 
 def test_swingup_pd_meets_zeta_and_peak_time(designs, paper):

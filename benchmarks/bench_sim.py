@@ -1,0 +1,196 @@
+"""Speed of the engine against python-control and SciPy, measured side by side.
+
+Run: ``python benchmarks/bench_sim.py [--repeat N]``. Prints a Markdown table
+of medians and ratios (all timings in this one run, on this machine) and the
+same figures as JSON on the last line.
+
+The workload is the issue's: one 10 s closed-loop run, energy swing-up from
+hanging at rest plus the LQR stabiliser, controller at 1 kHz, ``paper`` model.
+
+Baselines
+---------
+``solve_ivp, sample-and-hold``
+    The same hybrid loop exactly: the Python controller computes ``V`` at each
+    1 ms sample and ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-8, atol 1e-10,
+    about rip_dash's accuracy) integrates the plant over the sample with ``V``
+    held, 10 000 calls.
+``solve_ivp, continuous law``
+    One ``solve_ivp`` call over 10 s with the control law evaluated inside the
+    right-hand side (no sample-and-hold; the catch window without hysteresis,
+    |alpha| < 25 deg), output at 1 kHz. Cheaper than the hybrid loop but not
+    quite the same system; shown to be fair to SciPy.
+``python-control input_output_response``
+    That continuous closed loop as a ``control.nlsys``, simulated by
+    ``control.input_output_response`` with output at 1 kHz (same tolerances).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import time
+
+import control as ct
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from rip_dash.design import design_all
+from rip_dash.params import load_preset
+from rip_dash.simulate import SimSpec, simulate, warm_up
+
+RTOL, ATOL = 1e-8, 1e-10
+DURATION, DT = 10.0, 1e-3
+
+
+def timed(fn, repeat: int) -> float:
+    """Median wall time of ``fn()`` over ``repeat`` calls [s]."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def python_controller(d):
+    """The rip_dash control law in plain Python (swing-up + catch + LQR), for the baselines."""
+    P, su, K = d.params, d.swingup, d.lqr.K
+
+    def law(x, balance: bool) -> float:
+        th, al, thd, ald = x
+        alw = math.remainder(al, 2 * math.pi)
+        if balance:
+            V = -(K[0] * th + K[1] * alw + K[2] * thd + K[3] * ald)
+        else:
+            ca = math.cos(alw)
+            E = 0.5 * P.c * ald**2 - P.b * ca * thd * ald + 0.5 * P.m * P.r**2 * thd**2 + P.d * (ca - 1)
+            acc = su.energy_gain * (su.energy_target - E) * (1.0 if ald * ca >= 0 else -1.0)
+            acc = min(max(acc, -su.accel_max), su.accel_max) - su.centring * th - su.centring_damping * thd
+            V = (acc + su.b_m * thd) / su.a_m
+        return min(max(V, -P.Vmax), P.Vmax)
+
+    return law
+
+
+def plant_rhs(d):
+    P = d.params
+    a, b, c, dd, K1, p = P.a, P.b, P.c, P.d, P.K1, P.p
+
+    def f(x, V):
+        s, co = math.sin(x[1]), math.cos(x[1])
+        f1 = K1 * V - p * x[2] - b * s * x[3] ** 2
+        f2 = dd * s
+        m12 = b * co
+        det = a * c - m12 * m12
+        return [x[2], x[3], (c * f1 + m12 * f2) / det, (m12 * f1 + a * f2) / det]
+
+    return f
+
+
+def scipy_hybrid(d, x0):
+    law, f = python_controller(d), plant_rhs(d)
+    su = d.swingup
+    x = np.array(x0, dtype=float)
+    balance = False
+    n = int(round(DURATION / DT))
+    out = np.empty((n + 1, 4))
+    for k in range(n + 1):
+        out[k] = x
+        alw = abs(math.remainder(x[1], 2 * math.pi))
+        balance = alw < (su.catch_exit if balance else su.catch_enter)
+        V = law(x, balance)
+        if k == n:
+            break
+        sol = solve_ivp(lambda t, y, V=V: f(y, V), (0.0, DT), x, rtol=RTOL, atol=ATOL)
+        x = sol.y[:, -1]
+    return out
+
+
+def continuous_rhs(d):
+    law, f = python_controller(d), plant_rhs(d)
+    exit_ = d.swingup.catch_exit
+
+    def rhs(t, x):
+        return f(x, law(x, abs(math.remainder(x[1], 2 * math.pi)) < exit_))
+
+    return rhs
+
+
+def scipy_continuous(d, x0):
+    t_eval = np.arange(0, DURATION + DT / 2, DT)
+    return solve_ivp(continuous_rhs(d), (0, DURATION), x0, t_eval=t_eval, rtol=RTOL, atol=ATOL).y
+
+
+def python_control(d, x0):
+    rhs = continuous_rhs(d)
+    sys_ = ct.nlsys(lambda t, x, u, params: rhs(t, x), None, inputs=0, states=4, outputs=4, name="rip")
+    t_eval = np.arange(0, DURATION + DT / 2, DT)
+    return ct.input_output_response(sys_, t_eval, 0, x0, solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL}).y
+
+
+def cli_time(repeat: int) -> float:
+    def run():
+        subprocess.run([sys.executable, "-m", "rip_dash", "design", "--json"], check=True, capture_output=True)
+
+    return timed(run, repeat)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=200, help="repetitions of the rip_dash run")
+    ap.add_argument("--baseline-repeat", type=int, default=3, help="repetitions of each baseline")
+    args = ap.parse_args()
+
+    warm_up()
+    d = design_all(load_preset("paper"))
+    x0 = (0.0, math.pi, 0.0, 0.0)
+    spec = SimSpec(controller="lqr", swingup=True, duration=DURATION, dt=DT, x0=x0)
+    run = simulate(d, spec)
+    assert run.balanced, "the benchmark run must swing up and balance"
+
+    t_ours = timed(lambda: simulate(d, spec), args.repeat)
+    t_design = timed(lambda: design_all(d.params, d.spec), args.repeat)
+    t_hybrid = timed(lambda: scipy_hybrid(d, x0), args.baseline_repeat)
+    t_cont = timed(lambda: scipy_continuous(d, x0), args.baseline_repeat)
+    t_ct = timed(lambda: python_control(d, x0), args.baseline_repeat)
+    t_cli = cli_time(5)
+
+    # the hybrid baseline is the same loop: its trajectory must match ours
+    ref = scipy_hybrid(d, x0)
+    agree = float(np.max(np.abs(ref[: run.x.shape[0], :2] - run.x[:, :2])[: int(run.catch_times[0] / DT)]))
+
+    rows = [
+        ("rip_dash simulate (numba RK4, sample-and-hold)", t_ours, 1.0),
+        ("solve_ivp, sample-and-hold (same loop)", t_hybrid, t_hybrid / t_ours),
+        ("solve_ivp, continuous law", t_cont, t_cont / t_ours),
+        ("python-control input_output_response", t_ct, t_ct / t_ours),
+    ]
+    print(f"10 s swing-up + LQR at 1 kHz ({run.t.size} samples), median wall time on this machine\n")
+    print("| method | time | rip_dash is faster by |")
+    print("|---|---|---|")
+    for name, t, ratio in rows:
+        print(f"| {name} | {t * 1e3:.3f} ms | {ratio:.0f}x |")
+    print(f"\nall designs (FSF, LQR, swing-up PD, PID with root locus and Bode): {t_design * 1e3:.2f} ms")
+    print(f"`python -m rip_dash design --json`, start to finish: {t_cli:.2f} s")
+    print(f"max |angle| difference to the solve_ivp hybrid loop up to the catch: {agree:.1e} rad")
+    print(
+        json.dumps(
+            {
+                "sim_ms": t_ours * 1e3,
+                "design_ms": t_design * 1e3,
+                "solve_ivp_hybrid_ratio": t_hybrid / t_ours,
+                "solve_ivp_continuous_ratio": t_cont / t_ours,
+                "python_control_ratio": t_ct / t_ours,
+                "cli_design_s": t_cli,
+                "hybrid_agreement_rad": agree,
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
