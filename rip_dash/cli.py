@@ -349,7 +349,8 @@ def _read_params_file(path: str) -> _Inputs:
             state = load_json(text)
         except ValueError as exc:
             raise UsageError(f"{path}: {exc}") from None
-        return _Inputs(state.preset, state.params, state.design, state.sim)
+        has_sim = data.get("sim") is not None or data.get("model") is not None
+        return _Inputs(state.preset, state.params, state.design, state.sim if has_sim else None)
     try:
         params = load_preset(path)  # a bare {name: value} mapping
     except ValueError as exc:
