@@ -43,6 +43,7 @@ __all__ = [
     "care",
     "c2d_zoh",
     "design_all",
+    "dominant_pole_z",
     "fsf",
     "itae_poles",
     "lqr",
@@ -533,6 +534,23 @@ def _margins(w: np.ndarray, L: np.ndarray) -> tuple[float, float, float, float]:
         j = int(np.argmin(np.abs(pms)))
         pm, wg = float(pms[j]), float(w[i[j]] + f[j] * (w[i[j] + 1] - w[i[j]]))
     return gm, pm, wg, wp
+
+
+def dominant_pole_z(overshoot_pct: float, settling_time: float, ts: float) -> complex:
+    """Dominant closed-loop pole in z for an overshoot and a 2 % settling time.
+
+    ``zeta = -ln(Mp) / sqrt(pi^2 + ln^2 Mp)``, ``zeta omega_n = 4 / Ts`` and
+    ``z = exp(s T)`` with ``s = -zeta omega_n + j omega_n sqrt(1 - zeta^2)``:
+    the paper's section-C target (Mp < 5 %, Ts < 0.5 s, T = 0.01 s gives
+    ``z = 0.9199 + 0.0774 j``).
+    """
+    if not (0 < overshoot_pct < 100 and settling_time > 0 and ts > 0):
+        raise DesignError("need 0 < overshoot < 100 %, settling time > 0 and ts > 0")
+    lnm = math.log(overshoot_pct / 100.0)
+    zeta = -lnm / math.sqrt(math.pi**2 + lnm**2)
+    sigma = 4.0 / settling_time
+    wd = sigma * math.sqrt(1.0 - zeta**2) / zeta
+    return complex(np.exp(complex(-sigma, wd) * ts))
 
 
 def pid_cascade(A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 150, n_bode: int = 400) -> PIDDesign:

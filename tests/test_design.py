@@ -19,6 +19,7 @@ from rip_dash.design import (
     DesignSpec,
     acker,
     design_all,
+    dominant_pole_z,
     fsf,
     itae_poles,
     lqr,
@@ -172,6 +173,23 @@ def test_section_c_continuous_transfer_function(designs_pid):
     np.testing.assert_allclose(den[:4], [1, 22.52, -91.17, -945.6], rtol=4e-4)
 
 
+def test_section_c_theta_alpha_ratio(designs_pid):
+    """G_theta,alpha(s) = (39.15 s^2 - 1642) / (33.51 s^2): theta/V over alpha/V (paper eq. 24)."""
+    C = np.eye(4)[:2]
+    tf = ct.ss2tf(ct.ss(designs_pid.A, designs_pid.B, C, 0))
+    num_t, num_a = np.asarray(tf.num[0][0]), np.asarray(tf.num[1][0])
+    num_t, num_a = num_t[np.abs(num_t) > 1e-6], num_a[np.abs(num_a) > 1e-6]
+    np.testing.assert_allclose(num_t, [39.15, -1642], rtol=3e-4)
+    np.testing.assert_allclose(num_a, [33.51], rtol=3e-4)
+
+
+def test_section_c_dominant_pole_target():
+    """Mp < 5 %, Ts < 0.5 s at T = 0.01 s: the paper's z = 0.9199 +- 0.0774 (printed to 4 decimals)."""
+    z = dominant_pole_z(5.0, 0.5, 0.01)
+    assert z.real == pytest.approx(0.9199, abs=5e-5)
+    assert z.imag == pytest.approx(0.0774, abs=5e-5)
+
+
 def test_section_c_zoh_discretisation_matches_the_corrected_coefficients(designs_pid):
     """NOTES section 2: (0.001558 z^2 - 0.0001126 z - 0.001445) / (z^3 - 2.807 z^2 + 2.604 z - 0.7984)."""
     num, den = designs_pid.pid.G_alpha
@@ -230,6 +248,8 @@ def test_outer_loop_margins_agree_with_the_frequency_response(designs_pid):
     assert math.isfinite(pid.gain_margin_db) or math.isfinite(pid.phase_margin_deg)
 
 
+# python-control itself falls back from polynomial to frequency-sampled margins here
+@pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")
 def test_outer_loop_bode_and_margins_agree_with_python_control(designs_pid):
     """The same loop built from python-control state-space blocks: C2 * theta/r, V = r - C1 alpha."""
     pid = designs_pid.pid
