@@ -1,0 +1,162 @@
+"""The viser server of the dashboard: one session per browser tab, or one shared.
+
+:func:`serve` is what ``rip-dash serve`` calls; :class:`DashApp` is the same
+server without blocking, for tests and scripts::
+
+    app = DashApp(port=0).start()
+    print(app.url)
+    ...
+    app.stop()
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import viser
+
+from rip_dash.params import load_preset
+from rip_dash.simulate import warm_up
+from rip_dash.ui.session import Session
+
+__all__ = ["DashApp", "serve"]
+
+log = logging.getLogger("rip_dash.ui")
+
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+class DashApp:
+    """The dashboard server.
+
+    Parameters
+    ----------
+    host : str
+        Interface to bind; ``127.0.0.1`` unless another is asked for (then a
+        warning is logged: anyone on that network can then use the dashboard).
+    port : int
+        TCP port; 0 picks a free one (see :attr:`port`).
+    preset : str
+        Plant preset every new session starts from.
+    shared : bool
+        One session followed by every tab (for a lecture) instead of one per tab.
+    """
+
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False
+    ) -> None:
+        load_preset(preset)  # fail early on an unknown preset
+        self.host = host
+        self.requested_port = port
+        self.preset = preset
+        self.shared = shared
+        self.server: viser.ViserServer | None = None
+        self.sessions: dict[int, Session] = {}
+        self.shared_session: Session | None = None
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> DashApp:
+        """Warm up the simulator, start the server and return self."""
+        if self.host not in LOCAL_HOSTS:
+            log.warning(
+                "binding %s: the dashboard is reachable from other machines on this network, "
+                "without authentication",
+                self.host,
+            )
+        t0 = time.perf_counter()
+        warm_up()
+        server = viser.ViserServer(host=self.host, port=self.requested_port, label="rip-dash", verbose=False)
+        self.server = server
+        server.gui.configure_theme(
+            dark_mode=False,
+            show_logo=False,
+            show_share_button=False,
+            brand_color=(37, 99, 235),
+            control_width="large",
+        )
+        server.initial_camera.position = (0.55, -0.62, 0.5)
+        server.initial_camera.look_at = (0.05, 0.0, 0.2)
+        if self.shared:
+            self.shared_session = Session(
+                server.gui, server.scene, preset=self.preset, flush=server.flush, atomic=server.atomic
+            )
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        log.info("rip-dash ready at %s (%.1f s)", self.url, time.perf_counter() - t0)
+        return self
+
+    def stop(self) -> None:
+        """Stop every session and the server."""
+        with self._lock:
+            sessions = list(self.sessions.values())
+            self.sessions.clear()
+        if self.shared_session is not None:
+            sessions.append(self.shared_session)
+        for s in sessions:
+            s.stop()
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def port(self) -> int:
+        """The port actually bound."""
+        assert self.server is not None, "start() the app first"
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        """Address to open in a browser."""
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "::") else self.host
+        return f"http://{host}:{self.port}"
+
+    def session_for(self, client_id: int) -> Session:
+        """The session a client sees."""
+        if self.shared_session is not None:
+            return self.shared_session
+        return self.sessions[client_id]
+
+    # ------------------------------------------------------------------ clients
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self.shared:
+            return
+        session = Session(
+            client.gui, client.scene, preset=self.preset, flush=client.flush, atomic=client.atomic
+        )
+        with self._lock:
+            self.sessions[client.client_id] = session
+        log.info("client %d connected", client.client_id)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            session = self.sessions.pop(client.client_id, None)
+        if session is not None:
+            session.stop()
+        log.info("client %d disconnected", client.client_id)
+
+
+def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False) -> None:
+    """Run the dashboard until interrupted (what ``rip-dash serve`` calls).
+
+    Parameters
+    ----------
+    host, port, preset, shared
+        See :class:`DashApp`.
+    """
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
+    print(
+        f"rip-dash: open {app.url} in a browser ({'one shared session' if shared else 'one session per tab'})"
+    )
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()

@@ -1,0 +1,699 @@
+"""One dashboard session: its widgets, its scene, its worker and its animation.
+
+A :class:`Session` is built on a GUI and a scene API: a browser tab's own
+``client.gui`` / ``client.scene`` (each tab is independent), or the server's
+``server.gui`` / ``server.scene`` when every tab follows one shared session.
+
+Threads
+-------
+* viser runs widget callbacks on its thread pool; they only record what
+  changed and call :meth:`Session.request`.
+* One worker thread per session recomputes. It always reads the *latest*
+  widget values when it starts a cycle, so a burst of slider events collapses
+  into at most one pending cycle (latest wins, nothing is queued).
+* One animation thread plays the latest simulation at about 30 frames/s.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager, nullcontext
+from typing import Any
+
+import numpy as np
+import viser
+
+from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_json
+from rip_dash.params import PRESETS, PlantParams, load_preset
+from rip_dash.simulate import SimResult
+from rip_dash.ui import plots
+from rip_dash.ui.scene import Rig, tip_positions
+from rip_dash.ui.state import (
+    CONTROL_BY_NAME,
+    CONTROLLERS,
+    SCENARIOS,
+    Control,
+    Results,
+    compute,
+    default_values,
+    gains_markdown,
+    poles_markdown,
+    specs_from_values,
+    status_markdown,
+    table_markdown,
+    values_from_specs,
+)
+
+__all__ = ["Session"]
+
+log = logging.getLogger("rip_dash.ui")
+
+FRAME_PERIOD = 1.0 / 30.0  # animation frame period [s]
+SCRUB_PERIOD = 0.1  # how often the time slider follows the animation [s]
+GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
+LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
+_FOLDER_ICONS = {"FSF": None, "LQR": None, "PID": None}
+_EXPORT_LABELS = {"json": "JSON", "m": "MATLAB", "h": "C header", "py": "Python"}
+_MODELS = ("paper", "full")
+
+
+class Session:
+    """Widgets, scene, worker and animation of one dashboard session.
+
+    Parameters
+    ----------
+    gui : viser.GuiApi
+        ``client.gui`` for a private session, ``server.gui`` for a shared one.
+    scene : viser.SceneApi
+        The matching scene API.
+    preset : str
+        Initial plant preset.
+    flush : callable
+        Sends buffered messages now (``client.flush`` or ``server.flush``).
+    atomic : callable
+        Context manager grouping messages (``client.atomic`` or ``server.atomic``).
+    notify : callable, optional
+        ``notify(client, title, body, ok)`` shows a toast to one client.
+    """
+
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        scene: viser.SceneApi,
+        *,
+        preset: str = "paper",
+        flush: Callable[[], None] = lambda: None,
+        atomic: Callable[[], AbstractContextManager[Any]] = nullcontext,
+    ) -> None:
+        self.gui = gui
+        self.scene = scene
+        self._flush = flush
+        self._atomic = atomic
+        self.preset = preset
+        self.base_params: PlantParams = load_preset(preset)
+        self.results: Results | None = None
+        self.error: str | None = None
+        self.cycles = 0  # completed worker cycles
+        self._good_runs: dict[str, SimResult] = {}
+        self._shown: dict[str, SimResult] = {}
+        self._previous: dict[str, SimResult] = {}
+        self._last_cycle = 0.0
+        self._tap: tuple[float, float] | None = None
+        self._loading = False
+        # worker state
+        self._cond = threading.Condition()
+        self._dirty = False
+        self._busy = False
+        self._stopped = False
+        self._values_lock = threading.RLock()
+        # animation state
+        self._anim_lock = threading.Lock()
+        self._anim: tuple[SimResult, np.ndarray] | None = None
+        self._t = 0.0
+        self._hold = 0.0
+        self._playing = True
+        self._last_frame: tuple[int, int] | None = None
+        self._sent_scales: dict[str, Any] = {}
+
+        self.inputs: dict[str, Any] = {}
+        self.log_sliders: dict[str, Any] = {}
+        self._build_gui()
+        self.rig = Rig(scene, self.base_params.r, self.base_params.L)
+
+        self._worker = threading.Thread(target=self._worker_loop, name="rip-dash-worker", daemon=True)
+        self._animator = threading.Thread(target=self._animate_loop, name="rip-dash-anim", daemon=True)
+        self._worker.start()
+        self._animator.start()
+        self.request()
+
+    # ------------------------------------------------------------------ building
+    def _build_gui(self) -> None:
+        gui = self.gui
+        defaults = default_values(self.base_params)
+        main = gui.main_panel
+        main.dock_left()
+        main.set_width(390)
+        gui.add_markdown(
+            "### Rotary inverted pendulum\nTune FSF, LQR and PID live; every change re-simulates."
+        )
+        self.status_md = gui.add_markdown("computing…")
+        with gui.add_folder("Playback"):
+            self._build_playback(defaults)
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Design", viser.Icon.ADJUSTMENTS):
+            for folder in ("FSF", "LQR", "PID"):
+                with gui.add_folder(folder):
+                    self._build_controls(folder, defaults)
+        with tabs.add_tab("Swing-up", viser.Icon.ROTATE):
+            self._build_controls("Swing-up & catch", defaults)
+        with tabs.add_tab("Scenario", viser.Icon.PLAYER_PLAY):
+            self._build_scenario(defaults)
+        with tabs.add_tab("Export", viser.Icon.DOWNLOAD):
+            self._build_export()
+
+        panel = gui.add_panel()
+        with panel.add_tab("Responses", viser.Icon.CHART_LINE):
+            self._build_responses(defaults)
+        with panel.add_tab("Poles & analysis", viser.Icon.CHART_DOTS):
+            self._build_analysis()
+        with panel.add_tab("Table 1", viser.Icon.TABLE):
+            self.table_md = gui.add_markdown("")
+        panel.dock_right()
+        panel.set_width(540)
+        self.panel = panel
+
+    def _build_playback(self, defaults: dict[str, Any]) -> None:
+        gui = self.gui
+        row = gui.add_button_group("Play", ("Pause", "Restart", "Tap pendulum", "Clear tap"))
+        row.on_click(self._on_playback_button)
+        self.play_buttons = row
+        self.time_slider = gui.add_slider("t [s]", 0.0, float(defaults["duration"]), 0.01, 0.0)
+        self.time_slider.on_update(self._on_scrub)
+        self.speed = gui.add_slider("speed ×", 0.1, 2.0, 0.05, 1.0, hint="Playback speed (1 = real time).")
+        self.animate_choice = gui.add_dropdown(
+            "animate", tuple(CONTROLLERS.values()), initial_value="LQR", hint="Which run the 3D rig plays."
+        )
+        self.animate_choice.on_update(lambda _: self._set_animation_from_results())
+        self.trail_on = gui.add_checkbox("tip trail", True)
+
+    def _add_control(self, ctl: Control, value: float) -> None:
+        gui = self.gui
+        if ctl.kind == "log":
+            number = gui.add_number(ctl.label, float(value), step=0.0001, hint=ctl.hint)
+            log_value = math.log10(value) if value > 0 else ctl.lo
+            slider = gui.add_slider(
+                f"   log₁₀ {ctl.name}",
+                ctl.lo,
+                ctl.hi,
+                ctl.step,
+                _clamp(log_value, ctl.lo, ctl.hi),
+                hint=ctl.hint,
+            )
+            number.on_update(lambda e, n=ctl.name: self._on_log_number(e, n))
+            slider.on_update(lambda e, n=ctl.name: self._on_log_slider(e, n))
+            self.inputs[ctl.name] = number
+            self.log_sliders[ctl.name] = slider
+            return
+        if ctl.kind == "number":
+            handle = gui.add_number(ctl.label, float(value), step=ctl.step, hint=ctl.hint)
+        else:
+            handle = gui.add_slider(
+                ctl.label, ctl.lo, ctl.hi, ctl.step, _clamp(float(value), ctl.lo, ctl.hi), hint=ctl.hint
+            )
+        handle.on_update(lambda _: self.request())
+        self.inputs[ctl.name] = handle
+
+    def _build_controls(self, folder: str, defaults: dict[str, Any]) -> None:
+        for ctl in CONTROL_BY_NAME.values():
+            if ctl.folder == folder:
+                self._add_control(ctl, defaults.get(ctl.name, ctl.lo))
+
+    def _build_scenario(self, defaults: dict[str, Any]) -> None:
+        gui = self.gui
+        self.scenario = gui.add_dropdown(
+            "scenario", tuple(SCENARIOS.values()), initial_value=SCENARIOS[defaults["scenario"]]
+        )
+        self.scenario.on_update(self._on_scenario)
+        self.preset_choice = gui.add_dropdown(
+            "preset", PRESETS, initial_value=self.preset, hint="Plant parameters."
+        )
+        self.preset_choice.on_update(self._on_preset)
+        self.model_choice = gui.add_dropdown(
+            "model",
+            _MODELS,
+            initial_value=defaults["model"],
+            hint="paper: the paper's model; full: complete Furuta dynamics.",
+        )
+        self.model_choice.on_update(lambda _: self.request())
+        self._build_controls("Scenario", defaults)
+        self.quantize = gui.add_checkbox("encoders (4096/rev)", bool(defaults.get("quantize", False)))
+        self.quantize.on_update(lambda _: self.request())
+        with gui.add_folder("Compare"):
+            self.show: dict[str, Any] = {}
+            for key, name in CONTROLLERS.items():
+                box = gui.add_checkbox(f"show {name}", True)
+                box.on_update(lambda _: self.request())
+                self.show[key] = box
+        self.plant_md = gui.add_markdown(self._plant_text())
+        reset = gui.add_button("Reset to the preset's defaults", icon=viser.Icon.REFRESH)
+        reset.on_click(lambda _: self.apply_values(default_values(self.base_params)))
+
+    def _build_export(self) -> None:
+        gui = self.gui
+        gui.add_markdown("Download the current gains and the inputs that made them.")
+        group = gui.add_button_group("download", tuple(_EXPORT_LABELS[f] for f in EXPORT_FORMATS))
+        group.on_click(self._on_export)
+        self.export_group = group
+        upload = gui.add_upload_button(
+            "Load a saved JSON", icon=viser.Icon.UPLOAD, mime_type="application/json"
+        )
+        upload.on_upload(self._on_upload)
+        self.upload = upload
+        self.export_md = gui.add_markdown("")
+
+    def _build_responses(self, defaults: dict[str, Any]) -> None:
+        gui = self.gui
+        self.gains_md = gui.add_markdown("")
+        t = plots.time_grid(float(defaults["duration"]))
+        empty = plots.time_series_data(t, {}, {}, "alpha")
+        self.response_plots: dict[str, Any] = {}
+        for key, (title, _) in plots.SIGNALS.items():
+            self.response_plots[key] = gui.add_uplot(
+                empty,
+                plots.time_series(key),
+                title=title,
+                axes=plots.time_axes(key),
+                scales={"x": {"time": False}},
+                aspect=2.2,
+                legend={"live": False},
+            )
+        gui.add_markdown("Dashed, faded: the setting before your last change.")
+
+    def _build_analysis(self) -> None:
+        gui = self.gui
+        self.poles_md = gui.add_markdown("")
+        self.splane = gui.add_uplot(
+            (np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
+            plots.s_plane_series(),
+            title="FSF & LQR closed-loop poles (s-plane)",
+            axes=({"label": "Re s [1/s]"}, {"label": "Im s", "size": 50}),
+            scales={
+                "x": {"time": False, "auto": False, "range": (-40.0, 5.0)},
+                "y": {"auto": False, "range": (-40.0, 40.0)},
+            },
+            aspect=1.3,
+        )
+        self.locus = gui.add_uplot(
+            tuple(np.zeros(2) for _ in range(6)),
+            plots.locus_series(),
+            title="PID inner loop: root locus (z-plane)",
+            axes=({"label": "Re z"}, {"label": "Im z", "size": 50}),
+            scales={
+                "x": {"time": False, "auto": False, "range": (-1.3, 1.3)},
+                "y": {"auto": False, "range": (-1.3, 1.3)},
+            },
+            aspect=1.0,
+        )
+        self.margins_md = gui.add_markdown("")
+        log_x = {"x": {"time": False, "distr": 3}}
+        self.bode_mag = gui.add_uplot(
+            tuple(np.ones(2) for _ in range(4)),
+            plots.bode_series("mag"),
+            title="PID outer loop: Bode magnitude",
+            axes=({"label": "ω [rad/s]"}, {"label": "dB", "size": 50}),
+            scales=log_x,
+            aspect=2.2,
+        )
+        self.bode_phase = gui.add_uplot(
+            tuple(np.ones(2) for _ in range(4)),
+            plots.bode_series("phase"),
+            title="PID outer loop: Bode phase",
+            axes=({"label": "ω [rad/s]"}, {"label": "deg", "size": 50}),
+            scales=log_x,
+            aspect=2.2,
+        )
+
+    def _plant_text(self) -> str:
+        p = self.base_params
+        return (
+            f"**Plant** ({self.preset}): r = {p.r:.4f} m, L = {p.L:.4f} m, m = {p.m:.4f} kg, "
+            f"Jeq = {p.Jeq:.3e} kg m², η = {p.eta:.4f}, Beq = {p.Beq:.4f}"
+        )
+
+    # ------------------------------------------------------------------ values
+    def read_values(self) -> dict[str, Any]:
+        """The current value of every control (displayed units)."""
+        with self._values_lock:
+            values: dict[str, Any] = {name: h.value for name, h in self.inputs.items()}
+            values["model"] = self.model_choice.value
+            values["quantize"] = self.quantize.value
+            values["scenario"] = next(k for k, v in SCENARIOS.items() if v == self.scenario.value)
+            for key, box in self.show.items():
+                values[f"show_{key}"] = box.value
+        return values
+
+    def apply_values(self, values: dict[str, Any]) -> None:
+        """Set controls programmatically (reset, loading a file), then recompute once."""
+        with self._values_lock:
+            for name, value in values.items():
+                if name in self.inputs:
+                    self.inputs[name].value = float(value)
+                    if name in self.log_sliders:
+                        ctl = CONTROL_BY_NAME[name]
+                        lv = math.log10(value) if value > 0 else ctl.lo
+                        self.log_sliders[name].value = _clamp(lv, ctl.lo, ctl.hi)
+            if "model" in values:
+                self.model_choice.value = values["model"]
+            if "quantize" in values:
+                self.quantize.value = bool(values["quantize"])
+            if "scenario" in values:
+                self.scenario.value = SCENARIOS[values["scenario"]]
+            for key, box in self.show.items():
+                if f"show_{key}" in values:
+                    box.value = bool(values[f"show_{key}"])
+        self.request()
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_log_number(self, event: Any, name: str) -> None:
+        if event.client is not None:
+            ctl = CONTROL_BY_NAME[name]
+            v = self.inputs[name].value
+            self.log_sliders[name].value = _clamp(math.log10(v) if v > 0 else ctl.lo, ctl.lo, ctl.hi)
+        self.request()
+
+    def _on_log_slider(self, event: Any, name: str) -> None:
+        if event.client is None:
+            return
+        self.inputs[name].value = float(f"{10.0 ** self.log_sliders[name].value:.4g}")
+        self.request()
+
+    def _on_scenario(self, event: Any) -> None:
+        if event.client is None:
+            self.request()
+            return
+        swing = self.scenario.value == SCENARIOS["swingup"]
+        changes = (
+            {"alpha0": 180.0, "alphadot0": 0.0, "theta0": 0.0, "thetadot0": 0.0} if swing else {"alpha0": 5.0}
+        )
+        changes["duration"] = (
+            max(10.0, self.inputs["duration"].value) if swing else self.inputs["duration"].value
+        )
+        self._tap = None
+        self.apply_values(changes)
+        self._seek(0.0, play=True)
+
+    def _on_preset(self, event: Any) -> None:
+        if self._loading:
+            return
+        try:
+            self.base_params = load_preset(self.preset_choice.value)
+        except ValueError as exc:
+            self._show_error(str(exc))
+            return
+        self.preset = self.preset_choice.value
+        self.plant_md.content = self._plant_text()
+        self.rig.set_lengths(self.base_params.r, self.base_params.L)
+        self.apply_values({"Vmax": self.base_params.Vmax})
+
+    def _on_playback_button(self, event: Any) -> None:
+        choice = self.play_buttons.value
+        if choice.endswith("Pause") or choice.endswith("Play"):
+            self._playing = not self._playing
+            self.play_buttons.options = (
+                "Pause" if self._playing else "Play",
+                *self.play_buttons.options[1:],
+            )
+        elif choice.endswith("Restart"):
+            self._seek(0.0, play=True)
+        elif choice.endswith("Clear tap"):
+            self._tap = None
+            self.request()
+        elif choice == "Tap pendulum":
+            self.tap()
+
+    def tap(self) -> None:
+        """Tap the pendulum now (a step in α̇) and replay from just before the tap."""
+        duration = float(self.inputs["duration"].value)
+        t_now = self._t if self._t < duration - 1.5 else min(1.0, duration / 2)
+        size = float(self.inputs["tap"].value) if "tap" in self.inputs else 3.0
+        self._tap = (round(t_now, 3), size)
+        self.request()
+        self._seek(max(0.0, t_now - 0.3), play=True)
+
+    def _on_scrub(self, event: Any) -> None:
+        if event.client is None:
+            return
+        self._seek(float(self.time_slider.value), play=False)
+
+    def _seek(self, t: float, play: bool) -> None:
+        with self._anim_lock:
+            self._t = t
+            self._hold = 0.0
+        if play != self._playing:
+            self._playing = play
+            self.play_buttons.options = ("Pause" if play else "Play", *self.play_buttons.options[1:])
+
+    def _on_export(self, event: Any) -> None:
+        label = self.export_group.value
+        fmt = next(f for f, v in _EXPORT_LABELS.items() if v == label)
+        self.wait_idle(1.0)
+        res = self.results
+        if res is None:
+            self.export_md.content = "✖ nothing to export yet"
+            return
+        try:
+            text = export_text(fmt, res.designs, sim=res.sim, preset=self.preset)
+        except ValueError as exc:
+            self.export_md.content = f"✖ export failed: {exc}"
+            return
+        name = default_filename(fmt)
+        if event.client is not None:
+            event.client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
+        self.export_md.content = f"✔ downloaded **{name}** ({len(text)} bytes)"
+        self._flush()
+
+    def _on_upload(self, event: Any) -> None:
+        file = self.upload.value
+        try:
+            state = load_json(file.content.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            self.export_md.content = f"✖ could not load **{file.name}**: {exc}"
+            self._flush()
+            return
+        self.load_state(state.preset, state.params, state.design, state.sim)
+        self.export_md.content = f"✔ loaded **{file.name}** (preset {state.preset})"
+        self._flush()
+
+    def load_state(self, preset: str, params: PlantParams, design: Any, sim: Any) -> None:
+        """Make the dashboard show a saved state (plant, design and simulation inputs)."""
+        self._loading = True
+        try:
+            self.base_params = params
+            self.preset = preset
+            if preset in PRESETS:
+                self.preset_choice.value = preset
+            self.plant_md.content = self._plant_text()
+            self.rig.set_lengths(params.r, params.L)
+            self._tap = None
+            values = values_from_specs(params, design, sim)
+            self.apply_values(values)
+        finally:
+            self._loading = False
+        self._seek(0.0, play=True)
+
+    # ------------------------------------------------------------------ worker
+    def request(self) -> None:
+        """Ask for a recompute with the latest values (coalesced, never queued)."""
+        with self._cond:
+            self._dirty = True
+            self._cond.notify()
+
+    def wait_idle(self, timeout: float = 5.0) -> bool:
+        """Block until no recompute is pending or running (for tests and export)."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._dirty or self._busy:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+        return True
+
+    def stop(self) -> None:
+        """End the worker and animation threads."""
+        with self._cond:
+            self._stopped = True
+            self._cond.notify_all()
+
+    @property
+    def stopped(self) -> bool:
+        """True once :meth:`stop` was called."""
+        return self._stopped
+
+    def _worker_loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._dirty and not self._stopped:
+                    self._cond.wait()
+                if self._stopped:
+                    return
+                self._dirty = False
+                self._busy = True
+            try:
+                self._cycle()
+            except Exception:  # never let the worker die
+                log.exception("recompute failed")
+                self._show_error("internal error while recomputing (see the server log)")
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self.cycles += 1
+                    self._cond.notify_all()
+
+    def _cycle(self) -> None:
+        values = self.read_values()
+        try:
+            params, design, sim = specs_from_values(values, self.base_params)
+            results = compute(params, design, sim, tap=self._tap)
+        except ValueError as exc:
+            self._show_error(str(exc))
+            return
+        self.error = None
+        self._publish(results, values)
+
+    def _show_error(self, message: str) -> None:
+        self.error = message
+        self.status_md.content = status_markdown(message, None)
+        self._flush()
+
+    def _publish(self, results: Results, values: dict[str, Any]) -> None:
+        now = time.monotonic()
+        shown: dict[str, SimResult] = {}
+        kept: list[str] = []
+        for key, run in results.runs.items():
+            if run.status == "ok":
+                self._good_runs[key] = run
+                shown[key] = run
+            elif key in self._good_runs:
+                shown[key] = self._good_runs[key]
+                kept.append(CONTROLLERS[key])
+            else:
+                shown[key] = run
+        if now - self._last_cycle > GESTURE_GAP and self._shown:
+            self._previous = dict(self._shown)
+        self._last_cycle = now
+        self._shown = shown
+        self.results = results
+
+        note = ""
+        if kept:
+            note = f"Showing the last good run for {', '.join(kept)}."
+        if self._tap is not None:
+            note += f"  \ntap of {self._tap[1]:g} rad/s at t = {self._tap[0]:.2f} s"
+        visible = {k: r for k, r in shown.items() if values.get(f"show_{k}", True)}
+        previous = {k: r for k, r in self._previous.items() if values.get(f"show_{k}", True)}
+        t = plots.time_grid(results.sim.duration, results.sim.dt)
+        self.status_md.content = status_markdown(None, results, note.strip())
+        self.gains_md.content = gains_markdown(results.designs)
+        for key, handle in self.response_plots.items():
+            data = plots.time_series_data(t, visible, previous, key)
+            self._set_y_range(handle, plots.nice_range(data[1:]))
+            handle.data = data
+        self.time_slider.max = float(results.sim.duration)
+        self._set_animation_from_results()
+        self._flush()
+        # slower, less urgent views after the flush
+        self.table_md.content = table_markdown(results.tables)
+        self._publish_analysis(results)
+        self._flush()
+
+    def _set_y_range(
+        self, handle: Any, y_range: tuple[float, float], x: dict[str, Any] | None = None
+    ) -> None:
+        """Fix a chart's y range (uPlot cannot auto-range data holding NaN); only resend on change."""
+        scales = {"x": x or {"time": False}, "y": {"auto": False, "range": y_range}}
+        if self._sent_scales.get(handle._impl.uuid) != scales:
+            self._sent_scales[handle._impl.uuid] = scales
+            handle.scales = scales
+
+    def _publish_analysis(self, results: Results) -> None:
+        d = results.designs
+        self.poles_md.content = poles_markdown(d)
+        data, (lo, hi) = plots.s_plane_data(d)
+        lo, hi = plots.nice_range([np.array([lo, hi])], pad=0.0)
+        self._set_y_range(
+            self.splane, (lo, hi), x={"time": False, "auto": False, "range": (lo, max(0.15 * hi, 1.0))}
+        )
+        self.splane.data = data
+        self.locus.data = plots.locus_data(d)
+        mag, phase = plots.bode_data(d)
+        self.bode_mag.data = mag
+        self.bode_phase.data = phase
+        pid = d.pid
+        self.margins_md.content = (
+            f"**Outer loop margins**: GM = {_num(pid.gain_margin_db, 2)} dB "
+            f"at ω = {_num(pid.w_phase_cross, 2)} rad/s, "
+            f"PM = {_num(pid.phase_margin_deg, 2)}° at ω = {_num(pid.w_gain_cross, 2)} rad/s"
+        )
+
+    # ------------------------------------------------------------------ animation
+    def _set_animation_from_results(self) -> None:
+        name = self.animate_choice.value
+        key = next((k for k, v in CONTROLLERS.items() if v == name), "lqr")
+        run = self._shown.get(key)
+        if run is None:
+            return
+        p = self.results.params if self.results is not None else self.base_params
+        tips = tip_positions(run.x[:, 0], run.x[:, 1], p.r, p.L)
+        with self._anim_lock:
+            self._anim = (run, tips)
+            self._last_frame = None
+
+    def _animate_loop(self) -> None:
+        last = time.perf_counter()
+        next_scrub = 0.0
+        while not self._stopped:
+            start = time.perf_counter()
+            dt, last = start - last, start
+            try:
+                next_scrub = self._frame(dt, start, next_scrub)
+            except Exception:  # a closed connection must not kill the thread noisily
+                if self._stopped:
+                    return
+                log.debug("animation frame failed", exc_info=True)
+            time.sleep(max(0.0, FRAME_PERIOD - (time.perf_counter() - start)))
+
+    def _frame(self, dt: float, now: float, next_scrub: float) -> float:
+        with self._anim_lock:
+            anim = self._anim
+            if anim is None:
+                return next_scrub
+            run, tips = anim
+            end = float(run.t[-1]) if run.t.size else 0.0
+            if self._playing:
+                if self._t >= end:
+                    self._hold += dt
+                    if self._hold > LOOP_HOLD:
+                        self._t, self._hold = 0.0, 0.0
+                else:
+                    self._t = min(end, self._t + dt * float(self.speed.value))
+            t = min(self._t, end)
+        k = round(t / run.spec.dt) if run.t.size > 1 else 0
+        k = min(max(k, 0), run.t.size - 1)
+        frame = (id(run), k)
+        if frame != self._last_frame:
+            self._last_frame = frame
+            theta, alpha = float(run.x[k, 0]), float(run.x[k, 1])
+            mode = int(run.mode[k])
+            with self._atomic():
+                self.rig.set_pose(theta, alpha, mode)
+                if self.trail_on.value:
+                    lo = max(0, k - int(1.2 / run.spec.dt))
+                    idx = np.unique(np.linspace(lo, k, 60).astype(int))
+                    self.rig.set_trail(tips[idx])
+                else:
+                    self.rig.set_trail(np.zeros((0, 3)))
+                name = CONTROLLERS.get(run.spec.controller, run.spec.controller)
+                self.rig.set_label(f"{name} · {Rig.mode_text(mode)} · t = {t:.2f} s")
+        if now >= next_scrub:
+            next_scrub = now + SCRUB_PERIOD
+            self.time_slider.value = round(t, 2)
+        self._flush()
+        return next_scrub
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+def _num(x: float, digits: int) -> str:
+    return f"{x:.{digits}f}" if math.isfinite(x) else "—"
+
+
+@contextmanager
+def _noop() -> Iterator[None]:
+    yield

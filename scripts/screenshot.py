@@ -1,0 +1,71 @@
+"""Make ``assets/screenshot.png``: the dashboard in a real (headless) Chromium.
+
+Starts the dashboard in-process on a free port, opens it in Debian's
+``chromium`` through Playwright, waits for the first results and a few
+animation frames, and saves a screenshot.
+
+Usage::
+
+    python scripts/screenshot.py [--out assets/screenshot.png] [--swingup]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import time
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+
+from rip_dash.ui import DashApp
+
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).resolve().parents[1] / "assets" / "screenshot.png"
+    )
+    parser.add_argument("--width", type=int, default=1680)
+    parser.add_argument("--height", type=int, default=1000)
+    parser.add_argument("--tab", default="Responses", help="right-panel tab to show")
+    parser.add_argument("--wait", type=float, default=2.5, help="seconds of animation before the shot")
+    args = parser.parse_args()
+
+    app = DashApp(port=0).start()
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": args.width, "height": args.height})
+            page.goto(app.url)
+            page.wait_for_function(
+                "() => window.__viserTestpoints && window.__viserTestpoints.rendererInfo.render.frame > 0",
+                timeout=60_000,
+            )
+            page.get_by_text("K_θ").first.wait_for(timeout=30_000)
+            close = page.locator(".mantine-Notification-closeButton")
+            for i in range(close.count()):  # the "software WebGL" toast of a headless browser
+                close.nth(i).click()
+            if args.tab != "Responses":
+                page.get_by_role("tab", name=args.tab).click()
+            time.sleep(args.wait)
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(args.out))
+            browser.close()
+    finally:
+        app.stop()
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
