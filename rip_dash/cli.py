@@ -136,7 +136,12 @@ def _add(group: Any, *flags: str, **kwargs: Any) -> argparse.Action:
     return action
 
 
+def _vec(v: Sequence[float]) -> str:
+    return ",".join(f"{x:g}" for x in v)
+
+
 def _add_design_options(p: argparse.ArgumentParser) -> None:
+    d = DesignSpec()  # the defaults shown in --help
     g = p.add_argument_group("plant and design inputs (defaults: the paper's)")
     src = g.add_mutually_exclusive_group()
     _add(src, "--preset", metavar="NAME", help=f"built-in plant preset: {', '.join(PRESETS)} (default paper)")
@@ -157,7 +162,13 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
         help="change one plant parameter (" + ", ".join(PARAM_INFO) + ") or design input "
         "(e.g. zeta, tp, energy_gain, catch_enter_deg); repeatable",
     )
-    _add(g, "--omega0", metavar="W", type=_number, help="FSF: ITAE natural frequency [rad/s] (default 10)")
+    _add(
+        g,
+        "--omega0",
+        metavar="W",
+        type=_number,
+        help=f"FSF: ITAE natural frequency [rad/s] (default {d.omega0:g})",
+    )
     _add(
         g,
         "--poles",
@@ -170,24 +181,24 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
         "--q",
         metavar="Q11,Q22,Q33,Q44",
         type=_numbers(4, "(Q11,Q22,Q33,Q44)"),
-        help="LQR: Q diagonal (default 6,1,1,0)",
+        help=f"LQR: Q diagonal (default {_vec(d.q)})",
     )
-    _add(g, "--r", dest="R", metavar="R", type=_number, help="LQR: input weight R > 0 (default 1)")
+    _add(g, "--r", dest="R", metavar="R", type=_number, help=f"LQR: input weight R > 0 (default {d.R:g})")
     _add(
         g,
         "--pid-inner",
         metavar="KI,ZA,ZB",
         type=_numbers(3, "(KI,ZA,ZB)"),
-        help="PID C1 gain and zeros (default 80,0.8,0.9)",
+        help=f"PID C1 gain and zeros (default {_vec(d.pid_inner)})",
     )
     _add(
         g,
         "--pid-outer",
         metavar="KO,ZC",
         type=_numbers(2, "(KO,ZC)"),
-        help="PID C2 gain and zero (default -15,0.94)",
+        help=f"PID C2 gain and zero (default {_vec(d.pid_outer)})",
     )
-    _add(g, "--ts", metavar="T", type=_number, help="PID sample time [s] (default 0.01)")
+    _add(g, "--ts", metavar="T", type=_number, help=f"PID sample time [s] (default {d.ts:g})")
 
 
 def _add_sim_options(p: argparse.ArgumentParser, title: str) -> None:
