@@ -181,3 +181,17 @@ def test_pid_sample_time_must_be_a_multiple_of_dt(paper):
     d = design_all(paper, DesignSpec(ts=0.0125))
     with pytest.raises(SimError, match="whole multiple"):
         simulate(d, SimSpec(controller="pid"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["designs", "designs_pid"])
+@pytest.mark.parametrize("model", MODELS)
+def test_lqr_catches_every_random_hanging_start(preset, model, request):
+    """25 random starts near hanging: the LQR catches and holds all of them (README figure)."""
+    d = request.getfixturevalue(preset)
+    rng = np.random.default_rng(0)
+    for _ in range(25):
+        x0 = (rng.uniform(-1, 1), math.pi + rng.uniform(-0.5, 0.5), rng.uniform(-1, 1), rng.uniform(-1, 1))
+        run = simulate(d, SimSpec(controller="lqr", swingup=True, model=model, duration=15, x0=x0))
+        assert run.balanced and abs(run.x[-1, 0]) < 0.05, x0
+        assert np.max(np.abs(run.u)) <= d.params.Vmax
