@@ -134,7 +134,9 @@ def python_control(d, x0):
 
 def cli_time(repeat: int) -> float:
     def run():
-        subprocess.run([sys.executable, "-m", "rip_dash", "design", "--json"], check=True, capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "rip_dash", "design", "--json"], check=True, capture_output=True
+        )
 
     return timed(run, repeat)
 

@@ -40,8 +40,8 @@ __all__ = [
     "StateFeedback",
     "SwingUpDesign",
     "acker",
-    "care",
     "c2d_zoh",
+    "care",
     "design_all",
     "dominant_pole_z",
     "fsf",
@@ -162,7 +162,16 @@ class DesignSpec:
             raise DesignError(f"R must be > 0, got {self.R:g}")
         s(self, "pid_inner", _vector("pid_inner (Ki, za, zb)", self.pid_inner, 3))
         s(self, "pid_outer", _vector("pid_outer (Ko, zc)", self.pid_outer, 2))
-        for name in ("ts", "zeta", "tp", "energy_gain", "energy_target", "accel_max", "centring", "centring_damping"):
+        for name in (
+            "ts",
+            "zeta",
+            "tp",
+            "energy_gain",
+            "energy_target",
+            "accel_max",
+            "centring",
+            "centring_damping",
+        ):
             s(self, name, _finite(name, getattr(self, name)))
         s(self, "catch_enter_deg", _finite("catch_enter_deg", self.catch_enter_deg))
         s(self, "catch_exit_deg", _finite("catch_exit_deg", self.catch_exit_deg))
@@ -207,7 +216,9 @@ class DesignSpec:
         if unknown:
             raise DesignError(f"unknown design input {unknown[0]!r}")
         if data.get("poles") is not None:
-            data["poles"] = tuple(complex(*p) if isinstance(p, list | tuple) else complex(p) for p in data["poles"])
+            data["poles"] = tuple(
+                complex(*p) if isinstance(p, list | tuple) else complex(p) for p in data["poles"]
+            )
         for k in ("q", "pid_inner", "pid_outer"):
             if k in data and isinstance(data[k], list):
                 data[k] = tuple(data[k])
@@ -362,7 +373,9 @@ def acker(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
 def fsf(A: np.ndarray, B: np.ndarray, spec: DesignSpec) -> StateFeedback:
     """Full state feedback: ITAE poles at ``spec.omega0`` unless ``spec.poles``."""
     n = A.shape[0]
-    requested = np.asarray(spec.poles, dtype=complex) if spec.poles is not None else itae_poles(n, spec.omega0)
+    requested = (
+        np.asarray(spec.poles, dtype=complex) if spec.poles is not None else itae_poles(n, spec.omega0)
+    )
     K = acker(A, B, requested)
     return StateFeedback(K=K, poles=_eig_sorted(A - B @ K[None, :]), requested=np.sort_complex(requested))
 
@@ -479,7 +492,9 @@ def _ss2tf_siso(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray) -> tuple[np.ndarr
 
 def _cancel_at_one(num: np.ndarray, den: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Cancel a common factor ``(z - 1)`` if both polynomials have it."""
-    if abs(np.polyval(num, 1.0)) < tol * np.sum(np.abs(num)) and abs(np.polyval(den, 1.0)) < tol * np.sum(np.abs(den)):
+    if abs(np.polyval(num, 1.0)) < tol * np.sum(np.abs(num)) and abs(np.polyval(den, 1.0)) < tol * np.sum(
+        np.abs(den)
+    ):
         num, _ = np.polydiv(num, [1.0, -1.0])
         den, _ = np.polydiv(den, [1.0, -1.0])
     return num, den
@@ -553,7 +568,9 @@ def dominant_pole_z(overshoot_pct: float, settling_time: float, ts: float) -> co
     return complex(np.exp(complex(-sigma, wd) * ts))
 
 
-def pid_cascade(A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 150, n_bode: int = 400) -> PIDDesign:
+def pid_cascade(
+    A: np.ndarray, B: np.ndarray, spec: DesignSpec, n_locus: int = 150, n_bode: int = 400
+) -> PIDDesign:
     """Analyse the section-C cascade on the ZOH-discretised plant.
 
     The loop is ``V_k = -(u1_k + u2_k)`` with

@@ -46,7 +46,12 @@ __all__ = ["PAPER_TABLE1", "ResponseMetrics", "Table1", "step_metrics", "table1"
 PAPER_TABLE1: dict[str, dict[str, object]] = {
     "fsf": {"rise_time": 0.16, "settling_time": 1.24, "overshoot": "-16.6 to -16.6", "ss_error": -0.004},
     "lqr": {"rise_time": 0.14, "settling_time": 0.39, "overshoot": "2.5 to 0.86", "ss_error": -0.0003},
-    "pid": {"rise_time": 0.04, "settling_time": 0.491, "overshoot": "0.00621 to -0.00278", "ss_error": -0.0059},
+    "pid": {
+        "rise_time": 0.04,
+        "settling_time": 0.491,
+        "overshoot": "0.00621 to -0.00278",
+        "ss_error": -0.0059,
+    },
 }
 
 SETTLING_BAND = 0.02  # 2 % band

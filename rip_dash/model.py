@@ -69,7 +69,7 @@ def model_id(model: str) -> int:
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
-def accelerations_sc(mid, s, co, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
+def accelerations_sc(mid, s, co, thd, ald, V, a, b, c, d, K1, p):
     """Arm and pendulum angular accelerations ``(th'', al'')`` [rad/s^2].
 
     Solves the 2x2 mass-matrix system of model ``mid`` (0 paper, 1 full) by
@@ -90,7 +90,7 @@ def accelerations_sc(mid, s, co, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR09
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
-def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):  # noqa: PLR0913
+def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):
     """:func:`accelerations_sc` at the pendulum angle ``al`` [rad]."""
     return accelerations_sc(mid, math.sin(al), math.cos(al), thd, ald, V, a, b, c, d, K1, p)
 

@@ -89,8 +89,7 @@ class PlantParams:
             if not ok:
                 bracket = "[" if lo_incl else "("
                 raise ParamError(
-                    f"parameter {f.name} = {raw!r} is out of range: "
-                    f"allowed {bracket}{lo:g}, {hi:g}] {unit}"
+                    f"parameter {f.name} = {raw!r} is out of range: allowed {bracket}{lo:g}, {hi:g}] {unit}"
                 )
             object.__setattr__(self, f.name, value)
 
@@ -146,9 +145,7 @@ class PlantParams:
         """
         unknown = sorted(set(changes) - set(PARAM_INFO))
         if unknown:
-            raise ParamError(
-                f"unknown parameter {unknown[0]!r}; known: {', '.join(PARAM_INFO)}"
-            )
+            raise ParamError(f"unknown parameter {unknown[0]!r}; known: {', '.join(PARAM_INFO)}")
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, float]:

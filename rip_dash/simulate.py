@@ -125,7 +125,9 @@ class SimSpec:
         except (TypeError, ValueError):
             raise SimError(f"x0 must be 4 numbers, got {self.x0!r}") from None
         if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
-            raise SimError(f"x0 must be 4 finite numbers [theta, alpha, theta_dot, alpha_dot], got {self.x0!r}")
+            raise SimError(
+                f"x0 must be 4 finite numbers [theta, alpha, theta_dot, alpha_dot], got {self.x0!r}"
+            )
         object.__setattr__(self, "x0", x0)
         for name in ("duration", "dt", "impulse", "noise_std"):
             v = getattr(self, name)
@@ -155,7 +157,11 @@ class SimSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k in self.__dataclass_fields__ for v in [getattr(self, k)]}
+        return {
+            k: (list(v) if isinstance(v, tuple) else v)
+            for k in self.__dataclass_fields__
+            for v in [getattr(self, k)]
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SimSpec:
@@ -210,7 +216,7 @@ def _wrap(a):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _kernel(  # noqa: PLR0913, PLR0915
+def _kernel(
     x0, n, dt, nsub, mid, a, b, c, d, K1, p, vmax,
     ctrl, K, pid, pid_every, swing, sw, imp_k, imp, qstep, noise,
     X, U, M, catches,
@@ -316,7 +322,11 @@ def _kernel(  # noqa: PLR0913, PLR0915
             al += h / 6.0 * (ald + 2.0 * ald2 + 2.0 * ald3 + ald4)
             thd += h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
             ald += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        if not (math.isfinite(thd) and math.isfinite(ald)) or abs(thd) > DIVERGENCE_RATE or abs(ald) > DIVERGENCE_RATE:
+        if (
+            not (math.isfinite(thd) and math.isfinite(ald))
+            or abs(thd) > DIVERGENCE_RATE
+            or abs(ald) > DIVERGENCE_RATE
+        ):
             status = STATUS_DIVERGED
             return k + 1, status, ncatch
     return n + 1, status, ncatch
@@ -354,13 +364,28 @@ def simulate(designs: Designs, spec: SimSpec | None = None) -> SimResult:
         ratio = designs.pid.ts / dt
         pid_every = int(round(ratio))
         if pid_every < 1 or abs(ratio - pid_every) > 1e-6:
-            raise SimError(f"the PID sample time {designs.pid.ts:g} s must be a whole multiple of dt = {dt:g} s")
+            raise SimError(
+                f"the PID sample time {designs.pid.ts:g} s must be a whole multiple of dt = {dt:g} s"
+            )
     ctrl = CONTROLLERS.index(spec.controller)
     K = {"fsf": designs.fsf.K, "lqr": designs.lqr.K}.get(spec.controller, np.zeros(4))
     pd = designs.pid
     pid = np.array([pd.Ki, pd.za + pd.zb, pd.za * pd.zb, pd.Ko, pd.zc])
     su = designs.swingup
-    sw = np.array([su.energy_gain, su.energy_target, su.accel_max, su.centring, su.a_m, su.b_m, su.catch_enter, su.catch_exit, su.centring_damping, P.m * P.r**2])
+    sw = np.array(
+        [
+            su.energy_gain,
+            su.energy_target,
+            su.accel_max,
+            su.centring,
+            su.a_m,
+            su.b_m,
+            su.catch_enter,
+            su.catch_exit,
+            su.centring_damping,
+            P.m * P.r**2,
+        ]
+    )
     if spec.noise_std > 0:
         noise = np.random.default_rng(spec.seed).normal(0.0, spec.noise_std, size=(n + 1, 2))
     else:

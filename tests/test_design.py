@@ -58,7 +58,9 @@ def test_closed_loop_poles_equal_the_requested_itae_poles(paper, omega0):
     d = design_all(paper, DesignSpec(omega0=omega0))
     # eigenvalues of a 4x4 are accurate to ~1e-9 relative for these well-separated poles
     np.testing.assert_allclose(d.fsf.poles, itae_poles(4, omega0), rtol=1e-7)
-    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(d.A - d.B @ d.fsf.K[None])), d.fsf.poles, rtol=1e-7)
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(d.A - d.B @ d.fsf.K[None])), d.fsf.poles, rtol=1e-7
+    )
 
 
 def test_user_poles_match_python_control_acker_and_place(designs):
@@ -141,7 +143,9 @@ def test_care_agrees_with_scipy_over_decades_of_weights(designs, q):
 
     Q, R = np.diag(q).astype(float), np.array([[0.5]])
     P = care(designs.A, designs.B, Q, R)
-    np.testing.assert_allclose(P, scipy.linalg.solve_continuous_are(designs.A, designs.B, Q, R), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(
+        P, scipy.linalg.solve_continuous_are(designs.A, designs.B, Q, R), rtol=1e-8, atol=1e-10
+    )
 
 
 def test_swingup_pd_meets_zeta_and_peak_time(designs, paper):

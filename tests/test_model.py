@@ -53,7 +53,9 @@ def test_paper_model_equals_the_papers_explicit_equation_19(paper):
         fu = a * c - b**2 * co**2
         vdot = (a * d * s - p * b * co * w - b**2 * co * s * v**2 + b * K1 * co * V) / fu
         wdot = (b * d * co * s - c * p * w - c * b * s * v**2 + c * K1 * V) / fu
-        np.testing.assert_allclose(f(0.0, np.array([th, al, w, v]), V), [w, v, wdot, vdot], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            f(0.0, np.array([th, al, w, v]), V), [w, v, wdot, vdot], rtol=1e-12, atol=1e-12
+        )
 
 
 def test_full_model_adds_only_the_pendulum_inertia_about_the_vertical(paper):
@@ -70,7 +72,9 @@ def test_energy_is_conserved_without_friction_and_motor_coupling(model):
     params = PlantParams(Beq=0.0, eta=0.0)
     f = rhs(params, model)
     x0 = np.array([0.0, 2.5, 3.0, -2.0])  # large swing and a spinning arm
-    sol = solve_ivp(lambda t, x: f(t, x, 0.0), (0, 5), x0, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+    sol = solve_ivp(
+        lambda t, x: f(t, x, 0.0), (0, 5), x0, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True
+    )
     E = energy(params, sol.sol(np.linspace(0, 5, 200)).T, model)
     # DOP853 at rtol 1e-12 keeps E to ~1e-11 J over 5 s; a wrong term drifts by > 1e-3 J
     assert np.ptp(E) < 1e-9

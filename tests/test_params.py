@@ -44,7 +44,16 @@ def test_params_are_immutable():
 
 @pytest.mark.parametrize(
     ("key", "value"),
-    [("m", -0.1), ("m", 0.0), ("L", math.nan), ("Rm", math.inf), ("eta", 1.5), ("Vmax", 0), ("g", "abc"), ("r", True)],
+    [
+        ("m", -0.1),
+        ("m", 0.0),
+        ("L", math.nan),
+        ("Rm", math.inf),
+        ("eta", 1.5),
+        ("Vmax", 0),
+        ("g", "abc"),
+        ("r", True),
+    ],
 )
 def test_bad_values_name_the_parameter_and_range(key, value):
     with pytest.raises(ParamError, match=key):

@@ -31,7 +31,9 @@ def reference_window(params, model, result, k0: int, n: int) -> np.ndarray:
 @pytest.mark.parametrize("model", MODELS)
 def test_rk4_agrees_with_a_high_accuracy_integration_over_0_1_s_windows(designs, paper, model):
     """Issue requirement: better than 1e-6 rad over any 0.1 s window (measured: ~1e-10)."""
-    run = simulate(designs, SimSpec(controller="lqr", swingup=True, model=model, duration=6, x0=HANGING_AT_REST))
+    run = simulate(
+        designs, SimSpec(controller="lqr", swingup=True, model=model, duration=6, x0=HANGING_AT_REST)
+    )
     n = int(round(0.1 / run.spec.dt))
     # windows during the swing (fast, saturated), around the catch, and in balance
     catch_k = int(round(run.catch_times[0] / run.spec.dt))
@@ -44,7 +46,9 @@ def test_rk4_agrees_with_a_high_accuracy_integration_over_0_1_s_windows(designs,
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("controller", ["fsf", "lqr"])
 def test_swingup_from_exact_rest_is_caught_and_held(designs, controller, model):
-    run = simulate(designs, SimSpec(controller=controller, swingup=True, model=model, duration=15, x0=HANGING_AT_REST))
+    run = simulate(
+        designs, SimSpec(controller=controller, swingup=True, model=model, duration=15, x0=HANGING_AT_REST)
+    )
     assert run.status == "ok"
     assert run.catch_times, "never caught"
     assert run.balanced
@@ -60,7 +64,9 @@ def test_swingup_from_exact_rest_is_caught_and_held(designs, controller, model):
     assert run.mode[0] == MODE_SWING
 
 
-@pytest.mark.parametrize("x0", [(0.0, math.pi - 0.3, 0.0, 0.0), (0.8, math.pi, 0.0, 0.0), (0.0, -math.pi + 0.1, 0.0, 2.0)])
+@pytest.mark.parametrize(
+    "x0", [(0.0, math.pi - 0.3, 0.0, 0.0), (0.8, math.pi, 0.0, 0.0), (0.0, -math.pi + 0.1, 0.0, 2.0)]
+)
 def test_swingup_from_other_starts(designs, x0):
     run = simulate(designs, SimSpec(controller="lqr", swingup=True, duration=15, x0=x0))
     assert run.balanced and abs(run.x[-1, 0]) < 0.05
@@ -70,7 +76,10 @@ def test_swingup_from_other_starts(designs, x0):
 def test_paper_pid_balances_the_section_c_plant(designs_pid, model):
     """NOTES section 2: balances from 10 deg; one pole at z = 1 lets theta end a few degrees off."""
     for alpha0 in (5.0, 10.0):
-        run = simulate(designs_pid, SimSpec(controller="pid", model=model, duration=10, x0=(0, math.radians(alpha0), 0, 0)))
+        run = simulate(
+            designs_pid,
+            SimSpec(controller="pid", model=model, duration=10, x0=(0, math.radians(alpha0), 0, 0)),
+        )
         assert run.status == "ok" and run.balanced
         assert np.all(run.mode == MODE_BALANCE)
         assert abs(math.degrees(run.x[-1, 1])) < 0.05
@@ -97,7 +106,9 @@ def test_voltage_saturates_at_vmax(paper):
 def test_impulse_disturbance_kicks_and_the_controller_recovers(designs):
     base = simulate(designs, SimSpec(controller="lqr", duration=6, x0=(0, 0, 0, 0)))
     assert np.max(np.abs(base.x)) == 0.0  # upright at rest is an equilibrium
-    tap = simulate(designs, SimSpec(controller="lqr", duration=6, x0=(0, 0, 0, 0), impulse_time=1.0, impulse=2.0))
+    tap = simulate(
+        designs, SimSpec(controller="lqr", duration=6, x0=(0, 0, 0, 0), impulse_time=1.0, impulse=2.0)
+    )
     k = int(round(1.0 / tap.spec.dt))
     assert np.all(tap.x[:k] == 0.0)
     assert tap.x[k, 3] == pytest.approx(2.0)
@@ -119,12 +130,17 @@ def test_encoder_quantisation_and_noise_are_seeded_and_still_balance(designs):
 
 def test_catch_window_and_angle_wrapping(designs):
     # 20 deg is inside the 25 deg keep window: balance from the start
-    assert simulate(designs, SimSpec(controller="lqr", duration=3, x0=(0, math.radians(20), 0, 0))).mode[0] == MODE_BALANCE
+    assert (
+        simulate(designs, SimSpec(controller="lqr", duration=3, x0=(0, math.radians(20), 0, 0))).mode[0]
+        == MODE_BALANCE
+    )
     # 30 deg is outside: without swing-up the controller stays off and the pendulum falls
     fell = simulate(designs, SimSpec(controller="lqr", duration=3, x0=(0, math.radians(30), 0, 0)))
     assert fell.mode[0] == MODE_OFF and not fell.balanced and np.all(fell.u == 0.0)
     # alpha = 2 pi + 3 deg is upright: angles are wrapped
-    wrapped = simulate(designs, SimSpec(controller="fsf", duration=5, x0=(0, 2 * math.pi + math.radians(3), 0, 0)))
+    wrapped = simulate(
+        designs, SimSpec(controller="fsf", duration=5, x0=(0, 2 * math.pi + math.radians(3), 0, 0))
+    )
     assert wrapped.balanced
     assert math.cos(wrapped.x[-1, 1]) == pytest.approx(1.0, abs=1e-8)
     # a wider enter window catches earlier
