@@ -221,7 +221,16 @@ def _kernel(
     ctrl, K, pid, pid_every, swing, sw, imp_k, imp, qstep, noise,
     X, U, M, catches,
 ):  # fmt: skip
-    """Integrate ``n`` samples; returns (samples written, status, number of catches)."""
+    """Integrate ``n`` samples of the closed loop; see :func:`simulate` for the packing.
+
+    ``x0`` initial state; ``dt`` sample period with ``nsub`` RK4 steps each; ``mid``
+    model id; ``a .. p`` plant coefficients and ``vmax`` the voltage limit; ``ctrl``
+    index into :data:`CONTROLLERS`; ``K`` state-feedback gain; ``pid`` = (Ki, za + zb,
+    za zb, Ko, zc) run every ``pid_every`` samples; ``swing`` enables the swing-up with
+    constants ``sw``; a tap ``imp`` [rad/s] on alpha_dot at sample ``imp_k``; encoder
+    step ``qstep`` (0: off); ``noise`` (n + 1, 2) added to the measured angles.
+    Writes ``X, U, M`` and ``catches``; returns (samples written, status, catches).
+    """
     th, al, thd, ald = x0[0], x0[1], x0[2], x0[3]
     h = dt / nsub
     Ki, s1, p1, Ko, zc = pid[0], pid[1], pid[2], pid[3], pid[4]
