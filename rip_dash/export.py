@@ -483,4 +483,7 @@ def load_json(text: str) -> LoadedState:
             sim = SimSpec() if model is None else SimSpec(model=model)
     except (SimError, TypeError, ValueError) as exc:
         raise ExportError(f"invalid simulation inputs: {_one_line(exc)}") from None
+    seed = getattr(sim, "seed", 0)  # SimSpec leaves the noise seed unchecked; numpy would fail later
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ExportError(f"invalid simulation inputs: seed must be a whole number >= 0, got {seed!r}")
     return LoadedState(preset=preset, params=params, design=design, sim=sim)

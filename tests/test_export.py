@@ -182,6 +182,8 @@ def test_load_json_accepts_a_preset_file() -> None:
         ('{"params": {}, "sim": {"x0": [1]}}', "invalid simulation inputs: x0"),
         ('{"params": {}, "sim": {"speed": 1}}', "invalid simulation inputs: unknown simulation input"),
         ('{"params": {}, "model": "toy"}', "invalid simulation inputs: unknown model"),
+        ('{"params": {}, "sim": {"seed": 1.5}}', "invalid simulation inputs: seed"),
+        ('{"params": {}, "sim": {"seed": -1}}', "invalid simulation inputs: seed"),
         ('{"params": {}, "model": 3}', "'model' must be a string"),
         ('{"params": {}, "preset": 3}', "'preset' must be a string"),
     ],
