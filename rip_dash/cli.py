@@ -497,7 +497,8 @@ def _design_summary(inp: _Inputs, d: Designs) -> str:
         f"discrete PID cascade (Ts = {pid.ts:g} s)",
         f"  C1(z) = {pid.Ki:g} (z - {pid.za:g})(z - {pid.zb:g}) / (z (z - 1)) on alpha,"
         f" C2(z) = {pid.Ko:g} (z - {pid.zc:g}) / z on theta",
-        f"  closed loop: {'stable' if pid.stable else 'UNSTABLE'}, largest |z| = {max_z:.4f}",
+        f"  closed loop: {pid.stability.upper() if pid.stability == 'unstable' else pid.stability},"
+        f" largest |z| = {max_z:.4f}",
         f"  outer loop: gain margin {_fmt(pid.gain_margin_db, '.2f', 'dB')},"
         f" phase margin {_fmt(pid.phase_margin_deg, '.2f', 'deg')}",
     ]

@@ -52,6 +52,9 @@ __all__ = [
 ]
 
 
+MARGINAL_TOL = 1e-9  # |z| within this of 1 counts as on the unit circle
+
+
 class DesignError(ValueError):
     """A design request is impossible or its inputs are invalid."""
 
@@ -216,9 +219,12 @@ class DesignSpec:
         if unknown:
             raise DesignError(f"unknown design input {unknown[0]!r}")
         if data.get("poles") is not None:
-            data["poles"] = tuple(
-                complex(*p) if isinstance(p, list | tuple) else complex(p) for p in data["poles"]
-            )
+            try:
+                data["poles"] = tuple(
+                    complex(*p) if isinstance(p, list | tuple) else complex(p) for p in data["poles"]
+                )
+            except (TypeError, ValueError):
+                raise DesignError("poles must be numbers or [re, im] pairs") from None
         for k in ("q", "pid_inner", "pid_outer"):
             if k in data and isinstance(data[k], list):
                 data[k] = tuple(data[k])
@@ -283,9 +289,19 @@ class PIDDesign:
     w_phase_cross: float
 
     @property
+    def stability(self) -> str:
+        """``'stable'`` (every pole inside the unit circle), ``'marginal'`` (the largest
+        on it, within 1e-9: the paper's PID, whose pole at z = 1 lets theta drift) or
+        ``'unstable'``."""
+        rho = float(np.max(np.abs(self.closed_loop_poles)))
+        if rho < 1.0 - MARGINAL_TOL:
+            return "stable"
+        return "marginal" if rho <= 1.0 + MARGINAL_TOL else "unstable"
+
+    @property
     def stable(self) -> bool:
-        """True when every closed-loop pole lies inside the unit circle, up to 1e-9."""
-        return bool(np.all(np.abs(self.closed_loop_poles) < 1.0 + 1e-9))
+        """True unless a closed-loop pole lies outside the unit circle (by more than 1e-9)."""
+        return self.stability != "unstable"
 
 
 @dataclass(frozen=True, slots=True)

@@ -160,6 +160,7 @@ def _payload(designs: Designs, sim: SimSpec | None, preset: str) -> dict[str, An
                 "zc": pid.zc,
                 "closed_loop_poles": _pairs(pid.closed_loop_poles),
                 "stable": pid.stable,
+                "stability": pid.stability,
                 "gain_margin_db": pid.gain_margin_db,
                 "phase_margin_deg": pid.phase_margin_deg,
             },

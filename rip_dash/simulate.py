@@ -138,8 +138,16 @@ class SimSpec:
             raise SimError(f"duration must be in (0, 120] s, got {self.duration:g}")
         if not 1e-5 <= self.dt <= 0.1:
             raise SimError(f"dt must be in [1e-5, 0.1] s, got {self.dt:g}")
-        if not isinstance(self.substeps, int) or not 1 <= self.substeps <= 100:
+        if (
+            isinstance(self.substeps, bool)
+            or not isinstance(self.substeps, int)
+            or not 1 <= self.substeps <= 100
+        ):
             raise SimError(f"substeps must be an integer in [1, 100], got {self.substeps!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise SimError(f"seed must be a whole number >= 0, got {self.seed!r}")
+        if not isinstance(self.swingup, bool) or not isinstance(self.quantize, bool):
+            raise SimError("swingup and quantize must be true or false")
         if self.noise_std < 0:
             raise SimError(f"noise_std must be >= 0 rad, got {self.noise_std:g}")
         if self.impulse_time is not None:

@@ -87,7 +87,7 @@ def test_design_human_summary_has_gains_to_4_decimals(capsys: pytest.CaptureFixt
     assert "K     = [-8.9151, 32.6294, -5.1507, 5.7393]" in out  # FSF
     assert "K     = [-2.4495, 27.5834, -2.5505, 3.9198]" in out  # LQR
     assert "Kp = 57.5687 V/rad" in out
-    assert "stable" in out and "Ts = 0.01 s" in out
+    assert "closed loop: marginal" in out and "Ts = 0.01 s" in out
 
 
 def test_design_paper_pid_preset(capsys: pytest.CaptureFixture[str]) -> None:
@@ -95,6 +95,7 @@ def test_design_paper_pid_preset(capsys: pytest.CaptureFixture[str]) -> None:
     assert data["preset"] == "paper-pid"
     assert data["params"] == load_preset("paper-pid").to_dict()
     assert data["pid"]["stable"] is True
+    assert data["pid"]["stability"] == "marginal"  # the pole at z = 1 (NOTES section 2)
 
 
 @pytest.mark.parametrize(

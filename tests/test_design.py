@@ -227,7 +227,23 @@ def test_pid_closed_loop_has_the_documented_poles(designs_pid):
     mags = np.abs(designs_pid.pid.closed_loop_poles)
     assert mags[0] == pytest.approx(1.0, abs=1e-9)
     assert mags[1] == pytest.approx(0.997, abs=1e-3)
-    assert designs_pid.pid.stable
+    assert designs_pid.pid.stability == "marginal" and designs_pid.pid.stable
+
+
+def test_pid_stability_classes(paper_pid):
+    """C1's pole at z = 1 meets the (z - 1) zero of alpha/V: a pole at z = 1 in every tuning."""
+    for outer in [(-15.0, 0.9), (-5.0, 0.94), (-30.0, 0.97)]:
+        pid = design_all(paper_pid, DesignSpec(pid_outer=outer)).pid
+        assert pid.stability == "marginal"
+        assert np.abs(pid.closed_loop_poles[0]) == pytest.approx(1.0, abs=1e-9)
+    assert design_all(paper_pid, DesignSpec(pid_inner=(-80.0, 0.8, 0.9))).pid.stability == "unstable"
+
+
+def test_design_spec_round_trip_and_bad_poles():
+    spec = DesignSpec(poles=(-1, -2, -3 + 1j, -3 - 1j), q=(1, 2, 3, 4))
+    assert DesignSpec.from_dict(spec.to_dict()) == spec
+    with pytest.raises(DesignError, match="poles"):
+        DesignSpec.from_dict({"poles": [[1, 2, 3]]})
 
 
 def test_root_locus_starts_at_open_loop_poles_and_passes_the_design_gain(designs_pid):

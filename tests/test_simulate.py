@@ -186,6 +186,10 @@ def test_output_layout_and_held_voltage(designs):
         ({"noise_std": -1.0}, "noise_std"),
         ({"impulse_time": 99.0}, "impulse_time"),
         ({"substeps": 0}, "substeps"),
+        ({"substeps": True}, "substeps"),
+        ({"seed": -1}, "seed"),
+        ({"seed": 1.5}, "seed"),
+        ({"swingup": "yes"}, "swingup"),
     ],
 )
 def test_bad_simulation_inputs_raise(changes, match):
