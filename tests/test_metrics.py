@@ -93,3 +93,23 @@ def test_paper_table1_is_kept_as_printed():
     assert PAPER_TABLE1["fsf"]["rise_time"] == 0.16 and PAPER_TABLE1["fsf"]["settling_time"] == 1.24
     assert PAPER_TABLE1["lqr"]["settling_time"] == 0.39 and PAPER_TABLE1["lqr"]["ss_error"] == -0.0003
     assert PAPER_TABLE1["pid"]["rise_time"] == 0.04 and PAPER_TABLE1["pid"]["settling_time"] == 0.491
+
+
+def test_the_papers_q_comparison_is_reproduced(paper):
+    """Section III-A-2: of Q1..Q4, Q1 settles theta fastest, and Q2 has less alpha overshoot
+    and a shorter alpha settling time than Q1 (released from alpha = 5 deg, paper model).
+
+    Measured: theta settling 2.315 s (Q1), 5.093 (Q2), 2.317 (Q3), 2.503 (Q4); alpha
+    overshoot 34.1 % (Q1) against 25.6 % (Q2), settling 1.587 s against 0.855 s.
+    """
+    from rip_dash.design import DesignSpec, design_all
+
+    cases = {"Q1": (6, 1, 1, 0), "Q2": (1, 1, 1, 1), "Q3": (6, 10, 1, 0), "Q4": (5, 20, 1, 0)}
+    tab = {
+        name: table1(simulate(design_all(paper, DesignSpec(q=q)), SimSpec(controller="lqr", duration=10)))
+        for name, q in cases.items()
+    }
+    q1 = tab["Q1"]
+    assert all(q1.theta.settling_time < t.theta.settling_time for n, t in tab.items() if n != "Q1")
+    assert tab["Q2"].alpha.overshoot < q1.alpha.overshoot
+    assert tab["Q2"].alpha.settling_time < q1.alpha.settling_time
