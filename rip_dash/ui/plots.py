@@ -51,7 +51,7 @@ SIGNALS: dict[str, tuple[str, str]] = {
 }
 
 #: Most points sent per time series (runs are decimated to this).
-MAX_POINTS = 1200
+MAX_POINTS = 800
 
 
 def time_grid(duration: float, dt: float = 0.001) -> np.ndarray:

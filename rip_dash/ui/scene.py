@@ -64,6 +64,10 @@ class Rig:
         self.r = r
         self.L = L
         self._mode = -1
+        # Software WebGL (a lecture-room laptop, CI) pays dearly for image-based lighting and
+        # shadows (measured: 117 -> 50 ms a frame without the environment map): keep lights simple.
+        scene.configure_environment_map(None)
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
         scene.add_grid("/floor", width=1.2, height=1.2, cell_size=0.05, section_size=0.25, plane="xy")
         scene.add_box(
             "/rig/base",

@@ -52,8 +52,10 @@ __all__ = ["Session"]
 
 log = logging.getLogger("rip_dash.ui")
 
-FRAME_PERIOD = 1.0 / 30.0  # animation frame period [s]
-SCRUB_PERIOD = 0.1  # how often the time slider follows the animation [s]
+FRAME_PERIOD = 1.0 / 15.0  # animation frame period [s]
+SCRUB_PERIOD = 1.0  # how often the time slider follows the animation [s] (costly in the browser)
+POSE_QUIET = 0.07  # no pose update this long [s] before results are sent
+TRAIL_EVERY = 3  # redraw the tip trail every this many frames
 GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
 LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
 _FOLDER_ICONS = {"FSF": None, "LQR": None, "PID": None}
@@ -118,6 +120,12 @@ class Session:
         self._playing = True
         self._last_frame: tuple[int, int] | None = None
         self._sent_scales: dict[str, Any] = {}
+        self._sent: dict[tuple[str, str], Any] = {}
+        self._frames = 0
+        self._poses_held = False
+        self._last_pose_sent = 0.0
+        self._label = ""
+        self._trail_shown = False
 
         self.inputs: dict[str, Any] = {}
         self.log_sliders: dict[str, Any] = {}
@@ -201,9 +209,9 @@ class Session:
         if ctl.kind == "number":
             handle = gui.add_number(ctl.label, float(value), step=ctl.step, hint=ctl.hint)
         else:
-            handle = gui.add_slider(
-                ctl.label, ctl.lo, ctl.hi, ctl.step, _clamp(float(value), ctl.lo, ctl.hi), hint=ctl.hint
-            )
+            # the engine's defaults may move: a slider always covers its value
+            lo, hi = min(ctl.lo, float(value)), max(ctl.hi, float(value))
+            handle = gui.add_slider(ctl.label, lo, hi, ctl.step, float(value), hint=ctl.hint)
         handle.on_update(lambda _: self.request())
         self.inputs[ctl.name] = handle
 
@@ -341,7 +349,11 @@ class Session:
         with self._values_lock:
             for name, value in values.items():
                 if name in self.inputs:
-                    self.inputs[name].value = float(value)
+                    handle = self.inputs[name]
+                    if name not in self.log_sliders and isinstance(handle, viser.GuiSliderHandle):
+                        handle.min = min(handle.min, float(value))
+                        handle.max = max(handle.max, float(value))
+                    handle.value = float(value)
                     if name in self.log_sliders:
                         ctl = CONTROL_BY_NAME[name]
                         lv = math.log10(value) if value > 0 else ctl.lo
@@ -488,6 +500,7 @@ class Session:
     # ------------------------------------------------------------------ worker
     def request(self) -> None:
         """Ask for a recompute with the latest values (coalesced, never queued)."""
+        self._poses_held = True  # keep the browser's message queue clear for the results
         with self._cond:
             self._dirty = True
             self._cond.notify()
@@ -543,11 +556,16 @@ class Session:
             self._show_error(str(exc))
             return
         self.error = None
+        # The browser applies messages in its render loop while scene updates are queued
+        # and at once otherwise: let the last animation frame drain before the results go.
+        quiet = POSE_QUIET - (time.perf_counter() - self._last_pose_sent)
+        if quiet > 0:
+            time.sleep(quiet)
         self._publish(results, values)
 
     def _show_error(self, message: str) -> None:
         self.error = message
-        self.status_md.content = status_markdown(message, None)
+        self._put(self.status_md, "content", status_markdown(message, None))
         self._flush()
 
     def _publish(self, results: Results, values: dict[str, Any]) -> None:
@@ -577,19 +595,31 @@ class Session:
         visible = {k: r for k, r in shown.items() if values.get(f"show_{k}", True)}
         previous = {k: r for k, r in self._previous.items() if values.get(f"show_{k}", True)}
         t = plots.time_grid(results.sim.duration, results.sim.dt)
-        self.status_md.content = status_markdown(None, results, note.strip())
-        self.gains_md.content = gains_markdown(results.designs)
+        self._put(self.status_md, "content", status_markdown(None, results, note.strip()))
+        self._put(self.gains_md, "content", gains_markdown(results.designs))
         for key, handle in self.response_plots.items():
             data = plots.time_series_data(t, visible, previous, key)
             self._set_y_range(handle, plots.nice_range(data[1:]))
-            handle.data = data
-        self.time_slider.max = float(results.sim.duration)
+            self._put(handle, "data", data)
+        self._put(self.time_slider, "max", float(results.sim.duration))
         self._set_animation_from_results()
         self._flush()
         # slower, less urgent views after the flush
-        self.table_md.content = table_markdown(results.tables)
+        self._put(self.table_md, "content", table_markdown(results.tables))
         self._publish_analysis(results)
         self._flush()
+        with self._cond:
+            if not self._dirty:
+                self._poses_held = False
+
+    def _put(self, handle: Any, attr: str, value: Any) -> None:
+        """Assign a widget property only when it changed (every assignment is sent)."""
+        key = (handle._impl.uuid, attr)
+        old = self._sent.get(key)
+        if old is not None and _same(old, value):
+            return
+        self._sent[key] = value
+        setattr(handle, attr, value)
 
     def _set_y_range(
         self, handle: Any, y_range: tuple[float, float], x: dict[str, Any] | None = None
@@ -602,23 +632,24 @@ class Session:
 
     def _publish_analysis(self, results: Results) -> None:
         d = results.designs
-        self.poles_md.content = poles_markdown(d)
+        self._put(self.poles_md, "content", poles_markdown(d))
         data, (lo, hi) = plots.s_plane_data(d)
         lo, hi = plots.nice_range([np.array([lo, hi])], pad=0.0)
         self._set_y_range(
             self.splane, (lo, hi), x={"time": False, "auto": False, "range": (lo, max(0.15 * hi, 1.0))}
         )
-        self.splane.data = data
-        self.locus.data = plots.locus_data(d)
+        self._put(self.splane, "data", data)
+        self._put(self.locus, "data", plots.locus_data(d))
         mag, phase = plots.bode_data(d)
-        self.bode_mag.data = mag
-        self.bode_phase.data = phase
+        self._put(self.bode_mag, "data", mag)
+        self._put(self.bode_phase, "data", phase)
         pid = d.pid
-        self.margins_md.content = (
+        margins = (
             f"**Outer loop margins**: GM = {_num(pid.gain_margin_db, 2)} dB "
             f"at ω = {_num(pid.w_phase_cross, 2)} rad/s, "
             f"PM = {_num(pid.phase_margin_deg, 2)}° at ω = {_num(pid.w_gain_cross, 2)} rad/s"
         )
+        self._put(self.margins_md, "content", margins)
 
     # ------------------------------------------------------------------ animation
     def _set_animation_from_results(self) -> None:
@@ -665,25 +696,41 @@ class Session:
         k = round(t / run.spec.dt) if run.t.size > 1 else 0
         k = min(max(k, 0), run.t.size - 1)
         frame = (id(run), k)
-        if frame != self._last_frame:
+        if frame != self._last_frame and not self._poses_held:
             self._last_frame = frame
+            self._frames += 1
             theta, alpha = float(run.x[k, 0]), float(run.x[k, 1])
             mode = int(run.mode[k])
+            name = CONTROLLERS.get(run.spec.controller, run.spec.controller)
+            label = f"{name} · {Rig.mode_text(mode)}"
             with self._atomic():
                 self.rig.set_pose(theta, alpha, mode)
-                if self.trail_on.value:
+                if label != self._label:  # text layout is costly in the browser: only on change
+                    self._label = label
+                    self.rig.set_label(label)
+                trail = bool(self.trail_on.value)
+                if trail and self._frames % TRAIL_EVERY == 0:
                     lo = max(0, k - int(1.2 / run.spec.dt))
                     idx = np.unique(np.linspace(lo, k, 60).astype(int))
                     self.rig.set_trail(tips[idx])
-                else:
+                elif not trail and self._trail_shown:
                     self.rig.set_trail(np.zeros((0, 3)))
-                name = CONTROLLERS.get(run.spec.controller, run.spec.controller)
-                self.rig.set_label(f"{name} · {Rig.mode_text(mode)} · t = {t:.2f} s")
+                self._trail_shown = trail
+            self._last_pose_sent = time.perf_counter()
         if now >= next_scrub:
             next_scrub = now + SCRUB_PERIOD
             self.time_slider.value = round(t, 2)
         self._flush()
         return next_scrub
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equality of widget values, including tuples of arrays (NaN equal to NaN)."""
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b, equal_nan=True))
+    return a == b
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:

@@ -1,0 +1,241 @@
+"""End-to-end tests of the dashboard in a real Chromium (Debian's, through Playwright).
+
+Every test is marked ``browser``. They need ``chromium`` on the PATH and the
+``playwright`` Python package (its own browser download is never used).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import Browser, Page, expect, sync_playwright
+
+from rip_dash.export import load_json
+from rip_dash.ui import DashApp
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+VIEWPORT = {"width": 1600, "height": 1000}
+
+# the LQR row of the gains table, as text ("LQR -2.4495 27.5834 ...")
+_LQR_ROW_JS = """() => {
+  for (const tr of document.querySelectorAll('tr')) {
+    const cells = [...tr.querySelectorAll('td')].map(td => td.textContent.trim());
+    if (cells[0] === 'LQR') return cells.join(' ');
+  }
+  return null;
+}"""
+
+# the LQR series of the alpha plot
+_ALPHA_LQR_JS = """() => {
+  const plots = (window.__viserTestpoints || {}).uplots || {};
+  for (const {chart} of Object.values(plots)) {
+    if (chart.root && chart.root.textContent.includes('Pendulum angle')) return Array.from(chart.data[2]);
+  }
+  return null;
+}"""
+
+
+@pytest.fixture(scope="module")
+def app() -> Iterator[DashApp]:
+    dash = DashApp(port=0).start()
+    yield dash
+    dash.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    executable = shutil.which("chromium")
+    assert executable, "Debian's chromium must be installed (apt-get install chromium)"
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=executable, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def open_dashboard(browser: Browser, app: DashApp) -> Page:
+    """A new tab showing the dashboard, after its first results arrived."""
+    page = browser.new_page(viewport=VIEWPORT, accept_downloads=True)
+    page.goto(app.url)
+    page.wait_for_function(
+        "() => window.__viserTestpoints && window.__viserTestpoints.rendererInfo.render.frame > 0",
+        timeout=60_000,
+    )
+    page.wait_for_function(f"() => ({_LQR_ROW_JS})() !== null", timeout=30_000)
+    return page
+
+
+@pytest.fixture()
+def page(browser: Browser, app: DashApp) -> Iterator[Page]:
+    p = open_dashboard(browser, app)
+    yield p
+    p.close()
+
+
+def lqr_row(page: Page) -> str:
+    return page.evaluate(_LQR_ROW_JS)
+
+
+def set_number(page: Page, label: str, value: str) -> None:
+    """Type a value into the number box labelled ``label``."""
+    box = page.get_by_label(label, exact=True)
+    box.fill(value)
+    box.press("Tab")
+
+
+def slider_box(page: Page, label: str):
+    """The number box beside the slider labelled ``label``."""
+    uuid = page.locator("label", has_text=label).first.get_attribute("for")
+    return page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
+
+
+def wait_row_change(page: Page, before: str, timeout: float = 10_000) -> str:
+    page.wait_for_function(f"(b) => ({_LQR_ROW_JS})() !== b", arg=before, timeout=timeout)
+    return lqr_row(page)
+
+
+def test_page_renders_with_default_gains(page: Page) -> None:
+    expect(page.get_by_text("Rotary inverted pendulum")).to_be_visible()
+    row = lqr_row(page)
+    assert row.split() == ["LQR", "-2.4495", "27.5834", "-2.5505", "3.9198"]
+    expect(page.get_by_text("-8.9151").first).to_be_visible()  # FSF K_theta (paper: -8.9144)
+    expect(page.get_by_text("balanced at the end").first).to_be_visible()
+    for title in ("Pendulum angle α [°]", "Arm angle θ [°]", "Motor voltage V [V]"):
+        expect(page.get_by_text(title)).to_be_visible()
+
+
+def test_changing_q22_changes_lqr_gains_and_plot(page: Page) -> None:
+    before = lqr_row(page)
+    alpha_before = page.evaluate(_ALPHA_LQR_JS)
+    set_number(page, "q22 (α)", "50")
+    after = wait_row_change(page, before)
+    assert after.split()[2] != before.split()[2]  # K_alpha moved
+    page.wait_for_function(
+        f"(b) => JSON.stringify(({_ALPHA_LQR_JS})()) !== JSON.stringify(b)", arg=alpha_before
+    )
+
+
+def test_scene_animates(page: Page) -> None:
+    def pose() -> list[float] | None:
+        return page.evaluate(
+            "() => { const p = window.__viserMutable.nodePoseData['/rig/arm/pendulum'];"
+            " return p ? Array.from(p.wxyz) : null; }"
+        )
+
+    page.get_by_role("button", name="Restart").click()
+    seen = set()
+    for _ in range(12):
+        q = pose()
+        assert q is not None
+        seen.add(tuple(round(v, 5) for v in q))
+        time.sleep(0.1)
+    assert len(seen) >= 3, seen  # the pendulum moved over a second of play
+
+
+def test_two_tabs_are_independent(browser: Browser, app: DashApp) -> None:
+    a = open_dashboard(browser, app)
+    b = open_dashboard(browser, app)
+    try:
+        row_b = lqr_row(b)
+        before = lqr_row(a)
+        set_number(a, "q22 (α)", "200")
+        wait_row_change(a, before)
+        time.sleep(0.5)
+        assert lqr_row(b) == row_b
+        assert b.get_by_label("q22 (α)", exact=True).input_value() == "1"
+    finally:
+        a.close()
+        b.close()
+
+
+def test_export_downloads_a_file_that_loads_back(page: Page, tmp_path: Path) -> None:
+    default = lqr_row(page)
+    set_number(page, "q22 (α)", "12")
+    tuned = wait_row_change(page, default)
+    page.get_by_role("tab", name="Export").click()
+    with page.expect_download() as info:
+        page.get_by_role("button", name="JSON", exact=True).click()
+    download = info.value
+    assert download.suggested_filename == "rip_gains.json"
+    path = tmp_path / "saved.json"
+    download.save_as(path)
+    text = path.read_text()
+    state = load_json(text)
+    assert state.design.q[1] == 12.0
+    assert json.loads(text)["params"]["r"] == pytest.approx(0.215)
+    for fmt, label in (("m", "MATLAB"), ("h", "C header"), ("py", "Python")):
+        with page.expect_download() as info:
+            page.get_by_role("button", name=label, exact=True).click()
+        assert info.value.suggested_filename == f"rip_gains.{fmt}"
+
+    # change the tuning, then load the file back: the dashboard returns to it
+    page.get_by_role("tab", name="Design").click()
+    set_number(page, "q22 (α)", "3")
+    wait_row_change(page, tuned)
+    page.get_by_role("tab", name="Export").click()
+    with page.expect_file_chooser() as chooser:
+        page.get_by_role("button", name="Load a saved JSON").click()
+    chooser.value.set_files(str(path))
+    page.wait_for_function(f"(b) => ({_LQR_ROW_JS})() === b", arg=tuned, timeout=10_000)
+    expect(page.get_by_text("loaded saved.json", exact=False)).to_be_visible()
+    page.get_by_role("tab", name="Design").click()
+    expect(page.get_by_label("q22 (α)", exact=True)).to_have_value("12")
+
+
+def test_bad_value_shows_a_message_and_server_keeps_serving(
+    page: Page, browser: Browser, app: DashApp
+) -> None:
+    good = lqr_row(page)
+    set_number(page, "R (input) [1/V²]", "-1")
+    expect(page.get_by_text("R must be > 0").first).to_be_visible(timeout=10_000)
+    expect(page.get_by_text("Showing the last good results").first).to_be_visible()
+    assert lqr_row(page) == good  # last good gains stay on screen
+    # the server still serves: the same tab recovers and a new tab loads
+    set_number(page, "R (input) [1/V²]", "2")
+    wait_row_change(page, good)
+    expect(page.get_by_text("R must be > 0")).to_have_count(0)
+    other = open_dashboard(browser, app)
+    assert lqr_row(other) == good
+    other.close()
+
+
+def test_swingup_scenario_and_tap(page: Page) -> None:
+    page.get_by_role("tab", name="Scenario").click()
+    page.get_by_label("scenario", exact=True).click()
+    page.get_by_role("option", name="Swing-up: start hanging at rest").click()
+    expect(page.get_by_text("LQR: balanced at the end, caught at t =").first).to_be_visible(timeout=15_000)
+    expect(slider_box(page, "α0 [°]")).to_have_value("180")
+    page.get_by_role("button", name="Tap pendulum").click()
+    expect(page.get_by_text("tap of 3 rad/s at t =").first).to_be_visible(timeout=10_000)
+    page.get_by_role("button", name="Clear tap").click()
+    expect(page.get_by_text("tap of 3 rad/s")).to_have_count(0, timeout=10_000)
+
+
+def test_shared_mode_tabs_follow_one_session(browser: Browser) -> None:
+    shared = DashApp(port=0, shared=True).start()
+    try:
+        a = open_dashboard(browser, shared)
+        b = open_dashboard(browser, shared)
+        before = lqr_row(b)
+        set_number(a, "q22 (α)", "80")
+        after_b = wait_row_change(b, before)
+        assert after_b == wait_row_change(a, before)
+        expect(b.get_by_label("q22 (α)", exact=True)).to_have_value("80")
+        a.close()
+        b.close()
+    finally:
+        shared.stop()
