@@ -434,3 +434,13 @@ def test_bad_value_over_the_socket_keeps_the_server_serving() -> None:
         b.close()
     finally:
         app.stop()
+
+
+def test_animation_resumes_after_a_bad_value(session: Session) -> None:
+    _change(session, "R", -1.0)
+    assert session.error is not None and not session._poses_held
+    session._seek(0.0, play=True)
+    sent = session._last_pose_sent
+    time.sleep(0.5)
+    assert session._t > 0.2 and session._last_pose_sent > sent  # poses still stream
+    _change(session, "R", 1.0)

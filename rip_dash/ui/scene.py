@@ -68,6 +68,9 @@ class Rig:
         # shadows (measured: 117 -> 50 ms a frame without the environment map): keep lights simple.
         scene.configure_environment_map(None)
         scene.configure_default_lights(enabled=True, cast_shadow=False)
+        scene.add_light_hemisphere(
+            "/lights/sky", sky_color=(235, 240, 255), ground_color=(120, 110, 100), intensity=1.6
+        )
         scene.add_grid("/floor", width=1.2, height=1.2, cell_size=0.05, section_size=0.25, plane="xy")
         scene.add_box(
             "/rig/base",

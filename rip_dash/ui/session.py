@@ -55,6 +55,7 @@ log = logging.getLogger("rip_dash.ui")
 FRAME_PERIOD = 1.0 / 15.0  # animation frame period [s]
 SCRUB_PERIOD = 1.0  # how often the time slider follows the animation [s] (costly in the browser)
 POSE_QUIET = 0.07  # no pose update this long [s] before results are sent
+POSE_AFTER = 0.05  # and none this long [s] after, while the browser draws them
 TRAIL_EVERY = 3  # redraw the tip trail every this many frames
 GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
 LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
@@ -123,6 +124,7 @@ class Session:
         self._sent: dict[tuple[str, str], Any] = {}
         self._frames = 0
         self._poses_held = False
+        self._poses_resume_at = 0.0
         self._last_pose_sent = 0.0
         self._label = ""
         self._trail_shown = False
@@ -544,6 +546,8 @@ class Session:
             finally:
                 with self._cond:
                     self._busy = False
+                    if not self._dirty:
+                        self._poses_held = False
                     self.cycles += 1
                     self._cond.notify_all()
 
@@ -608,9 +612,7 @@ class Session:
         self._put(self.table_md, "content", table_markdown(results.tables))
         self._publish_analysis(results)
         self._flush()
-        with self._cond:
-            if not self._dirty:
-                self._poses_held = False
+        self._poses_resume_at = time.perf_counter() + POSE_AFTER
 
     def _put(self, handle: Any, attr: str, value: Any) -> None:
         """Assign a widget property only when it changed (every assignment is sent)."""
@@ -696,7 +698,7 @@ class Session:
         k = round(t / run.spec.dt) if run.t.size > 1 else 0
         k = min(max(k, 0), run.t.size - 1)
         frame = (id(run), k)
-        if frame != self._last_frame and not self._poses_held:
+        if frame != self._last_frame and not self._poses_held and now >= self._poses_resume_at:
             self._last_frame = frame
             self._frames += 1
             theta, alpha = float(run.x[k, 0]), float(run.x[k, 1])
