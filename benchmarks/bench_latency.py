@@ -23,9 +23,14 @@ import argparse
 import json
 import shutil
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, not an installed copy
+
 from playwright.sync_api import sync_playwright
 
 from rip_dash.ui import DashApp

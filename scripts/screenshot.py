@@ -6,17 +6,21 @@ animation frames, and saves a screenshot.
 
 Usage::
 
-    python scripts/screenshot.py [--out assets/screenshot.png] [--swingup]
+    python scripts/screenshot.py [--out assets/screenshot.png] [--swingup] [--wait 2.5]
 """
 
 from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import time
 from pathlib import Path
 
 from playwright.sync_api import sync_playwright
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, not an installed copy
+
 
 from rip_dash.ui import DashApp
 
@@ -40,6 +44,7 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=1000)
     parser.add_argument("--tab", default="Responses", help="right-panel tab to show")
     parser.add_argument("--wait", type=float, default=2.5, help="seconds of animation before the shot")
+    parser.add_argument("--swingup", action="store_true", help="show the swing-up scenario")
     args = parser.parse_args()
 
     app = DashApp(port=0).start()
@@ -56,6 +61,12 @@ def main() -> None:
             close = page.locator(".mantine-Notification-closeButton")
             for i in range(close.count()):  # the "software WebGL" toast of a headless browser
                 close.nth(i).click()
+            if args.swingup:
+                page.get_by_role("tab", name="Scenario").click()
+                page.get_by_label("scenario", exact=True).click()
+                page.get_by_role("option", name="Swing-up: start hanging at rest").click()
+                page.get_by_text("caught at t =").first.wait_for(timeout=30_000)
+                page.get_by_role("tab", name="Design").click()
             if args.tab != "Responses":
                 page.get_by_role("tab", name=args.tab).click()
             time.sleep(args.wait)

@@ -94,7 +94,7 @@ class Rig:
         self.trail = scene.add_line_segments(
             "/rig/trail",
             points=np.zeros((1, 2, 3), dtype=np.float32),
-            colors=(250, 204, 21),
+            colors=(234, 88, 12),
             thickness=3.0,
             thickness_units="screen",
         )
@@ -147,10 +147,10 @@ class Rig:
         if points.shape[0] < 2:
             points = np.zeros((2, 3))
         segs = np.stack([points[:-1], points[1:]], axis=1).astype(np.float32)
-        fade = np.linspace(0.15, 1.0, segs.shape[0])[:, None, None]
-        base = np.array([250, 204, 21], dtype=float)[None, None, :]
-        white = np.array([255, 255, 255], dtype=float)[None, None, :]
-        colors = (white + (base - white) * fade) * np.ones((1, 2, 1))
+        fade = np.linspace(0.0, 1.0, segs.shape[0])[:, None, None]  # old -> new
+        old = np.array([254, 215, 170], dtype=float)[None, None, :]
+        new = np.array([234, 88, 12], dtype=float)[None, None, :]
+        colors = (old + (new - old) * fade) * np.ones((1, 2, 1))
         self.trail.points = segs
         self.trail.colors = colors.astype(np.uint8)
 

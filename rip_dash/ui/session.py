@@ -189,6 +189,12 @@ class Session:
         )
         self.animate_choice.on_update(lambda _: self._set_animation_from_results())
         self.trail_on = gui.add_checkbox("tip trail", True)
+        gui.add_html(
+            '<div style="font-size:0.8em;padding:0 0.75em 0.5em">Pendulum colour: '
+            '<span style="color:#f59e0b">■ swing-up</span> &nbsp; '
+            '<span style="color:#16a34a">■ balance</span> &nbsp; '
+            '<span style="color:#969696">■ off</span></div>'
+        )
 
     def _add_control(self, ctl: Control, value: float) -> None:
         gui = self.gui
