@@ -26,6 +26,9 @@ Baselines
 
 from __future__ import annotations
 
+import rip_dash  # noqa: F401  (first: it sets single-threaded BLAS before numpy loads)
+
+# isort: split
 import argparse
 import json
 import math

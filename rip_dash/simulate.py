@@ -220,6 +220,9 @@ class SimResult:
 
 @njit(cache=True)
 def _wrap(a):
+    """``a`` wrapped to ``[-pi, pi)`` [rad]."""
+    if -math.pi <= a < math.pi:
+        return a
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
@@ -236,7 +239,7 @@ def _kernel(
     index into :data:`CONTROLLERS`; ``K`` state-feedback gain; ``pid`` = (Ki, za + zb,
     za zb, Ko, zc) run every ``pid_every`` samples; ``swing`` enables the swing-up with
     constants ``sw``; a tap ``imp`` [rad/s] on alpha_dot at sample ``imp_k``; encoder
-    step ``qstep`` (0: off); ``noise`` (n + 1, 2) added to the measured angles.
+    step ``qstep`` (0: off); ``noise`` (n + 1, 2) added to the measured angles, or (1, 2): none.
     Writes ``X, U, M`` and ``catches``; returns (samples written, status, catches).
     """
     th, al, thd, ald = x0[0], x0[1], x0[2], x0[3]
@@ -263,12 +266,17 @@ def _kernel(
     else:
         mode = MODE_SWING if swing else MODE_OFF
     status = STATUS_OK
+    noisy = noise.shape[0] > 1
+    clean = not noisy and qstep == 0.0  # the controller sees the true state
     for k in range(n + 1):
         if k == imp_k:
             ald += imp
+        s_al, c_al = math.sin(al), math.cos(al)  # shared by the control law and RK4's first stage
         # --- measure
-        thm = th + noise[k, 0]
-        alm = al + noise[k, 1]
+        thm, alm = th, al
+        if noisy:
+            thm += noise[k, 0]
+            alm += noise[k, 1]
         if qstep > 0.0:
             thm = qstep * math.floor(thm / qstep + 0.5)
             alm = qstep * math.floor(alm / qstep + 0.5)
@@ -305,7 +313,7 @@ def _kernel(
             else:
                 V = -(K[0] * thm + K[1] * alw + K[2] * vth + K[3] * val)
         elif mode == MODE_SWING:
-            cal = math.cos(alw)
+            cal = c_al if clean else math.cos(alw)
             E = 0.5 * c * val * val - b * cal * vth * val + 0.5 * mr2 * vth * vth + d * (cal - 1.0)
             sg = 1.0 if val * cal >= 0.0 else -1.0
             acc = mu * (Er - E) * sg
@@ -320,8 +328,10 @@ def _kernel(
         if k == n:
             break
         # --- integrate one sample period, V held (classical RK4)
-        for _ in range(nsub):
-            s0, c0 = math.sin(al), math.cos(al)
+        s0, c0 = s_al, c_al
+        for j in range(nsub):
+            if j > 0:
+                s0, c0 = math.sin(al), math.cos(al)
             k1t, k1a = accelerations_sc(mid, s0, c0, thd, ald, V, a, b, c, d, K1, p)
             d2 = 0.5 * h * ald
             s2, c2 = rotate(s0, c0, d2)
@@ -406,7 +416,7 @@ def simulate(designs: Designs, spec: SimSpec | None = None) -> SimResult:
     if spec.noise_std > 0:
         noise = np.random.default_rng(spec.seed).normal(0.0, spec.noise_std, size=(n + 1, 2))
     else:
-        noise = np.zeros((n + 1, 2))
+        noise = np.zeros((1, 2))  # a (1, 2) array means no noise
     imp_k = -1 if spec.impulse_time is None else int(round(spec.impulse_time / dt))
     X = np.empty((n + 1, 4))
     U = np.empty(n + 1)
