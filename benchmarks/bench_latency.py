@@ -8,7 +8,12 @@ stamps the moment the LQR gains text changes, and a 4 ms poll stamps the
 moment the alpha plot receives new data. Both are ``performance.now()`` in
 the page, so the numbers include the browser's send throttle, the websocket,
 the server's redesign and re-simulation of all three controllers, and the
-page's rendering, but no Playwright overhead. The 3D animation keeps playing.
+page's rendering, but no Playwright overhead.
+
+By default the rig plays the run that was on screen when the page opened and
+then, as in normal use, replays each new run once the changes pause; ``--loop``
+keeps it animating throughout (the worst case for software WebGL, which then
+keeps both cores busy), ``--paused`` stops it.
 
 Usage::
 
@@ -77,7 +82,9 @@ def _percentile(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q))
 
 
-def run(changes: int = 40, gap: float = 0.25, warmup: int = 3, paused: bool = False) -> dict[str, object]:
+def run(
+    changes: int = 40, gap: float = 0.25, warmup: int = 3, paused: bool = False, loop: bool = False
+) -> dict[str, object]:
     """Measure ``changes`` slider steps; returns the latencies and their summary [ms]."""
     app = DashApp(port=0).start()
     try:
@@ -92,6 +99,8 @@ def run(changes: int = 40, gap: float = 0.25, warmup: int = 3, paused: bool = Fa
             page.get_by_text("K_θ").first.wait_for(timeout=30_000)
             if paused:
                 page.get_by_role("button", name="Pause").click()
+            if loop:  # worst case: the rig animates all the time
+                page.get_by_label("loop", exact=True).check()
             time.sleep(1.0)
             page.evaluate(_PROBE_JS)
             thumb = (
@@ -130,9 +139,10 @@ def main() -> None:
     parser.add_argument("--changes", type=int, default=40, help="slider steps measured (>= 30)")
     parser.add_argument("--gap", type=float, default=0.25, help="pause between steps [s]")
     parser.add_argument("--paused", action="store_true", help="pause the 3D animation while measuring")
+    parser.add_argument("--loop", action="store_true", help="keep the 3D animation looping while measuring")
     parser.add_argument("--json", help="also write the raw numbers to this file")
     args = parser.parse_args()
-    result = run(args.changes, args.gap, paused=args.paused)
+    result = run(args.changes, args.gap, paused=args.paused, loop=args.loop)
     for key, what in (("text", "gains text"), ("plot", "alpha plot")):
         median, p95 = result[f"{key}_median_ms"], result[f"{key}_p95_ms"]
         print(f"slider change -> {what}: median {median:.0f} ms, p95 {p95:.0f} ms")

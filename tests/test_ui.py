@@ -444,3 +444,18 @@ def test_animation_resumes_after_a_bad_value(session: Session) -> None:
     time.sleep(0.5)
     assert session._t > 0.2 and session._last_pose_sent > sent  # poses still stream
     _change(session, "R", 1.0)
+
+
+def test_finished_run_replays_after_a_change_and_loop_repeats(session: Session) -> None:
+    end = float(session._anim[0].t[-1])
+    session._seek(end, play=True)
+    time.sleep(0.3)
+    assert session._t == pytest.approx(end)  # plays once, then holds the last pose
+    _change(session, "q22", 3.0)
+    time.sleep(1.0)  # REPLAY_AFTER after the change, the new run starts over
+    assert 0.0 < session._t < 1.0
+    session.loop.value = True
+    session._seek(end, play=True)
+    time.sleep(1.5)  # LOOP_HOLD at the end, then again from the start
+    assert session._t < 1.0
+    session.loop.value = False

@@ -24,7 +24,7 @@ _MODE_TEXT = ("off", "swing-up", "balance")
 BASE_HEIGHT = 0.03  # [m]
 MOTOR_HEIGHT = 0.11  # [m]
 PIVOT_HEIGHT = BASE_HEIGHT + MOTOR_HEIGHT + 0.02  # arm plane height above the table [m]
-TRAIL_POINTS = 90
+TRAIL_POINTS = 80
 
 
 def _quat_z(angle: float) -> tuple[float, float, float, float]:
@@ -91,12 +91,24 @@ class Rig:
         self.arm = scene.add_frame("/rig/arm", show_axes=False, position=(0.0, 0.0, PIVOT_HEIGHT))
         self.pendulum = scene.add_frame("/rig/arm/pendulum", show_axes=False, position=(r, 0.0, 0.0))
         self.label = scene.add_label("/rig/label", "", position=(0.0, 0.0, PIVOT_HEIGHT + L + 0.08))
-        self.trail = scene.add_line_segments(
+        # Instanced dots, not line segments or a point cloud: viser compiles a new shader
+        # program for those on every update (measured: 1.1 s of 6.7 s in the browser while
+        # dragging a slider); moving instances only rewrites their positions.
+        verts, faces = _octahedron(0.006)
+        fade = np.linspace(0.0, 1.0, TRAIL_POINTS)[:, None]  # old -> new
+        old, new = np.array([[254, 215, 170]]), np.array([[234, 88, 12]])
+        self.trail = scene.add_batched_meshes_simple(
             "/rig/trail",
-            points=np.zeros((1, 2, 3), dtype=np.float32),
-            colors=(234, 88, 12),
-            thickness=3.0,
-            thickness_units="screen",
+            verts,
+            faces,
+            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (TRAIL_POINTS, 1)),
+            batched_positions=np.full((TRAIL_POINTS, 3), -10.0),
+            batched_scales=np.linspace(0.4, 1.0, TRAIL_POINTS),
+            batched_colors=(old + (new - old) * fade).astype(np.uint8),
+            lod="off",
+            flat_shading=True,
+            cast_shadow=False,
+            receive_shadow=False,
         )
         self.set_lengths(r, L)
         self.set_pose(0.0, 0.0, 2)
@@ -143,18 +155,23 @@ class Rig:
         self.label.text = text
 
     def set_trail(self, points: np.ndarray) -> None:
-        """Polyline through the recent tip positions, shape (N, 3)."""
-        if points.shape[0] < 2:
-            points = np.zeros((2, 3))
-        segs = np.stack([points[:-1], points[1:]], axis=1).astype(np.float32)
-        fade = np.linspace(0.0, 1.0, segs.shape[0])[:, None, None]  # old -> new
-        old = np.array([254, 215, 170], dtype=float)[None, None, :]
-        new = np.array([234, 88, 12], dtype=float)[None, None, :]
-        colors = (old + (new - old) * fade) * np.ones((1, 2, 1))
-        self.trail.points = segs
-        self.trail.colors = colors.astype(np.uint8)
+        """Dots along the recent tip positions, shape (N, 3), oldest first (fading)."""
+        out = np.full((TRAIL_POINTS, 3), -10.0)  # unused dots out of sight, below the floor
+        n = min(points.shape[0], TRAIL_POINTS)
+        if n:
+            out[TRAIL_POINTS - n :] = points[-n:]
+        self.trail.batched_positions = out.astype(np.float32)
 
     @staticmethod
     def mode_text(mode: int) -> str:
         """Human name of a controller mode."""
         return _MODE_TEXT[mode] if 0 <= mode < len(_MODE_TEXT) else "?"
+
+
+def _octahedron(radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of a small octahedron (one trail dot)."""
+    axes = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+    v = radius * np.array(axes, dtype=np.float32)
+    tris = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
+    f = np.array(tris, dtype=np.uint32)
+    return v, f

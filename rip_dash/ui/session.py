@@ -59,6 +59,7 @@ POSE_AFTER = 0.05  # and none this long [s] after, while the browser draws them
 TRAIL_EVERY = 3  # redraw the tip trail every this many frames
 GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
 LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
+REPLAY_AFTER = 0.6  # a finished run replays this long [s] after the last change
 _FOLDER_ICONS = {"FSF": None, "LQR": None, "PID": None}
 _EXPORT_LABELS = {"json": "JSON", "m": "MATLAB", "h": "C header", "py": "Python"}
 _MODELS = ("paper", "full")
@@ -125,6 +126,8 @@ class Session:
         self._frames = 0
         self._poses_held = False
         self._poses_resume_at = 0.0
+        self._results_at = 0.0
+        self._replayed = 0.0
         self._last_pose_sent = 0.0
         self._label = ""
         self._trail_shown = False
@@ -189,6 +192,11 @@ class Session:
         )
         self.animate_choice.on_update(lambda _: self._set_animation_from_results())
         self.trail_on = gui.add_checkbox("tip trail", True)
+        self.loop = gui.add_checkbox(
+            "loop",
+            False,
+            hint="Replay the run forever. Off: it plays once, and again after you change something.",
+        )
         gui.add_html(
             '<div style="font-size:0.8em;padding:0 0.75em 0.5em">Pendulum colour: '
             '<span style="color:#f59e0b">■ swing-up</span> &nbsp; '
@@ -421,12 +429,10 @@ class Session:
 
     def _on_playback_button(self, event: Any) -> None:
         choice = self.play_buttons.value
-        if choice.endswith("Pause") or choice.endswith("Play"):
-            self._playing = not self._playing
-            self.play_buttons.options = (
-                "Pause" if self._playing else "Play",
-                *self.play_buttons.options[1:],
-            )
+        if choice in ("Pause", "Play"):
+            anim = self._anim
+            at_end = anim is not None and anim[0].t.size and self._t >= float(anim[0].t[-1])
+            self._seek(0.0 if at_end and not self._playing else self._t, play=not self._playing)
         elif choice.endswith("Restart"):
             self._seek(0.0, play=True)
         elif choice.endswith("Clear tap"):
@@ -619,6 +625,7 @@ class Session:
         self._publish_analysis(results)
         self._flush()
         self._poses_resume_at = time.perf_counter() + POSE_AFTER
+        self._results_at = time.perf_counter()
 
     def _put(self, handle: Any, attr: str, value: Any) -> None:
         """Assign a widget property only when it changed (every assignment is sent)."""
@@ -686,6 +693,10 @@ class Session:
                 log.debug("animation frame failed", exc_info=True)
             time.sleep(max(0.0, FRAME_PERIOD - (time.perf_counter() - start)))
 
+    def _replay_due(self, now: float) -> bool:
+        """Replay a finished run once the user has stopped changing things for a moment."""
+        return self._results_at > self._replayed and now - self._results_at > REPLAY_AFTER
+
     def _frame(self, dt: float, now: float, next_scrub: float) -> float:
         with self._anim_lock:
             anim = self._anim
@@ -696,8 +707,11 @@ class Session:
             if self._playing:
                 if self._t >= end:
                     self._hold += dt
-                    if self._hold > LOOP_HOLD:
+                    if self.loop.value and self._hold > LOOP_HOLD:
                         self._t, self._hold = 0.0, 0.0
+                    elif self._replay_due(now):
+                        self._t, self._hold = 0.0, 0.0
+                        self._replayed = self._results_at
                 else:
                     self._t = min(end, self._t + dt * float(self.speed.value))
             t = min(self._t, end)
@@ -719,7 +733,7 @@ class Session:
                 trail = bool(self.trail_on.value)
                 if trail and self._frames % TRAIL_EVERY == 0:
                     lo = max(0, k - int(1.2 / run.spec.dt))
-                    idx = np.unique(np.linspace(lo, k, 60).astype(int))
+                    idx = np.unique(np.linspace(lo, k, 80).astype(int))
                     self.rig.set_trail(tips[idx])
                 elif not trail and self._trail_shown:
                     self.rig.set_trail(np.zeros((0, 3)))
