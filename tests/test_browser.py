@@ -70,6 +70,8 @@ def browser() -> Iterator[Browser]:
 def open_dashboard(browser: Browser, app: DashApp) -> Page:
     """A new tab showing the dashboard, after its first results arrived."""
     page = browser.new_page(viewport=VIEWPORT, accept_downloads=True)
+    page.requested_urls = []  # type: ignore[attr-defined]
+    page.on("request", lambda r: page.requested_urls.append(r.url))  # type: ignore[attr-defined]
     page.goto(app.url)
     page.wait_for_function(
         "() => window.__viserTestpoints && window.__viserTestpoints.rendererInfo.render.frame > 0",
@@ -116,6 +118,13 @@ def test_page_renders_with_default_gains(page: Page) -> None:
     expect(page.get_by_text("balanced at the end").first).to_be_visible()
     for title in ("Pendulum angle α [°]", "Arm angle θ [°]", "Motor voltage V [V]"):
         expect(page.get_by_text(title)).to_be_visible()
+    # works offline: everything the page loaded came from the dashboard itself
+    outside = [
+        u
+        for u in page.requested_urls
+        if not u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:"))
+    ]
+    assert not outside, outside
 
 
 def test_changing_q22_changes_lqr_gains_and_plot(page: Page) -> None:

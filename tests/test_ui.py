@@ -311,7 +311,7 @@ def test_animation_advances_and_scrubber_follows(session: Session) -> None:
     time.sleep(0.6)
     assert 0.2 < session._t < 2.0
     q1 = np.array(session.rig.arm.wxyz)
-    time.sleep(0.4)
+    time.sleep(1.2)  # the time slider follows once a second (SCRUB_PERIOD)
     assert session.time_slider.value > 0.1
     assert not np.allclose(q1, session.rig.pendulum.wxyz) or not np.allclose(q1, session.rig.arm.wxyz)
 

@@ -502,7 +502,10 @@ def poles_markdown(designs: Designs) -> str:
     """Closed-loop poles of each design (s-plane for FSF/LQR, z-plane for PID)."""
     pid = designs.pid
     radius = float(np.max(np.abs(pid.closed_loop_poles)))
-    stable = "stable" if pid.stable else "**unstable**"
+    stability = getattr(pid, "stability", "stable" if pid.stable else "unstable")
+    stable = {"stable": "stable", "marginal": "marginally stable: a pole on |z| = 1"}.get(
+        stability, "**unstable**"
+    )
     return "\n".join(
         [
             "**Closed-loop poles**",
@@ -515,7 +518,9 @@ def poles_markdown(designs: Designs) -> str:
 
 
 def _fmt(x: float, digits: int = 3) -> str:
-    return "—" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+    if x is None or not math.isfinite(x):
+        return "—"
+    return f"{(x if abs(x) >= 0.5 * 10**-digits else 0.0):.{digits}f}"  # no "-0.000"
 
 
 def table_markdown(tables: Mapping[str, Table1]) -> str:
