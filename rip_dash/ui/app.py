@@ -12,6 +12,7 @@ server without blocking, for tests and scripts::
 from __future__ import annotations
 
 import logging
+import signal
 import threading
 import time
 
@@ -149,6 +150,8 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shar
     """
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
+        signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
     print(
         f"rip-dash: open {app.url} in a browser ({'one shared session' if shared else 'one session per tab'})"
@@ -160,3 +163,7 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shar
         pass
     finally:
         app.stop()
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt

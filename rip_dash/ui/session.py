@@ -181,7 +181,7 @@ class Session:
 
     def _build_playback(self, defaults: dict[str, Any]) -> None:
         gui = self.gui
-        row = gui.add_button_group("Play", ("Pause", "Restart", "Tap pendulum", "Clear tap"))
+        row = gui.add_button_group("playback", ("Pause", "Restart", "Tap pendulum", "Clear tap"))
         row.on_click(self._on_playback_button)
         self.play_buttons = row
         self.time_slider = gui.add_slider("t [s]", 0.0, float(defaults["duration"]), 0.01, 0.0)
@@ -698,6 +698,8 @@ class Session:
         return self._results_at > self._replayed and now - self._results_at > REPLAY_AFTER
 
     def _frame(self, dt: float, now: float, next_scrub: float) -> float:
+        if self._stopped:  # the tab is gone: send nothing more
+            return next_scrub
         with self._anim_lock:
             anim = self._anim
             if anim is None:
