@@ -9,19 +9,27 @@ hanging at rest plus the LQR stabiliser, controller at 1 kHz, ``paper`` model.
 
 Baselines
 ---------
-``solve_ivp, sample-and-hold``
-    The same hybrid loop exactly: the Python controller computes ``V`` at each
-    1 ms sample and ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-8, atol 1e-10,
-    about rip_dash's accuracy) integrates the plant over the sample with ``V``
-    held, 10 000 calls.
+The same hybrid loop, exactly (each must reproduce rip_dash's trajectory):
+
+``solve_ivp, same loop``
+    The Python controller computes ``V`` at each 1 ms sample and
+    ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-8, atol 1e-10, about rip_dash's
+    accuracy) integrates the plant over the sample with ``V`` held: 10 000 calls.
+``python-control, same loop``
+    The same with ``control.input_output_response`` of the plant as a
+    ``control.nlsys`` over each sample (same tolerances): python-control has no
+    sample-and-hold interconnection of a continuous plant and a discrete
+    controller, so this is how its user gets this loop.
+
+Cheaper, but not the same system (no sample-and-hold, and the catch window
+without hysteresis, |alpha| < 25 deg), shown to be fair to both libraries:
+
 ``solve_ivp, continuous law``
-    One ``solve_ivp`` call over 10 s with the control law evaluated inside the
-    right-hand side (no sample-and-hold; the catch window without hysteresis,
-    |alpha| < 25 deg), output at 1 kHz. Cheaper than the hybrid loop but not
-    quite the same system; shown to be fair to SciPy.
-``python-control input_output_response``
-    That continuous closed loop as a ``control.nlsys``, simulated by
-    ``control.input_output_response`` with output at 1 kHz (same tolerances).
+    One ``solve_ivp`` call over 10 s with the control law inside the
+    right-hand side, output at 1 kHz.
+``python-control, continuous law``
+    That closed loop as one ``control.nlsys`` and one
+    ``control.input_output_response`` call, output at 1 kHz.
 """
 
 from __future__ import annotations
@@ -94,8 +102,9 @@ def plant_rhs(d):
     return f
 
 
-def scipy_hybrid(d, x0):
-    law, f = python_controller(d), plant_rhs(d)
+def hybrid_loop(d, x0, integrate):
+    """The sample-and-hold loop, ``integrate(x, V)`` giving the state one sample later."""
+    law = python_controller(d)
     su = d.swingup
     x = np.array(x0, dtype=float)
     balance = False
@@ -108,9 +117,29 @@ def scipy_hybrid(d, x0):
         V = law(x, balance)
         if k == n:
             break
-        sol = solve_ivp(lambda t, y, V=V: f(y, V), (0.0, DT), x, rtol=RTOL, atol=ATOL)
-        x = sol.y[:, -1]
+        x = integrate(x, V)
     return out
+
+
+def scipy_hybrid(d, x0):
+    f = plant_rhs(d)
+
+    def integrate(x, V):
+        return solve_ivp(lambda t, y: f(y, V), (0.0, DT), x, rtol=RTOL, atol=ATOL).y[:, -1]
+
+    return hybrid_loop(d, x0, integrate)
+
+
+def python_control_hybrid(d, x0):
+    f = plant_rhs(d)
+    plant = ct.nlsys(lambda t, x, u, params: f(x, u[0]), None, inputs=1, states=4, outputs=4, name="rip")
+    T = np.array([0.0, DT])
+    kw = {"rtol": RTOL, "atol": ATOL}
+
+    def integrate(x, V):
+        return ct.input_output_response(plant, T, V, x, solve_ivp_kwargs=kw).states[:, -1]
+
+    return hybrid_loop(d, x0, integrate)
 
 
 def continuous_rhs(d):
@@ -160,19 +189,25 @@ def main() -> None:
     t_ours = timed(lambda: simulate(d, spec), args.repeat)
     t_design = timed(lambda: design_all(d.params, d.spec), args.repeat)
     t_hybrid = timed(lambda: scipy_hybrid(d, x0), args.baseline_repeat)
+    t_ct_hybrid = timed(lambda: python_control_hybrid(d, x0), args.baseline_repeat)
     t_cont = timed(lambda: scipy_continuous(d, x0), args.baseline_repeat)
     t_ct = timed(lambda: python_control(d, x0), args.baseline_repeat)
     t_cli = cli_time(5)
 
-    # the hybrid baseline is the same loop: its trajectory must match ours
-    ref = scipy_hybrid(d, x0)
-    agree = float(np.max(np.abs(ref[: run.x.shape[0], :2] - run.x[:, :2])[: int(run.catch_times[0] / DT)]))
+    # the same-loop baselines must reproduce our trajectory (compared up to the catch,
+    # where a 1e-8 rad difference may move the switch by one sample)
+    k_catch = int(run.catch_times[0] / DT)
+    agree = max(
+        float(np.max(np.abs(ref[:k_catch, :2] - run.x[:k_catch, :2])))
+        for ref in (scipy_hybrid(d, x0), python_control_hybrid(d, x0))
+    )
 
     rows = [
         ("rip_dash simulate (numba RK4, sample-and-hold)", t_ours, 1.0),
-        ("solve_ivp, sample-and-hold (same loop)", t_hybrid, t_hybrid / t_ours),
-        ("solve_ivp, continuous law", t_cont, t_cont / t_ours),
-        ("python-control input_output_response", t_ct, t_ct / t_ours),
+        ("solve_ivp, same loop", t_hybrid, t_hybrid / t_ours),
+        ("python-control input_output_response, same loop", t_ct_hybrid, t_ct_hybrid / t_ours),
+        ("solve_ivp, continuous law (not the same loop)", t_cont, t_cont / t_ours),
+        ("python-control, continuous law (not the same loop)", t_ct, t_ct / t_ours),
     ]
     print(f"10 s swing-up + LQR at 1 kHz ({run.t.size} samples), median wall time on this machine\n")
     print("| method | time | rip_dash is faster by |")
@@ -181,13 +216,14 @@ def main() -> None:
         print(f"| {name} | {t * 1e3:.3f} ms | {ratio:.0f}x |")
     print(f"\nall designs (FSF, LQR, swing-up PD, PID with root locus and Bode): {t_design * 1e3:.2f} ms")
     print(f"`python -m rip_dash design --json`, start to finish: {t_cli:.2f} s")
-    print(f"max |angle| difference to the solve_ivp hybrid loop up to the catch: {agree:.1e} rad")
+    print(f"max |angle| difference of the same-loop baselines to rip_dash up to the catch: {agree:.1e} rad")
     print(
         json.dumps(
             {
                 "sim_ms": t_ours * 1e3,
                 "design_ms": t_design * 1e3,
                 "solve_ivp_hybrid_ratio": t_hybrid / t_ours,
+                "python_control_hybrid_ratio": t_ct_hybrid / t_ours,
                 "solve_ivp_continuous_ratio": t_cont / t_ours,
                 "python_control_ratio": t_ct / t_ours,
                 "cli_design_s": t_cli,

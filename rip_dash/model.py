@@ -99,17 +99,18 @@ def accelerations(mid, al, thd, ald, V, a, b, c, d, K1, p):
 def rotate(s, co, delta):
     """``(sin(al + delta), cos(al + delta))`` from ``s = sin(al)``, ``co = cos(al)``.
 
-    For ``|delta| <= 0.05`` rad the Taylor series of ``sin(delta)`` to delta^5 and
-    ``cos(delta)`` to delta^6 are exact to 2e-13, far below the integration
-    error; larger steps fall back to ``sin``/``cos``. This saves three of the
-    four ``sin``/``cos`` pairs of an RK4 step.
+    For ``|delta| <= 0.05`` rad the Taylor series of ``sin(delta)`` to delta^7 and
+    ``cos(delta)`` to delta^8 are exact to 6e-18, below double rounding; larger
+    steps fall back to ``sin``/``cos``. The simulator uses it for RK4's stages and
+    to carry ``sin``/``cos`` of alpha from step to step, so a step needs no
+    trigonometric call at all.
     """
     if abs(delta) > 0.05:
         al = math.atan2(s, co) + delta
         return math.sin(al), math.cos(al)
     d2 = delta * delta
-    sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
-    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
     return s * cd + co * sd, co * cd - s * sd
 
 

@@ -30,7 +30,10 @@ Control structure (the paper's section III-B)
   (25 deg), on ``alpha`` wrapped to ``(-pi, pi]``.
 
 The whole loop is one numba-compiled kernel; nothing is allocated or looked
-up per step.
+up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
+carried from step to step and to RK4's stages by exact angle-addition with
+Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
+``sin``/``cos`` every 256 samples.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ MODE_NAMES: tuple[str, ...] = ("off", "swing", "balance")
 STATUS_OK, STATUS_DIVERGED = 0, 1
 ENCODER_STEP = 2.0 * math.pi / 4096.0  # SRV02 / ROTPEN encoders, 4096 counts/rev [rad]
 VELOCITY_FILTER_WC = 2.0 * math.pi * 10.0  # Quanser's high-pass velocity filter [rad/s]
+RESYNC_EVERY = 256  # samples between exact sin/cos of alpha (rotation drift is ~1e-16 a step)
 DIVERGENCE_RATE = 200.0  # |theta_dot| or |alpha_dot| beyond this ends a run [rad/s]; 10x what 10 V can reach
 
 
@@ -268,10 +272,12 @@ def _kernel(
     status = STATUS_OK
     noisy = noise.shape[0] > 1
     clean = not noisy and qstep == 0.0  # the controller sees the true state
+    s_al, c_al = math.sin(al), math.cos(al)
     for k in range(n + 1):
         if k == imp_k:
             ald += imp
-        s_al, c_al = math.sin(al), math.cos(al)  # shared by the control law and RK4's first stage
+        if k % RESYNC_EVERY == 0 or k == imp_k:
+            s_al, c_al = math.sin(al), math.cos(al)  # else carried by `rotate` from the last step
         # --- measure
         thm, alm = th, al
         if noisy:
@@ -328,10 +334,8 @@ def _kernel(
         if k == n:
             break
         # --- integrate one sample period, V held (classical RK4)
-        s0, c0 = s_al, c_al
-        for j in range(nsub):
-            if j > 0:
-                s0, c0 = math.sin(al), math.cos(al)
+        for _ in range(nsub):
+            s0, c0 = s_al, c_al
             k1t, k1a = accelerations_sc(mid, s0, c0, thd, ald, V, a, b, c, d, K1, p)
             d2 = 0.5 * h * ald
             s2, c2 = rotate(s0, c0, d2)
@@ -346,7 +350,9 @@ def _kernel(
             thd4, ald4 = thd + h * k3t, ald + h * k3a
             k4t, k4a = accelerations_sc(mid, s4, c4, thd4, ald4, V, a, b, c, d, K1, p)
             th += h / 6.0 * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4)
-            al += h / 6.0 * (ald + 2.0 * ald2 + 2.0 * ald3 + ald4)
+            dal = h / 6.0 * (ald + 2.0 * ald2 + 2.0 * ald3 + ald4)
+            al += dal
+            s_al, c_al = rotate(s0, c0, dal)
             thd += h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
             ald += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
         if (
