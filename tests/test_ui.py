@@ -452,7 +452,7 @@ def test_finished_run_replays_after_a_change_and_loop_repeats(session: Session) 
     time.sleep(0.3)
     assert session._t == pytest.approx(end)  # plays once, then holds the last pose
     _change(session, "q22", 3.0)
-    time.sleep(1.0)  # REPLAY_AFTER after the change, the new run starts over
+    time.sleep(1.4)  # REPLAY_AFTER after the change, the new run starts over
     assert 0.0 < session._t < 1.0
     session.loop.value = True
     session._seek(end, play=True)
