@@ -19,6 +19,7 @@ from rip_dash.export import load_json
 from rip_dash.ui import DashApp
 
 pytestmark = pytest.mark.browser
+expect.set_options(timeout=20_000)  # a loaded 2-core CI machine renders WebGL in software
 
 CHROMIUM_ARGS = [
     "--no-sandbox",
@@ -29,7 +30,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-VIEWPORT = {"width": 1600, "height": 1000}
+VIEWPORT = {"width": 1280, "height": 800}  # small canvas: software WebGL is the slow part
 
 # the LQR row of the gains table, as text ("LQR -2.4495 27.5834 ...")
 _LQR_ROW_JS = """() => {
@@ -67,8 +68,11 @@ def browser() -> Iterator[Browser]:
         b.close()
 
 
-def open_dashboard(browser: Browser, app: DashApp) -> Page:
-    """A new tab showing the dashboard, after its first results arrived."""
+def open_dashboard(browser: Browser, app: DashApp, pause: bool = False) -> Page:
+    """A new tab showing the dashboard, after its first results arrived.
+
+    ``pause`` stops its 3D animation (tests with several tabs need not render them all).
+    """
     page = browser.new_page(viewport=VIEWPORT, accept_downloads=True)
     page.requested_urls = []  # type: ignore[attr-defined]
     page.on("request", lambda r: page.requested_urls.append(r.url))  # type: ignore[attr-defined]
@@ -78,6 +82,8 @@ def open_dashboard(browser: Browser, app: DashApp) -> Page:
         timeout=60_000,
     )
     page.wait_for_function(f"() => ({_LQR_ROW_JS})() !== null", timeout=30_000)
+    if pause:
+        page.get_by_role("button", name="Pause").click()
     return page
 
 
@@ -105,7 +111,7 @@ def slider_box(page: Page, label: str):
     return page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
 
 
-def wait_row_change(page: Page, before: str, timeout: float = 10_000) -> str:
+def wait_row_change(page: Page, before: str, timeout: float = 30_000) -> str:
     page.wait_for_function(f"(b) => ({_LQR_ROW_JS})() !== b", arg=before, timeout=timeout)
     return lqr_row(page)
 
@@ -156,8 +162,8 @@ def test_scene_animates(page: Page) -> None:
 
 
 def test_two_tabs_are_independent(browser: Browser, app: DashApp) -> None:
-    a = open_dashboard(browser, app)
-    b = open_dashboard(browser, app)
+    a = open_dashboard(browser, app, pause=True)
+    b = open_dashboard(browser, app, pause=True)
     try:
         row_b = lqr_row(b)
         before = lqr_row(a)
@@ -199,7 +205,7 @@ def test_export_downloads_a_file_that_loads_back(page: Page, tmp_path: Path) -> 
     with page.expect_file_chooser() as chooser:
         page.get_by_role("button", name="Load a saved JSON").click()
     chooser.value.set_files(str(path))
-    page.wait_for_function(f"(b) => ({_LQR_ROW_JS})() === b", arg=tuned, timeout=10_000)
+    page.wait_for_function(f"(b) => ({_LQR_ROW_JS})() === b", arg=tuned, timeout=30_000)
     expect(page.get_by_text("loaded saved.json", exact=False)).to_be_visible()
     page.get_by_role("tab", name="Design").click()
     expect(page.get_by_label("q22 (α)", exact=True)).to_have_value("12")
@@ -210,14 +216,14 @@ def test_bad_value_shows_a_message_and_server_keeps_serving(
 ) -> None:
     good = lqr_row(page)
     set_number(page, "R (input) [1/V²]", "-1")
-    expect(page.get_by_text("R must be > 0").first).to_be_visible(timeout=10_000)
+    expect(page.get_by_text("R must be > 0").first).to_be_visible(timeout=30_000)
     expect(page.get_by_text("Showing the last good results").first).to_be_visible()
     assert lqr_row(page) == good  # last good gains stay on screen
     # the server still serves: the same tab recovers and a new tab loads
     set_number(page, "R (input) [1/V²]", "2")
     wait_row_change(page, good)
     expect(page.get_by_text("R must be > 0")).to_have_count(0)
-    other = open_dashboard(browser, app)
+    other = open_dashboard(browser, app, pause=True)
     assert lqr_row(other) == good
     other.close()
 
@@ -226,19 +232,19 @@ def test_swingup_scenario_and_tap(page: Page) -> None:
     page.get_by_role("tab", name="Scenario").click()
     page.get_by_label("scenario", exact=True).click()
     page.get_by_role("option", name="Swing-up: start hanging at rest").click()
-    expect(page.get_by_text("LQR: balanced at the end, caught at t =").first).to_be_visible(timeout=15_000)
+    expect(page.get_by_text("LQR: balanced at the end, caught at t =").first).to_be_visible(timeout=30_000)
     expect(slider_box(page, "α0 [°]")).to_have_value("180")
     page.get_by_role("button", name="Tap pendulum").click()
-    expect(page.get_by_text("tap of 3 rad/s at t =").first).to_be_visible(timeout=10_000)
+    expect(page.get_by_text("tap of 3 rad/s at t =").first).to_be_visible(timeout=30_000)
     page.get_by_role("button", name="Clear tap").click()
-    expect(page.get_by_text("tap of 3 rad/s")).to_have_count(0, timeout=10_000)
+    expect(page.get_by_text("tap of 3 rad/s")).to_have_count(0, timeout=30_000)
 
 
 def test_shared_mode_tabs_follow_one_session(browser: Browser) -> None:
     shared = DashApp(port=0, shared=True).start()
     try:
         a = open_dashboard(browser, shared)
-        b = open_dashboard(browser, shared)
+        b = open_dashboard(browser, shared, pause=True)  # one shared session: pauses both
         before = lqr_row(b)
         set_number(a, "q22 (α)", "80")
         after_b = wait_row_change(b, before)
