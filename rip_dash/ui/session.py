@@ -20,8 +20,8 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, contextmanager, nullcontext
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from typing import Any
 
 import numpy as np
@@ -60,7 +60,6 @@ TRAIL_EVERY = 3  # redraw the tip trail every this many frames
 GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
 LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
 REPLAY_AFTER = 1.0  # a finished run replays this long [s] after the last change
-_FOLDER_ICONS = {"FSF": None, "LQR": None, "PID": None}
 _EXPORT_LABELS = {"json": "JSON", "m": "MATLAB", "h": "C header", "py": "Python"}
 _MODELS = ("paper", "full")
 
@@ -80,8 +79,6 @@ class Session:
         Sends buffered messages now (``client.flush`` or ``server.flush``).
     atomic : callable
         Context manager grouping messages (``client.atomic`` or ``server.atomic``).
-    notify : callable, optional
-        ``notify(client, title, body, ok)`` shows a toast to one client.
     """
 
     def __init__(
@@ -763,8 +760,3 @@ def _clamp(x: float, lo: float, hi: float) -> float:
 
 def _num(x: float, digits: int) -> str:
     return f"{x:.{digits}f}" if math.isfinite(x) else "—"
-
-
-@contextmanager
-def _noop() -> Iterator[None]:
-    yield

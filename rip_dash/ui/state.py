@@ -28,6 +28,7 @@ from rip_dash.simulate import SimResult, SimSpec, simulate
 __all__ = [
     "CONTROLLERS",
     "CONTROLS",
+    "CONTROL_BY_NAME",
     "SCENARIOS",
     "Control",
     "Results",
