@@ -32,6 +32,16 @@ from rip_dash.ui.session import Session
 # --- pure state helpers --------------------------------------------------------------
 
 
+def eventually(condition, timeout: float = 10.0, period: float = 0.02) -> bool:
+    """Poll ``condition()`` until it holds or ``timeout`` [s] passes: timing-robust under load."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(period)
+    return bool(condition())
+
+
 def test_default_values_reproduce_engine_defaults() -> None:
     from rip_dash.design import DesignSpec
     from rip_dash.params import PlantParams
@@ -263,11 +273,16 @@ def test_swingup_scenario_catches_and_balances(session: Session) -> None:
 
 def test_tap_adds_an_impulse_and_replays(session: Session) -> None:
     session._t = 2.0
+    start = time.monotonic()
     session.tap()
     assert session.wait_idle(10)
+    elapsed = time.monotonic() - start
     sim = session.results.sim
     assert sim.impulse_time == pytest.approx(2.0) and sim.impulse == 3.0
-    assert session._t == pytest.approx(1.7, abs=0.1)
+    # playback jumped back to 0.3 s before the tap and has played on for at most the
+    # wall time since (at speed 1, plus a frame), however loaded the machine is
+    speed = float(session.speed.value)
+    assert 1.7 - 1e-9 <= session._t <= 1.7 + speed * elapsed + 0.1
     assert "tap" in session.status_md.content
 
 
@@ -308,11 +323,12 @@ def test_preset_change_redraws_and_redesigns(session: Session) -> None:
 
 def test_animation_advances_and_scrubber_follows(session: Session) -> None:
     session._seek(0.0, play=True)
-    time.sleep(0.6)
-    assert 0.2 < session._t < 2.0
+    start = time.monotonic()
+    assert eventually(lambda: session._t > 0.2)
+    assert session._t < 0.2 + (time.monotonic() - start) * float(session.speed.value) + 0.1
     q1 = np.array(session.rig.arm.wxyz)
-    time.sleep(1.2)  # the time slider follows once a second (SCRUB_PERIOD)
-    assert session.time_slider.value > 0.1
+    # the time slider follows about once a second (SCRUB_PERIOD)
+    assert eventually(lambda: session.time_slider.value > 0.1)
     assert not np.allclose(q1, session.rig.pendulum.wxyz) or not np.allclose(q1, session.rig.arm.wxyz)
 
 
@@ -441,8 +457,7 @@ def test_animation_resumes_after_a_bad_value(session: Session) -> None:
     assert session.error is not None and not session._poses_held
     session._seek(0.0, play=True)
     sent = session._last_pose_sent
-    time.sleep(0.5)
-    assert session._t > 0.2 and session._last_pose_sent > sent  # poses still stream
+    assert eventually(lambda: session._t > 0.2 and session._last_pose_sent > sent)  # poses still stream
     _change(session, "R", 1.0)
 
 
@@ -452,10 +467,10 @@ def test_finished_run_replays_after_a_change_and_loop_repeats(session: Session) 
     time.sleep(0.3)
     assert session._t == pytest.approx(end)  # plays once, then holds the last pose
     _change(session, "q22", 3.0)
-    time.sleep(1.4)  # REPLAY_AFTER after the change, the new run starts over
-    assert 0.0 < session._t < 1.0
+    # REPLAY_AFTER (1 s) after the change, the new run starts over
+    assert eventually(lambda: 0.0 < session._t < 1.0)
     session.loop.value = True
     session._seek(end, play=True)
-    time.sleep(1.5)  # LOOP_HOLD at the end, then again from the start
-    assert session._t < 1.0
+    # LOOP_HOLD at the end, then again from the start
+    assert eventually(lambda: session._t < 1.0)
     session.loop.value = False
