@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import statistics
 import sys
 import time
@@ -39,16 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, n
 from playwright.sync_api import sync_playwright
 
 from rip_dash.ui import DashApp
-
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+from rip_dash.ui.browser import launch_chromium
 
 _PROBE_JS = """() => {
   const lqrRow = () => {
@@ -89,7 +79,7 @@ def run(
     app = DashApp(port=0).start()
     try:
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS)
+            browser = launch_chromium(pw)
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
             page.goto(app.url)
             page.wait_for_function(

@@ -12,7 +12,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -23,16 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, n
 
 
 from rip_dash.ui import DashApp
-
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+from rip_dash.ui.browser import launch_chromium
 
 
 def main() -> None:
@@ -50,7 +40,7 @@ def main() -> None:
     app = DashApp(port=0).start()
     try:
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS)
+            browser = launch_chromium(pw)
             page = browser.new_page(viewport={"width": args.width, "height": args.height})
             page.goto(app.url)
             page.wait_for_function(

@@ -7,7 +7,6 @@ Every test is marked ``browser``. They need ``chromium`` on the PATH and the
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,19 +16,11 @@ from playwright.sync_api import Browser, Page, expect, sync_playwright
 
 from rip_dash.export import load_json
 from rip_dash.ui import DashApp
+from rip_dash.ui.browser import chromium_path, launch_chromium
 
 pytestmark = pytest.mark.browser
 expect.set_options(timeout=20_000)  # a loaded 2-core CI machine renders WebGL in software
 
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 VIEWPORT = {"width": 1280, "height": 800}  # small canvas: software WebGL is the slow part
 
 # the LQR row of the gains table, as text ("LQR -2.4495 27.5834 ...")
@@ -60,10 +51,9 @@ def app() -> Iterator[DashApp]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
-    executable = shutil.which("chromium")
-    assert executable, "Debian's chromium must be installed (apt-get install chromium)"
+    assert chromium_path(), "Debian's chromium must be installed (apt-get install chromium)"
     with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=executable, args=CHROMIUM_ARGS)
+        b = launch_chromium(pw)
         yield b
         b.close()
 
