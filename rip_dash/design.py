@@ -22,7 +22,7 @@ every slider event, and the tests check it against python-control.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -316,7 +316,6 @@ class Designs:
     lqr: StateFeedback
     swingup: SwingUpDesign
     pid: PIDDesign
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 # --- state feedback ----------------------------------------------------------
