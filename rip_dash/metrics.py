@@ -113,37 +113,28 @@ def step_metrics(t: np.ndarray, y: np.ndarray, reference: float = 0.0) -> Respon
     y_ss = float(np.mean(y[-n_tail:]))
     dev = y - y_ss
     peak_i = int(np.argmax(np.abs(dev)))
-    step_like = abs(dev[0]) >= 0.5 * abs(dev[peak_i])
-    if step_like:
+    ss_error = float(reference - y_ss)
+    peak = float(np.max(np.abs(y)))
+    if abs(dev[0]) >= 0.5 * abs(dev[peak_i]):
+        # step-like: progress from y(0) (0) to y_ss (1) over the whole run
         amplitude = float(dev[0])
-        # normalised progress from y(0) (0) to y_ss (1)
-        prog = 1.0 - dev / amplitude if amplitude != 0 else np.zeros_like(dev)
-        rise = _first_crossing(t, prog, 0.9) - _first_crossing(t, prog, 0.1)
-        past = -dev / amplitude if amplitude != 0 else np.zeros_like(dev)
-        overshoot = max(0.0, float(np.max(past))) * 100.0
+        t_rise, progress = t, (1.0 - dev / amplitude if amplitude != 0 else dev)
     else:
+        # excursion: progress from y_ss (0) to the first peak (1)
         amplitude = float(dev[peak_i])
-        prog = dev[: peak_i + 1] / amplitude
-        rise = _first_crossing(t[: peak_i + 1], prog, 0.9) - _first_crossing(t[: peak_i + 1], prog, 0.1)
-        past = -dev / amplitude
-        overshoot = max(0.0, float(np.max(past))) * 100.0
-    if amplitude == 0:
+        t_rise, progress = t[: peak_i + 1], dev[: peak_i + 1] / amplitude
+    if amplitude == 0:  # a flat signal: nothing rises, nothing to settle
+        return ResponseMetrics(math.nan, 0.0, 0.0, ss_error, peak)
+    rise = _first_crossing(t_rise, progress, 0.9) - _first_crossing(t_rise, progress, 0.1)
+    overshoot = max(0.0, float(np.max(-dev / amplitude))) * 100.0
+    outside = np.nonzero(np.abs(dev) > SETTLING_BAND * abs(amplitude))[0]
+    if outside.size == 0:
         settle = 0.0
+    elif outside[-1] >= t.size - 1:
+        settle = math.nan  # never settled within the run
     else:
-        outside = np.nonzero(np.abs(dev) > SETTLING_BAND * abs(amplitude))[0]
-        if outside.size == 0:
-            settle = 0.0
-        elif outside[-1] >= t.size - 1:
-            settle = math.nan  # never settled within the run
-        else:
-            settle = float(t[outside[-1] + 1] - t[0])
-    return ResponseMetrics(
-        rise_time=float(rise),
-        settling_time=settle,
-        overshoot=overshoot,
-        ss_error=float(reference - y_ss),
-        peak=float(np.max(np.abs(y))),
-    )
+        settle = float(t[outside[-1] + 1] - t[0])
+    return ResponseMetrics(float(rise), settle, overshoot, ss_error, peak)
 
 
 def table1(result: SimResult) -> Table1:
