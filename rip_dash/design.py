@@ -496,9 +496,14 @@ def c2d_zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.nda
     return E[:n, :n], E[:n, n:]
 
 
-def _ss2tf_siso(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SISO transfer function of ``(Ad, Bd, C, 0)``: num, den as real polynomials."""
-    den = np.poly(Ad).real
+def _ss2tf_siso(
+    Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, den: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """SISO transfer function of ``(Ad, Bd, C, 0)``: num, den as real polynomials.
+
+    ``den``, the characteristic polynomial of ``Ad``, may be passed when known.
+    """
+    den = np.poly(Ad).real if den is None else den
     # C adj(zI - A) B = det(zI - A + B C) - det(zI - A)
     num = np.poly(Ad - Bd @ C).real - den
     num = num[1:]  # leading coefficient cancels exactly (D = 0)
@@ -625,7 +630,7 @@ def pid_cascade(
     cl = cl[np.argsort(-np.abs(cl), kind="stable")]
 
     num_a, den = _ss2tf_siso(Ad, Bd, C_al)
-    num_t, _ = _ss2tf_siso(Ad, Bd, C_th)
+    num_t, _ = _ss2tf_siso(Ad, Bd, C_th, den)
     num_a_c, den_a_c = _cancel_at_one(num_a, den)
 
     # inner loop root locus
@@ -638,7 +643,8 @@ def pid_cascade(
     sign = -1.0 if Ki < 0 else 1.0
     gains = sign * kmax * np.concatenate([[0.0], np.geomspace(1e-3, 1.0, n_locus - 1)])
     locus = _companion_roots(open_den[None, :] + gains[:, None] * open_num[None, :])
-    inner = np.roots(open_den + Ki * open_num)
+    inner_char = open_den + Ki * open_num  # z (z - 1) D' + Ki (z - za)(z - zb) N_alpha'
+    inner = np.roots(inner_char)
 
     # outer loop L = C2 G_theta / (1 + C1 G_alpha). G_theta = N_theta / ((z - 1) D') and
     # G_alpha = N_alpha' / D' once the common (z - 1) of alpha/V is cancelled, so
@@ -649,8 +655,7 @@ def pid_cascade(
     w = np.geomspace(0.05, math.pi / ts, n_bode)
     z = np.exp(1j * w * ts)
     Lnum = Ko * np.polymul([1.0, -zc], num_t)
-    Lden = np.polyadd(np.polymul(dc, den_a_c), Ki * np.polymul(nc, num_a_c))
-    L = np.polyval(Lnum, z) / np.polyval(Lden, z)
+    L = np.polyval(Lnum, z) / np.polyval(inner_char, z)
     gm, pm, wg, wp = _margins(w, L)
     return PIDDesign(
         ts=ts,
