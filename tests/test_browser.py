@@ -135,20 +135,40 @@ def test_changing_q22_changes_lqr_gains_and_plot(page: Page) -> None:
 
 
 def test_scene_animates(page: Page) -> None:
-    def pose() -> list[float] | None:
+    """The browser plays the clip by itself: its pendulum turns, and Pause brings the still rig back."""
+
+    def clip_pendulum() -> list[float] | None:  # the GLB's node, as three.js's GLTFLoader built it
         return page.evaluate(
-            "() => { const p = window.__viserMutable.nodePoseData['/rig/arm/pendulum'];"
-            " return p ? Array.from(p.wxyz) : null; }"
+            "() => { let q = null; window.__viserMutable.scene.traverse(o => {"
+            " if (o.name === 'pendulum') q = [o.quaternion.x, o.quaternion.w]; }); return q; }"
         )
 
+    def still_visible() -> bool:
+        return page.evaluate("() => window.__viserMutable.nodeRefFromName['/rig/arm'].visible")
+
     page.get_by_role("button", name="Restart").click()
+    page.wait_for_function(
+        "() => { let n = 0; window.__viserMutable.scene.traverse(o => {"
+        " if (o.name === 'pendulum') n++; }); return n > 0; }",
+        timeout=20_000,
+    )
     seen = set()
-    for _ in range(12):
-        q = pose()
-        assert q is not None
-        seen.add(tuple(round(v, 5) for v in q))
+    deadline = time.monotonic() + 20
+    while len(seen) < 3 and time.monotonic() < deadline:
+        q = clip_pendulum()
+        if q is not None:
+            seen.add(tuple(round(v, 4) for v in q))
         time.sleep(0.1)
-    assert len(seen) >= 3, seen  # the pendulum moved over a second of play
+    assert len(seen) >= 3, seen  # the pendulum moved while the clip played
+    page.wait_for_function("() => !window.__viserMutable.nodeRefFromName['/rig/arm'].visible", timeout=10_000)
+    page.get_by_role("button", name="Pause").click()
+    page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/rig/arm'].visible", timeout=10_000)
+    assert still_visible()
+    page.wait_for_function(
+        "() => { let n = 0; window.__viserMutable.scene.traverse(o => {"
+        " if (o.name === 'pendulum') n++; }); return n === 0; }",
+        timeout=10_000,
+    )
 
 
 def test_two_tabs_are_independent(browser: Browser, app: DashApp) -> None:

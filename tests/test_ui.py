@@ -26,7 +26,7 @@ from rip_dash.export import load_json
 from rip_dash.ui import DashApp
 from rip_dash.ui import state as st
 from rip_dash.ui.plots import locus_data, nice_range, s_plane_data, time_grid, time_series_data
-from rip_dash.ui.scene import tip_positions
+from rip_dash.ui.scene import JOINT_OFFSET, tip_positions
 from rip_dash.ui.session import Session
 
 # --- pure state helpers --------------------------------------------------------------
@@ -125,9 +125,10 @@ def test_plot_helpers_keep_shapes_and_ranges(designs) -> None:
 
 
 def test_tip_positions_geometry() -> None:
+    reach = 0.2 + JOINT_OFFSET  # the pendulum's axis is just beyond the arm's end
     tips = tip_positions(np.array([0.0, math.pi / 2]), np.array([0.0, math.pi]), r=0.2, L=0.3)
-    assert np.allclose(tips[0, :2], [0.2, 0.0]) and tips[0, 2] > tips[1, 2]  # upright above hanging
-    assert np.allclose(tips[1, :2], [0.0, 0.2], atol=1e-12)  # arm turned by 90 deg
+    assert np.allclose(tips[0, :2], [reach, 0.0]) and tips[0, 2] > tips[1, 2]  # upright above hanging
+    assert np.allclose(tips[1, :2], [0.0, reach], atol=1e-12)  # arm turned by 90 deg
 
 
 # --- a running server ------------------------------------------------------------
@@ -272,17 +273,20 @@ def test_swingup_scenario_catches_and_balances(session: Session) -> None:
 
 
 def test_tap_adds_an_impulse_and_replays(session: Session) -> None:
-    session._t = 2.0
+    session._seek(2.0, play=False)
+    clips = session.clips
     start = time.monotonic()
     session.tap()
     assert session.wait_idle(10)
-    elapsed = time.monotonic() - start
     sim = session.results.sim
     assert sim.impulse_time == pytest.approx(2.0) and sim.impulse == 3.0
-    # playback jumped back to 0.3 s before the tap and has played on for at most the
-    # wall time since (at speed 1, plus a frame), however loaded the machine is
-    speed = float(session.speed.value)
-    assert 1.7 - 1e-9 <= session._t <= 1.7 + speed * elapsed + 0.1
+    # a clip of the new run starts 0.3 s before the tap, and has played on for at most
+    # the wall time since (at speed 1), however loaded the machine is
+    assert eventually(lambda: session.clips > clips)
+    assert session.clip is not None and session.clip.t0 == pytest.approx(1.7)
+    assert session.clip.run is session._shown["lqr"]
+    elapsed = time.monotonic() - start
+    assert 1.7 - 1e-9 <= session.playback_time <= 1.7 + float(session.speed.value) * elapsed + 1e-6
     assert "tap" in session.status_md.content
 
 
@@ -321,15 +325,34 @@ def test_preset_change_redraws_and_redesigns(session: Session) -> None:
     assert session.results.params.r == pytest.approx(0.215)
 
 
-def test_animation_advances_and_scrubber_follows(session: Session) -> None:
-    session._seek(0.0, play=True)
+def test_playback_is_one_clip_and_the_still_rig_returns(session: Session) -> None:
     start = time.monotonic()
-    assert eventually(lambda: session._t > 0.2)
-    assert session._t < 0.2 + (time.monotonic() - start) * float(session.speed.value) + 0.1
-    q1 = np.array(session.rig.arm.wxyz)
+    session._seek(0.0, play=True)
+    assert eventually(lambda: session.clip is not None and session.playback_time > 0.2)
+    assert session.playback_time < 0.2 + (time.monotonic() - start) * float(session.speed.value) + 0.1
+    assert session.rig.player is not None  # the browser plays the clip by itself
+    assert eventually(lambda: not session.rig.arm.visible)  # the still rig hides once it has loaded
     # the time slider follows about once a second (SCRUB_PERIOD)
     assert eventually(lambda: session.time_slider.value > 0.1)
-    assert not np.allclose(q1, session.rig.pendulum.wxyz) or not np.allclose(q1, session.rig.arm.wxyz)
+    # pausing puts the still rig back where the clip was
+    session._seek(session.playback_time, play=False)
+    t = session.playback_time
+    run = session._run
+    k = round(t / run.spec.dt)
+    assert session.clip is None and session.rig.player is None and session.rig.arm.visible
+    assert np.allclose(
+        session.rig.pendulum.wxyz, [math.cos(run.x[k, 1] / 2), math.sin(run.x[k, 1] / 2), 0, 0]
+    )
+    assert session.play_buttons.options[0] == "Play"
+    # scrubbing moves the still rig
+    session.time_slider.value = 0.0
+    session._seek(0.0, play=False)
+    assert eventually(
+        lambda: np.allclose(
+            session.rig.pendulum.wxyz, [math.cos(run.x[0, 1] / 2), math.sin(run.x[0, 1] / 2), 0, 0], atol=2e-3
+        )
+    )
+    session._seek(0.0, play=True)
 
 
 # --- real websocket clients: one session per tab ------------------------------------------
@@ -454,23 +477,30 @@ def test_bad_value_over_the_socket_keeps_the_server_serving() -> None:
 
 def test_animation_resumes_after_a_bad_value(session: Session) -> None:
     _change(session, "R", -1.0)
-    assert session.error is not None and not session._poses_held
+    assert session.error is not None
+    clips = session.clips
     session._seek(0.0, play=True)
-    sent = session._last_pose_sent
-    assert eventually(lambda: session._t > 0.2 and session._last_pose_sent > sent)  # poses still stream
+    assert eventually(
+        lambda: session.clips > clips and session.playback_time > 0.2
+    )  # the last good run plays
     _change(session, "R", 1.0)
 
 
 def test_finished_run_replays_after_a_change_and_loop_repeats(session: Session) -> None:
-    end = float(session._anim[0].t[-1])
-    session._seek(end, play=True)
+    end = float(session._run.t[-1])
+    session._seek(end - 0.2, play=True)
+    # plays to the end once, then the still rig holds the last pose
+    assert eventually(lambda: session.clip is None and session.playback_time == pytest.approx(end))
     time.sleep(0.3)
-    assert session._t == pytest.approx(end)  # plays once, then holds the last pose
+    assert session.clip is None
+    clips = session.clips
     _change(session, "q22", 3.0)
     # REPLAY_AFTER (1 s) after the change, the new run starts over
-    assert eventually(lambda: 0.0 < session._t < 1.0)
+    assert eventually(lambda: session.clips > clips)
+    assert session.clip.t0 == 0.0 and session.clip.run is session._shown["lqr"]
     session.loop.value = True
-    session._seek(end, play=True)
+    session._seek(end - 0.2, play=True)
+    assert eventually(lambda: session.clip is not None and session.clip.t0 == pytest.approx(end - 0.2))
     # LOOP_HOLD at the end, then again from the start
-    assert eventually(lambda: session._t < 1.0)
+    assert eventually(lambda: session.clip is not None and session.clip.t0 == 0.0)
     session.loop.value = False

@@ -11,7 +11,12 @@ Threads
 * One worker thread per session recomputes. It always reads the *latest*
   widget values when it starts a cycle, so a burst of slider events collapses
   into at most one pending cycle (latest wins, nothing is queued).
-* One animation thread plays the latest simulation at about 30 frames/s.
+* One animation thread directs the 3D rig. A playing run is one animated GLB
+  clip that the browser plays by itself (:func:`rip_dash.ui.scene.playback_glb`);
+  the thread sends a clip when playback starts, follows its time on the time
+  slider and puts the still rig back when it ends, is paused or is scrubbed.
+  Scene messages are therefore rare, and the browser never has to render a
+  frame before it can show new gains and plots.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,7 +37,7 @@ from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_
 from rip_dash.params import PRESETS, PlantParams, load_preset
 from rip_dash.simulate import SimResult
 from rip_dash.ui import plots
-from rip_dash.ui.scene import Rig, tip_positions
+from rip_dash.ui.scene import TRAIL_POINTS, TRAIL_SPAN, Rig, playback_duration, playback_glb, tip_positions
 from rip_dash.ui.state import (
     CONTROL_BY_NAME,
     CONTROLLERS,
@@ -52,11 +58,15 @@ __all__ = ["Session"]
 
 log = logging.getLogger("rip_dash.ui")
 
-FRAME_PERIOD = 1.0 / 15.0  # animation frame period [s]
+TICK = 0.05  # period of the animation thread [s]
 SCRUB_PERIOD = 1.0  # how often the time slider follows the animation [s] (costly in the browser)
-POSE_QUIET = 0.07  # no pose update this long [s] before results are sent
-POSE_AFTER = 0.05  # and none this long [s] after, while the browser draws them
-TRAIL_EVERY = 3  # redraw the tip trail every this many frames
+POSE_QUIET = 0.07  # no scene message this long [s] before results are sent
+QUIET = 0.3  # results-driven scene updates wait until the changes pause this long [s]
+LEAD = 0.25  # a clip rests this long [s] before it moves, while the browser loads it
+HIDE_STILL_AFTER = 0.15  # the still rig hides this long [s] after its clip was sent
+END_MARGIN = 0.2  # the still rig returns this long [s] after a clip stops moving
+STILL_TOLERANCE = 2e-3  # still-rig changes below this [rad] are not sent
+CLIP_HOLD = 30.0  # a clip rests on its last pose this long [s] (then it would loop)
 GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
 LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
 REPLAY_AFTER = 1.0  # a finished run replays this long [s] after the last change
@@ -113,21 +123,23 @@ class Session:
         self._values_lock = threading.RLock()
         # animation state
         self._anim_lock = threading.Lock()
-        self._anim: tuple[SimResult, np.ndarray] | None = None
-        self._t = 0.0
-        self._hold = 0.0
+        self._run: SimResult | None = None  # the run the rig shows
+        self._tips = np.zeros((0, 3))  # its tip positions [m]
+        self._run_at = 0.0  # when it became the rig's run (perf_counter) [s]
+        self._clip: _Clip | None = None
+        self._clip_run_at = -1.0  # _run_at of the run the last clip played
+        self._t = 0.0  # the still rig's time [s]
         self._playing = True
-        self._last_frame: tuple[int, int] | None = None
+        self._start_pending = True  # play from _t once the results are current
+        self._replay_at: float | None = None  # loop: next clip from 0 at this time
+        self._still_dirty = False
+        self._still_shown: tuple[float, float, int, str, np.ndarray] | None = None  # last still pose sent
+        self.clips = 0  # clips sent
         self._sent_scales: dict[str, Any] = {}
         self._sent: dict[tuple[str, str], Any] = {}
-        self._frames = 0
-        self._poses_held = False
-        self._poses_resume_at = 0.0
-        self._results_at = 0.0
-        self._replayed = 0.0
+        self._last_request = 0.0  # perf_counter of the latest request() [s]
         self._last_pose_sent = 0.0
         self._label = ""
-        self._trail_shown = False
 
         self.inputs: dict[str, Any] = {}
         self.log_sliders: dict[str, Any] = {}
@@ -184,11 +196,13 @@ class Session:
         self.time_slider = gui.add_slider("t [s]", 0.0, float(defaults["duration"]), 0.01, 0.0)
         self.time_slider.on_update(self._on_scrub)
         self.speed = gui.add_slider("speed ×", 0.1, 2.0, 0.05, 1.0, hint="Playback speed (1 = real time).")
+        self.speed.on_update(lambda _: self._on_clip_setting())
         self.animate_choice = gui.add_dropdown(
             "animate", tuple(CONTROLLERS.values()), initial_value="LQR", hint="Which run the 3D rig plays."
         )
-        self.animate_choice.on_update(lambda _: self._set_animation_from_results())
+        self.animate_choice.on_update(lambda _: self._on_animate_choice())
         self.trail_on = gui.add_checkbox("tip trail", True)
+        self.trail_on.on_update(lambda _: self._on_clip_setting())
         self.loop = gui.add_checkbox(
             "loop",
             False,
@@ -427,9 +441,10 @@ class Session:
     def _on_playback_button(self, event: Any) -> None:
         choice = self.play_buttons.value
         if choice in ("Pause", "Play"):
-            anim = self._anim
-            at_end = anim is not None and anim[0].t.size and self._t >= float(anim[0].t[-1])
-            self._seek(0.0 if at_end and not self._playing else self._t, play=not self._playing)
+            t = self.playback_time
+            run = self._run
+            at_end = run is not None and run.t.size and t >= float(run.t[-1])
+            self._seek(0.0 if at_end and not self._playing else t, play=not self._playing)
         elif choice.endswith("Restart"):
             self._seek(0.0, play=True)
         elif choice.endswith("Clear tap"):
@@ -441,7 +456,8 @@ class Session:
     def tap(self) -> None:
         """Tap the pendulum now (a step in α̇) and replay from just before the tap."""
         duration = float(self.inputs["duration"].value)
-        t_now = self._t if self._t < duration - 1.5 else min(1.0, duration / 2)
+        t = self.playback_time
+        t_now = t if t < duration - 1.5 else min(1.0, duration / 2)
         size = float(self.inputs["tap"].value) if "tap" in self.inputs else 3.0
         self._tap = (round(t_now, 3), size)
         self.request()
@@ -451,14 +467,6 @@ class Session:
         if event.client is None:
             return
         self._seek(float(self.time_slider.value), play=False)
-
-    def _seek(self, t: float, play: bool) -> None:
-        with self._anim_lock:
-            self._t = t
-            self._hold = 0.0
-        if play != self._playing:
-            self._playing = play
-            self.play_buttons.options = ("Pause" if play else "Play", *self.play_buttons.options[1:])
 
     def _on_export(self, event: Any) -> None:
         label = self.export_group.value
@@ -511,7 +519,7 @@ class Session:
     # ------------------------------------------------------------------ worker
     def request(self) -> None:
         """Ask for a recompute with the latest values (coalesced, never queued)."""
-        self._poses_held = True  # keep the browser's message queue clear for the results
+        self._last_request = time.perf_counter()  # scene updates wait for a pause (QUIET)
         with self._cond:
             self._dirty = True
             self._cond.notify()
@@ -555,8 +563,6 @@ class Session:
             finally:
                 with self._cond:
                     self._busy = False
-                    if not self._dirty:
-                        self._poses_held = False
                     self.cycles += 1
                     self._cond.notify_all()
 
@@ -615,14 +621,12 @@ class Session:
             self._set_y_range(handle, plots.nice_range(data[1:]))
             self._put(handle, "data", data)
         self._put(self.time_slider, "max", float(results.sim.duration))
-        self._set_animation_from_results()
         self._flush()
+        self._set_animation_from_results()  # scene messages follow the results, never precede them
         # slower, less urgent views after the flush
         self._put(self.table_md, "content", table_markdown(results.tables))
         self._publish_analysis(results)
         self._flush()
-        self._poses_resume_at = time.perf_counter() + POSE_AFTER
-        self._results_at = time.perf_counter()
 
     def _put(self, handle: Any, attr: str, value: Any) -> None:
         """Assign a widget property only when it changed (every assignment is sent)."""
@@ -664,7 +668,20 @@ class Session:
         self._put(self.margins_md, "content", margins)
 
     # ------------------------------------------------------------------ animation
+    @property
+    def playback_time(self) -> float:
+        """Simulated time the rig shows now [s]."""
+        with self._anim_lock:
+            clip = self._clip
+            return clip.time(time.perf_counter()) if clip is not None else self._t
+
+    @property
+    def clip(self) -> _Clip | None:
+        """The clip the browser is playing, or None while the rig stands still."""
+        return self._clip
+
     def _set_animation_from_results(self) -> None:
+        """Take the run of the controller chosen in ``animate`` (after new results or a new choice)."""
         name = self.animate_choice.value
         key = next((k for k, v in CONTROLLERS.items() if v == name), "lqr")
         run = self._shown.get(key)
@@ -673,76 +690,192 @@ class Session:
         p = self.results.params if self.results is not None else self.base_params
         tips = tip_positions(run.x[:, 0], run.x[:, 1], p.r, p.L)
         with self._anim_lock:
-            self._anim = (run, tips)
-            self._last_frame = None
+            if self._run is not None and run is self._run:
+                return
+            self._run, self._tips = run, tips
+            self._run_at = time.perf_counter()
+            self._still_dirty = True
+
+    def _on_animate_choice(self) -> None:
+        self._set_animation_from_results()
+        if self._clip is not None:  # the new controller's run, from where the old one was
+            self._seek(self.playback_time, play=True)
+
+    def _on_clip_setting(self) -> None:
+        """Speed or trail changed: a playing clip restarts from where it is."""
+        if self._clip is not None:
+            self._seek(self.playback_time, play=True)
+        else:
+            with self._anim_lock:
+                self._still_dirty = True
+
+    def _seek(self, t: float, play: bool) -> None:
+        """Show time ``t`` [s]; ``play`` starts a clip from there once the results are current."""
+        with self._anim_lock:
+            self._t = max(0.0, t)
+            if self._clip is not None:
+                self._stop_clip()
+            self._still_dirty = True
+            self._start_pending = play
+            self._replay_at = None
+            changed = play != self._playing
+            self._playing = play
+        if changed:
+            self.play_buttons.options = ("Pause" if play else "Play", *self.play_buttons.options[1:])
+        self._flush()
 
     def _animate_loop(self) -> None:
-        last = time.perf_counter()
         next_scrub = 0.0
         while not self._stopped:
             start = time.perf_counter()
-            dt, last = start - last, start
             try:
-                next_scrub = self._frame(dt, start, next_scrub)
+                next_scrub = self._tick(start, next_scrub)
             except Exception:  # a closed connection must not kill the thread noisily
                 if self._stopped:
                     return
-                log.debug("animation frame failed", exc_info=True)
-            time.sleep(max(0.0, FRAME_PERIOD - (time.perf_counter() - start)))
+                log.debug("animation tick failed", exc_info=True)
+            time.sleep(max(0.0, TICK - (time.perf_counter() - start)))
 
-    def _replay_due(self, now: float) -> bool:
-        """Replay a finished run once the user has stopped changing things for a moment."""
-        return self._results_at > self._replayed and now - self._results_at > REPLAY_AFTER
+    def _tick(self, now: float, next_scrub: float) -> float:
+        """Start, follow and end clips; pose the still rig. Returns when to move the time slider next.
 
-    def _frame(self, dt: float, now: float, next_scrub: float) -> float:
+        Scene messages delay the next results in the browser (it applies queued
+        messages only when it renders a frame), so the ones that follow from
+        results wait until the changes pause (:data:`QUIET`); a clip that ends
+        during a burst of changes keeps resting on its last pose meanwhile.
+        """
         if self._stopped:  # the tab is gone: send nothing more
             return next_scrub
         with self._anim_lock:
-            anim = self._anim
-            if anim is None:
+            run, clip = self._run, self._clip
+            if run is None:
                 return next_scrub
-            run, tips = anim
-            end = float(run.t[-1]) if run.t.size else 0.0
-            if self._playing:
-                if self._t >= end:
-                    self._hold += dt
-                    if self.loop.value and self._hold > LOOP_HOLD:
-                        self._t, self._hold = 0.0, 0.0
-                    elif self._replay_due(now):
-                        self._t, self._hold = 0.0, 0.0
-                        self._replayed = self._results_at
-                else:
-                    self._t = min(end, self._t + dt * float(self.speed.value))
-            t = min(self._t, end)
-        k = round(t / run.spec.dt) if run.t.size > 1 else 0
-        k = min(max(k, 0), run.t.size - 1)
-        frame = (id(run), k)
-        if frame != self._last_frame and not self._poses_held and now >= self._poses_resume_at:
-            self._last_frame = frame
-            self._frames += 1
-            theta, alpha = float(run.x[k, 0]), float(run.x[k, 1])
-            mode = int(run.mode[k])
-            name = CONTROLLERS.get(run.spec.controller, run.spec.controller)
-            label = f"{name} · {Rig.mode_text(mode)}"
-            with self._atomic():
-                self.rig.set_pose(theta, alpha, mode)
-                if label != self._label:  # text layout is costly in the browser: only on change
-                    self._label = label
-                    self.rig.set_label(label)
-                trail = bool(self.trail_on.value)
-                if trail and self._frames % TRAIL_EVERY == 0:
-                    lo = max(0, k - int(1.2 / run.spec.dt))
-                    idx = np.unique(np.linspace(lo, k, 80).astype(int))
-                    self.rig.set_trail(tips[idx])
-                elif not trail and self._trail_shown:
-                    self.rig.set_trail(np.zeros((0, 3)))
-                self._trail_shown = trail
-            self._last_pose_sent = time.perf_counter()
-        if now >= next_scrub:
-            next_scrub = now + SCRUB_PERIOD
-            self.time_slider.value = round(t, 2)
+            idle = not (self._dirty or self._busy)
+            quiet = idle and now - self._last_request >= QUIET
+            newer = idle and self._run_at > self._clip_run_at and now - self._run_at >= REPLAY_AFTER
+            if clip is not None:
+                moved = now - (clip.started + clip.lead + clip.duration)
+                if not clip.still_hidden and now >= clip.started + HIDE_STILL_AFTER:
+                    with self._atomic():
+                        self.rig.show_still(False)
+                    clip.still_hidden = True
+                    self._last_pose_sent = now
+                if newer:  # the user stopped changing things: replay the new run
+                    self._start_clip(0.0, now)
+                elif moved >= END_MARGIN and (quiet or moved >= CLIP_HOLD - 1.0):
+                    self._t = float(clip.run.t[-1])
+                    self._stop_clip()
+                    self._replay_at = now + LOOP_HOLD
+                elif now >= next_scrub:
+                    next_scrub = now + SCRUB_PERIOD
+                    self.time_slider.value = round(clip.time(now), 2)
+            elif self._playing and idle:
+                end = float(run.t[-1]) if run.t.size else 0.0
+                looping = self.loop.value and self._replay_at is not None and now >= self._replay_at
+                if self._start_pending:  # Play, Restart, a tap, a new scenario: at once
+                    self._start_clip(self._t if self._t < end else 0.0, now)
+                elif newer or (looping and quiet):
+                    self._start_clip(0.0, now)
+            if self._clip is None and self._still_dirty and quiet:
+                self._pose_still()
         self._flush()
         return next_scrub
+
+    def _start_clip(self, t0: float, now: float) -> None:
+        """Send a clip of the current run from ``t0`` (under ``_anim_lock``)."""
+        run = self._run
+        assert run is not None
+        speed = float(self.speed.value)
+        p = self.results.params if self.results is not None else self.base_params
+        glb = playback_glb(
+            run, p.r, p.L, t0=t0, speed=speed, trail=bool(self.trail_on.value), lead=LEAD, hold=CLIP_HOLD
+        )
+        self._t = t0
+        with self._atomic():
+            if self._clip is not None:
+                self.rig.stop()
+            self._pose_still()  # the still rig stands where the clip starts until the clip has loaded
+            self.rig.show_still(True)
+            self._set_label(CONTROLLERS.get(run.spec.controller, run.spec.controller))
+            self.rig.play(glb)
+        self._clip = _Clip(run, t0, speed, now, LEAD, playback_duration(run, t0, speed))
+        self._clip_run_at = self._run_at
+        self._start_pending = False
+        self._replay_at = None
+        self.clips += 1
+        self.time_slider.value = round(t0, 2)
+        self._last_pose_sent = time.perf_counter()
+
+    def _stop_clip(self) -> None:
+        """Replace the clip by the still rig at ``_t`` in one batch (under ``_anim_lock``)."""
+        with self._atomic():
+            self._pose_still()
+            self.rig.show_still(True)
+            self.rig.stop()
+        self._clip = None
+        self.time_slider.value = round(self._t, 2)
+        self._last_pose_sent = time.perf_counter()
+
+    def _pose_still(self) -> None:
+        """Pose the still rig at ``_t`` of the current run (under ``_anim_lock``).
+
+        Sends nothing when the rig would not visibly move (within
+        :data:`STILL_TOLERANCE`): a run's end pose hardly changes from one
+        setting to the next, and every scene message costs the browser a frame.
+        """
+        run, tips = self._run, self._tips
+        self._still_dirty = False
+        if run is None or not run.t.size:
+            return
+        k = min(max(round(self._t / run.spec.dt), 0), run.t.size - 1)
+        mode = int(run.mode[k])
+        theta, alpha = float(run.x[k, 0]), float(run.x[k, 1])
+        trail = np.zeros((0, 3))
+        if self.trail_on.value:
+            lo = max(0, k - int(TRAIL_SPAN / run.spec.dt))
+            trail = tips[np.unique(np.linspace(lo, k, TRAIL_POINTS).astype(int))]
+        name = CONTROLLERS.get(run.spec.controller, run.spec.controller)
+        label = f"{name} · {Rig.mode_text(mode)}"
+        shown = self._still_shown
+        if (
+            shown is not None
+            and shown[2] == mode
+            and shown[3] == label
+            and abs(shown[0] - theta) < STILL_TOLERANCE
+            and abs(shown[1] - alpha) < STILL_TOLERANCE
+            and shown[4].shape == trail.shape
+            and (not trail.size or np.abs(shown[4] - trail).max() < STILL_TOLERANCE * self.base_params.L)
+        ):
+            return
+        with self._atomic():
+            self.rig.set_pose(theta, alpha, mode)
+            self._set_label(label)
+            self.rig.set_trail(trail)
+        self._still_shown = (theta, alpha, mode, label, trail)
+        self._last_pose_sent = time.perf_counter()
+
+    def _set_label(self, label: str) -> None:
+        if label != self._label:  # text layout is costly in the browser: only on change
+            self._label = label
+            self.rig.set_label(label)
+
+
+@dataclass
+class _Clip:
+    """A playback clip sent to the browser at ``started`` (``time.perf_counter()``)."""
+
+    run: SimResult = field(repr=False)
+    t0: float  # simulated time the clip starts at [s]
+    speed: float  # simulated seconds per second
+    started: float  # when it was sent [s]
+    lead: float  # rest before it moves [s]
+    duration: float  # wall time it moves [s]
+    still_hidden: bool = False
+
+    def time(self, now: float) -> float:
+        """Simulated time the clip shows at ``now`` [s] (estimated: the browser starts it on load)."""
+        moving = min(max(now - self.started - self.lead, 0.0), self.duration)
+        return self.t0 + moving * self.speed
 
 
 def _same(a: Any, b: Any) -> bool:
