@@ -11,13 +11,18 @@ the server's redesign and re-simulation of all three controllers, and the
 page's rendering, but no Playwright overhead.
 
 By default the rig plays the run that was on screen when the page opened and
-then, as in normal use, replays each new run once the changes pause; ``--loop``
-keeps it animating throughout (the worst case for software WebGL, which then
-keeps both cores busy), ``--paused`` stops it.
+then, as in normal use, replays the new run once the changes pause
+(``REPLAY_AFTER``); ``--gap 1.6`` makes every change land just after such a
+replay has started. ``--playing`` first switches to a 30 s swing-up, so the
+rig animates through every change (the worst case: software WebGL then
+renders continuously and keeps both cores busy); ``--paused`` stops it.
+
+The 3D view's frame rate during the changes is counted from three.js's frame
+counter by the same 4 ms poll (no extra animation frames are requested).
 
 Usage::
 
-    python benchmarks/bench_latency.py [--changes 40] [--gap 0.25] [--json out.json]
+    python benchmarks/bench_latency.py [--changes 40] [--gap 0.25] [--playing | --paused] [--json out.json]
 
 Target (issue 3): median <= 100 ms, 95th percentile <= 200 ms on a 2-core machine.
 """
@@ -55,7 +60,9 @@ _PROBE_JS = """() => {
     }
     return null;
   };
-  const b = window.__bench = {key: [], text: [], plot: [], row: lqrRow(), data: alphaData()};
+  const info = window.__viserTestpoints.rendererInfo.render;
+  const b = window.__bench = {key: [], text: [], plot: [], frames: [], row: lqrRow(), data: alphaData()};
+  let frame = info.frame;
   document.addEventListener('keydown', () => b.key.push(performance.now()), true);
   new MutationObserver(() => {
     const row = lqrRow();
@@ -64,6 +71,7 @@ _PROBE_JS = """() => {
   setInterval(() => {
     const d = alphaData();
     if (d !== b.data) { b.data = d; b.plot.push(performance.now()); }
+    if (info.frame !== frame) { frame = info.frame; b.frames.push(performance.now()); }
   }, 4);
 }"""
 
@@ -73,7 +81,7 @@ def _percentile(xs: list[float], q: float) -> float:
 
 
 def run(
-    changes: int = 40, gap: float = 0.25, warmup: int = 3, paused: bool = False, loop: bool = False
+    changes: int = 40, gap: float = 0.25, warmup: int = 3, paused: bool = False, playing: bool = False
 ) -> dict[str, object]:
     """Measure ``changes`` slider steps; returns the latencies and their summary [ms]."""
     app = DashApp(port=0).start()
@@ -89,8 +97,18 @@ def run(
             page.get_by_text("K_θ").first.wait_for(timeout=30_000)
             if paused:
                 page.get_by_role("button", name="Pause").click()
-            if loop:  # worst case: the rig animates all the time
-                page.get_by_label("loop", exact=True).check()
+            if playing:  # worst case: a long swing-up animates through every change
+                session = next(iter(app.sessions.values()))
+                session.apply_values(
+                    {"scenario": "swingup", "duration": 30.0, "alpha0": 180.0, "alphadot0": 0.0}
+                )
+                session._seek(0.0, play=True)
+                assert session.wait_idle(10)
+                page.wait_for_function(
+                    "() => { let n = 0; window.__viserMutable.scene.traverse(o => {"
+                    " if (o.name === 'pendulum') n++; }); return n > 0; }",
+                    timeout=20_000,
+                )
             time.sleep(1.0)
             page.evaluate(_PROBE_JS)
             thumb = (
@@ -110,11 +128,18 @@ def run(
                     text_ms.append(b["text"][-1] - b["key"][-1])
                     plot_ms.append(b["plot"][-1] - b["key"][-1])
                 time.sleep(gap)
+            frames = page.evaluate("() => window.__bench.frames")
+            span = page.evaluate("() => [window.__bench.key[3], performance.now()]")
             browser.close()
     finally:
         app.stop()
+    inside = [f for f in frames if span[0] <= f <= span[1]]
+    frame_gaps = np.diff(inside) if len(inside) > 1 else np.array([float("nan")])
     return {
         "changes": changes,
+        "fps": (len(inside) - 1) / ((span[1] - span[0]) / 1000.0),
+        "frame_gap_p95_ms": _percentile(list(frame_gaps), 95),
+        "frame_gap_max_ms": float(np.max(frame_gaps)),
         "text_ms": text_ms,
         "plot_ms": plot_ms,
         "text_median_ms": statistics.median(text_ms),
@@ -129,14 +154,18 @@ def main() -> None:
     parser.add_argument("--changes", type=int, default=40, help="slider steps measured (>= 30)")
     parser.add_argument("--gap", type=float, default=0.25, help="pause between steps [s]")
     parser.add_argument("--paused", action="store_true", help="pause the 3D animation while measuring")
-    parser.add_argument("--loop", action="store_true", help="keep the 3D animation looping while measuring")
+    parser.add_argument("--playing", action="store_true", help="a 30 s swing-up animates while measuring")
     parser.add_argument("--json", help="also write the raw numbers to this file")
     args = parser.parse_args()
-    result = run(args.changes, args.gap, paused=args.paused, loop=args.loop)
+    result = run(args.changes, args.gap, paused=args.paused, playing=args.playing)
     for key, what in (("text", "gains text"), ("plot", "alpha plot")):
         median, p95 = result[f"{key}_median_ms"], result[f"{key}_p95_ms"]
         print(f"slider change -> {what}: median {median:.0f} ms, p95 {p95:.0f} ms")
     print(f"({result['changes']} changes; target: median <= 100 ms, p95 <= 200 ms)")
+    print(
+        f"3D view meanwhile: {result['fps']:.1f} frames/s, frame gap p95 {result['frame_gap_p95_ms']:.0f} ms,"
+        f" max {result['frame_gap_max_ms']:.0f} ms"
+    )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(result, fh, indent=2)

@@ -14,8 +14,15 @@ __all__ = ["CHROMIUM_ARGS", "chromium_path", "launch_chromium"]
 
 CHROMIUM_ARGS: tuple[str, ...] = (
     "--no-sandbox",
+    # WebGL (and compositing) on SwiftShader, the CPU stand-in for a GPU ...
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
+    # ... but pages and 2D canvases rastered by Skia on the CPU, as Chrome itself does
+    # on a machine whose GPU it cannot use. Rastering them on SwiftShader too cost the
+    # 3D view most of its frames whenever the plots redrew (measured with
+    # benchmarks/bench_latency.py --playing: 3.5 -> 11.7 frames/s while sliders move).
+    "--disable-gpu-rasterization",
+    "--disable-accelerated-2d-canvas",
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",

@@ -69,7 +69,7 @@ STILL_TOLERANCE = 2e-3  # still-rig changes below this [rad] are not sent
 CLIP_HOLD = 30.0  # a clip rests on its last pose this long [s] (then it would loop)
 GESTURE_GAP = 0.6  # a pause this long [s] starts a new "previous setting"
 LOOP_HOLD = 1.0  # pause at the end of a run before looping [s]
-REPLAY_AFTER = 1.0  # a finished run replays this long [s] after the last change
+REPLAY_AFTER = 1.5  # the rig replays the new run this long [s] after the last change
 _EXPORT_LABELS = {"json": "JSON", "m": "MATLAB", "h": "C header", "py": "Python"}
 _MODELS = ("paper", "full")
 
@@ -752,7 +752,8 @@ class Session:
                 return next_scrub
             idle = not (self._dirty or self._busy)
             quiet = idle and now - self._last_request >= QUIET
-            newer = idle and self._run_at > self._clip_run_at and now - self._run_at >= REPLAY_AFTER
+            paused = idle and now - self._last_request >= REPLAY_AFTER  # the user stopped changing things
+            newer = paused and self._run_at > self._clip_run_at
             if clip is not None:
                 moved = now - (clip.started + clip.lead + clip.duration)
                 if not clip.still_hidden and now >= clip.started + HIDE_STILL_AFTER:
@@ -774,7 +775,7 @@ class Session:
                 looping = self.loop.value and self._replay_at is not None and now >= self._replay_at
                 if self._start_pending:  # Play, Restart, a tap, a new scenario: at once
                     self._start_clip(self._t if self._t < end else 0.0, now)
-                elif newer or (looping and quiet):
+                elif newer or (looping and paused):
                     self._start_clip(0.0, now)
             if self._clip is None and self._still_dirty and quiet:
                 self._pose_still()
