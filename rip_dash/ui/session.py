@@ -132,7 +132,8 @@ class Session:
         self._playing = True
         self._start_pending = True  # play from _t once the results are current
         self._replay_at: float | None = None  # loop: next clip from 0 at this time
-        self._still_dirty = False
+        self._still_dirty = False  # the still rig must move (seek, new settings): at once
+        self._still_stale = False  # it shows an older run: when the changes pause
         self._still_shown: tuple[float, float, int, str, np.ndarray] | None = None  # last still pose sent
         self.clips = 0  # clips sent
         self._sent_scales: dict[str, Any] = {}
@@ -536,8 +537,8 @@ class Session:
         return True
 
     def stop(self) -> None:
-        """End the worker and animation threads."""
-        with self._cond:
+        """End the worker and animation threads (a tick in progress finishes first)."""
+        with self._anim_lock, self._cond:
             self._stopped = True
             self._cond.notify_all()
 
@@ -632,7 +633,7 @@ class Session:
         """Assign a widget property only when it changed (every assignment is sent)."""
         key = (handle._impl.uuid, attr)
         old = self._sent.get(key)
-        if old is not None and _same(old, value):
+        if self._stopped or (old is not None and _same(old, value)):  # the tab has gone, or no change
             return
         self._sent[key] = value
         setattr(handle, attr, value)
@@ -694,12 +695,15 @@ class Session:
                 return
             self._run, self._tips = run, tips
             self._run_at = time.perf_counter()
-            self._still_dirty = True
+            self._still_stale = True
 
     def _on_animate_choice(self) -> None:
         self._set_animation_from_results()
         if self._clip is not None:  # the new controller's run, from where the old one was
             self._seek(self.playback_time, play=True)
+        else:
+            with self._anim_lock:
+                self._still_dirty = True  # a choice of the user's: show it at once
 
     def _on_clip_setting(self) -> None:
         """Speed or trail changed: a playing clip restarts from where it is."""
@@ -744,11 +748,9 @@ class Session:
         results wait until the changes pause (:data:`QUIET`); a clip that ends
         during a burst of changes keeps resting on its last pose meanwhile.
         """
-        if self._stopped:  # the tab is gone: send nothing more
-            return next_scrub
         with self._anim_lock:
             run, clip = self._run, self._clip
-            if run is None:
+            if run is None or self._stopped:  # nothing to show yet, or the tab has gone
                 return next_scrub
             idle = not (self._dirty or self._busy)
             quiet = idle and now - self._last_request >= QUIET
@@ -777,7 +779,7 @@ class Session:
                     self._start_clip(self._t if self._t < end else 0.0, now)
                 elif newer or (looping and paused):
                     self._start_clip(0.0, now)
-            if self._clip is None and self._still_dirty and quiet:
+            if self._clip is None and (self._still_dirty or (self._still_stale and paused)):
                 self._pose_still()
         self._flush()
         return next_scrub
@@ -825,7 +827,7 @@ class Session:
         setting to the next, and every scene message costs the browser a frame.
         """
         run, tips = self._run, self._tips
-        self._still_dirty = False
+        self._still_dirty = self._still_stale = False
         if run is None or not run.t.size:
             return
         k = min(max(round(self._t / run.spec.dt), 0), run.t.size - 1)
