@@ -504,3 +504,36 @@ def test_finished_run_replays_after_a_change_and_loop_repeats(session: Session) 
     # LOOP_HOLD at the end, then again from the start
     assert eventually(lambda: session.clip is not None and session.clip.t0 == 0.0)
     session.loop.value = False
+
+
+def test_replay_waits_for_the_changes_to_pause(session: Session) -> None:
+    from rip_dash.ui.session import REPLAY_AFTER
+
+    end = float(session._run.t[-1])
+    session._seek(end - 0.2, play=True)
+    assert eventually(lambda: session.clip is None and session.playback_time == pytest.approx(end))
+    clips = session.clips
+    for i in range(8):  # a burst: a change every 0.2 s
+        session.inputs["q22"].value = 1.0 + 0.5 * (i + 1)
+        last = time.perf_counter()
+        time.sleep(0.2)
+        assert session.clips == clips  # no scene update while the changes come
+    assert eventually(lambda: session.clips > clips)
+    # the new run replays once the changes have paused for REPLAY_AFTER (one 50 ms tick of slack)
+    assert session.clip.started - last >= REPLAY_AFTER - 0.05
+    assert session.clip.run is session._shown["lqr"] and session.clip.t0 == 0.0
+
+
+def test_still_rig_is_resent_only_when_it_moves(session: Session) -> None:
+    end = float(session._run.t[-1])
+    session._seek(end, play=False)
+    assert eventually(lambda: session._still_shown is not None and not session._still_dirty)
+    shown = session._still_shown
+    _change(session, "q22", 1.2)  # the run's end pose (balanced) moves by far less than a pixel
+    assert eventually(lambda: not session._still_stale, timeout=5.0)
+    assert session._still_shown is shown  # nothing was sent
+    session._seek(0.5, play=False)  # scrubbing moves it at once
+    assert eventually(lambda: session._still_shown is not shown)
+    k = round(0.5 / session._run.spec.dt)
+    assert session._still_shown[1] == pytest.approx(session._run.x[k, 1])
+    session._seek(0.0, play=True)
