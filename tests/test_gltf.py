@@ -196,3 +196,18 @@ def test_clip_rejects_a_bad_speed(swingup_run) -> None:
     p, run = swingup_run
     with pytest.raises(ValueError, match="speed"):
         playback_glb(run, p.r, p.L, speed=0.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 15])
+def test_clip_of_a_short_run_is_valid(swingup_run, n: int) -> None:
+    """A diverged run can end after a few samples; its clip still loads and rests at its last pose."""
+    import dataclasses
+
+    p, run = swingup_run
+    short = dataclasses.replace(run, t=run.t[:n], x=run.x[:n], u=run.u[:n], mode=run.mode[:n])
+    glb = Glb(playback_glb(short, p.r, p.L, t0=5.0))  # t0 beyond the end: the last pose
+    for i in range(len(glb.doc["accessors"])):
+        glb.array(i)
+    pend = glb.node("pendulum")
+    x, _, _, w = glb.sample(pend, "rotation", 100.0)
+    assert math.atan2(x, w) * 2 == pytest.approx(short.x[-1, 1], abs=1e-6)
