@@ -232,11 +232,11 @@ def _c_program(symbols: list[tuple[str, list[int]]]) -> str:
     return "\n".join(lines)
 
 
-@pytest.mark.skipif(GCC is None, reason="gcc is not installed")
 @pytest.mark.parametrize("preset", ["paper", NASTY_PRESET])
 def test_c_header_compiles_and_holds_the_values(
     tmp_path: Path, custom: tuple[Designs, SimSpec], preset: str
 ) -> None:
+    assert GCC, "gcc must be installed (apt-get install gcc; .ci/run does)"
     d, sim = custom
     header = export_text("h", d, sim, preset)
     assert "#ifndef RIP_GAINS_H" in header and "#define RIP_GAINS_H" in header and "#endif" in header
