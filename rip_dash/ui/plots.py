@@ -37,11 +37,15 @@ __all__ = [
 
 #: Line colours per controller.
 COLORS: dict[str, str] = {"fsf": "#2563eb", "lqr": "#dc2626", "pid": "#16a34a"}
-_FADED: dict[str, str] = {
-    "fsf": "rgba(37,99,235,0.35)",
-    "lqr": "rgba(220,38,38,0.35)",
-    "pid": "rgba(22,163,74,0.35)",
-}
+
+
+def _faded(hex_color: str, alpha: float = 0.35) -> str:
+    """``#rrggbb`` as a translucent CSS ``rgba()`` (the previous setting's traces)."""
+    r, g, b = (int(hex_color[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+_FADED: dict[str, str] = {key: _faded(color) for key, color in COLORS.items()}
 
 #: Signals plotted against time: key -> (title, y label).
 SIGNALS: dict[str, tuple[str, str]] = {

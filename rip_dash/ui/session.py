@@ -37,7 +37,15 @@ from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_
 from rip_dash.params import PRESETS, PlantParams, load_preset
 from rip_dash.simulate import SimResult
 from rip_dash.ui import plots
-from rip_dash.ui.scene import TRAIL_POINTS, TRAIL_SPAN, Rig, playback_duration, playback_glb, tip_positions
+from rip_dash.ui.scene import (
+    MODE_COLORS,
+    TRAIL_POINTS,
+    TRAIL_SPAN,
+    Rig,
+    playback_duration,
+    playback_glb,
+    tip_positions,
+)
 from rip_dash.ui.state import (
     CONTROL_BY_NAME,
     CONTROLLERS,
@@ -209,12 +217,11 @@ class Session:
             False,
             hint="Replay the run forever. Off: it plays once, and again after you change something.",
         )
-        gui.add_html(
-            '<div style="font-size:0.8em;padding:0 0.75em 0.5em">Pendulum colour: '
-            '<span style="color:#f59e0b">■ swing-up</span> &nbsp; '
-            '<span style="color:#16a34a">■ balance</span> &nbsp; '
-            '<span style="color:#969696">■ off</span></div>'
+        swatches = " &nbsp; ".join(  # swing-up, balance, off: the rig's own colours
+            f'<span style="color:#{bytes(MODE_COLORS[m]).hex()}">■ {Rig.mode_text(m)}</span>'
+            for m in (1, 2, 0)
         )
+        gui.add_html(f'<div style="font-size:0.8em;padding:0 0.75em 0.5em">Pendulum colour: {swatches}</div>')
 
     def _add_control(self, ctl: Control, value: float) -> None:
         gui = self.gui
