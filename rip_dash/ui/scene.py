@@ -46,6 +46,12 @@ _TRAIL_OLD, _TRAIL_NEW = np.array([254, 215, 170]), np.array([234, 88, 12])  # s
 _PARKED = -1000.0  # where a clip parks the pendulum copies of the other modes [m]
 
 
+def _trail_style() -> tuple[np.ndarray, np.ndarray]:
+    """Size factor (N,) and sRGB colour (N, 3) of each trail dot, oldest first: small and pale to full."""
+    fade = np.linspace(0.0, 1.0, TRAIL_POINTS)
+    return 0.4 + 0.6 * fade, np.round(_TRAIL_OLD + (_TRAIL_NEW - _TRAIL_OLD) * fade[:, None])
+
+
 def tip_positions(theta: np.ndarray, alpha: np.ndarray, r: float, L: float) -> np.ndarray:
     """World positions of the pendulum tip, shape (N, 3) [m].
 
@@ -258,12 +264,12 @@ def playback_glb(
         tips = tip_positions(theta[keys], alpha[keys], r, L)
         pad = (TRAIL_POINTS - 1) * lag
         path = b.accessor(np.concatenate([np.repeat(tips[:1], pad, axis=0), tips]))
-        fade = np.linspace(0.0, 1.0, TRAIL_POINTS)  # j = 0: the oldest dot
+        sizes, shades = _trail_style()  # j = 0: the oldest dot
         dot = _octahedron(_DOT_RADIUS, (0, 0, 0))
         nv = dot.vertices.shape[0]
-        verts = np.concatenate([dot.vertices * (0.4 + 0.6 * f) for f in fade])
+        verts = np.concatenate([dot.vertices * size for size in sizes])
         faces = np.concatenate([dot.faces + j * nv for j in range(TRAIL_POINTS)])
-        colors = np.repeat(np.round(_TRAIL_OLD + (_TRAIL_NEW - _TRAIL_OLD) * fade[:, None]), nv, axis=0)
+        colors = np.repeat(shades, nv, axis=0)
         bones = []
         for j in range(TRAIL_POINTS):
             age = TRAIL_POINTS - 1 - j
@@ -324,15 +330,15 @@ class Rig:
         # program for those on every update (measured: 1.1 s of 6.7 s in the browser while
         # dragging a slider); moving instances only rewrites their positions.
         dot = _octahedron(_DOT_RADIUS, (0, 0, 0))
-        fade = np.linspace(0.0, 1.0, TRAIL_POINTS)[:, None]  # old -> new
+        sizes, shades = _trail_style()
         self.trail = scene.add_batched_meshes_simple(
             "/rig/trail",
             dot.vertices.astype(np.float32),
             dot.faces.astype(np.uint32),
             batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (TRAIL_POINTS, 1)),
             batched_positions=np.full((TRAIL_POINTS, 3), -10.0),
-            batched_scales=0.4 + 0.6 * fade[:, 0],
-            batched_colors=np.round(_TRAIL_OLD + (_TRAIL_NEW - _TRAIL_OLD) * fade).astype(np.uint8),
+            batched_scales=sizes,
+            batched_colors=shades.astype(np.uint8),
             lod="off",
             flat_shading=True,
             cast_shadow=False,
