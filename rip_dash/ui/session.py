@@ -684,6 +684,11 @@ class Session:
             return clip.time(time.perf_counter()) if clip is not None else self._t
 
     @property
+    def _plant(self) -> PlantParams:
+        """The plant of the shown results (the rig's r and L), or the preset's before any."""
+        return self.results.params if self.results is not None else self.base_params
+
+    @property
     def clip(self) -> _Clip | None:
         """The clip the browser is playing, or None while the rig stands still."""
         return self._clip
@@ -695,7 +700,7 @@ class Session:
         run = self._shown.get(key)
         if run is None:
             return
-        p = self.results.params if self.results is not None else self.base_params
+        p = self._plant
         tips = tip_positions(run.x[:, 0], run.x[:, 1], p.r, p.L)
         with self._anim_lock:
             if self._run is not None and run is self._run:
@@ -706,14 +711,10 @@ class Session:
 
     def _on_animate_choice(self) -> None:
         self._set_animation_from_results()
-        if self._clip is not None:  # the new controller's run, from where the old one was
-            self._seek(self.playback_time, play=True)
-        else:
-            with self._anim_lock:
-                self._still_dirty = True  # a choice of the user's: show it at once
+        self._on_clip_setting()  # the new controller's run, from where the old one was, at once
 
     def _on_clip_setting(self) -> None:
-        """Speed or trail changed: a playing clip restarts from where it is."""
+        """Speed, trail or animated run changed: a playing clip restarts from where it is."""
         if self._clip is not None:
             self._seek(self.playback_time, play=True)
         else:
@@ -796,7 +797,7 @@ class Session:
         run = self._run
         assert run is not None
         speed = float(self.speed.value)
-        p = self.results.params if self.results is not None else self.base_params
+        p = self._plant
         glb = playback_glb(
             run, p.r, p.L, t0=t0, speed=speed, trail=bool(self.trail_on.value), lead=LEAD, hold=CLIP_HOLD
         )
