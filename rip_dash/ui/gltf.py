@@ -39,6 +39,8 @@ _FLOAT, _UINT, _USHORT = 5126, 5125, 5123  # accessor component types
 _COMPONENT = {np.dtype(np.uint32): _UINT, np.dtype(np.uint16): _USHORT}
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 _TYPES = {1: "SCALAR", 3: "VEC3", 4: "VEC4"}
+_WIDTH = {name: width for width, name in _TYPES.items()}
+_BYTES = {_FLOAT: 4, _UINT: 4, _USHORT: 2}  # per component
 _PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 _GLB_MAGIC, _JSON_CHUNK, _BIN_CHUNK = 0x46546C67, 0x4E4F534A, 0x004E4942
 
@@ -130,8 +132,8 @@ class GlbBuilder:
         src = self._accessors[base]
         if start < 0 or start + count > src["count"]:
             raise ValueError("window outside its accessor")
-        width = {v: k for k, v in _TYPES.items()}[src["type"]]
-        acc = dict(src, count=count, byteOffset=src.get("byteOffset", 0) + 4 * width * start)
+        element = _WIDTH[src["type"]] * _BYTES[src["componentType"]]
+        acc = dict(src, count=count, byteOffset=src.get("byteOffset", 0) + element * start)
         acc.pop("min", None)
         acc.pop("max", None)
         self._accessors.append(acc)
