@@ -28,7 +28,7 @@ import viser
 from rip_dash.simulate import SimResult
 from rip_dash.ui.gltf import GlbBuilder, Mesh
 
-__all__ = ["MODE_COLORS", "Rig", "playback_glb", "rig_meshes", "tip_positions"]
+__all__ = ["MODE_COLORS", "Rig", "playback_duration", "playback_glb", "rig_meshes", "tip_positions"]
 
 #: Pendulum colour by controller mode (0 off, 1 swing-up, 2 balance), sRGB.
 MODE_COLORS: tuple[tuple[int, int, int], ...] = ((150, 150, 150), (245, 158, 11), (22, 163, 74))
