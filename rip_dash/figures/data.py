@@ -1,0 +1,109 @@
+"""The numbers behind the design figures: pole maps, root locus, Bode plot, responses in display units.
+
+Pure numpy, no drawing library: the dashboard's uPlot charts (:mod:`rip_dash.ui.plots`) and
+the report's plotly figures (:mod:`rip_dash.figures.design`) draw the same arrays. The point
+sets come in uPlot's *aligned* layout: one ascending x array shared by every set and one y
+array per set, ``NaN`` where that set has no point at this x.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from rip_dash.design import Designs
+from rip_dash.simulate import SimResult
+
+__all__ = ["COLORS", "bode_data", "locus_data", "s_plane_data", "signal_of"]
+
+#: Line colours per controller.
+COLORS: dict[str, str] = {"fsf": "#2563eb", "lqr": "#dc2626", "pid": "#16a34a"}
+
+
+def signal_of(run: SimResult, key: str) -> np.ndarray:
+    """One signal of a run in display units.
+
+    ``alpha`` is shifted by a whole number of turns so that it ends within
+    (-180, 180] degrees: a swing-up then reads as a continuous curve from
+    ±180 to 0 instead of jumping at ±180.
+    """
+    if key == "V":
+        return run.u
+    if key == "theta":
+        return np.degrees(run.x[:, 0])
+    alpha = run.x[:, 1]
+    turns = np.round(alpha[-1] / (2.0 * math.pi)) if alpha.size else 0.0
+    return np.degrees(alpha - 2.0 * math.pi * turns)
+
+
+def _aligned(groups: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
+    """Merge point sets ``(x, y)`` into one ascending x and one y per set (NaN elsewhere)."""
+    xs = [np.asarray(x, dtype=float).ravel() for x, _ in groups]
+    ys = [np.asarray(y, dtype=float).ravel() for _, y in groups]
+    x_all = np.concatenate(xs) if xs else np.zeros(0)
+    owner = np.concatenate([np.full(x.size, i) for i, x in enumerate(xs)]) if xs else np.zeros(0, int)
+    y_all = np.concatenate(ys) if ys else np.zeros(0)
+    order = np.argsort(x_all, kind="stable")
+    x_sorted = x_all[order]
+    out = [x_sorted]
+    for i in range(len(groups)):
+        y = np.full(x_sorted.shape, np.nan)
+        mine = owner[order] == i
+        y[mine] = y_all[order][mine]
+        out.append(y)
+    return tuple(out)
+
+
+def _finite_pairs(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    z = np.asarray(z, dtype=complex).ravel()
+    z = z[np.isfinite(z)]
+    return z.real, z.imag
+
+
+def s_plane_data(designs: Designs) -> tuple[tuple[np.ndarray, ...], tuple[float, float]]:
+    """Closed-loop poles of FSF and LQR in the s-plane, and a symmetric axis range."""
+    groups = [_finite_pairs(designs.fsf.poles), _finite_pairs(designs.lqr.poles)]
+    extent = max([1.0] + [float(np.max(np.abs(np.concatenate(g)))) for g in groups if g[0].size])
+    extent = 1.15 * extent
+    # the imaginary axis, drawn as a short vertical line at x = 0
+    axis = (np.zeros(2), np.array([-extent, extent]))
+    return _aligned([*groups, axis]), (-extent, extent)
+
+
+def locus_data(designs: Designs) -> tuple[np.ndarray, ...]:
+    """PID inner-loop root locus, unit circle, poles at the current gain, all loop poles."""
+    pid = designs.pid
+    theta = np.linspace(0.0, math.pi, 121)
+    upper = (np.cos(theta), np.sin(theta))
+    lower = (np.cos(theta), -np.sin(theta))
+    return _aligned(
+        [
+            upper,
+            lower,
+            _finite_pairs(pid.locus_poles),
+            _finite_pairs(pid.inner_poles),
+            _finite_pairs(pid.closed_loop_poles),
+        ]
+    )
+
+
+def bode_data(designs: Designs) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """Magnitude and phase of the PID outer loop, each with a margin marker."""
+    pid = designs.pid
+    w = pid.bode_omega
+    mag = pid.bode_mag_db
+    phase = pid.bode_phase_deg
+    marker_mag = np.full(w.shape, np.nan)
+    marker_phase = np.full(w.shape, np.nan)
+    if math.isfinite(pid.w_phase_cross):
+        i = int(np.argmin(np.abs(w - pid.w_phase_cross)))
+        marker_mag[i] = mag[i]
+    if math.isfinite(pid.w_gain_cross):
+        i = int(np.argmin(np.abs(w - pid.w_gain_cross)))
+        marker_phase[i] = phase[i]
+    # reference lines: 0 dB and the -180 deg line nearest to the phase curve
+    turns = np.round((np.nanmedian(phase) + 180.0) / 360.0) if phase.size else 0.0
+    ref_phase = np.full(w.shape, -180.0 + 360.0 * turns)
+    return (w, mag, marker_mag, np.zeros_like(w)), (w, phase, marker_phase, ref_phase)
