@@ -14,6 +14,9 @@ Commands
 ``identify``
     Fit plant parameters to a recording of the rig (:mod:`rip_dash.identify`): the fitted
     values with 95 % intervals and the RMSE (``--json``), and a preset file (``-o``).
+``report``
+    One self-contained HTML report of the designs, runs and sweeps, with the inputs that
+    reproduce it (:mod:`rip_dash.cli_report`, :mod:`rip_dash.report`).
 ``serve``
     The browser dashboard (:mod:`rip_dash.ui`, imported only here).
 
@@ -223,9 +226,11 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_sim_options(p: argparse.ArgumentParser, title: str) -> None:
+def _add_sim_options(p: argparse.ArgumentParser, title: str, omit: Sequence[str] = ()) -> None:
+    """The simulation options; ``omit`` may leave out ``--controller`` and ``--seed``."""
     g = p.add_argument_group(title)
-    _add(g, "--controller", metavar="NAME", help="stabiliser: none, fsf, lqr or pid (default lqr)")
+    if "--controller" not in omit:
+        _add(g, "--controller", metavar="NAME", help="stabiliser: none, fsf, lqr or pid (default lqr)")
     _add(
         g, "--swingup", action=argparse.BooleanOptionalAction, default=None, help="energy swing-up and catch"
     )
@@ -262,7 +267,8 @@ def _add_sim_options(p: argparse.ArgumentParser, title: str) -> None:
         type=_number,
         help="std of angle measurement noise [rad]",
     )
-    _add(g, "--seed", metavar="N", type=_integer, help="seed of the measurement noise")
+    if "--seed" not in omit:
+        _add(g, "--seed", metavar="N", type=_integer, help="seed of the measurement noise")
     # the loop as a rig runs it
     _add(
         g,
@@ -371,6 +377,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shared", action="store_true", help="one shared set of controls for every browser tab")
     p.set_defaults(func=_cmd_serve)
     _add_sweep_commands(sub)
+    from rip_dash.cli_report import add_report_command  # here: it builds on this module's option groups
+
+    add_report_command(sub)
     return parser
 
 
@@ -498,7 +507,7 @@ def _sim_spec(args: argparse.Namespace, base: SimSpec | None, preset: str) -> Si
     from rip_dash.simulate import SimSpec  # numba kernel: only when needed
 
     changes = {
-        fld: getattr(args, dest) for dest, fld in _SIM_FIELDS.items() if getattr(args, dest) is not None
+        fld: getattr(args, dest) for dest, fld in _SIM_FIELDS.items() if getattr(args, dest, None) is not None
     }
     if base is None:
         base = SimSpec(counts=preset_info(preset).encoder_counts) if preset in PRESETS else SimSpec()
@@ -1180,10 +1189,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(_glue_negative_values(argv))
+        args.argv = tuple(argv)  # the command line, which the report shows
         if args.command is None:
             raise UsageError(
-                "choose a command: design, simulate, export, identify, robustness, roa, qmap or serve "
-                "(see rip-dash --help)"
+                "choose a command: design, simulate, export, identify, robustness, roa, qmap, report or "
+                "serve (see rip-dash --help)"
             )
         return int(args.func(args))
     except SystemExit as exc:  # --help and --version

@@ -1,0 +1,151 @@
+"""``rip-dash report``: the HTML report (:mod:`rip_dash.report`) from the command line.
+
+It takes the design and simulation options of ``rip-dash simulate`` (the same option
+groups, from :mod:`rip_dash.cli`; ``--controller`` and the noise ``--seed`` are left out:
+the report runs every stabiliser, and ``--seed`` seeds the Monte Carlo, as in
+``rip-dash robustness``), the sizes of its sweeps and where they run (``--workers``,
+``--dask`` ...). An output path that cannot be written is refused before anything is
+computed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from rip_dash.cli import (
+    PROG,
+    UsageError,
+    _add,
+    _add_design_options,
+    _add_sim_options,
+    _add_sweep_engine,
+    _inputs,
+    _integer,
+    _number,
+    _sim_spec,
+    _with_engine,
+)
+
+__all__ = ["add_report_command"]
+
+
+def add_report_command(sub: Any) -> None:
+    """Add the ``report`` command to the subparsers ``sub`` of :func:`rip_dash.cli.build_parser`."""
+    from rip_dash.report import REPORT_FILENAME, SweepOptions
+
+    d = SweepOptions()
+    p = sub.add_parser(
+        "report",
+        allow_abbrev=False,
+        help="one self-contained HTML report: plant, gains, poles, responses, Table 1, locus, Bode, "
+        "robustness, region of attraction and the inputs that reproduce it",
+    )
+    _add(
+        p,
+        "-o",
+        "--output",
+        metavar="PATH",
+        default=REPORT_FILENAME,
+        help=f"HTML file (default {REPORT_FILENAME})",
+    )
+    _add_design_options(p)
+    _add_sim_options(
+        p, "the scenario every controller runs (and the Monte Carlo's)", omit=("--controller", "--seed")
+    )
+    g = p.add_argument_group("robustness and region-of-attraction sweeps")
+    _add(
+        g,
+        "--samples",
+        metavar="N",
+        type=_integer,
+        default=d.samples,
+        help=f"perturbed plants (default {d.samples})",
+    )
+    _add(
+        g,
+        "--tolerance",
+        metavar="PCT",
+        type=_number,
+        default=d.tolerance,
+        help=f"+-%% of nominal of every parameter but g (default {d.tolerance:g})",
+    )
+    _add(
+        g,
+        "--seed",
+        dest="mc_seed",
+        metavar="S",
+        type=_integer,
+        default=d.seed,
+        help="seed of the samples (default 0)",
+    )
+    a, ad = d.alpha_deg, d.alpha_dot_deg
+    _add(
+        g,
+        "--alpha-deg",
+        metavar="LO:HI:N",
+        default=f"{a.lo:g}:{a.hi:g}:{a.n}",
+        help=f"alpha0 axis of each map [deg] (default {a.lo:g}:{a.hi:g}:{a.n})",
+    )
+    _add(
+        g,
+        "--alpha-dot-deg",
+        metavar="LO:HI:N",
+        default=f"{ad.lo:g}:{ad.hi:g}:{ad.n}",
+        help=f"alpha_dot0 axis of each map [deg/s] (default {ad.lo:g}:{ad.hi:g}:{ad.n})",
+    )
+    g.add_argument(
+        "--no-sweeps", action="store_true", help="leave out the robustness and region of attraction"
+    )
+    _add_sweep_engine(p)
+    p.set_defaults(func=_with_engine(_report))
+
+
+def _target(path: str) -> Path:
+    """The file to write (a directory gets the default name), checked writable before any work."""
+    from rip_dash.report import REPORT_FILENAME
+
+    target = Path(path)
+    try:
+        if target.is_dir():
+            target = target / REPORT_FILENAME
+        parent = target.parent
+        problem = None
+        if not parent.is_dir():
+            problem = f"no directory {str(parent)!r}"
+        elif not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+            problem = "permission denied"
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+        problem = str(getattr(exc, "strerror", None) or exc)
+    if problem is not None:
+        raise UsageError(f"cannot write {str(target)!r}: {problem}")
+    return target
+
+
+def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
+    from rip_dash.report import SweepOptions, build_report
+
+    target = _target(args.output)
+    if args.tolerance < 0:
+        raise UsageError(f"--tolerance must be >= 0 %, got {args.tolerance:g}")
+    if args.samples < 1:
+        raise UsageError(f"--samples must be at least 1, got {args.samples}")
+    sweeps = None
+    if not args.no_sweeps:
+        sweeps = SweepOptions(args.samples, args.tolerance, args.mc_seed, args.alpha_deg, args.alpha_dot_deg)
+    inp = _inputs(args)
+    sim = _sim_spec(args, inp.sim, inp.preset)
+    command = shlex.join([PROG, *getattr(args, "argv", ("report",))])
+    text = build_report(
+        inp.params, inp.design, sim, sweeps=sweeps, preset=inp.preset, command=command, engine=engine
+    )
+    try:
+        target.write_text(text, encoding="utf-8")
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"cannot write {str(target)!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    print(f"wrote {target} ({len(text.encode('utf-8')) / 1e6:.1f} MB)", file=sys.stderr)
+    return 0
