@@ -40,7 +40,9 @@ __all__ = [
     "STABILISERS",
     "MonteCarlo",
     "RobustnessError",
+    "RobustnessRun",
     "robustness",
+    "robustness_run",
     "summarise",
     "variable_parameters",
 ]
@@ -261,6 +263,41 @@ def summarise(mc: MonteCarlo, outcomes: Outcomes, worst: int = 5) -> dict[str, d
             "varied": list(mc.vary or ()),
         }
     return out
+
+
+@dataclass(frozen=True)
+class RobustnessRun:
+    """A whole Monte Carlo sweep: its recipe, its per-run outcomes and their summary.
+
+    What a figure or a dashboard needs beyond the summary: every sample's outcome
+    (``outcomes``, in run order) and the recipe that replays any of them
+    (``simulate_run(mc.run(i))``, :func:`rip_dash.sweep.simulate_run`).
+    """
+
+    mc: MonteCarlo
+    outcomes: Outcomes
+    summary: dict[str, dict[str, Any]]
+
+
+def robustness_run(
+    designs: Designs,
+    spec: SimSpec,
+    controllers: tuple[str, ...] = STABILISERS,
+    *,
+    samples: int,
+    tolerance: float,
+    seed: int = 0,
+    vary: tuple[str, ...] | None = None,
+    worst: int = 5,
+    **sweep: Any,
+) -> RobustnessRun:
+    """Run a Monte Carlo robustness sweep; return recipe, outcomes and summary together.
+
+    The arguments are those of :func:`robustness`, whose result is this one's ``summary``.
+    """
+    mc = MonteCarlo(designs, spec, tuple(controllers), samples, tolerance, seed, vary)
+    outcomes = run_sweep(mc, **sweep)
+    return RobustnessRun(mc, outcomes, summarise(mc, outcomes, worst))
 
 
 def robustness(
