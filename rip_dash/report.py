@@ -148,22 +148,27 @@ def _sweeps(
 ) -> _Sweeps:
     from rip_dash.figures.analysis import roa_figure, robustness_figures
     from rip_dash.roa import region_of_attraction
-    from rip_dash.robustness import MonteCarlo, summarise
-    from rip_dash.sweep import run_sweep
+    from rip_dash.robustness import robustness_run
 
-    mc = MonteCarlo(designs, sim, tuple(controllers), opts.samples, opts.tolerance, opts.seed)
-    outcomes = run_sweep(mc, **engine)
-    summary = summarise(mc, outcomes)
-    figures = dict(robustness_figures(mc, outcomes, summary))
+    mc = robustness_run(
+        designs,
+        sim,
+        tuple(controllers),
+        samples=opts.samples,
+        tolerance=opts.tolerance,
+        seed=opts.seed,
+        **engine,
+    )
+    figures = dict(robustness_figures(mc.mc, mc.outcomes, mc.summary))
     roa_spec = sim.replace(swingup=False, impulse_time=None, impulse=0.0)
     maps = [
         region_of_attraction(designs, c, opts.alpha_deg, opts.alpha_dot_deg, spec=roa_spec, **engine)
         for c in controllers
     ]
-    x0 = None if sim.swingup else sim.x0
+    x0 = None if sim.swingup else (math.degrees(sim.x0[1]), math.degrees(sim.x0[3]))
     figures["roa"] = roa_figure(maps, x0=x0)
     basins = {m.controller: {"fraction": m.fraction, "area_deg2_per_s": m.area} for m in maps}
-    return _Sweeps(figures, summary, basins)
+    return _Sweeps(figures, mc.summary, basins)
 
 
 # --- HTML pieces ---------------------------------------------------------------------------
