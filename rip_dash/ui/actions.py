@@ -15,7 +15,9 @@ from __future__ import annotations
 import enum
 import json
 import logging
+import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,6 +45,7 @@ __all__ = [
     "EXPORT_LABELS",
     "EXPORT_WAIT",
     "MAX_UPLOAD_BYTES",
+    "REPORT_LABEL",
     "TAP_END_GUARD",
     "TAP_PREROLL",
     "ActionId",
@@ -75,6 +78,7 @@ class ActionId(enum.StrEnum):
     EXPORT_M = "export_m"
     EXPORT_H = "export_h"
     EXPORT_PY = "export_py"
+    EXPORT_REPORT = "export_report"
     UPLOAD = "upload"
     PRESET = "preset"
     SCENARIO = "scenario"
@@ -83,6 +87,7 @@ class ActionId(enum.StrEnum):
 
 #: Download buttons: export format -> label.
 EXPORT_LABELS: dict[str, str] = {"json": "JSON", "m": "MATLAB", "h": "C header", "py": "Python"}
+REPORT_LABEL = "HTML report"  # the download button of rip_dash.report's page
 
 
 class ActionTable:
@@ -135,8 +140,11 @@ class ExportPanel:
     def __init__(self, gui: viser.GuiApi, dispatch: Callable[[str, Any], Any]) -> None:
         self.gui, self._dispatch = gui, dispatch
         gui.add_markdown("Download the current gains and the inputs that made them.")
-        self.downloads = gui.add_button_group("download", tuple(EXPORT_LABELS[f] for f in EXPORT_FORMATS))
-        ids = {EXPORT_LABELS[f]: f"export_{f}" for f in EXPORT_FORMATS}
+        labels = (*(EXPORT_LABELS[f] for f in EXPORT_FORMATS), REPORT_LABEL)
+        self.downloads = gui.add_button_group("download", labels)
+        ids = {EXPORT_LABELS[f]: f"export_{f}" for f in EXPORT_FORMATS} | {
+            REPORT_LABEL: ActionId.EXPORT_REPORT
+        }
         self.downloads.on_click(lambda e: dispatch(ids.get(self.downloads.value, ""), e))
         self._load_folder = gui.add_folder("Load a saved file")
         with self._load_folder:
@@ -206,6 +214,7 @@ class Actions:
         self._request, self._wait_idle, self._results = request, wait_idle, results
         self._show_error, self._flush = show_error, flush
         self._loading = False
+        self._report: Future[str | None] | None = None  # the HTML report being built
         self.table = ActionTable(
             {
                 ActionId.PAUSE: lambda _: player.handle(Toggle()),
@@ -216,6 +225,7 @@ class Actions:
                 ActionId.PRESET: lambda _: self.preset(),
                 ActionId.SCENARIO: lambda _: self.scenario(),
                 ActionId.RESET: lambda _: self.reset(),
+                ActionId.EXPORT_REPORT: self.report,
             }
         )
         for fmt in EXPORT_FORMATS:
@@ -319,6 +329,52 @@ class Actions:
         if client is not None:
             client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
         self.export.message.content = f"✔ downloaded **{name}** ({len(text)} bytes)"
+        self._flush()
+        return text
+
+    def report(self, event: Any = None) -> Future[str | None]:
+        """Build the HTML report of the current inputs off viser's thread (it takes about a second:
+        the sweeps) and send it to the clicking tab; the future gives its text (None on failure)."""
+        if self._report is not None and not self._report.done():
+            self.export.message.content = "⏳ the HTML report is still being built…"
+            self._flush()
+            return self._report
+        future: Future[str | None] = Future()
+        self._report = future
+        self.export.message.content = "⏳ building the HTML report (robustness and region of attraction)…"
+        self._flush()
+
+        def build() -> None:
+            try:
+                future.set_result(self._build_report(getattr(event, "client", None)))
+            except BaseException as exc:  # a bug: logged, and the page says so
+                log.exception("HTML report failed")
+                self.export.message.content = "✖ the HTML report failed (internal error, see the server log)"
+                self._flush()
+                future.set_exception(exc)
+
+        threading.Thread(target=build, name="rip-dash-report", daemon=True).start()
+        return future
+
+    def _build_report(self, client: Any) -> str | None:
+        from rip_dash.report import REPORT_FILENAME, build_report  # plotly: on the first report only
+
+        self._wait_idle(EXPORT_WAIT)
+        res = self._results()
+        if res is None:
+            self.export.message.content = "✖ nothing to report yet"
+            self._flush()
+            return None
+        try:
+            text = build_report(res.params, res.designs.spec, res.sim, preset=self.setup.preset)
+        except RipDashError as exc:
+            self.export.message.content = f"✖ the HTML report failed: {exc}"
+            self._flush()
+            return None
+        data = text.encode("utf-8")
+        if client is not None:
+            client.send_file_download(REPORT_FILENAME, data, save_immediately=True)
+        self.export.message.content = f"✔ downloaded **{REPORT_FILENAME}** ({len(data) / 1e6:.1f} MB)"
         self._flush()
         return text
 
