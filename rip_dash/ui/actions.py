@@ -139,7 +139,7 @@ class ExportPanel:
 
     def __init__(self, gui: viser.GuiApi, dispatch: Callable[[str, Any], Any]) -> None:
         self.gui, self._dispatch = gui, dispatch
-        gui.add_markdown("Download the current gains and the inputs that made them.")
+        gui.add_markdown("Download the current gains and the inputs that made them, or a report of it all.")
         labels = (*(EXPORT_LABELS[f] for f in EXPORT_FORMATS), REPORT_LABEL)
         self.downloads = gui.add_button_group("download", labels)
         ids = {EXPORT_LABELS[f]: f"export_{f}" for f in EXPORT_FORMATS} | {
@@ -336,12 +336,12 @@ class Actions:
         """Build the HTML report of the current inputs off viser's thread (it takes about a second:
         the sweeps) and send it to the clicking tab; the future gives its text (None on failure)."""
         if self._report is not None and not self._report.done():
-            self.export.message.content = "⏳ the HTML report is still being built…"
+            self.export.message.content = "the HTML report is still being built…"
             self._flush()
             return self._report
         future: Future[str | None] = Future()
         self._report = future
-        self.export.message.content = "⏳ building the HTML report (robustness and region of attraction)…"
+        self.export.message.content = "building the HTML report (robustness and region of attraction)…"
         self._flush()
 
         def build() -> None:
