@@ -36,9 +36,9 @@ __all__ = ["add_report_command"]
 
 def add_report_command(sub: Any) -> None:
     """Add the ``report`` command to the subparsers ``sub`` of :func:`rip_dash.cli.build_parser`."""
-    from rip_dash.report import REPORT_FILENAME, SweepOptions
+    from rip_dash.report import REPORT_FILENAME
+    from rip_dash.report import SweepOptions as d  # its defaults are class attributes: nothing is built
 
-    d = SweepOptions()
     p = sub.add_parser(
         "report",
         allow_abbrev=False,
@@ -83,20 +83,19 @@ def add_report_command(sub: Any) -> None:
         default=d.seed,
         help="seed of the samples (default 0)",
     )
-    a, ad = d.alpha_deg, d.alpha_dot_deg
     _add(
         g,
         "--alpha-deg",
         metavar="LO:HI:N",
-        default=f"{a.lo:g}:{a.hi:g}:{a.n}",
-        help=f"alpha0 axis of each map [deg] (default {a.lo:g}:{a.hi:g}:{a.n})",
+        default=d.alpha_deg,
+        help=f"alpha0 axis of each map [deg] (default {d.alpha_deg})",
     )
     _add(
         g,
         "--alpha-dot-deg",
         metavar="LO:HI:N",
-        default=f"{ad.lo:g}:{ad.hi:g}:{ad.n}",
-        help=f"alpha_dot0 axis of each map [deg/s] (default {ad.lo:g}:{ad.hi:g}:{ad.n})",
+        default=d.alpha_dot_deg,
+        help=f"alpha_dot0 axis of each map [deg/s] (default {d.alpha_dot_deg})",
     )
     g.add_argument(
         "--no-sweeps", action="store_true", help="leave out the robustness and region of attraction"
@@ -134,7 +133,7 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
         raise UsageError(f"--tolerance must be >= 0 %, got {args.tolerance:g}")
     if args.samples < 1:
         raise UsageError(f"--samples must be at least 1, got {args.samples}")
-    sweeps = None
+    sweeps: SweepOptions | bool = False
     if not args.no_sweeps:
         sweeps = SweepOptions(args.samples, args.tolerance, args.mc_seed, args.alpha_deg, args.alpha_dot_deg)
     inp = _inputs(args)

@@ -34,7 +34,7 @@ import html
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
@@ -45,13 +45,14 @@ from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.export import _clean as jsonable
 from rip_dash.export import export_text
-from rip_dash.metrics import PAPER_TABLE1, Table1, table1
 from rip_dash.params import PARAM_INFO, PlantParams
-from rip_dash.roa import GridSpec, parse_grid
-from rip_dash.simulate import SimError, SimResult, SimSpec, simulate
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # imported when a report is built: the simulator loads numba, the figures plotly
     import plotly.graph_objects as go
+
+    from rip_dash.metrics import Table1
+    from rip_dash.roa import GridSpec
+    from rip_dash.simulate import SimResult, SimSpec
 
 __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", "build_report"]
 
@@ -80,6 +81,9 @@ class ReportError(RipDashError):
 class SweepOptions:
     """Sizes of the report's robustness and region-of-attraction sweeps.
 
+    The defaults are class attributes (``SweepOptions.samples`` is 200), readable without
+    making one (which imports the sweep engine, to check the grids).
+
     Parameters
     ----------
     samples : int
@@ -88,20 +92,19 @@ class SweepOptions:
         Half-width of the uniform perturbation of every parameter but ``g`` [% of nominal].
     seed : int
         Seed of the Monte Carlo samples, >= 0.
-    alpha_deg, alpha_dot_deg : GridSpec or str
-        Axes of each region-of-attraction map [deg, deg/s], or their ``'LO:HI:N'`` text.
+    alpha_deg, alpha_dot_deg : str
+        Axes of each region-of-attraction map, ``'LO:HI:N'`` [deg, deg/s]
+        (:func:`rip_dash.roa.parse_grid`).
     """
 
     samples: int = 200
     tolerance: float = 10.0
     seed: int = 0
-    alpha_deg: GridSpec = field(default_factory=lambda: GridSpec(-40.0, 40.0, 21))
-    alpha_dot_deg: GridSpec = field(default_factory=lambda: GridSpec(-400.0, 400.0, 21))
+    alpha_deg: str = "-40:40:21"
+    alpha_dot_deg: str = "-400:400:21"
 
     def __post_init__(self) -> None:
-        for name in ("alpha_deg", "alpha_dot_deg"):
-            if not isinstance(getattr(self, name), GridSpec):
-                object.__setattr__(self, name, parse_grid(getattr(self, name)))
+        self.grids()  # each a valid LO:HI:N
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1:
             raise ReportError(f"samples must be a whole number >= 1, got {self.samples!r}")
         t = self.tolerance
@@ -110,15 +113,20 @@ class SweepOptions:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ReportError(f"seed must be a whole number >= 0, got {self.seed!r}")
 
+    def grids(self) -> tuple[GridSpec, GridSpec]:
+        """The alpha and alpha_dot axes of the maps."""
+        from rip_dash.roa import parse_grid
+
+        return parse_grid(self.alpha_deg), parse_grid(self.alpha_dot_deg)
+
     def args(self) -> list[str]:
         """The ``rip-dash report`` options that ask for these sweeps."""
-        grid = [f"{g.lo!r}:{g.hi!r}:{g.n}" for g in (self.alpha_deg, self.alpha_dot_deg)]
         return [
             f"--samples={self.samples}",
-            f"--tolerance={self.tolerance!r}",
+            f"--tolerance={float(self.tolerance)!r}",
             f"--seed={self.seed}",
-            f"--alpha-deg={grid[0]}",
-            f"--alpha-dot-deg={grid[1]}",
+            f"--alpha-deg={self.alpha_deg}",
+            f"--alpha-dot-deg={self.alpha_dot_deg}",
         ]
 
 
@@ -133,6 +141,8 @@ class _Sweeps:
 
 
 def _runs(designs: Designs, sim: SimSpec) -> tuple[dict[str, SimResult], dict[str, str]]:
+    from rip_dash.simulate import SimError, simulate
+
     runs: dict[str, SimResult] = {}
     problems: dict[str, str] = {}
     for key in STABILISERS:
@@ -161,10 +171,8 @@ def _sweeps(
     )
     figures = dict(robustness_figures(mc.mc, mc.outcomes, mc.summary))
     roa_spec = sim.replace(swingup=False, impulse_time=None, impulse=0.0)
-    maps = [
-        region_of_attraction(designs, c, opts.alpha_deg, opts.alpha_dot_deg, spec=roa_spec, **engine)
-        for c in controllers
-    ]
+    grid = opts.grids()
+    maps = [region_of_attraction(designs, c, *grid, spec=roa_spec, **engine) for c in controllers]
     x0 = None if sim.swingup else (math.degrees(sim.x0[1]), math.degrees(sim.x0[3]))
     figures["roa"] = roa_figure(maps, x0=x0)
     basins = {m.controller: {"fraction": m.fraction, "area_deg2_per_s": m.area} for m in maps}
@@ -336,6 +344,8 @@ def _status_list(runs: Mapping[str, SimResult], problems: Mapping[str, str]) -> 
 
 
 def _table1_section(tables: Mapping[str, Table1]) -> str:
+    from rip_dash.metrics import PAPER_TABLE1
+
     rows, cls = [], []
     for key in STABILISERS:
         if key in tables:
@@ -390,7 +400,7 @@ def _sweeps_section(sweeps: _Sweeps | None, opts: SweepOptions | None, sim: SimS
         [_NAMES[k], f"{100 * b['fraction']:.1f} %", f"{b['area_deg2_per_s']:.4g}"]
         for k, b in sweeps.basins.items()
     ]
-    a, ad = opts.alpha_deg, opts.alpha_dot_deg
+    a, ad = opts.grids()
     figs = "".join(_figure(fig, f"fig-robustness-{k}") for k, fig in sweeps.figures.items() if k != "roa")
     return (
         "<h2 id=robustness>Robustness</h2>"
@@ -428,7 +438,7 @@ def build_report(
     design: DesignSpec | None,
     sim: SimSpec,
     *,
-    sweeps: SweepOptions | None = SweepOptions(),
+    sweeps: SweepOptions | bool = True,
     preset: str = "custom",
     command: str | None = None,
     engine: Mapping[str, Any] | None = None,
@@ -443,8 +453,9 @@ def build_report(
     sim : SimSpec
         The scenario every controller runs (its ``controller`` is replaced by each
         stabiliser), and of the Monte Carlo sweep.
-    sweeps : SweepOptions or None
-        Sizes of the robustness and region-of-attraction sweeps; None leaves them out.
+    sweeps : SweepOptions or bool
+        Sizes of the robustness and region-of-attraction sweeps; True (the default) the
+        :class:`SweepOptions` defaults, False leaves the sweeps out.
     preset : str
         Name of the preset the plant came from (informational).
     command : str, optional
@@ -466,16 +477,18 @@ def build_report(
     from plotly.offline import get_plotlyjs
 
     from rip_dash.figures.design import bode_figure, locus_figure, poles_figure, responses_figure
+    from rip_dash.metrics import PAPER_TABLE1, table1
 
+    opts = SweepOptions() if sweeps is True else sweeps or None
     designs = design_all(params, design)
     runs, problems = _runs(designs, sim)
     tables = {k: table1(r) for k, r in runs.items()}
     swept = None
-    if sweeps is not None and runs:
-        swept = _sweeps(designs, sim, sweeps, tuple(runs), dict(engine or {}))
+    if opts is not None and runs:
+        swept = _sweeps(designs, sim, opts, tuple(runs), dict(engine or {}))
     inputs = export_text("json", designs, sim, preset)
     reproduce = " ".join(
-        ["rip-dash report", f"--params {INPUTS_FILENAME}", *(sweeps.args() if sweeps else ["--no-sweeps"])]
+        ["rip-dash report", f"--params {INPUTS_FILENAME}", *(opts.args() if opts else ["--no-sweeps"])]
     )
     commands = (
         [f"# this report was made by:\n{command}", "# the same numbers from the JSON below:"]
@@ -491,11 +504,11 @@ def build_report(
         "table1": {k: t.to_dict() for k, t in tables.items()},
         "paper_table1": PAPER_TABLE1,
         "sweeps": None
-        if swept is None or sweeps is None
+        if swept is None or opts is None
         else {
-            "samples": sweeps.samples,
-            "tolerance_pct": sweeps.tolerance,
-            "seed": sweeps.seed,
+            "samples": opts.samples,
+            "tolerance_pct": opts.tolerance,
+            "seed": opts.seed,
             "robustness": swept.summary,
             "roa": swept.basins,
         },
@@ -521,7 +534,7 @@ def build_report(
             _figure(locus_figure(designs), "fig-locus"),
             "<p>The PID outer loop's frequency response, with its margins:</p>",
             _figure(bode_figure(designs), "fig-bode"),
-            _sweeps_section(swept, sweeps, sim),
+            _sweeps_section(swept, opts, sim),
             _reproduce_section(inputs, commands),
             _json_block("rip-dash-inputs", inputs),
             _json_block("rip-dash-results", json.dumps(jsonable(results), allow_nan=False)),

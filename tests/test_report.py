@@ -168,7 +168,7 @@ def test_the_sweeps_in_the_page_are_the_engines(page: str, designs: Designs, sim
     )
     assert sweeps["robustness"] == jsonable(want)  # any worker count gives the same runs
     for key in ("fsf", "lqr", "pid"):
-        m = region_of_attraction(designs, key, SWEEPS.alpha_deg, SWEEPS.alpha_dot_deg, spec=sim, workers=1)
+        m = region_of_attraction(designs, key, *SWEEPS.grids(), spec=sim, workers=1)
         assert sweeps["roa"][key] == {"fraction": m.fraction, "area_deg2_per_s": m.area}, key
 
 
@@ -184,7 +184,7 @@ def test_everything_is_inline_and_every_figure_is_plotted(
     assert hrefs and all(h.startswith(("#", "data:")) for h in hrefs), hrefs
     assert "url(" not in tags.css and "@import" not in tags.css and "MathJax.js" not in page
     assert page.count("Plotly.newPlot(") == FIGURES_WITH_SWEEPS
-    bare = build_report(paper, None, sim, sweeps=None)
+    bare = build_report(paper, None, sim, sweeps=False)
     assert bare.count("Plotly.newPlot(") == FIGURES_WITHOUT_SWEEPS
     assert json_block(bare, "rip-dash-results")["sweeps"] is None
 
@@ -254,7 +254,7 @@ def test_the_sweep_options_reach_the_report(tmp_path: Path, paper: PlantParams) 
     )
     assert sweeps["roa"]["lqr"]["fraction"] == m.fraction
     assert (
-        "--samples=12 --tolerance=5.0 --seed=7 --alpha-deg=-20.0:20.0:5 --alpha-dot-deg=-100.0:100.0:3"
+        "--samples=12 --tolerance=5.0 --seed=7 --alpha-deg=-20:20:5 --alpha-dot-deg=-100:100:3"
         in (json_block(page, "rip-dash-results")["reproduce"])
     )
 
