@@ -377,11 +377,11 @@ def _table1_section(tables: Mapping[str, Table1]) -> str:
     )
 
 
-def _sweeps_section(sweeps: _Sweeps | None, opts: SweepOptions | None, sim: SimSpec) -> str:
+def _sweeps_section(sweeps: _Sweeps | None, opts: SweepOptions | None, sim: SimSpec, why: str) -> str:
     if sweeps is None or opts is None:
         return (
-            "<h2 id=robustness>Robustness and region of attraction</h2>"
-            "<p class=note>Not computed (<code>--no-sweeps</code>).</p>"
+            "<h2 id=robustness>Robustness</h2><h2 id=roa>Region of attraction</h2>"
+            f"<p class=warn>Not computed: {why}.</p>"
         )
     rows = []
     for key, r in sweeps.summary.items():
@@ -442,6 +442,7 @@ def build_report(
     preset: str = "custom",
     command: str | None = None,
     engine: Mapping[str, Any] | None = None,
+    skip_failed_sweeps: bool = False,
 ) -> str:
     """The HTML report of one plant, design and scenario (see the module docstring).
 
@@ -463,6 +464,9 @@ def build_report(
     engine : mapping, optional
         Options of :func:`rip_dash.sweep.run_sweep` (``backend``, ``workers``, ``dask``,
         ``progress``, ``cancel``); the results do not depend on them.
+    skip_failed_sweeps : bool
+        True: sweeps that cannot run (a tolerance that takes a parameter out of its range,
+        say) leave their sections saying why, instead of raising.
 
     Returns
     -------
@@ -483,9 +487,14 @@ def build_report(
     designs = design_all(params, design)
     runs, problems = _runs(designs, sim)
     tables = {k: table1(r) for k, r in runs.items()}
-    swept = None
+    swept, why = None, "<code>--no-sweeps</code>" if opts is None else "no controller could be simulated"
     if opts is not None and runs:
-        swept = _sweeps(designs, sim, opts, tuple(runs), dict(engine or {}))
+        try:
+            swept = _sweeps(designs, sim, opts, tuple(runs), dict(engine or {}))
+        except RipDashError as exc:  # e.g. a tolerance that takes a parameter out of its range
+            if not skip_failed_sweeps:
+                raise
+            why = _e(exc)
     inputs = export_text("json", designs, sim, preset)
     reproduce = " ".join(
         ["rip-dash report", f"--params {INPUTS_FILENAME}", *(opts.args() if opts else ["--no-sweeps"])]
@@ -503,6 +512,7 @@ def build_report(
         "status": {k: r.message for k, r in runs.items()} | problems,
         "table1": {k: t.to_dict() for k, t in tables.items()},
         "paper_table1": PAPER_TABLE1,
+        "sweeps_not_computed": None if swept is not None else html.unescape(why),
         "sweeps": None
         if swept is None or opts is None
         else {
@@ -534,7 +544,7 @@ def build_report(
             _figure(locus_figure(designs), "fig-locus"),
             "<p>The PID outer loop's frequency response, with its margins:</p>",
             _figure(bode_figure(designs), "fig-bode"),
-            _sweeps_section(swept, opts, sim),
+            _sweeps_section(swept, opts, sim, why),
             _reproduce_section(inputs, commands),
             _json_block("rip-dash-inputs", inputs),
             _json_block("rip-dash-results", json.dumps(jsonable(results), allow_nan=False)),

@@ -385,12 +385,37 @@ def test_the_export_button_downloads_the_report_of_the_current_inputs(session: S
     assert "rip_dash_report.html" in session.export.message.content
 
 
-def test_a_report_that_cannot_be_built_says_why_in_the_page(session: Session) -> None:
+def test_sweeps_that_cannot_run_leave_a_report_that_says_why(session: Session) -> None:
     # eta = 0.95: the default +-10 % Monte Carlo would take it past 1, an illegal plant
     text = export_text("json", design_all(session.plant.replace(eta=0.95)), SimSpec(), "custom")
     assert session.actions.load_file("eta.json", text.encode("utf-8"))
     assert session.wait_idle(30) and session.error is None
-    future = session.actions.report(SimpleNamespace(client=_Client()))
-    assert future.result(timeout=120) is None
-    message = session.export.message.content
-    assert message.startswith("✖ the HTML report failed:") and "eta" in message, message
+    page = session.actions.report(SimpleNamespace(client=_Client())).result(timeout=120)
+    assert page is not None and "downloaded" in session.export.message.content
+    why = json_block(page, "rip-dash-results")["sweeps_not_computed"]
+    assert why.startswith("a tolerance of 10 % takes eta to 1.045") and html.escape(why) in page
+    assert page.count("Plotly.newPlot(") == FIGURES_WITHOUT_SWEEPS
+    assert json_block(page, "rip-dash-inputs")["params"]["eta"] == 0.95
+
+
+def test_the_cli_refuses_sweeps_that_cannot_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r.html"
+    assert main(["report", "--set", "eta=0.95", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rip-dash: error: a tolerance of 10 % takes eta to 1.045") and err.count("\n") == 1
+    assert not out.exists()
+    assert main(["report", "--set", "eta=0.95", "--tolerance", "4", "--samples", "5", "-o", str(out)]) == 0
+
+
+def test_a_report_that_fails_says_so_in_the_page(session: Session, monkeypatch: pytest.MonkeyPatch) -> None:
+    from rip_dash import report
+    from rip_dash.errors import RipDashError
+
+    def fail(*args: Any, **kwargs: Any) -> str:
+        raise RipDashError("the disk is full")
+
+    monkeypatch.setattr(report, "build_report", fail)  # the button looks it up when clicked
+    client = _Client()
+    assert session.actions.report(SimpleNamespace(client=client)).result(timeout=60) is None
+    assert session.export.message.content == "✖ the HTML report failed: the disk is full"
+    assert client.files == []

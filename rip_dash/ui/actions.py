@@ -366,7 +366,9 @@ class Actions:
             self._flush()
             return None
         try:
-            text = build_report(res.params, res.designs.spec, res.sim, preset=self.setup.preset)
+            text = build_report(
+                res.params, res.designs.spec, res.sim, preset=self.setup.preset, skip_failed_sweeps=True
+            )
         except RipDashError as exc:
             self.export.message.content = f"✖ the HTML report failed: {exc}"
             self._flush()
