@@ -45,6 +45,7 @@ from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.export import _clean as jsonable
 from rip_dash.export import export_text
+from rip_dash.figures.data import LABELS
 from rip_dash.params import PARAM_INFO, PlantParams
 
 if TYPE_CHECKING:  # imported when a report is built: the simulator loads numba, the figures plotly
@@ -58,8 +59,8 @@ __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", 
 
 REPORT_FILENAME = "rip_dash_report.html"
 INPUTS_FILENAME = "rip_report_inputs.json"
-STABILISERS = ("fsf", "lqr", "pid")
-_NAMES = {"fsf": "FSF", "lqr": "LQR", "pid": "PID"}
+STABILISERS = tuple(LABELS)  # each one simulated, swept and tabled, in this order
+_NAMES = LABELS
 #: The report's sections: anchor -> title in the navigation bar.
 _SECTIONS = {
     "plant": "Plant",

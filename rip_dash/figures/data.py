@@ -10,13 +10,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rip_dash.design import Designs
-from rip_dash.simulate import SimResult
 
-__all__ = ["COLORS", "bode_data", "locus_data", "s_plane_data", "signal_of"]
+if TYPE_CHECKING:  # the simulator loads numba: not needed to read a result
+    from rip_dash.simulate import SimResult
+
+__all__ = ["COLORS", "LABELS", "bode_data", "locus_data", "s_plane_data", "signal_of"]
+
+#: Names of the stabilisers in legends and tables, in the order they are shown.
+LABELS: dict[str, str] = {"fsf": "FSF", "lqr": "LQR", "pid": "PID"}
 
 #: Line colours per controller.
 COLORS: dict[str, str] = {"fsf": "#2563eb", "lqr": "#dc2626", "pid": "#16a34a"}

@@ -16,20 +16,16 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from rip_dash.design import Designs
-from rip_dash.figures.data import COLORS, bode_data, locus_data, s_plane_data, signal_of
+from rip_dash.figures.data import COLORS, LABELS, bode_data, locus_data, s_plane_data, signal_of
 from rip_dash.simulate import SimResult
 
 __all__ = [
-    "LABELS",
     "MAX_POINTS",
     "bode_figure",
     "locus_figure",
     "poles_figure",
     "responses_figure",
 ]
-
-#: Names of the controllers in legends.
-LABELS: dict[str, str] = {"fsf": "FSF", "lqr": "LQR", "pid": "PID"}
 
 #: Most points drawn per response trace (a run is decimated by a whole stride to this).
 MAX_POINTS = 1500
