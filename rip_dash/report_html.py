@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import base64
 import html
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -18,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rip_dash.design import Designs
+from rip_dash.display import fixed, pole_list
 from rip_dash.figures.data import LABELS
 from rip_dash.params import PARAM_INFO, PlantParams
 
@@ -86,25 +86,6 @@ def _e(text: Any) -> str:
     return html.escape(str(text), quote=True)
 
 
-def _num(x: Any, digits: int = 4) -> str:
-    if x is None or not math.isfinite(float(x)):
-        return "—"
-    x = float(x)
-    return f"{(x if abs(x) >= 0.5 * 10**-digits else 0.0):.{digits}f}"  # no "-0.0000"
-
-
-def _pole(z: complex, digits: int = 4) -> str:
-    z = complex(z)
-    if abs(z.imag) < 10 ** (-digits - 2):
-        return _num(z.real, digits)
-    return f"{_num(z.real, digits)} ± {abs(z.imag):.{digits}f}j"
-
-
-def _poles(poles: Any, digits: int = 4) -> str:
-    """Poles as text, each conjugate pair once."""
-    return ", ".join(_pole(p, digits) for p in np.asarray(poles).ravel() if complex(p).imag >= -1e-6)
-
-
 def _table(
     header: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1, cls: Sequence[str] = ()
 ) -> str:
@@ -167,12 +148,16 @@ def _gain_rows(designs: Designs) -> tuple[list[str], list[list[str]]]:
     header.append("closed-loop poles")
     rows = []
     for name, sf, where in (("FSF", designs.fsf, "s"), ("LQR", designs.lqr, "s")):
-        rows.append([name, *[_num(k) for k in sf.K], *[""] * extra, f"{_poles(sf.poles)} (in {where})"])
+        rows.append(
+            [name, *[fixed(k, 4) for k in sf.K], *[""] * extra, f"{pole_list(sf.poles)} (in {where})"]
+        )
     if dd is not None:
         for name, sf in (("FSF", dd.fsf), ("LQR", dd.lqr)):
             rho = float(np.max(np.abs(sf.poles)))
             label = f"{name} discrete, T = {dd.ts * 1e3:g} ms"
-            rows.append([label, *[_num(k) for k in sf.K], f"{_poles(sf.poles)} (in z, max |z| = {rho:.4f})"])
+            rows.append(
+                [label, *[fixed(k, 4) for k in sf.K], f"{pole_list(sf.poles)} (in z, max |z| = {rho:.4f})"]
+            )
     return header, rows
 
 
@@ -182,7 +167,7 @@ def design_section(designs: Designs, sim: SimSpec) -> str:
     fsf_how = (
         f"ITAE poles at ω0 = {s.omega0:g} rad/s, Ackermann's formula"
         if s.poles is None
-        else f"the poles {_e(_poles(s.poles))}, Ackermann's formula"
+        else f"the poles {_e(pole_list(s.poles))}, Ackermann's formula"
     )
     header, rows = _gain_rows(designs)
     dd = designs.discrete
@@ -194,8 +179,8 @@ def design_section(designs: Designs, sim: SimSpec) -> str:
         f"of delay; the simulation uses {used}.</p>"
     )
     rho = float(np.max(np.abs(pid.closed_loop_poles)))
-    gm = _num(pid.gain_margin_db, 2)
-    pm = _num(pid.phase_margin_deg, 2)
+    gm = fixed(pid.gain_margin_db, 2)
+    pm = fixed(pid.phase_margin_deg, 2)
     return (
         "<h2 id=designs>Designs</h2>"
         f"<p>FSF: {fsf_how}. LQR: Q = diag({', '.join(f'{q:g}' for q in s.q)}), R = {s.R:g}. "
@@ -206,7 +191,7 @@ def design_section(designs: Designs, sim: SimSpec) -> str:
         f"(z − {pid.zb:g}) / (z (z − 1)) on α, C2(z) = {pid.Ko:g} (z − {pid.zc:g}) / z on θ, "
         f"V = −(C1 α + C2 θ). Closed loop {_e(pid.stability)}, max |z| = {rho:.4f}; outer loop gain margin "
         f"{gm} dB, phase margin {pm}°.</p><p class=note>Closed-loop poles in z: "
-        f"{_e(_poles(pid.closed_loop_poles))}</p>"
+        f"{_e(pole_list(pid.closed_loop_poles))}</p>"
         f"<p>Swing-up PD position loop (ζ = {s.zeta:g}, t_p = {s.tp:g} s): Kp = {su.Kp:.4f} V/rad, "
         f"Kd = {su.Kd:.4f} V s/rad.</p>"
     )
@@ -241,11 +226,11 @@ def table1_section(tables: Mapping[str, Table1]) -> str:
             rows.append(
                 [
                     f"<b>{LABELS[key]}</b> (simulated)",
-                    _num(a.rise_time, 3),
-                    _num(a.settling_time, 3),
-                    _num(a.overshoot, 1),
-                    _num(a.ss_error, 4),
-                    _num(tables[key].peak_voltage, 2),
+                    fixed(a.rise_time, 3),
+                    fixed(a.settling_time, 3),
+                    fixed(a.overshoot, 1),
+                    fixed(a.ss_error, 4),
+                    fixed(tables[key].peak_voltage, 2),
                 ]
             )
             cls.append("")
@@ -280,8 +265,8 @@ def sweeps_section(sweeps: Sweeps | None, sim: SimSpec, why: str) -> str:
                 LABELS[key],
                 f"{r['successes']} / {r['n']}",
                 f"{100 * r['success_rate']:.1f} %",
-                f"{_num(st['median'], 3)} / {_num(st['p95'], 3)}",
-                f"{_num(pv['median'], 2)} / {_num(pv['p95'], 2)}",
+                f"{fixed(st['median'], 3)} / {fixed(st['p95'], 3)}",
+                f"{fixed(pv['median'], 2)} / {fixed(pv['p95'], 2)}",
             ]
         )
     header = ["controller", "successes", "rate", "α settling median / p95 [s]", "peak |V| median / p95 [V]"]

@@ -7,13 +7,15 @@ beyond rounding for display.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rip_dash.design import Designs
+from rip_dash.display import fixed as _fmt
+from rip_dash.display import format_complex
+from rip_dash.display import pole_list as _pole_list
 from rip_dash.metrics import PAPER_TABLE1, Table1
 from rip_dash.ui.controls import CONTROLLERS
 
@@ -21,26 +23,6 @@ if TYPE_CHECKING:
     from rip_dash.ui.state import Results
 
 __all__ = ["format_complex", "gains_markdown", "poles_markdown", "status_markdown", "table_markdown"]
-
-
-def format_complex(z: complex, digits: int = 4) -> str:
-    """``-1.2345 ± 6.7890j`` style text of one pole (the upper one of a pair)."""
-    z = complex(z)
-    re = z.real + 0.0 if abs(z.real) >= 0.5 * 10**-digits else 0.0  # no "-0.0000"
-    if abs(z.imag) < 10 ** (-digits - 2):
-        return f"{re:.{digits}f}"
-    return f"{re:.{digits}f} ± {abs(z.imag):.{digits}f}j"
-
-
-def _pole_list(poles: np.ndarray, digits: int = 4) -> str:
-    """Poles as text, each conjugate pair once."""
-    out: list[str] = []
-    for p in poles:
-        p = complex(p)
-        if p.imag < -(10 ** (-digits - 2)):
-            continue
-        out.append(format_complex(p, digits))
-    return ", ".join(out)
 
 
 def _row(cells: Iterable[str]) -> str:
@@ -104,12 +86,6 @@ def poles_markdown(designs: Designs) -> str:
             f"- PID (z): {_pole_list(pid.closed_loop_poles)}  (max |z| = {radius:.4f}, {stable})",
         ]
     )
-
-
-def _fmt(x: float, digits: int = 3) -> str:
-    if x is None or not math.isfinite(x):
-        return "—"
-    return f"{(x if abs(x) >= 0.5 * 10**-digits else 0.0):.{digits}f}"  # no "-0.000"
 
 
 def table_markdown(tables: Mapping[str, Table1]) -> str:
