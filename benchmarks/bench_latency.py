@@ -406,6 +406,7 @@ def run(
     server_log: ServerLog | None = None,
     period: float = 0.3,
     key_delay: float = 0.0,
+    query: str = "",
 ) -> dict[str, Any]:
     """Measure ``changes`` changes per mode; returns the per-change stamps and summaries [ms].
 
@@ -417,7 +418,7 @@ def run(
     app = DashApp(port=0).start()
     try:
         with sync_playwright() as pw:
-            browser, page = _open(app, pw, paused, playing)
+            browser, page = _open(app, pw, paused, playing, query)
             cdp = page.context.new_cdp_session(page)
             cdp.send("Performance.enable")  # the main thread's busy time, per mode
             busy = {m: dict.fromkeys(_BUSY_METRICS, 0.0) for m in ("arrow", "type")}
@@ -763,6 +764,7 @@ def main() -> None:
     parser.add_argument("--attribute", action="store_true", help="explain every change slower than 200 ms")
     parser.add_argument("--trace", help="record a Chrome trace to this file (adds GC time per stall)")
     parser.add_argument("--json", help="also write the raw numbers to this file")
+    parser.add_argument("--query", default="", help="URL query of the page, e.g. '?fixedDpr=1' (viser's dev settings)")
     args = parser.parse_args()
     mode = "compare" if args.compare else "type" if args.type else "arrow"
     server_log = None
@@ -779,6 +781,7 @@ def main() -> None:
         server_log=server_log,
         period=args.period,
         key_delay=args.key_delay,
+        query=args.query,
     )
     for m, how in (("arrow", "arrow-key step"), ("type", "typed value")):
         if m not in result:
