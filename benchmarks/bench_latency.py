@@ -764,7 +764,9 @@ def main() -> None:
     parser.add_argument("--attribute", action="store_true", help="explain every change slower than 200 ms")
     parser.add_argument("--trace", help="record a Chrome trace to this file (adds GC time per stall)")
     parser.add_argument("--json", help="also write the raw numbers to this file")
-    parser.add_argument("--query", default="", help="URL query of the page, e.g. '?fixedDpr=1' (viser's dev settings)")
+    parser.add_argument(
+        "--query", default="", help="URL query of the page, e.g. '?fixedDpr=1' (viser's dev settings)"
+    )
     args = parser.parse_args()
     mode = "compare" if args.compare else "type" if args.type else "arrow"
     server_log = None

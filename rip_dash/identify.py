@@ -90,10 +90,10 @@ from scipy import sparse
 from scipy.optimize import least_squares
 
 from rip_dash.errors import RipDashError
+from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY
 from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id, rk4_step, stick_slip_step
 from rip_dash.params import PARAM_INFO, ParamError, PlantParams, suggested_range
 from rip_dash.recording import Recording
-from rip_dash.simulate import DIVERGENCE_RATE, RESYNC_EVERY
 
 __all__ = [
     "FITTABLE",

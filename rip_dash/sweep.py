@@ -5,7 +5,7 @@ A sweep is a *recipe* (:class:`Recipe`): a length and a function ``run(i)`` givi
 triples; :mod:`rip_dash.robustness`, :mod:`rip_dash.roa` and :mod:`rip_dash.qmap` build
 theirs. Run ``i`` depends only on the recipe and ``i`` (a Monte Carlo sample only on
 ``(seed, i)``), and each run is integrated by the same compiled kernel
-(:func:`rip_dash.simulate.run_kernel`'s ``_kernel``, on the record of
+(:func:`rip_dash.kernel.closed_loop`, on the record of
 :func:`rip_dash.simulate.kernel_constants`), so the outcome of a sweep is bitwise the
 same for any number of workers, any chunk size, and locally or on Dask
 (``tests/test_sweep.py``, ``tests/test_sweep_dask.py``).

@@ -1,12 +1,13 @@
 """The compiled loop of a sweep chunk: each record run by the kernel and summarised in place.
 
-Each record of a chunk goes through :func:`rip_dash.simulate.run_kernel`'s compiled
-``_kernel`` (the same function, so each run is bitwise the run ``run_kernel`` makes) and
-is summarised in the same compiled loop, so no trajectory leaves the worker: final state,
-peak ``|V|``, first catch time, alpha's settling time as :func:`rip_dash.metrics.step_metrics`
-defines it, and success by the sweeps' definition (:mod:`rip_dash.sweep`). The records
-run on numba's threads (``parallel=True``, a ``prange`` over the records) or one after
-the other on the calling thread (what a process or Dask worker does).
+Each record of a chunk goes through :func:`rip_dash.kernel.closed_loop`, the compiled
+loop :func:`rip_dash.simulate.run_kernel` runs (the same function, so each run is bitwise
+the run ``run_kernel`` makes), and is summarised in the same compiled loop, so no
+trajectory leaves the worker: final state, peak ``|V|``, first catch time, alpha's
+settling time as :func:`rip_dash.metrics.step_metrics` defines it, and success by the
+sweeps' definition (:mod:`rip_dash.sweep`). The records run on numba's threads
+(``parallel=True``, a ``prange`` over the records) or one after the other on the calling
+thread (what a process or Dask worker does).
 """
 
 from __future__ import annotations
@@ -18,14 +19,13 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from rip_dash.kernel import MAX_CATCHES, MODE_BALANCE, closed_loop
 from rip_dash.metrics import SETTLING_BAND, TAIL_FRACTION
-from rip_dash.simulate import MODE_BALANCE, _kernel
 
 __all__ = ["SUCCESS_ALPHA_DEG", "SUCCESS_ALPHA_DOT_DEG", "Outcomes", "summarise_batch"]
 
 SUCCESS_ALPHA_DEG = 1.0  # |alpha| at the end below this [deg]
 SUCCESS_ALPHA_DOT_DEG = 10.0  # |alpha_dot| at the end below this [deg/s]
-_MAX_CATCHES = 64  # as run_kernel
 
 
 _F_COLS = 8  # final state (4), peak |V|, settling time, catch time, spare
@@ -93,13 +93,13 @@ def _one(records, j, noise, noisy, F, I, alpha_tol, rate_tol, band, tail):
     X = np.empty((n + 1, 4))
     U = np.empty(n + 1)
     M = np.empty(n + 1, dtype=np.int8)
-    catches = np.empty(_MAX_CATCHES)
+    catches = np.empty(MAX_CATCHES)
     nz = noise[j, : n + 1] if noisy[j] else noise[j, :1]
     tc = rec[0].Tc  # as run_kernel: the friction case is chosen by type (None: no stick/slip)
     if tc > 0.0:
-        m, status, _ = _kernel(rec, nz, X, U, M, catches, tc)
+        m, status, _ = closed_loop(rec, nz, X, U, M, catches, tc)
     else:
-        m, status, _ = _kernel(rec, nz, X, U, M, catches, None)
+        m, status, _ = closed_loop(rec, nz, X, U, M, catches, None)
     peak = 0.0
     catch_t = math.nan
     for k in range(m):
