@@ -505,7 +505,7 @@ def test_a_bug_is_not_reported_as_a_user_error(
 ) -> None:
     """Only RipDashError means "bad input": any other exception, a bare ValueError included,
     escapes main() as the bug it is, with no "rip-dash: error:" line and no exit 2."""
-    import rip_dash.cli
+    import rip_dash.cli.design
     import rip_dash.simulate
 
     def broken_design(*args: Any, **kwargs: Any) -> None:
@@ -514,7 +514,7 @@ def test_a_bug_is_not_reported_as_a_user_error(
     def broken_simulate(*args: Any, **kwargs: Any) -> None:
         raise RuntimeError("another internal bug")
 
-    monkeypatch.setattr(rip_dash.cli, "design_all", broken_design)
+    monkeypatch.setattr(rip_dash.cli.design, "design_all", broken_design)
     with pytest.raises(ValueError, match="an internal bug"):
         main(["design"])
     monkeypatch.undo()
@@ -528,9 +528,9 @@ def test_a_bug_is_not_reported_as_a_user_error(
 
 def test_a_bug_in_a_real_process_is_a_traceback_not_exit_2(tmp_path: Path) -> None:
     code = (
-        "import sys, rip_dash.cli as cli\n"
+        "import sys, rip_dash.cli as cli, rip_dash.cli.design\n"
         "def boom(*a, **k):\n    raise KeyError('internal')\n"
-        "cli.design_all = boom\n"
+        "rip_dash.cli.design.design_all = boom\n"
         "sys.exit(cli.main(['design']))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)

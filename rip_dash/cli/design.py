@@ -1,0 +1,109 @@
+"""``rip-dash design`` and ``rip-dash export``: the designs of one plant, as a summary or a file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rip_dash import __version__
+from rip_dash.cli.options import (
+    Inputs,
+    UsageError,
+    read_inputs,
+    sim_spec,
+)
+from rip_dash.cli.output import (
+    fmt_poles,
+    fmt_value,
+    fmt_vec,
+)
+from rip_dash.design import design_all
+
+if TYPE_CHECKING:
+    from rip_dash.design import Designs
+
+__all__ = ["cmd_design", "cmd_export"]
+
+
+def _design_summary(inp: Inputs, d: Designs) -> str:
+    s = d.spec
+    plant = ", ".join(f"{k} = {v:g}" for k, v in d.params.to_dict().items())
+    fsf_how = f"ITAE poles at omega0 = {s.omega0:g} rad/s" if s.poles is None else "user poles"
+    pid = d.pid
+    max_z = max(abs(complex(z)) for z in pid.closed_loop_poles)
+    lines = [
+        f"rip-dash {__version__}: designs for preset {inp.preset!r}",
+        f"plant: {plant}",
+        "state x = [theta, alpha, theta_dot, alpha_dot]; u = -K x [V]",
+        "",
+        f"FSF ({fsf_how}, Ackermann)",
+        f"  K     = {fmt_vec(d.fsf.K)}",
+        f"  poles = {fmt_poles(d.fsf.poles)}",
+        f"LQR (Q = diag({', '.join(f'{q:g}' for q in s.q)}), R = {s.R:g})",
+        f"  K     = {fmt_vec(d.lqr.K)}",
+        f"  poles = {fmt_poles(d.lqr.poles)}",
+        f"swing-up PD position loop (zeta = {s.zeta:g}, tp = {s.tp:g} s)",
+        f"  Kp = {d.swingup.Kp:.4f} V/rad, Kd = {d.swingup.Kd:.4f} V s/rad",
+        *_discrete_summary(d),
+        f"discrete PID cascade (Ts = {pid.ts:g} s)",
+        f"  C1(z) = {pid.Ki:g} (z - {pid.za:g})(z - {pid.zb:g}) / (z (z - 1)) on alpha,"
+        f" C2(z) = {pid.Ko:g} (z - {pid.zc:g}) / z on theta",
+        f"  closed loop: {pid.stability.upper() if pid.stability == 'unstable' else pid.stability},"
+        f" largest |z| = {max_z:.4f}",
+        f"  outer loop: gain margin {fmt_value(pid.gain_margin_db, '.2f', 'dB')},"
+        f" phase margin {fmt_value(pid.phase_margin_deg, '.2f', 'deg')}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _discrete_summary(d: Designs) -> list[str]:
+    """The continuous and the discrete FSF/LQR gains side by side."""
+    dd = d.discrete
+    if dd is None:
+        return []
+    state = "theta, alpha, theta_dot, alpha_dot" + "".join(f", u[k-{dd.delay - i}]" for i in range(dd.delay))
+    lines = [
+        f"state feedback at ts_fb = {dd.ts:g} s, continuous (held at ts_fb) and discrete (ZOH model, "
+        f"{dd.delay} sample(s) of delay assumed): u = -K [{state}]",
+        f"  {'':5}{'continuous K':<44}{'discrete K':<56}max |z|",
+    ]
+    for name, cont, disc in (("FSF", d.fsf, dd.fsf), ("LQR", d.lqr, dd.lqr)):
+        rho = max(abs(complex(z)) for z in disc.poles)
+        lines.append(f"  {name:5}{fmt_vec(cont.K):<44}{fmt_vec(disc.K):<56}{rho:.4f}")
+    return lines
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    inp = read_inputs(args)
+    designs = design_all(inp.params, inp.design)
+    if args.json:
+        from rip_dash.export import export_text
+
+        sys.stdout.write(export_text("json", designs, inp.sim, inp.preset))
+    else:
+        sys.stdout.write(_design_summary(inp, designs))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from rip_dash.export import default_filename, export_text
+
+    filename = default_filename(args.format)  # checks the format first
+    inp = read_inputs(args)
+    sim = sim_spec(args, inp.sim, inp.preset)  # the export records the model and simulation inputs
+    designs = design_all(inp.params, inp.design)
+    text = export_text(args.format, designs, sim, inp.preset)
+    if args.output is None or args.output == "-":
+        sys.stdout.write(text)
+        return 0
+    target = Path(args.output)
+    try:
+        if target.is_dir():
+            target = target / filename
+        target.write_text(text, encoding="utf-8")
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+        raise UsageError(f"cannot write {str(target)!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    print(f"wrote {target}", file=sys.stderr)
+    return 0
