@@ -88,7 +88,8 @@ if str(ROOT) not in sys.path:
 GAINS_PREFIX = "**State feedback**"
 Q22_LABEL = "q22 (α)"
 
-_CAMERA = {
+#: The first message a browser sends: viser counts a client as connected at its first camera report.
+CAMERA = {
     "type": "ViewerCameraMessage",
     "wxyz": [1.0, 0.0, 0.0, 0.0],
     "position": [0.5, -0.5, 0.5],
@@ -163,7 +164,7 @@ class ViserClient:
             open_timeout=timeout,
         )
         self._reader = asyncio.ensure_future(self._read())
-        await self.ws.send(encode(_CAMERA))  # viser counts a client as connected at its first camera
+        await self.ws.send(encode(CAMERA))  # viser counts a client as connected at its first camera
         return self
 
     async def _read(self) -> None:

@@ -20,13 +20,12 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import msgspec
 import numpy as np
 import pytest
 import viser
 import websockets
-import zstandard
 
+from benchmarks.bench_load import CAMERA, decode_frame, encode, gui_update
 from rip_dash.export import load_json
 from rip_dash.ui import DashApp
 from rip_dash.ui import controls as ct
@@ -529,9 +528,10 @@ def test_still_rig_is_resent_only_when_it_moves(session: Session) -> None:
 class _Client:
     """A minimal viser protocol client on its own event-loop thread.
 
-    It decodes what the server sends (zstd-compressed msgpack windows, as
-    viser's ``_message_producer`` writes them) to learn each widget's uuid
-    from its label and the latest value of each widget.
+    It decodes what the server sends with the protocol helpers of
+    ``benchmarks/bench_load.py`` (one implementation of viser's wire format) to learn
+    each widget's uuid from its label and the latest value of each widget; its calls are
+    synchronous, for tests that drive a session step by step.
     """
 
     def __init__(self, url: str) -> None:
@@ -553,20 +553,7 @@ class _Client:
             self.url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None
         )
         self.reader = asyncio.ensure_future(self._drain())
-        # viser counts a client as connected at its first camera report, as a browser sends
-        camera = {
-            "type": "ViewerCameraMessage",
-            "wxyz": [1.0, 0.0, 0.0, 0.0],
-            "position": [0.5, -0.5, 0.5],
-            "fov": 1.0,
-            "near": 0.01,
-            "far": 100.0,
-            "image_height": 600,
-            "image_width": 800,
-            "look_at": [0.0, 0.0, 0.2],
-            "up_direction": [0.0, 0.0, 1.0],
-        }
-        await self.ws.send(msgspec.msgpack.encode(camera))
+        await self.ws.send(encode(CAMERA))
 
     async def _drain(self) -> None:
         try:
@@ -577,10 +564,9 @@ class _Client:
             pass
 
     def _read(self, raw: bytes) -> None:
-        size, packed = int.from_bytes(raw[:8], "little"), int.from_bytes(raw[8:16], "little")
-        inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + packed], max_output_size=size)
+        messages, _, _ = decode_frame(raw)
         with self._lock:
-            for m in msgspec.msgpack.decode(inner)["messages"]:
+            for m in messages:
                 uuid = m.get("uuid")
                 if m["type"] == "GuiUpdateMessage" and "value" in m.get("updates", {}):
                     self.values[uuid] = m["updates"]["value"]
@@ -599,8 +585,7 @@ class _Client:
 
     def send(self, label: str, value: Any) -> None:
         """What a browser sends when the widget labelled ``label`` changes (or is clicked)."""
-        message = {"type": "GuiUpdateMessage", "uuid": self.uuid(label), "updates": {"value": value}}
-        self._run(self.ws.send(msgspec.msgpack.encode(message)))
+        self._run(self.ws.send(gui_update(self.uuid(label), value=value)))
 
     def close(self) -> None:
         self._run(self.ws.close())
