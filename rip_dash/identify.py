@@ -71,12 +71,14 @@ The API for a dashboard
 RMSE), and ``cancel``, a callable polled before every model run (e.g.
 ``threading.Event().is_set``); when it returns True the fit stops with
 :class:`FitCancelled`. The replay is compiled with ``nogil``, so a fit in a worker thread
-leaves a server's other threads running. :func:`replay` and :func:`rmse` overlay a recording
-on any plant without fitting.
+leaves a server's other threads running. :func:`compare` (or :func:`replay` and :func:`rmse`)
+overlays a recording on any plant without fitting, and :meth:`Identification.compare` on the
+fitted one; :meth:`Identification.to_preset_json` is the preset file ``-o`` writes.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -97,11 +99,13 @@ from rip_dash.simulate import DIVERGENCE_RATE, RESYNC_EVERY
 
 __all__ = [
     "FITTABLE",
+    "Comparison",
     "FitCancelled",
     "FitProgress",
     "Identification",
     "IdentifyError",
     "check_fit_names",
+    "compare",
     "default_horizon",
     "identify",
     "initial_state",
@@ -195,6 +199,9 @@ class Identification:
     warnings : tuple of str
     recording : str
         The recording's name; ``samples`` and ``duration`` [s] its size.
+    segment_x0 : tuple of tuples of 4 float
+        The start state of every replay segment (``x0`` is the first): with ``params``,
+        ``horizon`` and ``model`` they reproduce the fitted replay (:meth:`compare`).
     """
 
     names: tuple[str, ...]
@@ -217,6 +224,7 @@ class Identification:
     recording: str
     samples: int
     duration: float
+    segment_x0: tuple[tuple[float, float, float, float], ...] = ()
 
     @property
     def fitted(self) -> dict[str, float]:
@@ -303,6 +311,29 @@ class Identification:
             "identified": {"when": stamp, **info},
             "params": self.params.to_dict(),
         }
+
+    def to_preset_json(
+        self, name: str, *, base_label: str = "", encoder_counts: int = 4096, when: datetime | None = None
+    ) -> str:
+        """:meth:`to_preset` as the text of a JSON file (what ``rip-dash identify -o`` writes).
+
+        Non-finite numbers (the infinite interval of a parameter the recording does not
+        determine) are written as ``null``: JSON has no infinity.
+        """
+        preset = self.to_preset(name, base_label=base_label, encoder_counts=encoder_counts, when=when)
+        return json.dumps(_json_ready(preset), indent=2, allow_nan=False) + "\n"
+
+    def compare(self, recording: Recording) -> Comparison:
+        """The fitted replay of ``recording`` and its RMSE (equal to :attr:`rmse_theta`, :attr:`rmse_alpha`).
+
+        ``recording`` must be the one fitted (same samples); the replay restarts every
+        :attr:`horizon` seconds from the fitted :attr:`segment_x0`.
+        """
+        if recording.n != self.samples or len(self.segment_x0) == 0:
+            raise IdentifyError(
+                f"{recording.name}: not the recording this fit was made on ({self.samples} samples)"
+            )
+        return compare(self.params, recording, x0=self.segment_x0, model=self.model, horizon=self.horizon)
 
 
 def check_fit_names(names: str | Iterable[str]) -> tuple[str, ...]:
@@ -538,6 +569,99 @@ def rmse(recording: Recording, X: np.ndarray) -> tuple[float, float]:
     e_th = X[:, 0] - recording.theta
     e_al = _wrap(X[:, 1] - recording.alpha)
     return float(np.sqrt(np.mean(e_th**2))), float(np.sqrt(np.mean(e_al**2)))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Comparison:
+    """A plant's open-loop replay of a recording, beside the recording (:func:`compare`).
+
+    Attributes
+    ----------
+    X : ndarray, shape (N, 4)
+        Replayed states at the recording's sample times [rad, rad, rad/s, rad/s].
+    rmse_theta, rmse_alpha : float
+        RMSE of the replayed angles against the recorded ones [rad] (:func:`rmse`).
+    horizon : float
+        Replay horizon [s] (``inf``: one replay of the whole recording).
+    segments : int
+        Replays the recording was split into, each from its own start state.
+    model : str
+    """
+
+    X: np.ndarray
+    rmse_theta: float
+    rmse_alpha: float
+    horizon: float
+    segments: int
+    model: str
+
+
+def compare(
+    params: PlantParams,
+    recording: Recording,
+    *,
+    x0: Sequence[Any] | np.ndarray | None = None,
+    model: str = "paper",
+    horizon: float | None = None,
+    max_step: float = 1e-3,
+) -> Comparison:
+    """Replay ``recording`` on ``params`` open loop and measure the misfit: sim against hardware.
+
+    The model is driven by the recorded voltage from the recorded state (:func:`replay`);
+    with the default ``horizon`` (:func:`default_horizon`, what :func:`identify` uses) a
+    recording in which the pendulum is ever upright is replayed in segments, each from the
+    recorded state at its start, since one open-loop replay of a balanced pendulum diverges.
+    The RMSE is then the one :func:`identify` starts from.
+
+    Parameters
+    ----------
+    params : PlantParams
+    recording : Recording
+    x0 : array_like, shape (4,) or (segments, 4), optional
+        Start state of each segment (default: estimated from the recording, :func:`initial_state`).
+    model : {'paper', 'full'}
+    horizon : float, optional
+        Replay horizon [s]; default :func:`default_horizon` of ``params``.
+    max_step : float
+        Longest RK4 step [s].
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    IdentifyError
+        A bad model, step, horizon or ``x0``.
+    """
+    if not isinstance(params, PlantParams):
+        raise IdentifyError(f"params must be a PlantParams, got {type(params).__name__}")
+    if not isinstance(recording, Recording):
+        raise IdentifyError(f"recording must be a Recording, got {type(recording).__name__}")
+    horizon = default_horizon(params, recording) if horizon is None else horizon
+    X = replay(params, recording, x0=x0, model=model, max_step=max_step, horizon=horizon)
+    rmse_theta, rmse_alpha = rmse(recording, X)
+    return Comparison(
+        X=X,
+        rmse_theta=rmse_theta,
+        rmse_alpha=rmse_alpha,
+        horizon=float(horizon),
+        segments=int(segment_starts(recording, horizon).size),
+        model=model,
+    )
+
+
+def _json_ready(value: Any) -> Any:
+    """Plain JSON values: numpy to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy array or scalar
+        return _json_ready(value.tolist())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return value
 
 
 # --- the fit -----------------------------------------------------------------------------
@@ -827,6 +951,7 @@ def identify(
         recording=recording.name,
         samples=n,
         duration=recording.duration,
+        segment_x0=tuple(tuple(float(v) for v in row) for row in prob.X0(z)),
     )
 
 
