@@ -289,17 +289,32 @@ class Actions:
             return
         try:
             info = preset_info(name)
-            values = preset_values(info.params, info.encoder_counts)
         except RipDashError as exc:
             self._show_error(str(exc))
             return
-        params = info.params
-        self.setup.preset, self.setup.params, self.setup.counts = name, params, info.encoder_counts
-        self.panel.show_plant(name, params)
+        self.use_plant(name, info.params, info.encoder_counts)
+
+    def use_plant(self, label: str, params: PlantParams, counts: int) -> bool:
+        """Make ``params`` the session's plant as choosing a preset does (the Rig tab's fitted plant).
+
+        The rig is redrawn; the plant's inputs (the Plant folder), its design defaults (every
+        controller redesigned on it, the swing-up scaled to it) and its encoders ``counts``
+        are applied, the slider ranges follow it; the scenario and the loop's sampling stay.
+        ``label`` names it in the page and in exports. False (and a message) if its design
+        defaults cannot be computed.
+        """
+        try:
+            values = preset_values(params, counts)
+        except RipDashError as exc:
+            self._show_error(str(exc))
+            return False
+        self.setup.preset, self.setup.params, self.setup.counts = label, params, counts
+        self.panel.show_plant(label, params)
         self.rig.set_lengths(params.r, params.L)
         self.panel.apply(values)
         self._follow_plant(params)
         self._request()
+        return True
 
     # ------------------------------------------------------------------ files
     def download(self, fmt: str, event: Any = None) -> str | None:

@@ -13,7 +13,9 @@ Parts (each one job, each with its own tests)
 * :class:`~rip_dash.ui.player.Player`: the rig's playback (state machine in
   :mod:`rip_dash.ui.playback`) on its own thread;
 * :class:`~rip_dash.ui.actions.Actions`: export, upload, preset, scenario, tap
-  and the playback buttons, dispatched by id.
+  and the playback buttons, dispatched by id;
+* :class:`~rip_dash.ui.rig_view.RigView`: the Rig tab (a recording against the model,
+  its fit on a thread of its own, the fitted plant used or exported).
 
 Threads: viser runs widget callbacks on its thread pool; they only record what
 changed and ask the worker for a recompute, or feed an event to the player.
@@ -38,6 +40,7 @@ from rip_dash.ui.layout import tab_icon
 from rip_dash.ui.panel import ControlPanel
 from rip_dash.ui.player import PlaybackPanel, Player
 from rip_dash.ui.results_view import ResultsView
+from rip_dash.ui.rig_view import RigView
 from rip_dash.ui.scene import Rig
 from rip_dash.ui.state import Results
 from rip_dash.ui.worker import Worker
@@ -112,6 +115,16 @@ class Session:
         with self.tabs.add_tab("Export", tab_icon(viser.Icon.DOWNLOAD)):
             self.export = ExportPanel(gui, self.dispatch)
         self.view = ResultsView(gui, status, duration)
+        with self.view.add_tab("Rig", viser.Icon.WAVE_SINE):  # a recording of the rig and its fit
+            self.rig_view = RigView(
+                gui,
+                self.view.cache,
+                plant=lambda: (self.plant, self.values()["model"]),
+                rig=lambda: (self.setup.preset, self.setup.counts),
+                use=lambda label, params: self.actions.use_plant(label, params, self.setup.counts),
+                flush=flush,
+            )
+        self.view.add_view("Rig", self.rig_view)
         self.rig = Rig(scene, self.setup.params.r, self.setup.params.L)
 
         self.worker = Worker(self._cycle, on_error=lambda _: self._show_error(_INTERNAL))
@@ -171,8 +184,9 @@ class Session:
         return self.worker.cycles
 
     def stop(self) -> None:
-        """End the worker and playback threads; nothing more is sent."""
+        """End the worker, playback and fit threads; nothing more is sent."""
         self.view.close()
+        self.rig_view.stop()
         self.panel.close()
         self.worker.stop()
         self.player.stop()
