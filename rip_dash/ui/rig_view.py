@@ -99,6 +99,7 @@ class RigView:
         self._current: Comparison | None = None  # the current plant's replay
         self._current_key: tuple[PlantParams, str] | None = None
         self._run: FitRun | None = None  # the fit in flight
+        self._last: FitRun | None = None  # the fit started last
         self._started: tuple[Comparison, str, int] | None = None  # its start: replay, label, counts
         self._result: Identification | None = None
         self._fitted: Comparison | None = None
@@ -253,7 +254,7 @@ class RigView:
             run = self.job.start(rec, names, params, model=model)
             if run is None:  # stopped
                 return None
-            self._run, self._started = run, (before, label, counts)
+            self._run, self._last, self._started = run, run, (before, label, counts)
             put = self._cache.put
             put(self.progress, "value", 0.0)
             put(self.progress, "animated", True)
@@ -271,8 +272,8 @@ class RigView:
         return cancelled
 
     def wait(self, timeout: float = 60.0) -> bool:
-        """Wait up to ``timeout`` [s] for the fit in flight to end (for tests); True if none is left."""
-        run = self._run
+        """Wait up to ``timeout`` [s] for the fit started last to end, its result shown; True if it has."""
+        run = self._last
         return run is None or self.job.wait(run, timeout)
 
     def use(self) -> bool:
@@ -391,7 +392,6 @@ class RigView:
         with self._lock:
             if run is not self._run or self._recording is None or self._started is None:
                 return
-            self._run = None
             before, label, counts = self._started
             try:
                 fitted = res.compare(self._recording)
@@ -413,6 +413,7 @@ class RigView:
             ):
                 put(button, "disabled", off)
             self._draw()
+            self._run = None  # last: a fit is running until its result is in place
         self._flush()
 
     def _on_error(self, run: FitRun, message: str) -> None:
