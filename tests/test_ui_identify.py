@@ -230,6 +230,40 @@ def test_a_closed_tab_stops_its_fit(server: viser.ViserServer, recording_csv: Pa
         server.gui.reset()
 
 
+def test_a_failed_fit_is_one_line_and_a_bug_is_logged_not_raised(caplog: pytest.LogCaptureFixture) -> None:
+    """FitJob's error paths, with an injected engine: the engine's message, or a generic line and the log."""
+    from rip_dash.identify import IdentifyError
+    from rip_dash.ui.fit_job import INTERNAL_FIT_ERROR, FitJob
+
+    def failing(error: Exception):
+        def fit(*args, **kwargs):
+            raise error
+
+        return fit
+
+    for error, message in ((IdentifyError("horizon too short"), "horizon too short"),
+                           (ZeroDivisionError("a bug"), INTERNAL_FIT_ERROR)):  # fmt: skip
+        got: list[str] = []
+        job = FitJob(
+            on_progress=lambda run, p: None,
+            on_done=lambda run, res, got=got: got.append("done"),
+            on_error=lambda run, m, got=got: got.append(m),
+            fit=failing(error),
+        )
+        run = job.start(None, ("Jeq",), load_preset("paper"))  # type: ignore[arg-type]
+        assert job.wait(run, 10) and got == [message] and not job.running
+    assert "identification failed" in caplog.text and "ZeroDivisionError" in caplog.text
+
+
+def test_names_from_an_upload_are_shown_safely() -> None:
+    from rip_dash.ui import rig_texts as tx
+
+    assert tx.safe_name("a\nb\x00.csv") == "a b .csv" and len(tx.safe_name("x" * 500)) == 81
+    assert tx.escape("**bold** [link](x) <b>") == r"\*\*bold\*\* \[link\](x) \<b\>"
+    assert tx.rig_name("my rig (1).csv") == "rig-my_rig_1" and tx.rig_name("../../etc/passwd") == "rig-passwd"
+    assert tx.rig_name("???.CSV") == "rig-recording" and tx.fit_percent(0) == 0 and tx.fit_percent(100) == 95
+
+
 # --- the fitted plant: used, exported ------------------------------------------------------
 
 

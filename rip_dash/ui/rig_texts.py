@@ -22,6 +22,7 @@ __all__ = [
     "progress_markdown",
     "rig_name",
     "safe_name",
+    "unit",
 ]
 
 _SHOWN_NAME = 80  # an uploaded file's name is shown at most this long
@@ -48,7 +49,8 @@ def rig_name(recording_name: str) -> str:
     return f"rig-{stem}"
 
 
-def _unit(name: str) -> str:
+def unit(name: str) -> str:
+    """A parameter's unit as the page shows it (``kg m²``; empty for a pure number)."""
     unit = PARAM_INFO[name][0]
     return _UNITS.get(unit, unit)
 
@@ -108,7 +110,7 @@ def fit_markdown(res: Identification, before: Comparison, base_label: str) -> st
     for name, value in res.fitted.items():
         lo, hi = res.ci95[name]
         lines.append(
-            f"| {name} | {start[name]:.5g} | **{value:.5g}** | {_interval(value, lo, hi)} | {_unit(name)} |"
+            f"| {name} | {start[name]:.5g} | **{value:.5g}** | {_interval(value, lo, hi)} | {unit(name)} |"
         )
     lines += [
         "",

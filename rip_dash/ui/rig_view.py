@@ -53,9 +53,8 @@ DEFAULT_FIT: tuple[str, ...] = ("Jeq", "eta", "Beq", "Bp")
 SHOWN_FIT: tuple[str, ...] = ("Jeq", "eta", "Beq", "Bp", "Tc")
 
 _INTRO = (
-    "Compare a recording of your rig with the model, and fit the model to it. A CSV with columns "
-    "**t, theta, alpha, u** (s, rad, rad, V; α = 0 upright); other columns are ignored, so a "
-    "`rip-dash simulate --csv` file is a recording."
+    "Your rig against the model: a CSV with columns **t, theta, alpha, u** (s, rad, rad, V; α = 0 "
+    "upright; other columns ignored, so a `rip-dash simulate --csv` file will do)."
 )
 _INTERNAL = "internal error (see the server log)"
 _EMPTY = np.zeros(2)
@@ -120,7 +119,7 @@ class RigView:
                 title=title,
                 axes=({"label": "t [s]"}, {"label": ylabel, "size": 50}),
                 scales={"x": {"time": False}},
-                aspect=2.2,
+                aspect=2.6,
                 legend={"live": False},
             )
         self.fit_boxes: dict[str, Any] = {}
@@ -155,8 +154,8 @@ class RigView:
         return upload
 
     def _add_box(self, name: str) -> None:
-        unit, what = PARAM_INFO[name][0], PARAM_INFO[name][1]
-        label = f"{name} [{unit}]" if unit != "-" else name
+        unit, what = tx.unit(name), PARAM_INFO[name][1]
+        label = f"{name} [{unit}]" if unit else name
         self.fit_boxes[name] = self.gui.add_checkbox(label, name in DEFAULT_FIT, hint=what)
 
     def renew_upload(self) -> None:
