@@ -14,7 +14,7 @@ after. "Use these parameters" makes the fitted plant the session's, as choosing 
 (every controller redesigned on it: :meth:`rip_dash.ui.actions.Actions.use_plant`); "Export
 rig" downloads it as a preset file, the one ``rip-dash identify -o`` writes.
 
-A recording may be up to :data:`MAX_RECORDING_BYTES` (16 MB: a minute at 1 kHz is about 6 MB
+A recording may be up to :data:`MAX_RECORDING_BYTES` (16 MB: a minute at 1 kHz is about 5.5 MB
 as ``simulate --csv`` writes it); larger files are refused before they are decoded. As for the
 Export tab's upload, the button is replaced by an empty one once the file has arrived, so the
 uploaded bytes are dropped once parsed; only the parsed arrays are kept.
