@@ -315,6 +315,10 @@ class RigView:
                 message = f"✖ cannot replay the recording: {tx.escape(str(exc))}"
                 self._cache.put(self.summary, "content", message)
                 return
+            except Exception:  # the recompute worker's results stay on screen whatever happens here
+                log.exception("replay of the recording failed")
+                self._cache.put(self.summary, "content", f"✖ cannot replay the recording: {_INTERNAL}")
+                return
             self._current, self._current_key = cmp, key
             self._cache.put(self.summary, "content", tx.comparison_markdown(self._rig()[0], rec, cmp))
             self._draw()
