@@ -185,7 +185,7 @@ def test_a_fit_of_no_parameter_is_a_message(session: Session, recording_csv: Pat
 
 def _wait_for_progress(session: Session, timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
-    while "iteration" not in session.rig_view.status.content:
+    while "⏳ fitting" not in (text := session.rig_view.status.content) or "iteration" not in text:
         assert time.monotonic() < deadline, session.rig_view.status.content
         time.sleep(0.005)
 
