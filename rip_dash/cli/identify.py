@@ -5,7 +5,6 @@ numba is imported only when it runs).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -18,7 +17,6 @@ from rip_dash.cli.options import (
     read_params_file,
 )
 from rip_dash.cli.output import (
-    jsonable,
     print_json,
 )
 from rip_dash.errors import RipDashError
@@ -132,8 +130,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     recording = read_recording(args.recording)
     res = identify(recording, names, base, model=model, fit_x0=args.fit_x0, horizon=args.horizon)
     if args.output is not None:
-        preset = res.to_preset(Path(args.output).stem, base_label=label, encoder_counts=counts)
-        text = json.dumps(jsonable(preset), indent=2, allow_nan=False) + "\n"
+        text = res.to_preset_json(Path(args.output).stem, base_label=label, encoder_counts=counts)
         try:
             Path(args.output).write_text(text, encoding="utf-8")
         except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
