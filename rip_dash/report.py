@@ -43,8 +43,8 @@ from rip_dash import __version__
 from rip_dash import report_html as rh
 from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
-from rip_dash.export import _clean as jsonable
 from rip_dash.export import export_text
+from rip_dash.export.payload import clean as jsonable
 from rip_dash.figures.data import LABELS
 from rip_dash.params import PlantParams
 

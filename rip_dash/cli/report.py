@@ -1,7 +1,7 @@
 """``rip-dash report``: the HTML report (:mod:`rip_dash.report`) from the command line.
 
 It takes the design and simulation options of ``rip-dash simulate`` (the same option
-groups, from :mod:`rip_dash.cli`; ``--controller`` and the noise ``--seed`` are left out:
+groups, :mod:`rip_dash.cli.options`; ``--controller`` and the noise ``--seed`` are left out:
 the report runs every stabiliser, and ``--seed`` seeds the Monte Carlo, as in
 ``rip-dash robustness``), the sizes of its sweeps and where they run (``--workers``,
 ``--dask`` ...). An output path that cannot be written is refused before anything is
@@ -17,19 +17,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rip_dash.cli import (
-    PROG,
+from rip_dash.cli.options import (
     UsageError,
-    _add,
-    _add_design_options,
-    _add_sim_options,
-    _add_sweep_engine,
-    _inputs,
-    _integer,
-    _number,
-    _sim_spec,
-    _with_engine,
+    add_design_options,
+    add_option,
+    add_sim_options,
+    integer,
+    number,
+    read_inputs,
+    sim_spec,
 )
+from rip_dash.cli.sweeps import _add_sweep_engine, _with_engine
 
 __all__ = ["add_report_command"]
 
@@ -45,7 +43,7 @@ def add_report_command(sub: Any) -> None:
         help="one self-contained HTML report: plant, gains, poles, responses, Table 1, locus, Bode, "
         "robustness, region of attraction and the inputs that reproduce it",
     )
-    _add(
+    add_option(
         p,
         "-o",
         "--output",
@@ -53,44 +51,44 @@ def add_report_command(sub: Any) -> None:
         default=REPORT_FILENAME,
         help=f"HTML file (default {REPORT_FILENAME})",
     )
-    _add_design_options(p)
-    _add_sim_options(
+    add_design_options(p)
+    add_sim_options(
         p, "the scenario every controller runs (and the Monte Carlo's)", omit=("--controller", "--seed")
     )
     g = p.add_argument_group("robustness and region-of-attraction sweeps")
-    _add(
+    add_option(
         g,
         "--samples",
         metavar="N",
-        type=_integer,
+        type=integer,
         default=d.samples,
         help=f"perturbed plants (default {d.samples})",
     )
-    _add(
+    add_option(
         g,
         "--tolerance",
         metavar="PCT",
-        type=_number,
+        type=number,
         default=d.tolerance,
         help=f"+-%% of nominal of every parameter but g (default {d.tolerance:g})",
     )
-    _add(
+    add_option(
         g,
         "--seed",
         dest="mc_seed",
         metavar="S",
-        type=_integer,
+        type=integer,
         default=d.seed,
         help="seed of the samples (default 0)",
     )
-    _add(
+    add_option(
         g,
         "--alpha-deg",
         metavar="LO:HI:N",
         default=d.alpha_deg,
         help=f"alpha0 axis of each map [deg] (default {d.alpha_deg})",
     )
-    _add(
+    add_option(
         g,
         "--alpha-dot-deg",
         metavar="LO:HI:N",
@@ -136,9 +134,9 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
     sweeps: SweepOptions | bool = False
     if not args.no_sweeps:
         sweeps = SweepOptions(args.samples, args.tolerance, args.mc_seed, args.alpha_deg, args.alpha_dot_deg)
-    inp = _inputs(args)
-    sim = _sim_spec(args, inp.sim, inp.preset)
-    command = shlex.join([PROG, *getattr(args, "argv", ("report",))])
+    inp = read_inputs(args)
+    sim = sim_spec(args, inp.sim, inp.preset)
+    command = shlex.join(["rip-dash", *getattr(args, "argv", ("report",))])
     text = build_report(
         inp.params, inp.design, sim, sweeps=sweeps, preset=inp.preset, command=command, engine=engine
     )
