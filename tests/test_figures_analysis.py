@@ -110,6 +110,7 @@ def test_robustness_figures_data_equal_the_outcomes(run):
     for c in range(2):
         ok = out.success[c::2]
         for trace, mask in ((pts[2 * c], ok), (pts[2 * c + 1], ~ok)):
+            assert trace.meta == ("fsf", "lqr")[c]
             samples = np.asarray(trace.customdata)[:, 0]
             assert np.array_equal(samples, np.flatnonzero(mask))
             assert np.array_equal(np.asarray(trace.x), dev[mask, jx])

@@ -12,7 +12,8 @@ Data layout (what the tests check, and what a click on a figure gives back)
   (plotly's ``z[row][col]`` is at ``y[row]``, ``x[col]``), so a clicked cell's ``x, y``
   is the initial state it stands for. Its subplot title carries
   :attr:`rip_dash.roa.RegionMap.area`.
-* :func:`robustness_figures`: every sample's marker has ``customdata = [sample]``.
+* :func:`robustness_figures`: every sample's marker in the scatter has
+  ``customdata = [sample]``, and its trace ``meta = controller``.
 * :func:`qmap_figure`: ``x, y`` are the two weights' grids, ``z = values.T``.
 """
 
@@ -47,7 +48,8 @@ METRIC_LABELS = {
     "roa_area": "ROA area [deg·deg/s]",
     "success_rate": "robust success rate",
 }
-_MARGIN = {"l": 50, "r": 20, "t": 60, "b": 45}
+_MARGIN = {"l": 55, "r": 15, "t": 70, "b": 45}
+_FONT = {"size": 11}
 
 
 def _colour(name: str) -> str:
@@ -55,8 +57,8 @@ def _colour(name: str) -> str:
 
 
 def roa_title(m: RegionMap) -> str:
-    """``'LQR: 54,400 deg·deg/s (85 %)'``: the basin area [deg·deg/s] and the fraction of the grid."""
-    return f"{m.controller.upper()}: {m.area:,.0f} deg·deg/s ({100 * m.fraction:.0f} %)"
+    """``'LQR: 85 %<br>54,400 deg·deg/s'``: the fraction of the grid and the basin area [deg·deg/s]."""
+    return f"{m.controller.upper()}: {100 * m.fraction:.0f} %<br>{m.area:,.0f} deg·deg/s"
 
 
 def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None) -> go.Figure:
@@ -106,8 +108,6 @@ def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None)
                 hovertemplate="alpha0 %{x:.1f}°<br>alpha_dot0 %{y:.1f}°/s<br>%{text}<extra>"
                 + m.controller.upper()
                 + "</extra>",
-                xgap=1,
-                ygap=1,
             ),
             row=1,
             col=k,
@@ -128,8 +128,7 @@ def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None)
                         "color": "black",
                         "line": {"width": 1, "color": "white"},
                     },
-                    hovertemplate="initial state<br>alpha0 %{x:.1f}°<br>alpha_dot0 %{y:.1f}°/s"
-                    "<extra></extra>",
+                    hoverinfo="skip",  # a click goes to the cell under the cross
                     showlegend=k == 1,
                 ),
                 row=1,
@@ -137,10 +136,15 @@ def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None)
             )
     fig.update_yaxes(title_text="alpha_dot0 [deg/s]", row=1, col=1)
     fig.update_layout(
-        title=f"Region of attraction (theta0 = 0, theta_dot0 = {maps[0].theta_dot_deg:g} deg/s)",
-        margin=_MARGIN,
+        title={
+            "text": f"Region of attraction (θ0 = 0, θ̇0 = {maps[0].theta_dot_deg:g}°/s)",
+            "font": {"size": 13},
+        },
+        margin={**_MARGIN, "t": 90},
+        font=_FONT,
         showlegend=False,
     )
+    fig.update_annotations(font_size=11)
     return fig
 
 
@@ -188,7 +192,8 @@ def robustness_figures(
         ``'scatter'``: one subplot per controller, the deviations [%] of the two most
         influential parameters (:func:`influential_parameters`; with one varied
         parameter, ``y`` is the sample number), a trace of successes then one of
-        failures, each marker's ``customdata = [sample]``.
+        failures, each marker's ``customdata = [sample]`` and each trace's ``meta`` its
+        controller's name.
     """
     nc = len(mc.controllers)
     if len(outcomes) != len(mc):
@@ -211,6 +216,7 @@ def robustness_figures(
         title=f"Success rate, {mc.samples} plants within ±{mc.tolerance:g} %",
         yaxis={"range": [0, 1], "tickformat": ".0%", "title": "success rate"},
         margin=_MARGIN,
+        font=_FONT,
     )
 
     hist = make_subplots(rows=1, cols=2, subplot_titles=["alpha settling time [s]", "peak |V| [V]"])
@@ -232,7 +238,7 @@ def robustness_figures(
                 row=1,
                 col=col,
             )
-    hist.update_layout(barmode="overlay", title="Metrics over the samples", margin=_MARGIN)
+    hist.update_layout(barmode="overlay", title="Metrics over the samples", margin=_MARGIN, font=_FONT)
     hist.update_yaxes(title_text="samples", row=1, col=1)
     figs["histograms"] = hist
 
@@ -262,6 +268,7 @@ def robustness_figures(
                     x=xs[mask],
                     y=ys[mask],
                     customdata=samples[mask][:, None],
+                    meta=name,
                     mode="markers",
                     name=label,
                     legendgroup=label,
@@ -275,7 +282,7 @@ def robustness_figures(
             )
         scatter.update_xaxes(title_text=xlabel, row=1, col=c)
     scatter.update_yaxes(title_text=ylabel, row=1, col=1)
-    scatter.update_layout(title="Success against the most influential parameters", margin=_MARGIN)
+    scatter.update_layout(title="Success against the most influential parameters", margin=_MARGIN, font=_FONT)
     figs["scatter"] = scatter
     return figs
 
@@ -307,8 +314,6 @@ def qmap_figure(qmap: QMap, current: tuple[float, float] | None = None) -> go.Fi
             colorbar={"title": {"text": label}},
             name=qmap.metric,
             hovertemplate=f"{wx} %{{x:.3g}}<br>{wy} %{{y:.3g}}<br>{label} %{{z:.3g}}<extra></extra>",
-            xgap=1,
-            ygap=1,
         )
     )
     if current is not None:
@@ -319,10 +324,10 @@ def qmap_figure(qmap: QMap, current: tuple[float, float] | None = None) -> go.Fi
                 mode="markers",
                 name="current weights",
                 marker={"symbol": "x", "size": 12, "color": "red"},
-                hovertemplate=f"current<br>{wx} %{{x:.3g}}<br>{wy} %{{y:.3g}}<extra></extra>",
+                hoverinfo="skip",  # a click goes to the cell under the cross
             )
         )
     fig.update_xaxes(type="log", title_text=wx)
     fig.update_yaxes(type="log", title_text=wy)
-    fig.update_layout(title=f"Q landscape: {label} of the LQR", margin=_MARGIN, showlegend=False)
+    fig.update_layout(title=f"Q landscape: {label} of the LQR", margin=_MARGIN, font=_FONT, showlegend=False)
     return fig

@@ -32,6 +32,7 @@ from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import state
 from rip_dash.ui.actions import ActionId, Actions, ExportPanel, Setup
+from rip_dash.ui.analysis_views import AnalysisViews
 from rip_dash.ui.controls import CONTROLLERS, default_values, specs_from_values
 from rip_dash.ui.history import RunHistory
 from rip_dash.ui.layout import tab_icon
@@ -40,6 +41,7 @@ from rip_dash.ui.player import PlaybackPanel, Player
 from rip_dash.ui.results_view import ResultsView
 from rip_dash.ui.scene import Rig
 from rip_dash.ui.state import Results
+from rip_dash.ui.sweep_widgets import SessionLink
 from rip_dash.ui.worker import Worker
 
 __all__ = ["POSE_QUIET", "Session"]
@@ -124,6 +126,8 @@ class Session:
             atomic=atomic,
             flush=flush,
         )
+        link = SessionLink(lambda: self.results, self.wait_idle, self.apply_values, self.player, flush)
+        self.analyses = AnalysisViews(gui, self.view, link)  #: Robustness, ROA, Q landscape tabs
         self.actions = Actions(
             self.setup,
             self.panel,
@@ -158,8 +162,9 @@ class Session:
         return self.actions.dispatch(action, event)
 
     def request(self) -> None:
-        """Ask for a recompute with the latest values (coalesced, never queued)."""
+        """Ask for a recompute with the latest values (coalesced); a sweep in flight is cancelled."""
         self.worker.request()
+        self.analyses.inputs_changed()
 
     def wait_idle(self, timeout: float = 5.0) -> bool:
         """Block until no recompute is pending or running (for tests and export)."""
@@ -172,6 +177,7 @@ class Session:
 
     def stop(self) -> None:
         """End the worker and playback threads; nothing more is sent."""
+        self.analyses.stop()
         self.view.close()
         self.panel.close()
         self.worker.stop()
