@@ -322,6 +322,8 @@ def test_bad_text_in_a_click_box_gives_a_message_in_the_page(
         ("samples", 10**9, "at most 20,000 samples"),
         ("tolerance [%]", -5.0, "tolerance must be a percentage"),
         ("tolerance [%]", float("inf"), "tolerance must be a percentage"),
+        ("seed", 2**40, "seed must be below 2**32"),
+        ("seed", -1, "seed must be a whole number >= 0"),
     ],
 )
 def test_bad_monte_carlo_inputs_from_the_page_give_a_message(
@@ -329,7 +331,8 @@ def test_bad_monte_carlo_inputs_from_the_page_give_a_message(
 ) -> None:
     async def go() -> None:
         c, s = await _tab(app)
-        handle = s.analyses.robustness.samples if label == "samples" else s.analyses.robustness.tolerance
+        view = s.analyses.robustness
+        handle = {"samples": view.samples, "tolerance [%]": view.tolerance, "seed": view.seed}[label]
         await c.send(gui_update(c.labels[label], value=value))
         assert await _until(lambda: handle.value == value, 10)
         s.analyses.robustness.run()

@@ -46,10 +46,11 @@ class RoaResult:
 
 
 def _key(results: Results) -> Any:
-    """What the maps depend on: all but the scenario's alpha0, alpha_dot0 (the grid's)."""
+    """What the maps depend on: all but the scenario's theta0, alpha0, alpha_dot0 (the grid's) and
+    its swing-up (a map is of the stabiliser alone)."""
     spec = sweep_spec(results)
     x0 = spec.x0
-    return (results.params, results.designs.spec, spec.replace(x0=(0.0, 0.0, x0[2], 0.0)))
+    return (results.params, results.designs.spec, spec.replace(swingup=False, x0=(0.0, 0.0, x0[2], 0.0)))
 
 
 def _marked(results: Results | None) -> tuple[float, float] | None:

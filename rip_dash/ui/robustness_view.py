@@ -52,7 +52,7 @@ class RobustnessView:
         )
         self.tolerance = gui.add_number("tolerance [%]", DEFAULT_TOLERANCE, min=0.0, max=99.0, step=1.0)
         self.samples = gui.add_number("samples", DEFAULT_SAMPLES, min=1, max=MAX_SAMPLES, step=1)
-        self.seed = gui.add_number("seed", 0, min=0, step=1)
+        self.seed = gui.add_number("seed", 0, min=0, max=2**32 - 1, step=1)
         self.controllers = {c: gui.add_checkbox(CONTROLLERS[c], True) for c in STABILISERS}
         self.panel = SweepPanel(gui, "Run the Monte Carlo", self.run, link.flush)
         self.sample = ClickBox(
@@ -98,6 +98,8 @@ class RobustnessView:
         """The :class:`~rip_dash.robustness.MonteCarlo` of the results on screen (checked by it)."""
         if isinstance(samples, int) and samples > MAX_SAMPLES:
             raise RobustnessError(f"at most {MAX_SAMPLES:,} samples in the dashboard, got {samples:,}")
+        if isinstance(seed, int) and seed >= 2**32:
+            raise RobustnessError(f"seed must be below 2**32 in the dashboard, got {seed}")
         return MonteCarlo(results.designs, sweep_spec(results), controllers, samples, tolerance, seed)
 
     def _started(self, mc: MonteCarlo) -> None:
