@@ -164,6 +164,7 @@ def test_stop_ends_the_sweep_thread(server: viser.ViserServer) -> None:
     s = Session(server.gui, server.scene)
     try:
         assert s.wait_idle(30)
+        assert not s.analyses.job.alive  # no thread before the first Run
         _start_big_monte_carlo(s)
         assert s.analyses.job.alive
         s.stop()
@@ -275,7 +276,7 @@ def test_a_click_on_a_sample_plays_that_run(app: DashApp) -> None:
         view.samples.value = 40
         view.tolerance.value = 40.0
         view.run()
-        assert await _until(lambda: view.result is not None, 120)
+        assert await _until(lambda: view.result is not None, 120) and s.analyses.wait_idle(30)
         failed = np.flatnonzero(~view.result.outcomes.success[0::3])  # the FSF's failures
         assert failed.size, "40 % off the model, some FSF samples fail"
         sample = int(failed[0])

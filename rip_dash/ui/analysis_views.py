@@ -27,7 +27,6 @@ from rip_dash.ui.qmap_view import QMapView
 from rip_dash.ui.results_view import ResultsView
 from rip_dash.ui.roa_view import RoaView
 from rip_dash.ui.robustness_view import RobustnessView
-from rip_dash.ui.state import Results
 from rip_dash.ui.sweep_job import SweepJob
 from rip_dash.ui.sweep_widgets import SessionLink
 
@@ -83,11 +82,6 @@ class AnalysisViews:
         with self._bridge_lock:
             if self._bridge is None:
                 self._bridge = self.gui.add_html(bridge_html())  # on the job thread: the root container
-
-    def show(self, results: Results) -> None:
-        """Every view's :meth:`show` (the results panel calls them itself; for tests)."""
-        for view in (self.robustness, self.roa, self.qmap):
-            view.show(results)
 
     def inputs_changed(self) -> None:
         """A change of the dashboard's inputs: cancel the sweep in flight."""

@@ -150,10 +150,6 @@ class QMapView:
     def _show(self, done: tuple[QMap, Any]) -> None:
         qmap, key = done
         fig = self._figure_of(qmap, key[1])
-        with self._lock:
-            self.result, self._key, self._figure = qmap, key, fig
-            self.plot.figure = fig
-            self.plot.visible = True
         self.panel.progress.visible = False
         finite = np.isfinite(qmap.values)
         best = ""
@@ -165,6 +161,10 @@ class QMapView:
         self.panel.say(
             f"✔ {finite.sum()} of {finite.size} cells measured.{best} Click a cell to set the weights."
         )
+        with self._lock:  # last: a click sees the landscape once its message is out
+            self.result, self._key, self._figure = qmap, key, fig
+            self.plot.figure = fig
+            self.plot.visible = True
 
     # ------------------------------------------------------------------ results and clicks
     def show(self, results: Results) -> None:

@@ -145,13 +145,13 @@ class RoaView:
         fig = roa_figure(result.maps, x0=_marked(self.link.results()))
         # the tab's text says what the maps are: their room goes to the maps
         fig.update_layout(meta=click_meta(START_LABEL, "xy"), title=None, margin={"t": 45, "l": 50, "r": 10})
-        with self._lock:
-            self.result, self._figure = result, fig
-            self.plot.figure = fig
-            self.plot.visible = True
         self.panel.progress.visible = False
         areas = " · ".join(f"{m.controller.upper()} {100 * m.fraction:.0f} %" for m in result.maps)
         self.panel.say(f"✔ caught from {areas} of the grid. Click a cell to start the scenario there.")
+        with self._lock:  # last: a click sees the maps once their message is out (it writes its own)
+            self.result, self._figure = result, fig
+            self.plot.figure = fig
+            self.plot.visible = True
 
     # ------------------------------------------------------------------ results and clicks
     def show(self, results: Results) -> None:

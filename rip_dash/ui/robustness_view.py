@@ -126,11 +126,6 @@ class RobustnessView:
 
     def _show(self, done: tuple[RobustnessRun, dict[str, Any]]) -> None:
         run, figs = done
-        with self._lock:
-            self.result = run
-            for key, handle in self.plots.items():
-                handle.figure = figs[key]
-                handle.visible = True
         self.panel.progress.visible = False
         rates = " · ".join(
             f"{c.upper()} {100 * run.summary[c]['success_rate']:.1f} %" for c in run.mc.controllers
@@ -139,6 +134,11 @@ class RobustnessView:
             f"✔ caught on {rates} of {run.mc.samples:,} plants within ±{run.mc.tolerance:g} %. "
             "Click a sample (× failed) to play it on the rig."
         )
+        with self._lock:  # last: a click sees the sweep once its message is out (it writes its own)
+            self.result = run
+            for key, handle in self.plots.items():
+                handle.figure = figs[key]
+                handle.visible = True
 
     # ------------------------------------------------------------------ results and clicks
     def show(self, results: Results) -> None:

@@ -118,7 +118,7 @@ class SweepTask:
 
 
 class SweepJob:
-    """A thread that runs the latest :class:`SweepTask` (module docstring).
+    """A thread that runs the latest :class:`SweepTask` (module docstring), started by the first.
 
     Parameters
     ----------
@@ -138,8 +138,8 @@ class SweepJob:
         self._stopped = False
         self.completed = 0  #: tasks that finished (done)
         self.cancelled = 0  #: tasks cancelled in flight
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
-        self._thread.start()
+        self._name = name
+        self._thread: threading.Thread | None = None  # started by the first submit: an idle tab has none
 
     # ------------------------------------------------------------------ public
     def submit(self, task: SweepTask) -> None:
@@ -149,6 +149,9 @@ class SweepJob:
                 return
             self._cancel.set()
             dropped, self._next = self._next, task
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name=self._name, daemon=True)
+                self._thread.start()
             self._cond.notify_all()
         if dropped is not None and dropped.on_cancel is not None:
             dropped.on_cancel()
@@ -182,13 +185,14 @@ class SweepJob:
             self._next = None
             self._cancel.set()
             self._cond.notify_all()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(timeout)
+        thread = self._thread
+        if thread is not None and threading.current_thread() is not thread:
+            thread.join(timeout)
 
     @property
     def alive(self) -> bool:
-        """True while the thread runs."""
-        return self._thread.is_alive()
+        """True while the thread runs (it starts with the first task)."""
+        return self._thread is not None and self._thread.is_alive()
 
     # ------------------------------------------------------------------ thread
     def _loop(self) -> None:
