@@ -27,6 +27,20 @@ Measured in the same run:
 
 Each figure is the median of ``--repeat``; the machine is shared, so compare ratios within
 one run.
+
+Measured 2026-12-14 on the shared 2-core machine (``--repeat 5``, load average 1.4-2.5;
+kernel 0.339 ms per run)::
+
+    what              runs   wall     wall/(runs x kernel)   first progress   updates
+    engine mc500      1500   0.330 s  0.65
+    engine roa21 x3   1323   0.286 s  0.64
+    engine roa21 lqr   441   0.107 s  0.72
+    view mc500        1500   0.382 s  0.75                   0.039 s          12
+    view roa21 x3     1323   0.328 s  0.73                   0.032 s          11
+    first Run of a session (plotly import, plotly.min.js queued): 0.53 s
+    recompute job beside a sweep: x0.93 of idle (2 ms; its runs mostly hit the run cache)
+
+Under a load average of 3.4-4.6 the same views took 0.83 s and 1.06 s (kernel 0.391 ms).
 """
 
 from __future__ import annotations
