@@ -298,6 +298,7 @@ def test_a_click_on_a_sample_plays_that_run(app: DashApp) -> None:
         (START_LABEL, "500, 0", "within ±180°"),
         (WEIGHTS_LABEL, "-1, 2", "must be > 0"),
         (SAMPLE_LABEL, "lqr #3", "run the Monte Carlo first"),
+        (START_LABEL, "1, " + "z" * 1_000_000, "is not a number"),  # a megabyte: cut, not echoed
     ],
 )
 def test_bad_text_in_a_click_box_gives_a_message_in_the_page(
@@ -311,6 +312,7 @@ def test_bad_text_in_a_click_box_gives_a_message_in_the_page(
             lambda: any(message in t and t.startswith("✖") for t in c.markdown.values()), SETTLE + 10
         ), list(c.markdown.values())[-5:]
         assert s.results.sim.x0 == x0 and s.error is None  # nothing changed, no crash
+        assert all(len(t) < 500 for t in c.markdown.values() if t.startswith("✖"))
         await c.close()
 
     _go(go())
