@@ -15,7 +15,9 @@ Parts (each one job, each with its own tests)
 * :class:`~rip_dash.ui.actions.Actions`: export, upload, preset, scenario, tap
   and the playback buttons, dispatched by id;
 * :class:`~rip_dash.ui.rig_view.RigView`: the Rig tab (a recording against the model,
-  its fit on a thread of its own, the fitted plant used or exported).
+  its fit on a thread of its own, the fitted plant used or exported);
+* :class:`~rip_dash.ui.analysis_views.AnalysisViews`: the Robustness, Region of
+  attraction and Q landscape tabs, their sweeps on one cancellable thread.
 
 Threads: viser runs widget callbacks on its thread pool; they only record what
 changed and ask the worker for a recompute, or feed an event to the player.
@@ -34,6 +36,7 @@ from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import state
 from rip_dash.ui.actions import ActionId, Actions, ExportPanel, Setup
+from rip_dash.ui.analysis_views import AnalysisViews
 from rip_dash.ui.controls import CONTROLLERS, default_values, specs_from_values
 from rip_dash.ui.history import RunHistory
 from rip_dash.ui.layout import tab_icon
@@ -43,6 +46,7 @@ from rip_dash.ui.results_view import ResultsView
 from rip_dash.ui.rig_view import RigView
 from rip_dash.ui.scene import Rig
 from rip_dash.ui.state import Results
+from rip_dash.ui.sweep_widgets import SessionLink
 from rip_dash.ui.worker import Worker
 
 __all__ = ["POSE_QUIET", "Session"]
@@ -137,6 +141,8 @@ class Session:
             atomic=atomic,
             flush=flush,
         )
+        link = SessionLink(lambda: self.results, self.wait_idle, self.apply_values, self.player, flush)
+        self.analyses = AnalysisViews(gui, self.view, link)  #: Robustness, ROA, Q landscape tabs
         self.actions = Actions(
             self.setup,
             self.panel,
@@ -171,8 +177,9 @@ class Session:
         return self.actions.dispatch(action, event)
 
     def request(self) -> None:
-        """Ask for a recompute with the latest values (coalesced, never queued)."""
+        """Ask for a recompute with the latest values (coalesced); a sweep in flight is cancelled."""
         self.worker.request()
+        self.analyses.inputs_changed()
 
     def wait_idle(self, timeout: float = 5.0) -> bool:
         """Block until no recompute is pending or running (for tests and export)."""
@@ -184,7 +191,8 @@ class Session:
         return self.worker.cycles
 
     def stop(self) -> None:
-        """End the worker, playback and fit threads; nothing more is sent."""
+        """End the worker, playback, fit and sweep threads; nothing more is sent."""
+        self.analyses.stop()
         self.view.close()
         self.rig_view.stop()
         self.panel.close()
