@@ -54,6 +54,21 @@ def page(browser: Browser, app: DashApp) -> Iterator[Page]:
     p.close()
 
 
+def _settled_pixel(page: Page, args: list[float]) -> list[float]:
+    """The cell's pixel once the plot has stopped moving: the panels settle their widths and the
+    tabs their rows after the first render, and plotly redraws to the new size (a click computed
+    before that lands on a neighbouring cell)."""
+    last = None
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        xy = page.evaluate(_CELL_PIXEL_JS, args)
+        if xy is not None and xy == last:
+            return xy
+        last = xy
+        time.sleep(0.5)
+    raise AssertionError(f"the heat map kept moving (last pixel {last})")
+
+
 def _session(app: DashApp):
     deadline = time.monotonic() + 30  # the session is stored once it is built
     while not [s for s in list(app.sessions.values()) if not s.stopped] and time.monotonic() < deadline:
@@ -74,8 +89,7 @@ def test_a_mouse_click_on_a_roa_cell_sets_the_initial_state(page: Page, app: Das
     i, j = 3, 16  # a cell far from the marked start (5°, 0°/s)
     a, ad = float(lqr.alpha_deg[i]), float(lqr.alpha_dot_deg[j])
     before = s.results.sim.x0
-    xy = page.evaluate(_CELL_PIXEL_JS, [2, a, ad])
-    assert xy is not None
+    xy = _settled_pixel(page, [2, a, ad])
     page.mouse.move(xy[0], xy[1])
     page.mouse.click(xy[0], xy[1])
     deadline = time.monotonic() + 30
