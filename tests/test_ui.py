@@ -749,3 +749,21 @@ def test_set_range_changes_a_slider_but_always_covers_its_value(session: Session
     finally:
         session.panel.set_range("Ki", lo, hi)
         session.panel.set_range("q22", -3.0, 3.0)
+
+
+def test_pid_figures_follow_the_pid_and_only_the_pid(session: Session) -> None:
+    """The locus, Bode and margins are redrawn when the PID changes, and left as sent when only
+    the LQR does (the design cache hands back the same PID object for the same inputs)."""
+    from rip_dash.ui.plots import bode_data
+
+    view = session.view.views["Poles & analysis"]
+    _change(session, "q22", 7.0)
+    assert session.wait_idle(10) and session.results.designs.spec.q[1] == 7.0
+    bode = view.bode_mag.data
+    _change(session, "q22", 9.0)  # LQR only
+    assert view.bode_mag.data is bode
+    _change(session, "zc", 0.9)  # the outer-loop zero: a new Bode plot
+    d = session.results.designs
+    assert d.pid.zc == 0.9
+    assert eventually(lambda: view.bode_mag.data is not bode)
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(view.bode_mag.data, bode_data(d)[0], strict=True))

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 import viser
 
+from rip_dash.design import PIDDesign
 from rip_dash.simulate import SimResult
 from rip_dash.ui import plots
 from rip_dash.ui.layout import tab_icon
@@ -112,6 +113,7 @@ class AnalysisView:
 
     def __init__(self, gui: viser.GuiApi, cache: SentCache) -> None:
         self._cache = cache
+        self._pid_shown: PIDDesign | None = None  # the PID whose locus, Bode and margins are on screen
         self.poles_md = gui.add_markdown("")
         self.splane = gui.add_uplot(
             (np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
@@ -163,17 +165,20 @@ class AnalysisView:
         x = {"time": False, "auto": False, "range": (lo, max(0.15 * hi, 1.0))}
         put(self.splane, "scales", {"x": x, "y": {"auto": False, "range": (lo, hi)}})
         put(self.splane, "data", data)
+        pid = d.pid
+        if pid is self._pid_shown:  # the design cache hands back the same PID for the same inputs
+            return
         put(self.locus, "data", plots.locus_data(d))
         mag, phase = plots.bode_data(d)
         put(self.bode_mag, "data", mag)
         put(self.bode_phase, "data", phase)
-        pid = d.pid
         margins = (
             f"**Outer loop margins**: GM = {_num(pid.gain_margin_db, 2)} dB "
             f"at ω = {_num(pid.w_phase_cross, 2)} rad/s, "
             f"PM = {_num(pid.phase_margin_deg, 2)}° at ω = {_num(pid.w_gain_cross, 2)} rad/s"
         )
         put(self.margins_md, "content", margins)
+        self._pid_shown = pid
 
 
 class TableView:

@@ -122,6 +122,8 @@ class RigView:
                 aspect=2.6,
                 legend={"live": False},
             )
+        # no button icons: viser reads its icon zip afresh for every icon (bench_load: a fifth
+        # of a classroom's server CPU went to reading it for the Rig tab's five buttons)
         self.fit_boxes: dict[str, Any] = {}
         with gui.add_folder("Parameters to fit"):
             for name in SHOWN_FIT:
@@ -130,23 +132,22 @@ class RigView:
                 for name in FITTABLE:
                     if name not in SHOWN_FIT:
                         self._add_box(name)
-        self.fit_button = gui.add_button("Fit", icon=viser.Icon.PLAYER_PLAY, disabled=True)
+        self.fit_button = gui.add_button("Fit", disabled=True)
         self.fit_button.on_click(lambda _: self._guarded(self.fit))
-        self.cancel_button = gui.add_button("Cancel", icon=viser.Icon.PLAYER_STOP, disabled=True)
+        self.cancel_button = gui.add_button("Cancel", disabled=True)
         self.cancel_button.on_click(lambda _: self._guarded(self.cancel))
         self.progress = gui.add_progress_bar(0.0)
         self.status = gui.add_markdown("")  #: the fit's status line: iteration, cost, time
         self.fit_md = gui.add_markdown("")  #: the fitted values, their intervals, the RMSE before and after
-        self.use_button = gui.add_button("Use these parameters", icon=viser.Icon.CHECK, disabled=True)
+        self.use_button = gui.add_button("Use these parameters", disabled=True)
         self.use_button.on_click(lambda _: self._guarded(self.use))
-        self.export_button = gui.add_button("Export rig", icon=viser.Icon.DOWNLOAD, disabled=True)
+        self.export_button = gui.add_button("Export rig", disabled=True)
         self.export_button.on_click(lambda e: self._guarded(self.export, e))
 
     # ------------------------------------------------------------------ building
     def _add_upload(self) -> Any:
         upload = self.gui.add_upload_button(
             "Upload a recording (CSV)",
-            icon=viser.Icon.UPLOAD,
             mime_type="text/csv,.csv,text/plain",
             hint=f"t, theta, alpha, u [s, rad, rad, V]; at most {MAX_RECORDING_BYTES // (1024 * 1024)} MB.",
         )
