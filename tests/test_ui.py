@@ -766,4 +766,6 @@ def test_pid_figures_follow_the_pid_and_only_the_pid(session: Session) -> None:
     d = session.results.designs
     assert d.pid.zc == 0.9
     assert eventually(lambda: view.bode_mag.data is not bode)
-    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(view.bode_mag.data, bode_data(d)[0], strict=True))
+    expected = bode_data(d)[0]
+    shown = view.bode_mag.data
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(shown, expected, strict=True))
