@@ -175,7 +175,7 @@ KERNEL_RECORD = np.dtype(
 )
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
 def closed_loop(record, noise, X, U, M, catches, friction):
     """Integrate the closed loop described by ``record[0]`` (a :data:`KERNEL_RECORD`).
 
