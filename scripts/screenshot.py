@@ -39,6 +39,7 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=1000)
     parser.add_argument("--tab", default="Responses", help="right-panel tab to show")
     parser.add_argument("--wait", type=float, default=2.5, help="seconds of animation before the shot")
+    parser.add_argument("--press", help="a button of that tab to press first (e.g. 'Map the regions')")
     parser.add_argument("--swingup", action="store_true", help="show the swing-up scenario")
     args = parser.parse_args()
 
@@ -65,6 +66,9 @@ def main() -> None:
                 page.get_by_role("tab", name="Design").click()
             if args.tab != "Responses":
                 page.get_by_role("tab", name=args.tab).click()
+            if args.press:  # an analysis: wait for its plotly figure
+                page.get_by_role("button", name=args.press).click()
+                page.locator(".js-plotly-plot").first.wait_for(timeout=60_000)
             time.sleep(args.wait)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(args.out))
