@@ -326,67 +326,22 @@ class ServerProcess:
 def _apply_prototypes(names: list[str]) -> None:
     """Measurement-only patches of the server process, to size session-level changes.
 
-    ``icons``: cache viser's icon lookup (it re-opens a 1.9 MB zip per icon, 18 times per
-    tab); ``no-analysis``: skip the analysis tab's update (as if it were closed);
-    ``no-table``: skip Table 1's markdown; ``pid-cache``: reuse the PID design while its
-    inputs (plant, T, C1, C2) are unchanged; ``procs``: run ``state.compute`` (design,
-    simulations, Table 1) in a pool of 2 worker processes, so it holds no GIL of the
-    server; ``switch``: ``sys.setswitchinterval(0.5 ms)`` (default 5 ms), so the event
-    loop's thread waits less for the GIL behind the session workers. None of these is
-    in the package.
+    ``icons``: cache viser's icon lookup (it re-opens a 1.9 MB zip per icon);
+    ``switch``: ``sys.setswitchinterval(0.5 ms)`` (default 5 ms), so the event loop's
+    thread waits less for the GIL behind the session workers. None of these is in the
+    package. (Earlier prototypes, now adopted or measured and rejected as the README
+    says: computing in worker processes, a PID cache, skipping the detail views.)
     """
     import functools
 
     if "switch" in names:  # hand the GIL over every 0.5 ms instead of 5 ms
         sys.setswitchinterval(0.0005)
-    if "procs" in names:
-        from concurrent.futures import ProcessPoolExecutor
-
-        from rip_dash.simulate import warm_up
-        from rip_dash.ui import session, state
-
-        pool = ProcessPoolExecutor(max_workers=2, initializer=warm_up)
-
-        def compute_in_pool(*args: Any, **kwargs: Any) -> Any:
-            return pool.submit(state.compute, *args, **kwargs).result()
-
-        session.compute = compute_in_pool
     if "icons" in names:
         import viser._gui_api as gui_api
         import viser._gui_handles as gui_handles
 
         cached = functools.lru_cache(maxsize=None)(gui_handles.svg_from_icon)
         gui_api.svg_from_icon = gui_handles.svg_from_icon = cached
-    if "no-analysis" in names or "no-table" in names:
-        from rip_dash.ui import session
-
-        if "no-analysis" in names:
-            session.Session._publish_analysis = lambda self, results: None
-        if "no-table" in names:
-            session.table_markdown = lambda tables: ""
-    if "pid-cache" in names:
-        import rip_dash.design as design
-
-        original = design.pid_cascade
-        memo: dict[tuple, object] = {}
-
-        def pid_cascade(A, B, spec, *args, **kwargs):  # type: ignore[no-untyped-def]
-            key = (
-                A.tobytes(),
-                B.tobytes(),
-                spec.ts,
-                spec.pid_inner,
-                spec.pid_outer,
-                args,
-                tuple(kwargs.items()),
-            )
-            if key not in memo:
-                if len(memo) > 64:
-                    memo.clear()
-                memo[key] = original(A, B, spec, *args, **kwargs)
-            return memo[key]
-
-        design.pid_cascade = pid_cascade
 
 
 def _serve_child(shared: bool, stats_period: float, prototypes: list[str] | None = None) -> None:
@@ -662,12 +617,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--prototype",
         default="",
-        help="measurement-only server patches: icons,no-analysis,no-table,pid-cache,procs,switch",
+        help="measurement-only server patches: icons, switch",
     )
     ap.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--stats-period", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     prototypes = [p for p in args.prototype.split(",") if p]
+    unknown = sorted(set(prototypes) - {"icons", "switch"})
+    if unknown:
+        print(f"bench_load: error: unknown --prototype {', '.join(unknown)} (icons, switch)", file=sys.stderr)
+        return 2
     if args.serve:
         _serve_child(args.shared, args.stats_period, prototypes)
         return 0
