@@ -1,5 +1,5 @@
 """The engine's seams for the dashboard's Rig tab: compare(), Identification.compare() and
-Identification.to_preset_json() (rip_dash/identify.py).
+Identification.to_preset_json() (rip_dash/identify/).
 
 Synthetic recordings as in tests/test_identify.py: the plant with a secret parameter set driven
 open loop by a chirp, pendulum hanging (the replay makes them), plus one ``rip-dash simulate
