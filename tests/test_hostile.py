@@ -49,6 +49,17 @@ async def _works(c: ViserClient) -> None:
     assert await c.wait_for(lambda: c.gains[-1].text == _EXPECTED[v], 30), f"no results for q22 = {v}"
 
 
+async def _settled_count(c: ViserClient, quiet: float = 0.5) -> int:
+    """How many gains texts ``c`` has received once none has come for ``quiet`` seconds: a tab's
+    first results can still be on their way (a busy machine) when its widgets are known."""
+    n, since = len(c.gains), time.monotonic()
+    while time.monotonic() - since < quiet:
+        await asyncio.sleep(0.05)
+        if len(c.gains) != n:
+            n, since = len(c.gains), time.monotonic()
+    return n
+
+
 def _run(coro) -> None:
     asyncio.run(asyncio.wait_for(coro, 120))
 
@@ -453,7 +464,7 @@ def test_a_log_slider_position_that_is_no_finite_number_in_range_is_refused(
         before = set(app.sessions)
         hostile = await _connected(app)
         session = _session_of(app, before)
-        n = len(hostile.gains)
+        n = await _settled_count(hostile)
         await hostile.send(gui_update(hostile.labels["   log₁₀ q22"], value=position))
         assert await hostile.wait_for(
             lambda: any("q22 (α): slider position" in t and "kept 1" in t for t in _errors_in_page(hostile)),
