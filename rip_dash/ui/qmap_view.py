@@ -22,7 +22,7 @@ from rip_dash.roa import GridSpec, RoaError, parse_grid
 from rip_dash.sweep import Outcomes
 from rip_dash.ui.plot_clicks import click_meta, parse_pair
 from rip_dash.ui.state import Results
-from rip_dash.ui.sweep_job import SweepJob, SweepTask
+from rip_dash.ui.sweep_job import SweepJob
 from rip_dash.ui.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
 
 __all__ = ["DEFAULT_GRID", "MAX_POINTS", "METRIC_CHOICES", "WEIGHTS_LABEL", "QMapView", "weight_of"]
@@ -84,17 +84,10 @@ class QMapView:
     def run(self) -> None:
         """The button: map the landscape of the current inputs (on the job thread)."""
         inputs = self.inputs()
-        self.job.submit(
-            SweepTask(
-                build=lambda: self.recipe(self.link.current(), **inputs),
-                finish=self._finish,
-                on_start=self._started,
-                on_progress=self.panel.advance,
-                on_done=self._show,
-                on_cancel=self.panel.cancelled,
-                on_error=self.panel.error,
-            )
+        task = self.panel.task(
+            lambda: self.recipe(self.link.current(), **inputs), self._finish, self._started, self._show
         )
+        self.job.submit(task)
 
     @staticmethod
     def recipe(results: Results, weights: tuple[str, str], x: str, y: str, metric: str) -> QMapRecipe:

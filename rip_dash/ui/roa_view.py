@@ -25,7 +25,7 @@ from rip_dash.simulate import SimSpec
 from rip_dash.sweep import Outcomes
 from rip_dash.ui.plot_clicks import click_meta, parse_pair
 from rip_dash.ui.state import Results
-from rip_dash.ui.sweep_job import Concat, SweepJob, SweepTask
+from rip_dash.ui.sweep_job import Concat, SweepJob
 from rip_dash.ui.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
 
 __all__ = ["DEFAULT_ALPHA", "DEFAULT_ALPHA_DOT", "MAX_POINTS", "START_LABEL", "RoaView"]
@@ -88,17 +88,10 @@ class RoaView:
     def run(self) -> None:
         """The button: map the regions of the current inputs (on the job thread)."""
         texts = (str(self.alpha.value), str(self.alpha_dot.value))
-        self.job.submit(
-            SweepTask(
-                build=lambda: self.recipe(self.link.current(), *texts),
-                finish=self._finish,
-                on_start=self._started,
-                on_progress=self.panel.advance,
-                on_done=self._show,
-                on_cancel=self.panel.cancelled,
-                on_error=self.panel.error,
-            )
+        task = self.panel.task(
+            lambda: self.recipe(self.link.current(), *texts), self._finish, self._started, self._show
         )
+        self.job.submit(task)
 
     @staticmethod
     def recipe(results: Results, alpha: str, alpha_dot: str) -> Concat:

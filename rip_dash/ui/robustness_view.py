@@ -21,7 +21,7 @@ from rip_dash.sweep import Outcomes, simulate_run
 from rip_dash.ui.controls import CONTROLLERS
 from rip_dash.ui.plot_clicks import click_meta, parse_sample
 from rip_dash.ui.state import Results
-from rip_dash.ui.sweep_job import SweepJob, SweepTask
+from rip_dash.ui.sweep_job import SweepJob
 from rip_dash.ui.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
 
 __all__ = ["DEFAULT_SAMPLES", "DEFAULT_TOLERANCE", "MAX_SAMPLES", "SAMPLE_LABEL", "RobustnessView"]
@@ -79,17 +79,10 @@ class RobustnessView:
     def run(self) -> None:
         """The button: run the Monte Carlo of the current inputs (on the job thread)."""
         inputs = self.inputs()
-        self.job.submit(
-            SweepTask(
-                build=lambda: self.recipe(self.link.current(), **inputs),
-                finish=self._finish,
-                on_start=self._started,
-                on_progress=self.panel.advance,
-                on_done=self._show,
-                on_cancel=self.panel.cancelled,
-                on_error=self.panel.error,
-            )
+        task = self.panel.task(
+            lambda: self.recipe(self.link.current(), **inputs), self._finish, self._started, self._show
         )
+        self.job.submit(task)
 
     @staticmethod
     def recipe(

@@ -22,6 +22,7 @@ from rip_dash.sweep import Progress
 from rip_dash.ui.controls import CONTROLLERS
 from rip_dash.ui.player import Player
 from rip_dash.ui.state import Results
+from rip_dash.ui.sweep_job import SweepTask
 
 __all__ = ["SETTLE", "ClickBox", "SessionLink", "SweepPanel", "sweep_spec"]
 
@@ -102,6 +103,24 @@ class SweepPanel:
         self.progress.value = round(100.0 * p.fraction, 1)
         self.message.content = f"running: {p.done:,} of {p.total:,} runs"
         self._flush()
+
+    def task(
+        self,
+        build: Callable[[], Any],
+        finish: Callable[[Any, Any], Any],
+        on_start: Callable[[Any], None],
+        on_done: Callable[[Any], None],
+    ) -> SweepTask:
+        """A sweep whose progress, cancellation and errors this panel shows."""
+        return SweepTask(
+            build=build,
+            finish=finish,
+            on_start=on_start,
+            on_progress=self.advance,
+            on_done=on_done,
+            on_cancel=self.cancelled,
+            on_error=self.error,
+        )
 
     def cancelled(self) -> None:
         self.progress.visible = False
