@@ -1,17 +1,20 @@
 """Shared fixtures: the paper's plants and their designs (computed once per session); a
-dashboard server and a headless Chromium for each test module that asks for them."""
+dashboard server and a headless Chromium for each test module that asks for them; a bare viser
+server and a fresh session on it."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 
 import pytest
+import viser
 from playwright.sync_api import Browser, sync_playwright
 
 from rip_dash.design import Designs, design_all
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import DashApp
 from rip_dash.ui.browser import chromium_path, launch_chromium
+from rip_dash.ui.session import Session
 
 
 @pytest.fixture(scope="session")
@@ -51,3 +54,21 @@ def browser() -> Iterator[Browser]:
         b = launch_chromium(pw)
         yield b
         b.close()
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[viser.ViserServer]:
+    """A viser server without clients, for sessions driven through their public seams."""
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()
+
+
+@pytest.fixture()
+def session(server: viser.ViserServer) -> Iterator[Session]:
+    """A fresh ``paper`` session on :func:`server`, stopped and its widgets removed afterwards."""
+    s = Session(server.gui, server.scene)
+    assert s.wait_idle(30)
+    yield s
+    s.stop()
+    server.gui.reset()

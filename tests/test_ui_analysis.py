@@ -15,7 +15,6 @@ import asyncio
 import json
 import math
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,22 +34,6 @@ from rip_dash.ui.roa_view import START_LABEL
 from rip_dash.ui.robustness_view import SAMPLE_LABEL
 from rip_dash.ui.session import Session
 from rip_dash.ui.sweep_widgets import SETTLE
-
-
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
-
-
-@pytest.fixture()
-def session(server: viser.ViserServer) -> Iterator[Session]:
-    s = Session(server.gui, server.scene)
-    assert s.wait_idle(30)
-    yield s
-    s.stop()
-    server.gui.reset()
 
 
 def _small_roa(session: Session) -> None:

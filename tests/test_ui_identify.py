@@ -55,13 +55,6 @@ def recording_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
-
-
 @pytest.fixture()
 def session(server: viser.ViserServer) -> Iterator[Session]:
     s = Session(server.gui, server.scene, preset=PRESET)

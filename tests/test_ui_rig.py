@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -27,22 +26,6 @@ from rip_dash.ui import state as st
 from rip_dash.ui import texts as tx
 from rip_dash.ui.actions import ActionId
 from rip_dash.ui.session import Session
-
-
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
-
-
-@pytest.fixture()
-def session(server: viser.ViserServer) -> Iterator[Session]:
-    s = Session(server.gui, server.scene)
-    assert s.wait_idle(30)
-    yield s
-    s.stop()
-    server.gui.reset()
 
 
 def _change(session: Session, values: dict[str, Any]) -> None:
