@@ -317,5 +317,14 @@ def robustness(
     ``sweep`` takes the options of :func:`rip_dash.sweep.run_sweep` (``backend``,
     ``workers``, ``chunk_size``, ``dask``, ``progress``, ``cancel``).
     """
-    mc = MonteCarlo(designs, spec, tuple(controllers), samples, tolerance, seed, vary)
-    return summarise(mc, run_sweep(mc, **sweep), worst)
+    return robustness_run(
+        designs,
+        spec,
+        controllers,
+        samples=samples,
+        tolerance=tolerance,
+        seed=seed,
+        vary=vary,
+        worst=worst,
+        **sweep,
+    ).summary
