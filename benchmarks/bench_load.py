@@ -218,10 +218,18 @@ class ViserClient:
     async def send(self, payload: bytes | str) -> None:
         await self.ws.send(payload)
 
+    async def uuid(self, label: str, timeout: float = 30.0) -> str:
+        """The uuid of the widget ``label``, once its message has arrived (a tab's widgets are
+        not all known when its first results are: viser sends them in windows)."""
+        if not await self.wait_for(lambda: label in self.labels, timeout):
+            raise KeyError(f"no widget labelled {label!r} within {timeout:g} s")
+        return self.labels[label]
+
     async def set_value(self, label: str, value: Any) -> float:
         """Send a new value for the widget ``label``; returns the send time (perf_counter)."""
+        uuid = await self.uuid(label)
         t = time.perf_counter()
-        await self.ws.send(gui_update(self.labels[label], value=value))
+        await self.ws.send(gui_update(uuid, value=value))
         return t
 
     async def close(self) -> None:

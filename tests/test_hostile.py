@@ -172,7 +172,7 @@ def test_wrong_types_for_a_number_are_dropped(app: DashApp, value: object, caplo
         bystander = await _connected(app)
         hostile = await _connected(app)
         n = len(hostile.gains)
-        await hostile.send(gui_update(hostile.labels[OMEGA0_LABEL], value=value))
+        await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
         await asyncio.sleep(0.5)
         assert len(hostile.gains) == n  # nothing recomputed from it
         await _works(bystander)
@@ -195,7 +195,7 @@ def test_non_finite_numbers_show_a_message_and_never_reach_the_engine(app: DashA
         bystander = await _connected(app)
         hostile = await _connected(app)
         n = len(hostile.gains)
-        await hostile.send(gui_update(hostile.labels[OMEGA0_LABEL], value=value))
+        await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
         # the page says which control is wrong, in one line (rip_dash.ui.controls.check_value)
         assert await hostile.wait_for(
             lambda: any("ω0 (ITAE) [rad/s] must be a finite number" in t for t in _errors_in_page(hostile)),
@@ -217,7 +217,7 @@ def test_huge_numbers_give_a_message_not_a_crash(app: DashApp, value: float) -> 
     async def go() -> None:
         bystander = await _connected(app)
         hostile = await _connected(app)
-        await hostile.send(gui_update(hostile.labels[OMEGA0_LABEL], value=value))
+        await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
         assert await hostile.wait_for(lambda: bool(_errors_in_page(hostile)), 20), hostile.markdown
         assert "internal error" not in " ".join(_errors_in_page(hostile))  # the engine's own message
         await _works(bystander)
@@ -244,7 +244,7 @@ def test_bad_text_in_a_weight_box_shows_one_line(app: DashApp, text: str, messag
         bystander = await _connected(app)
         hostile = await _connected(app)
         n = len(hostile.gains)
-        await hostile.send(gui_update(hostile.labels[Q22_LABEL], value=text))
+        await hostile.send(gui_update(await hostile.uuid(Q22_LABEL), value=text))
         assert await hostile.wait_for(lambda: any(message in t for t in _errors_in_page(hostile)), 20), (
             hostile.markdown
         )
@@ -292,7 +292,7 @@ def test_10mb_string_for_a_dropdown_leaves_other_tabs_alone(app: DashApp) -> Non
     async def go() -> None:
         bystander = await _connected(app)
         hostile = await _connected(app)
-        await hostile.send(gui_update(hostile.labels["scenario"], value=huge))
+        await hostile.send(gui_update(await hostile.uuid("scenario"), value=huge))
         await asyncio.sleep(1.0)
         await _works(bystander)
         assert bystander.bytes_in < 5 * MB  # the string was not sent to another tab
@@ -312,7 +312,7 @@ async def _upload(
 ) -> None:
     transfer = str(uuidlib.uuid4())
     parts = [content[i : i + part] for i in range(0, len(content), part)]
-    button = c.labels[UPLOAD_LABEL] if button is None else button
+    button = await c.uuid(UPLOAD_LABEL) if button is None else button
     start = {
         "type": "FileTransferStartUpload",
         "source_component_uuid": button,
@@ -414,7 +414,7 @@ def test_a_path_for_the_preset_is_refused_and_no_file_is_read(app: DashApp, monk
         session = _session_of(app, before)
         r_before = session.setup.params.r
         for value in ("/etc/passwd", "../../../etc/passwd.json", "/tmp/x.json", "paper.json"):
-            await hostile.send(gui_update(hostile.labels["preset"], value=value))
+            await hostile.send(gui_update(await hostile.uuid("preset"), value=value))
             assert await hostile.wait_for(
                 lambda v=value: any(
                     f"preset: {v!r} is not one of its choices" in t for t in _errors_in_page(hostile)
@@ -439,7 +439,7 @@ def test_a_dropdown_value_that_is_no_option_is_put_back(app: DashApp, label: str
         hostile = await _connected(app)
         session = _session_of(app, before)
         good = dict(session.values())
-        await hostile.send(gui_update(hostile.labels[label], value=value))
+        await hostile.send(gui_update(await hostile.uuid(label), value=value))
         assert await hostile.wait_for(
             lambda: any(
                 f"{label}: {value!r} is not one of its choices" in t for t in _errors_in_page(hostile)
@@ -465,7 +465,7 @@ def test_a_log_slider_position_that_is_no_finite_number_in_range_is_refused(
         hostile = await _connected(app)
         session = _session_of(app, before)
         n = await _settled_count(hostile)
-        await hostile.send(gui_update(hostile.labels["   log₁₀ q22"], value=position))
+        await hostile.send(gui_update(await hostile.uuid("   log₁₀ q22"), value=position))
         assert await hostile.wait_for(
             lambda: any("q22 (α): slider position" in t and "kept 1" in t for t in _errors_in_page(hostile)),
             20,
@@ -532,7 +532,7 @@ def test_bad_numbers_for_the_rig_inputs_show_one_line(
     async def go() -> None:
         hostile = await _connected(app)
         n = len(hostile.gains)
-        await hostile.send(gui_update(hostile.labels[label], value=value))
+        await hostile.send(gui_update(await hostile.uuid(label), value=value))
         assert await hostile.wait_for(lambda: any(message in t for t in _errors_in_page(hostile)), 20), (
             hostile.markdown
         )

@@ -221,7 +221,7 @@ def test_no_plotly_before_a_run_then_a_click_on_a_cell_runs_that_start(app: Dash
         assert c.kinds.get("RunJavascriptMessage", 0) == 1  # plotly.min.js, once
         m = s.analyses.roa.result.maps[1]
         a, ad = float(m.alpha_deg[2]), float(m.alpha_dot_deg[5])  # a cell's centre, as plotly reports it
-        await c.send(gui_update(c.labels[START_LABEL], value=f"{a!r}, {ad!r}"))
+        await c.send(gui_update(await c.uuid(START_LABEL), value=f"{a!r}, {ad!r}"))
         assert await _until(lambda: s.results.sim.x0 == (0.0, math.radians(a), 0.0, math.radians(ad)))
         assert s.values()["alpha0"] == a and s.values()["alphadot0"] == math.radians(ad)
         # the marker follows the new initial state
@@ -243,7 +243,7 @@ def test_a_click_on_a_q_cell_sets_the_weights(app: DashApp) -> None:
         s.analyses.qmap.run()
         assert await _until(lambda: s.analyses.qmap.result is not None, 120)
         x, y = float(s.analyses.qmap.result.x[2]), float(s.analyses.qmap.result.y[1])
-        await c.send(gui_update(c.labels[WEIGHTS_LABEL], value=f"{x!r}, {y!r}"))
+        await c.send(gui_update(await c.uuid(WEIGHTS_LABEL), value=f"{x!r}, {y!r}"))
         assert await _until(lambda: s.results.designs.spec.q[:2] == (x, y))
         assert s.values()["q11"] == x and s.values()["q22"] == y
         assert s.panel.inputs["q11"].value == "100"  # the weight's own box shows it
@@ -263,7 +263,7 @@ def test_a_click_on_a_sample_plays_that_run(app: DashApp) -> None:
         failed = np.flatnonzero(~view.result.outcomes.success[0::3])  # the FSF's failures
         assert failed.size, "40 % off the model, some FSF samples fail"
         sample = int(failed[0])
-        await c.send(gui_update(c.labels[SAMPLE_LABEL], value=f"fsf #{sample}"))
+        await c.send(gui_update(await c.uuid(SAMPLE_LABEL), value=f"fsf #{sample}"))
         want = simulate_run(view.result.mc.run(3 * sample))
         assert await _until(lambda: s.player.run is not None and np.array_equal(s.player.run.x, want.x))
         assert s.playback.animate.value == "FSF"
@@ -290,7 +290,7 @@ def test_bad_text_in_a_click_box_gives_a_message_in_the_page(
     async def go() -> None:
         c, s = await _tab(app)
         x0 = s.results.sim.x0
-        await c.send(gui_update(c.labels[label], value=text))
+        await c.send(gui_update(await c.uuid(label), value=text))
         assert await _until(
             lambda: any(message in t and t.startswith("✖") for t in c.markdown.values()), SETTLE + 10
         ), list(c.markdown.values())[-5:]
@@ -319,7 +319,7 @@ def test_bad_monte_carlo_inputs_from_the_page_give_a_message(
         c, s = await _tab(app)
         view = s.analyses.robustness
         handle = {"samples": view.samples, "tolerance [%]": view.tolerance, "seed": view.seed}[label]
-        await c.send(gui_update(c.labels[label], value=value))
+        await c.send(gui_update(await c.uuid(label), value=value))
         assert await _until(lambda: handle.value == value, 10)
         s.analyses.robustness.run()
         assert s.analyses.wait_idle(30)
