@@ -134,6 +134,31 @@ def test_plot_helpers_keep_shapes_and_ranges(designs) -> None:
     assert np.all(np.diff(loc[0]) >= 0) and len(loc) == 6
 
 
+def test_run_signals_equal_the_plain_series_and_reuse_unchanged_runs(designs) -> None:
+    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.ui.plots import RunSignals
+
+    fsf = simulate(designs, SimSpec(duration=2.0, controller="fsf"))
+    lqr = simulate(designs, SimSpec(duration=2.0))
+    lqr_new = simulate(designs, SimSpec(duration=2.0, x0=(0.0, math.radians(7.0), 0.0, 0.0)))
+    signals = RunSignals()
+    t = signals.grid(2.0)
+    assert signals.grid(2.0) is t and np.array_equal(t, time_grid(2.0))
+    for key in ("alpha", "theta", "V"):
+        data, y_range = signals.series(t, {"fsf": fsf, "lqr": lqr}, {"lqr": lqr}, key)
+        plain = time_series_data(t, {"fsf": fsf, "lqr": lqr}, {"lqr": lqr}, key)
+        assert len(data) == len(plain) == 7
+        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(data, plain, strict=True))
+        assert y_range == nice_range(plain[1:])  # from the kept extremes, the same rounding
+    before, _ = signals.series(t, {"fsf": fsf, "lqr": lqr}, {"lqr": lqr}, "alpha")
+    after, _ = signals.series(t, {"fsf": fsf, "lqr": lqr_new}, {"lqr": lqr}, "alpha")
+    assert after[1] is before[1] and after[5] is before[2]  # FSF unchanged; the old LQR now previous
+    assert after[2] is not before[2] and not np.array_equal(after[2], before[2])
+    assert not after[2].flags.writeable  # shared across calls: read-only
+    with pytest.raises(ValueError, match="grid"):
+        signals.series(time_grid(2.0), {"lqr": lqr}, {}, "alpha")
+
+
 def test_tip_positions_geometry() -> None:
     reach = 0.2 + JOINT_OFFSET  # the pendulum's axis is just beyond the arm's end
     tips = tip_positions(np.array([0.0, math.pi / 2]), np.array([0.0, math.pi]), r=0.2, L=0.3)
@@ -520,6 +545,36 @@ def test_still_rig_is_resent_only_when_it_moves(session: Session) -> None:
     assert eventually(lambda: player.still_poses > poses)
     k = round(0.5 / player.run.spec.dt)
     assert np.allclose(session.rig.pendulum.wxyz, _pendulum_quaternion(player.run.x[k, 1]))
+
+
+def test_player_flushes_only_when_it_has_sent_something(server: viser.ViserServer, designs) -> None:
+    """A flush wakes the server's event loop: idle ticks of 30 tabs at 20 Hz must not flush."""
+    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.ui.player import PlaybackPanel, Player
+    from rip_dash.ui.scene import Rig
+
+    flushes, ticks, ticked = [], [0], threading.Event()
+
+    def idle() -> bool:  # the player asks once a tick
+        ticks[0] += 1
+        if ticks[0] >= 10:
+            ticked.set()
+        return True
+
+    panel = PlaybackPanel(server.gui, 3.0, lambda *_: None)
+    player = Player(
+        Rig(server.scene, 0.2, 0.3), panel, idle=idle, last_change=lambda: -1e9,
+        plant=lambda: designs.params, flush=lambda: flushes.append(ticks[0]),
+    )  # fmt: skip
+    try:
+        assert ticked.wait(10)  # ten ticks before any run: nothing to show, nothing flushed
+        assert flushes == []
+        player.follow({"lqr": simulate(designs, SimSpec(duration=3.0))})
+        assert eventually(lambda: player.clips == 1)  # the first run plays at once
+        assert eventually(lambda: len(flushes) >= 1)
+    finally:
+        player.stop()
+        server.gui.reset()
 
 
 # --- real websocket clients ------------------------------------------------------------------

@@ -159,7 +159,8 @@ class Player:
             state, actions = pb.step(self._state, event, time.perf_counter())
             self._apply(actions)
             self._state = state  # once carried out (a failed action is retried at the next tick)
-        self._flush()
+        if actions:  # a flush wakes the server's event loop: 30 idle tabs x 20 ticks/s added up
+            self._flush()
 
     def seek(self, t: float, play: bool) -> None:
         """Show simulated time ``t`` [s]; ``play`` plays from there, else pauses."""

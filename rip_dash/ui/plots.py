@@ -22,6 +22,7 @@ __all__ = [
     "COLORS",
     "MAX_POINTS",
     "SIGNALS",
+    "RunSignals",
     "bode_data",
     "bode_series",
     "locus_data",
@@ -85,6 +86,62 @@ def time_series_data(
     now = [_on_grid(t, runs.get(c), key) for c in CONTROLLERS]
     prev = [_on_grid(t, previous.get(c), key) for c in CONTROLLERS]
     return (t, *now, *prev)
+
+
+class RunSignals:
+    """Runs' signals on the plots' time grid, each computed once per run.
+
+    A run is immutable, and a change re-simulates only the controllers it touches (a
+    ``q22`` change: the LQR's); the other runs, and all of the previous setting's, are
+    the very objects of the last change, so their resampled signals and ranges are kept
+    here instead of being interpolated again on every change. Entries for runs absent
+    from the latest :meth:`series` call are dropped, so at most the six runs of two
+    settings are held. Not thread-safe: one per results view, used by its one worker.
+    """
+
+    def __init__(self) -> None:
+        self._t: np.ndarray | None = None
+        self._nan: np.ndarray = np.zeros(0)
+        # id(run) -> (run, {signal key: (values on the grid, finite min, finite max)})
+        self._runs: dict[int, tuple[SimResult, dict[str, tuple[np.ndarray, float, float]]]] = {}
+
+    def grid(self, duration: float, dt: float = 0.001) -> np.ndarray:
+        """:func:`time_grid`, the same array object while ``duration`` and ``dt`` hold."""
+        t = time_grid(duration, dt)
+        if self._t is None or not np.array_equal(self._t, t):
+            self._t, self._nan = t, np.full(t.shape, np.nan)
+            self._runs.clear()
+        return self._t
+
+    def series(
+        self,
+        t: np.ndarray,
+        runs: Mapping[str, SimResult | None],
+        previous: Mapping[str, SimResult | None],
+        key: str,
+    ) -> tuple[tuple[np.ndarray, ...], tuple[float, float]]:
+        """:func:`time_series_data` and its :func:`nice_range` for ``t`` of :meth:`grid`."""
+        if t is not self._t:
+            raise ValueError("series() takes the grid that grid() returned")
+        columns: list[np.ndarray] = [t]
+        lows: list[float] = []
+        live = {id(r) for r in (*runs.values(), *previous.values()) if r is not None}
+        for run in (*(runs.get(c) for c in CONTROLLERS), *(previous.get(c) for c in CONTROLLERS)):
+            if run is None or run.t.size == 0:
+                columns.append(self._nan)
+                continue
+            _, signals = self._runs.setdefault(id(run), (run, {}))
+            if key not in signals:
+                y = _on_grid(t, run, key)
+                y.flags.writeable = False  # shared by every later call while the run is shown
+                finite = y[np.isfinite(y)]
+                signals[key] = (y, *((float(finite.min()), float(finite.max())) if finite.size else ()))
+            y, *limits = signals[key]
+            columns.append(y)
+            lows.extend(limits)
+        for stale in self._runs.keys() - live:
+            del self._runs[stale]
+        return tuple(columns), nice_range([np.array(lows)])
 
 
 def nice_range(arrays: Sequence[np.ndarray], pad: float = 0.06) -> tuple[float, float]:

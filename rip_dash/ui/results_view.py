@@ -78,6 +78,7 @@ class ResponsesView:
 
     def __init__(self, gui: viser.GuiApi, cache: SentCache, duration: float) -> None:
         self._cache = cache
+        self._signals = plots.RunSignals()  # the runs' resampled signals, kept while they are shown
         self.gains_md = gui.add_markdown("")
         t = plots.time_grid(duration)
         empty = plots.time_series_data(t, {}, {}, "alpha")
@@ -100,10 +101,10 @@ class ResponsesView:
         """Gains text and one plot per signal: ``shown`` runs solid, ``previous`` ones dashed."""
         put = self._cache.put
         put(self.gains_md, "content", gains_markdown(results.designs, results.sim.discrete))
-        t = plots.time_grid(results.sim.duration, results.sim.dt)
+        t = self._signals.grid(results.sim.duration, results.sim.dt)
         for key, handle in self.plots.items():
-            data = plots.time_series_data(t, dict(shown), dict(previous), key)
-            y_range = plots.nice_range(data[1:])  # uPlot cannot auto-range data holding NaN
+            data, y_range = self._signals.series(t, shown, previous, key)
+            # uPlot cannot auto-range data holding NaN: the range is sent with the data
             put(handle, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
             put(handle, "data", data)
 
@@ -272,6 +273,8 @@ class ResultsView:
 
 def _same(a: Any, b: Any) -> bool:
     """Equality of widget values, including tuples and dicts of arrays (NaN equal to NaN)."""
+    if a is b:  # an unchanged run's series is the same array as last time (plots.RunSignals)
+        return True
     if isinstance(a, tuple | list) and isinstance(b, tuple | list):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, dict) and isinstance(b, dict):
