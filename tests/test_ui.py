@@ -38,6 +38,7 @@ from rip_dash.ui.playback import REPLAY_AFTER, Mode
 from rip_dash.ui.plots import locus_data, nice_range, s_plane_data, time_grid, time_series_data
 from rip_dash.ui.scene import JOINT_OFFSET, tip_positions
 from rip_dash.ui.session import Session
+from rip_dash.ui.weight_box import WeightBox
 
 # --- pure state helpers --------------------------------------------------------------
 
@@ -720,6 +721,67 @@ def test_log_slider_drives_its_text_box(tab: _Client, session: Session) -> None:
     _wait_for(lambda: session.results.designs.spec.q[1] == 100.0)
     assert session.panel.inputs["q22"].value == "100"
     _wait_for(lambda: tab.value("q22 (α)") == "100")
+
+
+def test_the_oldest_weight_problem_is_the_one_reported(tab: _Client, session: Session) -> None:
+    tab.send("R (input) [1/V²]", "abc")  # R sits below q22 in the page, but goes bad first
+    _wait_for(lambda: session.panel.problem() is not None)
+    tab.send("q22 (α)", "xyz")
+    _wait_for(lambda: session.panel.inputs["q22"].value == "xyz" and session.wait_idle(10))
+    assert session.panel.problem() == "R: 'abc' is not a number (e.g. 0.001 or 1e-3)"
+    tab.send("R (input) [1/V²]", "1")  # mended: now q22's is the one
+    _wait_for(lambda: session.panel.problem() == "q22: 'xyz' is not a number (e.g. 0.001 or 1e-3)")
+    tab.send("q22 (α)", "1")
+    _wait_for(lambda: session.panel.problem() is None and session.error is None)
+
+
+def test_weight_box_on_its_own(server: viser.ViserServer) -> None:
+    """A WeightBox on a bare server, driven by a websocket client: its value, problem and callbacks."""
+    changes: list[bool] = []
+    rejected: list[str] = []
+    box = WeightBox(
+        server.gui, ct.CONTROL_BY_NAME["q22"], 4.0, on_change=changes.append, on_reject=rejected.append
+    )
+    client = _Client(f"http://127.0.0.1:{server.get_port()}")
+    try:
+        assert (box.text.value, box.slider.value) == ("4", pytest.approx(math.log10(4.0)))
+        client.send("q22 (α)", "1E-2")
+        _wait_for(lambda: box.value == 0.01)
+        assert box.slider.value == pytest.approx(-2.0) and box.problem is None
+        _wait_for(lambda: client.value("q22 (α)") == "0.01", timeout=NORMALISE_AFTER + 10)
+        assert changes == [True]
+        client.send("q22 (α)", "-1")  # settled bad text: a problem at once, the value stays
+        _wait_for(lambda: len(changes) == 2)  # called once the problem is set
+        assert box.problem == "q22 must be >= 0, got -1" and box.value == 0.01 and changes == [True, True]
+        client.send("q22 (α)", "1e")  # half-typed: the old problem goes at once, a new one only later
+        _wait_for(lambda: len(changes) == 3)  # the problem went: that is a change
+        assert box.problem is None and box.value == 0.01 and box.text.value == "1e"
+        _wait_for(lambda: len(changes) == 4, timeout=NORMALISE_AFTER + 10)  # the typing stopped there
+        assert box.problem == "q22: '1e' is not a number (e.g. 0.001 or 1e-3)"
+        client.send("   log₁₀ q22", 1e308)  # no browser sends this: put back, said in one line
+        _wait_for(lambda: bool(rejected))
+        assert rejected == ["q22 (α): slider position 1e+308 is not a finite number in [-3, 3]; kept 0.01"]
+        assert box.slider.value == pytest.approx(-2.0) and box.value == 0.01
+        box.set(0.0)  # from Python: no callback, the problem is gone, 0 sits at the far left
+        assert (box.text.value, box.slider.value, box.problem) == ("0", -3.0, None)
+        box.set_range(-1.0, 1.0)  # ... wherever that now is
+        assert (box.slider.min, box.slider.max, box.slider.value) == (-1.0, 1.0, -1.0)
+        box.set(0.001)
+        box.set_range(-1.0, 1.0, 0.1)  # a range that misses the value's position is widened to cover it
+        assert (box.slider.min, box.slider.max, box.slider.value, box.slider.step) == (-3.0, 1.0, -3.0, 0.1)
+        assert box.text.value == "0.001" and changes == [True] * 4  # no callback for Python's changes
+        box.disabled = True
+        assert box.disabled and box.slider.disabled
+        box.disabled = False
+        box.close()  # the tab has gone: accepted text is used but no longer rewritten
+        client.send("q22 (α)", "2e-1")
+        _wait_for(lambda: box.value == 0.2)
+        time.sleep(NORMALISE_AFTER + 0.5)  # waiting out the rewrite delay (plus slack) is the point
+        assert box.text.value == "2e-1"
+    finally:
+        client.close()
+        box.close()
+        server.gui.reset()
 
 
 def test_pause_button_dispatches_by_id_whatever_it_reads(tab: _Client, session: Session) -> None:

@@ -12,12 +12,12 @@ rod" is ticked: the plant then has them absent), ``Bp`` and ``Tc``; the Design
 tab's Sampling folder the FSF/LQR sample period, the discrete design's delay
 and which gains the simulation uses.
 
-The Q and R weights span decades (and so do Jp, Bp and Tc). Each has a text box (scientific notation
-welcome: Mantine's number box would turn ``1e-3`` into ``13``) above a
-``log10`` slider, kept in sync both ways. Text that is not an acceptable
-value is reported by :meth:`~ControlPanel.problem` and leaves the last good
-value in place; accepted text is rewritten into its canonical form once the
-typing pauses (:data:`NORMALISE_AFTER`), so the page shows what was understood.
+The Q and R weights span decades (and so do Jp, Bp and Tc). Each is a
+:class:`~rip_dash.ui.weight_box.WeightBox`: a text box (scientific notation
+welcome) above a ``log10`` slider, kept in sync both ways. Text that is not an
+acceptable value is reported by :meth:`~ControlPanel.problem` and leaves the
+last good value in place; accepted text is rewritten into its canonical form
+once the typing pauses (:data:`~rip_dash.ui.weight_box.NORMALISE_AFTER`).
 """
 
 from __future__ import annotations
@@ -32,18 +32,15 @@ import viser
 from rip_dash.params import PRESETS, PlantParams
 from rip_dash.ui.controls import CONTROL_BY_NAME, CONTROLLERS, SCENARIOS, Control
 from rip_dash.ui.layout import tab_icon
-from rip_dash.ui.numtext import NumberTextError, format_number, is_settled_text, parse_number
+from rip_dash.ui.weight_box import NORMALISE_AFTER, WeightBox, fit_slider
 
+# NORMALISE_AFTER is weight_box's, re-exported for the callers that import it from here
 __all__ = ["MODELS", "NORMALISE_AFTER", "ControlPanel", "encoder_label", "plant_markdown"]
 
 #: The simulation models offered.
 MODELS = ("paper", "full")
 
 _SHOWN_CHARS = 40  # a refused dropdown value is quoted at most this long in the message
-
-NORMALISE_AFTER = 0.8
-"""Accepted text in a weight box is rewritten into its canonical form (``1e-3`` -> ``0.001``)
-once no keystroke has arrived for this long [s]: never while the user is still typing."""
 
 #: The tabs of the left panel built here, and the folders of controls in each.
 TABS: tuple[tuple[str, Any, tuple[str, ...]], ...] = (
@@ -104,10 +101,8 @@ class ControlPanel:
         self._lock = threading.RLock()
         self.inputs: dict[str, Any] = {}  #: control name -> its widget (a text box for log controls)
         self.log_sliders: dict[str, Any] = {}  #: log control name -> its log10 slider
-        self._good: dict[str, float] = {}  # log control -> last accepted value
-        self._problems: dict[str, str] = {}  # log control -> message for its bad text
-        self._timers: dict[str, threading.Timer] = {}
-        self._closed = False
+        self.weights: dict[str, WeightBox] = {}  #: log control name -> its text box and slider
+        self._problem_order: dict[str, None] = {}  # weights holding bad text, oldest problem first
         self._choices: dict[str, str] = {}  # dropdown name -> its last accepted value
         self._options: dict[str, tuple[str, ...]] = {}  # dropdown name -> its options
         self._restoring = False  # a refused value is being put back: its callback is ours
@@ -144,19 +139,15 @@ class ControlPanel:
     def _add_control(self, ctl: Control, value: float) -> None:
         gui, name = self.gui, ctl.name
         if ctl.kind == "log":
-            box = gui.add_text(ctl.label, format_number(value), hint=ctl.hint)
-            position = math.log10(value) if value > 0 else ctl.lo
-            slider = gui.add_slider(
-                f"   log₁₀ {name}",
-                ctl.lo,
-                ctl.hi,
-                ctl.step,
-                min(max(position, ctl.lo), ctl.hi),
-                hint=ctl.hint,
+            box = WeightBox(
+                gui,
+                ctl,
+                value,
+                lock=self._lock,
+                on_change=lambda by_user: self._on_weight(name, by_user),
+                on_reject=lambda message: self._reject(message),
             )
-            box.on_update(lambda e: self._on_text(name, e))
-            slider.on_update(lambda e: self._on_log_slider(name, e))
-            self.inputs[name], self.log_sliders[name], self._good[name] = box, slider, value
+            self.weights[name], self.inputs[name], self.log_sliders[name] = box, box.text, box.slider
             return
         if ctl.kind == "number":
             handle = gui.add_number(ctl.label, value, step=ctl.step, hint=ctl.hint)
@@ -219,7 +210,7 @@ class ControlPanel:
         with self._lock:
             values: dict[str, Any] = {}
             for name, handle in self.inputs.items():
-                values[name] = self._good[name] if name in self._good else handle.value
+                values[name] = self.weights[name].value if name in self.weights else handle.value
             values["model"] = self._choices["model"]
             values["quantize"] = self.quantize.value
             values["discrete"] = self.discrete.value
@@ -243,7 +234,8 @@ class ControlPanel:
     def problem(self) -> str | None:
         """The message for the first weight box holding unacceptable text, or None."""
         with self._lock:
-            return next(iter(self._problems.values()), None)
+            problems = (self.weights[name].problem for name in self._problem_order)
+            return next((message for message in problems if message is not None), None)
 
     def apply(self, values: Mapping[str, Any]) -> None:
         """Set inputs from Python (reset, a loaded file, a scenario); unknown keys are ignored.
@@ -252,13 +244,13 @@ class ControlPanel:
         """
         with self._lock:
             for name, value in values.items():
-                if name in self.log_sliders:
+                if name in self.weights:
                     self._set_weight(name, float(value))
                     self._on_change(name, False)
                 elif name in self.inputs:
                     handle = self.inputs[name]
                     if isinstance(handle, viser.GuiSliderHandle):  # widen to cover a loaded value
-                        _fit_slider(handle, handle.min, handle.max, float(value))
+                        fit_slider(handle, handle.min, handle.max, float(value))
                     handle.value = float(value)
             if "model" in values:
                 self.model.value = values["model"]
@@ -282,18 +274,16 @@ class ControlPanel:
 
         For a weight or another log control, ``lo`` and ``hi`` are of its ``log10`` slider.
         """
-        handle = self.log_sliders.get(name, self.inputs[name])
+        if name in self.weights:
+            self.weights[name].set_range(lo, hi, step)
+            return
+        handle = self.inputs[name]
         if not isinstance(handle, viser.GuiSliderHandle):
             raise TypeError(f"{name} has no slider")
         with self._lock:
             if step is not None:
                 handle.step = float(step)
-            if name in self.log_sliders:  # a value of 0 sits at the far left, wherever that now is
-                good = self._good[name]
-                _fit_slider(handle, lo, hi, math.log10(good) if good > 0 else lo)
-                handle.value = _log_position(handle, good)
-            else:
-                _fit_slider(handle, lo, hi, float(handle.value))
+            fit_slider(handle, lo, hi, float(handle.value))
 
     def set_ranges(self, ranges: Mapping[str, tuple[float, float, float]]) -> None:
         """``set_range`` for each ``{name: (lo, hi, step)}`` (:func:`rip_dash.ui.controls.control_ranges`)."""
@@ -310,12 +300,8 @@ class ControlPanel:
 
     def close(self) -> None:
         """Cancel pending rewrites of the weight boxes (the tab has gone)."""
-        with self._lock:
-            self._closed = True
-            timers = list(self._timers.values())
-            self._timers.clear()
-        for timer in timers:
-            timer.cancel()
+        for box in self.weights.values():
+            box.close()
 
     # ------------------------------------------------------------------ callbacks
     def _changed(self, name: str, event: Any) -> None:
@@ -336,16 +322,17 @@ class ControlPanel:
             self._set_value("lp", self._params.L / 2.0)
             self._set_value("Jp", self._params.m * self._params.L**2 / 12.0)
         for name in ("lp", "Jp"):
-            self.inputs[name].disabled = rod
-            if name in self.log_sliders:
-                self.log_sliders[name].disabled = rod
+            if name in self.weights:
+                self.weights[name].disabled = rod
+            else:
+                self.inputs[name].disabled = rod
 
     def _set_value(self, name: str, value: float) -> None:
-        if name in self.log_sliders:
+        if name in self.weights:
             self._set_weight(name, value)
         else:
             handle = self.inputs[name]
-            _fit_slider(handle, handle.min, handle.max, value)
+            fit_slider(handle, handle.min, handle.max, value)
             handle.value = value
 
     def _on_choice(self, name: str, handle: Any, event: Any) -> None:
@@ -378,122 +365,20 @@ class ControlPanel:
             self._on_change(name, event.client is not None)
 
     def _set_weight(self, name: str, value: float) -> None:
-        """Set a weight's value, its box's text and its slider (under ``_lock``)."""
-        self._good[name] = value
-        self._problems.pop(name, None)
-        self.inputs[name].value = format_number(value)  # its callback sees no client: ignored
-        self.log_sliders[name].value = _log_position(self.log_sliders[name], value)
+        """Set a weight's value, its box's text and its slider; its problem is gone (under ``_lock``)."""
+        self.weights[name].set(value)
+        self._problem_order.pop(name, None)
 
-    def _on_text(self, name: str, event: Any) -> None:
-        if event.client is None:  # our own writes
-            return
+    def _on_weight(self, name: str, by_user: bool) -> None:
+        """A weight's value or problem changed in the page: keep the problems' order, pass it on."""
         with self._lock:
-            text = str(self.inputs[name].value)
-            self._cancel_later(name)
-            try:
-                value = parse_number(text, CONTROL_BY_NAME[name])
-            except NumberTextError as exc:
-                if is_settled_text(text):
-                    self._problems[name] = str(exc)
-                else:  # half-typed ("1e", "-", ""): say so only if the typing stops there
-                    had_problem = self._problems.pop(name, None) is not None
-                    self._later(name, self._report, text, str(exc))
-                    if not had_problem:
-                        return  # the last good value stands: nothing changed
+            if self.weights[name].problem is None:
+                self._problem_order.pop(name, None)
             else:
-                self._good[name] = value
-                self._problems.pop(name, None)
-                self.log_sliders[name].value = _log_position(self.log_sliders[name], value)
-                if format_number(value) != text:
-                    self._later(name, self._normalise, text)
-        self._on_change(name, True)
-
-    def _later(self, name: str, fn: Callable[..., None], *args: Any) -> None:
-        """Call ``fn(name, *args)`` once no keystroke arrived in box ``name`` for
-        :data:`NORMALISE_AFTER` (under ``_lock``)."""
-        if self._closed:
-            return
-        timer = threading.Timer(NORMALISE_AFTER, fn, args=(name, *args))
-        timer.daemon = True
-        self._timers[name] = timer
-        timer.start()
-
-    def _cancel_later(self, name: str) -> None:
-        timer = self._timers.pop(name, None)
-        if timer is not None:
-            timer.cancel()
-
-    def _forget_timer(self, name: str) -> None:
-        """Drop the running timer's entry (not a newer one registered meanwhile)."""
-        if self._timers.get(name) is threading.current_thread():
-            del self._timers[name]
-
-    def _normalise(self, name: str, text: str) -> None:
-        """Rewrite accepted ``text`` in canonical form, unless typed on meanwhile or half-typed."""
-        with self._lock:
-            self._forget_timer(name)
-            box = self.inputs[name]
-            if self._closed or box.value != text or name in self._problems or not is_settled_text(text):
-                return
-            box.value = format_number(self._good[name])
-
-    def _report(self, name: str, text: str, message: str) -> None:
-        """Half-typed ``text`` stayed: now it is a problem."""
-        with self._lock:
-            self._forget_timer(name)
-            if self._closed or self.inputs[name].value != text:
-                return
-            self._problems[name] = message
-        self._on_change(name, True)
-
-    def _on_log_slider(self, name: str, event: Any) -> None:
-        if event.client is None:
-            return
-        with self._lock:
-            slider = self.log_sliders[name]
-            position = float(slider.value)
-            if not (math.isfinite(position) and slider.min <= position <= slider.max):
-                # a browser's slider cannot send this; a hostile client can (10 ** 1e308 overflows)
-                slider.value = _log_position(slider, self._good[name])
-                message = (
-                    f"{CONTROL_BY_NAME[name].label.strip()}: slider position {position:g} is not a finite "
-                    f"number in [{slider.min:g}, {slider.max:g}]; kept {format_number(self._good[name])}"
-                )
-            else:
-                message = None
-                value = float(f"{10.0**position:.4g}")
-                self._good[name] = value
-                self._problems.pop(name, None)
-                self.inputs[name].value = format_number(value)
-        if message is not None:
-            self._reject(message)
-            return
-        self._on_change(name, True)
-
-
-def _log_position(slider: Any, value: float) -> float:
-    """Where a weight sits on its log10 slider (0 and below: the far left)."""
-    lo, hi = float(slider.min), float(slider.max)
-    position = math.log10(value) if value > 0 else lo
-    return min(max(position, lo), hi)
+                self._problem_order.setdefault(name, None)  # a new message keeps its place
+        self._on_change(name, by_user)
 
 
 def encoder_label(counts: float) -> str:
     """The encoders checkbox's label, naming the resolution."""
     return f"encoders ({int(counts)}/rev)"
-
-
-def _digits(x: float) -> int:
-    """Decimals that show ``x`` exactly (at most 7, as viser's own rule)."""
-    digits = 0
-    while digits < 7 and x != round(x, digits):
-        digits += 1
-    return digits
-
-
-def _fit_slider(handle: Any, lo: float, hi: float, value: float) -> None:
-    """Set a slider's range to ``[lo, hi]`` widened to cover ``value``, with the decimals to show it."""
-    handle.min, handle.max = min(lo, value), max(hi, value)
-    precision = max(_digits(x) for x in (value, handle.min, handle.max, float(handle.step)))
-    if precision != handle.precision:
-        handle.precision = precision
