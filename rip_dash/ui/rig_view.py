@@ -7,12 +7,13 @@ alpha and theta with the RMSE of each: sim against hardware at a glance. The ove
 the plant: a new preset or a moved plant slider replays it again (:meth:`RigView.show`).
 
 Fit runs :func:`rip_dash.identify.identify` on the ticked parameters, starting from the current
-plant, on its own thread (:class:`rip_dash.ui.fit_job.FitJob`) with a progress bar and a status
-line; Cancel, a new upload or a closed tab stop it. Its result adds the fitted plant's replay to
-the overlay, and a table of the fitted values, their 95 % intervals and the RMSE before and
-after. "Use these parameters" makes the fitted plant the session's, as choosing a preset does
-(every controller redesigned on it: :meth:`rip_dash.ui.actions.Actions.use_plant`); "Export
-rig" downloads it as a preset file, the one ``rip-dash identify -o`` writes.
+plant, on its own thread with a progress bar and a status line (the run is kept by
+:class:`rip_dash.ui.fit_panel.FitPanel`, which this view composes); Cancel, a new upload or a
+closed tab stop it. Its result adds the fitted plant's replay to the overlay, and a table of
+the fitted values, their 95 % intervals and the RMSE before and after. "Use these parameters"
+makes the fitted plant the session's, as choosing a preset does (every controller redesigned on
+it: :meth:`rip_dash.ui.actions.Actions.use_plant`); "Export rig" downloads it as a preset file,
+the one ``rip-dash identify -o`` writes.
 
 A recording may be up to :data:`MAX_RECORDING_BYTES` (16 MB: a minute at 1 kHz is about 5.5 MB
 as ``simulate --csv`` writes it); larger files are refused before they are decoded. As for the
@@ -31,12 +32,13 @@ import numpy as np
 import viser
 
 from rip_dash.errors import RipDashError
-from rip_dash.identify import FITTABLE, Comparison, FitProgress, Identification, check_fit_names, compare
+from rip_dash.identify import FITTABLE, Comparison, Identification, check_fit_names, compare
 from rip_dash.params import PARAM_INFO, PlantParams
 from rip_dash.recording import Recording, parse_recording
 from rip_dash.ui import rig_plots
 from rip_dash.ui import rig_texts as tx
 from rip_dash.ui.fit_job import FitJob, FitRun
+from rip_dash.ui.fit_panel import FitPanel
 from rip_dash.ui.results_view import SentCache
 from rip_dash.ui.state import Results
 
@@ -78,6 +80,13 @@ class RigView:
         ``use(label, params)``: make ``params`` the session's plant.
     flush : callable
         Send buffered messages now.
+
+    Attributes
+    ----------
+    fit_panel : FitPanel
+        The fit run: its Fit and Cancel buttons, progress bar, status line and thread, under
+        this view's lock. ``fit_button``, ``cancel_button``, ``progress`` and ``status`` are its
+        widgets; this view wires the buttons' clicks and shows a fit's result.
     """
 
     def __init__(
@@ -97,13 +106,10 @@ class RigView:
         self._recording: Recording | None = None
         self._current: Comparison | None = None  # the current plant's replay
         self._current_key: tuple[PlantParams, str] | None = None
-        self._run: FitRun | None = None  # the fit in flight
-        self._last: FitRun | None = None  # the fit started last
-        self._started: tuple[Comparison, str, int] | None = None  # its start: replay, label, counts
+        self._started: tuple[Comparison, str, int] | None = None  # the last fit's replay, label, counts
         self._result: Identification | None = None
         self._fitted: Comparison | None = None
         self._fit_label, self._fit_counts = "", 0
-        self.job = FitJob(on_progress=self._on_progress, on_done=self._on_done, on_error=self._on_error)
 
         gui.add_markdown(_INTRO)
         self._upload_folder = gui.add_folder("Recording")
@@ -132,12 +138,12 @@ class RigView:
                 for name in FITTABLE:
                     if name not in SHOWN_FIT:
                         self._add_box(name)
-        self.fit_button = gui.add_button("Fit", disabled=True)
+        # the fit run (Fit and Cancel, progress bar, status line) under this view's lock: one state
+        self.fit_panel = FitPanel(gui, cache, on_done=self._show_fit, lock=self._lock, flush=flush)
+        self.fit_button, self.cancel_button = self.fit_panel.fit_button, self.fit_panel.cancel_button
+        self.progress, self.status = self.fit_panel.progress, self.fit_panel.status
         self.fit_button.on_click(lambda _: self._guarded(self.fit))
-        self.cancel_button = gui.add_button("Cancel", disabled=True)
         self.cancel_button.on_click(lambda _: self._guarded(self.cancel))
-        self.progress = gui.add_progress_bar(0.0)
-        self.status = gui.add_markdown("")  #: the fit's status line: iteration, cost, time
         self.fit_md = gui.add_markdown("")  #: the fitted values, their intervals, the RMSE before and after
         self.use_button = gui.add_button("Use these parameters", disabled=True)
         self.use_button.on_click(lambda _: self._guarded(self.use))
@@ -190,7 +196,12 @@ class RigView:
     @property
     def running(self) -> FitRun | None:
         """The fit in flight, or None."""
-        return self._run
+        return self.fit_panel.running
+
+    @property
+    def job(self) -> FitJob:
+        """The fit's thread (:attr:`FitPanel.job <rip_dash.ui.fit_panel.FitPanel.job>`)."""
+        return self.fit_panel.job
 
     def fit_names(self) -> list[str]:
         """The ticked parameters, in the order of the boxes."""
@@ -204,7 +215,7 @@ class RigView:
         """
         name = tx.safe_name(name)
         with self._lock:
-            self._cancel_run("a new recording was uploaded")
+            self.fit_panel.cancel("a new recording was uploaded")
             if len(content) > MAX_RECORDING_BYTES:
                 return self._refuse(
                     f"could not load **{tx.escape(name)}**: {len(content) / (1024 * 1024):.1f} MB is over "
@@ -221,10 +232,8 @@ class RigView:
             put = self._cache.put
             put(self.message, "content", f"✔ loaded **{tx.escape(name)}**")
             put(self.summary, "content", tx.comparison_markdown(self._rig()[0], rec, cmp))
-            put(self.status, "content", "Tick the parameters to fit, then Fit.")
+            self.fit_panel.ready("Tick the parameters to fit, then Fit.")
             put(self.fit_md, "content", "")
-            put(self.progress, "value", 0.0)
-            put(self.fit_button, "disabled", False)
             put(self.use_button, "disabled", True)
             put(self.export_button, "disabled", True)
             self._draw()
@@ -236,7 +245,7 @@ class RigView:
         with self._lock:
             rec = self._recording
             if rec is None:
-                self._cache.put(self.status, "content", "✖ upload a recording first")
+                self.fit_panel.say("✖ upload a recording first")
                 self._flush()
                 return None
             try:
@@ -246,35 +255,27 @@ class RigView:
                 if before is None or self._current_key != (params, model):
                     before = compare(params, rec, model=model)
             except RipDashError as exc:
-                self._cache.put(self.status, "content", f"✖ {tx.escape(str(exc))}")
+                self.fit_panel.say(f"✖ {tx.escape(str(exc))}")
                 self._flush()
                 return None
             label, counts = self._rig()
-            self._cancel_run(None)
-            run = self.job.start(rec, names, params, model=model)
+            run = self.fit_panel.start(rec, names, params, model=model, label=label)
             if run is None:  # stopped
                 return None
-            self._run, self._last, self._started = run, run, (before, label, counts)
-            put = self._cache.put
-            put(self.progress, "value", 0.0)
-            put(self.progress, "animated", True)
-            put(self.status, "content", f"⏳ fitting {', '.join(names)} from {tx.escape(label)}…")
-            put(self.fit_button, "disabled", True)
-            put(self.cancel_button, "disabled", False)
+            self._started = (before, label, counts)
         self._flush()
         return run
 
     def cancel(self) -> bool:
         """Cancel the fit in flight; True if there was one."""
         with self._lock:
-            cancelled = self._cancel_run("cancelled")
+            cancelled = self.fit_panel.cancel("cancelled")
         self._flush()
         return cancelled
 
     def wait(self, timeout: float = 60.0) -> bool:
         """Wait up to ``timeout`` [s] for the fit started last to end, its result shown; True if it has."""
-        run = self._last
-        return run is None or self.job.wait(run, timeout)
+        return self.fit_panel.wait(timeout)
 
     def use(self) -> bool:
         """Make the fitted plant the session's (every controller redesigned on it); True if done."""
@@ -284,7 +285,7 @@ class RigView:
         name = tx.rig_name(res.recording)
         self._use(name, res.params)
         done = f"✔ the session's plant is now **{name}**: every controller redesigned on it"
-        self._cache.put(self.status, "content", done)
+        self.fit_panel.say(done)
         self._flush()
         return True
 
@@ -299,7 +300,7 @@ class RigView:
         client = getattr(event, "client", None)
         if client is not None:
             client.send_file_download(f"{name}.json", text.encode("utf-8"), save_immediately=True)
-        self._cache.put(self.status, "content", f"✔ downloaded **{name}.json** ({len(text)} bytes)")
+        self.fit_panel.say(f"✔ downloaded **{name}.json** ({len(text)} bytes)")
         self._flush()
         return text
 
@@ -328,8 +329,7 @@ class RigView:
         """The tab has gone: stop the fit in flight; nothing more is done."""
         with self._lock:
             self._closed = True
-            self._run = None
-        self.job.stop()
+        self.fit_panel.stop()  # without the lock: the fit's thread may be waiting for it
 
     # ------------------------------------------------------------------ internals
     def _guarded(self, action: Callable[..., Any], *args: Any) -> None:
@@ -356,22 +356,6 @@ class RigView:
         self._flush()
         return False
 
-    def _cancel_run(self, why: str | None) -> bool:
-        """Cancel the fit in flight (under the lock); ``why`` goes to the status line."""
-        run, self._run = self._run, None
-        if run is None:
-            return False
-        run.cancelled.set()
-        self.job.cancel()
-        put = self._cache.put
-        put(self.progress, "animated", False)
-        put(self.progress, "value", 0.0)
-        put(self.cancel_button, "disabled", True)
-        put(self.fit_button, "disabled", False)
-        if why is not None:
-            put(self.status, "content", f"■ the fit was stopped: {why}")
-        return True
-
     def _draw(self) -> None:
         """Both overlay plots from the recording and the replays (under the lock)."""
         rec = self._recording
@@ -384,51 +368,21 @@ class RigView:
             self._cache.put(handle, "scales", rig_plots.overlay_scales(data))
             self._cache.put(handle, "data", data)
 
-    def _on_progress(self, run: FitRun, p: FitProgress) -> None:
-        with self._lock:
-            if run is not self._run:
-                return
-            self._cache.put(self.progress, "value", tx.fit_percent(p.iteration))
-            self._cache.put(self.status, "content", tx.progress_markdown(run.names, p))
-        self._flush()
-
-    def _on_done(self, run: FitRun, res: Identification) -> None:
-        with self._lock:
-            if run is not self._run or self._recording is None or self._started is None:
-                return
-            before, label, counts = self._started
-            try:
-                fitted = res.compare(self._recording)
-            except RipDashError as exc:  # not expected: the fit's own recording
-                log.error("replay of a fit failed: %s", exc)
-                fitted = None
-            self._result, self._fitted = res, fitted
-            self._fit_label, self._fit_counts = label, counts
-            put = self._cache.put
-            put(self.progress, "animated", False)
-            put(self.progress, "value", 100.0)
-            put(self.status, "content", f"✔ fitted in {res.iterations} iterations: {tx.escape(res.message)}")
-            put(self.fit_md, "content", tx.fit_markdown(res, before, label))
-            for button, off in (
-                (self.fit_button, False),
-                (self.cancel_button, True),
-                (self.use_button, False),
-                (self.export_button, False),
-            ):
-                put(button, "disabled", off)
-            self._draw()
-            self._run = None  # last: a fit is running until its result is in place
-        self._flush()
-
-    def _on_error(self, run: FitRun, message: str) -> None:
-        with self._lock:
-            if run is not self._run:
-                return
-            self._run = None
-            put = self._cache.put
-            put(self.progress, "animated", False)
-            put(self.progress, "value", 0.0)
-            put(self.status, "content", f"✖ the fit failed: {tx.escape(message)}")
-            put(self.fit_button, "disabled", False)
-            put(self.cancel_button, "disabled", True)
-        self._flush()
+    def _show_fit(self, run: FitRun, res: Identification) -> None:
+        """The fit in flight has ended (:class:`FitPanel`'s ``on_done``, under the lock): its replay,
+        table, Use and Export."""
+        if self._recording is None or self._started is None:  # not expected: a fit needs both
+            return
+        before, label, counts = self._started
+        try:
+            fitted = res.compare(self._recording)
+        except RipDashError as exc:  # not expected: the fit's own recording
+            log.error("replay of a fit failed: %s", exc)
+            fitted = None
+        self._result, self._fitted = res, fitted
+        self._fit_label, self._fit_counts = label, counts
+        put = self._cache.put
+        put(self.fit_md, "content", tx.fit_markdown(res, before, label))
+        put(self.use_button, "disabled", False)
+        put(self.export_button, "disabled", False)
+        self._draw()
