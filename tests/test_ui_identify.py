@@ -2,7 +2,8 @@
 
 A :class:`~rip_dash.ui.session.Session` runs on a real viser server (no browser) with the real
 engine, driven through its public seams (``session.rig_view``: ``load_recording``, ``fit``,
-``cancel``, ``use``, ``export``). The recording is a ``rip-dash simulate --csv`` file of a
+``cancel``, ``use``, ``export``); its fit run (:class:`~rip_dash.ui.fit_panel.FitPanel`) is also
+driven alone, with an injected engine. The recording is a ``rip-dash simulate --csv`` file of a
 swing-up and LQR balance on the SRV02 + ROTPEN with four parameters changed (the secret); the
 expected values come from the engine (:func:`rip_dash.identify.compare`,
 :func:`rip_dash.design.design_all`), never typed in. One test uploads the file through a real
@@ -246,6 +247,95 @@ def test_a_failed_fit_is_one_line_and_a_bug_is_logged_not_raised(caplog: pytest.
         run = job.start(None, ("Jeq",), load_preset("paper"))  # type: ignore[arg-type]
         assert job.wait(run, 10) and got == [message] and not job.running
     assert "identification failed" in caplog.text and "ZeroDivisionError" in caplog.text
+
+
+class _WatchedLock:
+    """A re-entrant lock that tells when a fit's thread starts waiting for it (a panel's ``lock``)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self.fit_waiting = threading.Event()
+
+    def __enter__(self) -> _WatchedLock:
+        if threading.current_thread().name == "rip-dash-fit":
+            self.fit_waiting.set()
+        self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
+
+
+def test_the_fit_panel_ignores_a_superseded_run_and_cancel_and_stop_end_its_thread(
+    server: viser.ViserServer,
+) -> None:
+    """FitPanel through its public seams, with an injected engine that runs until released or cancelled.
+
+    The first run's progress report is held at the panel's lock while a second fit starts: it is
+    then past FitJob's own cancel check, so only the panel's check of the run in flight can drop it.
+    """
+    from types import SimpleNamespace
+
+    from rip_dash.identify import FitCancelled, FitProgress
+    from rip_dash.ui.fit_panel import FitPanel
+    from rip_dash.ui.results_view import SentCache
+
+    release = threading.Event()
+
+    def engine(recording, names, base, *, model, progress, cancel):
+        if names == ("Jeq",):  # only the first run reports
+            progress(FitProgress(3, 9, {"Jeq": 1e-3}, rmse_theta=0.5, rmse_alpha=0.25, elapsed=0.1))
+        while not release.is_set():
+            if cancel():
+                raise FitCancelled
+            time.sleep(0.001)
+        return SimpleNamespace(iterations=4, message=f"fitted {names[0]}")
+
+    lock, done = _WatchedLock(), []
+    panel = FitPanel(
+        server.gui,
+        SentCache(),
+        on_done=lambda run, res: done.append((run, res.message, panel.running)),
+        lock=lock,
+        fit=engine,
+    )
+    base = load_preset("paper")
+    try:
+        panel.ready("Tick the parameters to fit, then Fit.")
+        assert panel.running is None and panel.wait(0) and not panel.fit_button.disabled
+        # a new fit supersedes the first, whose report is already on its way
+        with lock:
+            first = panel.start(None, ("Jeq",), base, label="paper")  # type: ignore[arg-type]
+            assert lock.fit_waiting.wait(10), "the first fit did not report"
+            second = panel.start(None, ("Bp",), base, label="paper")  # type: ignore[arg-type]
+        assert first.cancelled.is_set() and panel.job.wait(first, CANCEL_WITHIN)
+        assert panel.running is second and panel.last is second and not second.cancelled.is_set()
+        assert panel.status.content == "⏳ fitting Bp from paper…" and panel.progress.value == 0.0
+        assert panel.fit_button.disabled and not panel.cancel_button.disabled
+        # the second ends: its result, told to the owner while it is still the run in flight
+        release.set()
+        assert panel.wait(10) and panel.running is None
+        assert done == [(second, "fitted Bp", second)]
+        assert panel.status.content == "✔ fitted in 4 iterations: fitted Bp"
+        assert panel.progress.value == 100.0 and not panel.progress.animated
+        assert not panel.fit_button.disabled and panel.cancel_button.disabled
+        # Cancel ends the thread, and its run tells nothing
+        release.clear()
+        third = panel.start(None, ("Bp",), base, label="paper")  # type: ignore[arg-type]
+        assert panel.progress.animated and panel.cancel()
+        assert panel.job.wait(third, CANCEL_WITHIN) and panel.running is None and not panel.cancel()
+        assert panel.status.content == "■ the fit was stopped: cancelled" and panel.progress.value == 0.0
+        assert not panel.fit_button.disabled and panel.cancel_button.disabled
+        # stop (the tab has gone) ends the thread and starts no more
+        fourth = panel.start(None, ("Bp",), base, label="paper")  # type: ignore[arg-type]
+        panel.stop()
+        assert not fourth.thread.is_alive() and panel.running is None
+        assert panel.start(None, ("Bp",), base, label="paper") is None  # type: ignore[arg-type]
+        assert done == [(second, "fitted Bp", second)]
+    finally:
+        release.set()
+        panel.stop()
+        server.gui.reset()
 
 
 def test_names_from_an_upload_are_shown_safely() -> None:
