@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import json
 import logging
 import math
 import threading
@@ -430,6 +431,19 @@ def test_export_text_loads_back_into_the_dashboard(session: Session) -> None:
     assert load_json(text).design.q[1] == 7.0
 
 
+def test_a_loaded_plant_is_named_in_the_preset_dropdown(session: Session) -> None:
+    from rip_dash.ui.actions import MAX_PLANT_LABEL
+
+    params = dataclasses.asdict(dataclasses.replace(session.setup.params, Beq=0.006))
+    name = "my\n rig  " + "x" * 80  # a file's own name for its plant: any string
+    assert session.actions.load_file("rig.json", json.dumps({"name": name, "params": params}).encode())
+    assert session.wait_idle(10) and session.results.params.Beq == 0.006
+    shown = session.panel.preset.value
+    assert shown.startswith("my rig xxx") and len(shown) == MAX_PLANT_LABEL and shown.endswith("…")
+    assert shown in session.panel.preset.options and session.panel.preset_name == shown
+    assert f"preset {shown}" in session.export.message.content
+
+
 @pytest.mark.parametrize(
     ("content", "message"), [(b"{not json", "not valid JSON"), (b"\xff\xfe{}", "not UTF-8 text")]
 )
@@ -448,6 +462,31 @@ def test_preset_change_redraws_and_redesigns(session: Session) -> None:
     assert "(paper-pid)" in session.panel.plant_md.content
     _change(session, "preset", "paper")
     assert session.results.params.r == pytest.approx(0.215)
+
+
+def test_a_fitted_plant_is_offered_in_the_preset_dropdown_and_comes_back(session: Session) -> None:
+    from rip_dash.design import design_all
+    from rip_dash.params import PRESETS
+    from rip_dash.ui.actions import MAX_OWN_PLANTS
+
+    paper, dropdown = session.setup.params, session.panel.preset
+    fitted = dataclasses.replace(paper, Rm=paper.Rm * 1.3, Beq=paper.Beq * 2.0)
+    assert session.actions.use_plant("rig-bench", fitted, 4096) and session.wait_idle(10)
+    options = tuple(dropdown.options)  # the built-in presets, then the session's own plants
+    assert dropdown.value == "rig-bench" and options[: len(PRESETS)] == PRESETS and options[-1] == "rig-bench"
+    assert session.panel.preset_name == "rig-bench" and "(rig-bench)" in session.panel.plant_md.content
+    assert session.results.params == fitted
+    _change(session, "preset", "paper")  # a built-in preset: its plant, the fitted one still offered
+    assert session.results.params == paper and "rig-bench" in dropdown.options
+    _change(session, "preset", "rig-bench")  # chosen again: the fitted plant, every design on it
+    assert session.results.params == fitted and session.setup.counts == 4096
+    fresh = design_all(fitted, session.results.designs.spec)
+    assert np.array_equal(session.results.designs.lqr.K, fresh.lqr.K)
+    for k in range(MAX_OWN_PLANTS):  # the oldest own plant goes first
+        session.actions.use_plant(f"rig-{k}", dataclasses.replace(fitted, Beq=fitted.Beq * (k + 2)), 4096)
+    assert session.wait_idle(10)
+    assert tuple(dropdown.options) == (*PRESETS, *(f"rig-{k}" for k in range(MAX_OWN_PLANTS)))
+    assert session.error is None
 
 
 def _pendulum_quaternion(alpha: float) -> list[float]:
@@ -694,8 +733,8 @@ def test_bad_text_shows_a_message_and_keeps_the_last_good_value(tab: _Client, se
 
 def test_half_typed_text_is_left_alone(tab: _Client, session: Session) -> None:
     tab.send("q22 (α)", "0.")  # on its way to 0.005; already a value (0), and used as one
-    _wait_for(lambda: session.panel.values()["q22"] == 0.0 and session.wait_idle(10))
-    assert session.results.designs.spec.q[1] == 0.0
+    # the value is taken, then the recompute asked for: wait for its results, not for idle
+    _wait_for(lambda: session.panel.values()["q22"] == 0.0 and session.results.designs.spec.q[1] == 0.0)
     # waiting out the rewrite delay (plus slack) is the point: "0." must not become "0"
     time.sleep(NORMALISE_AFTER + 0.5)
     assert session.panel.inputs["q22"].value == "0."

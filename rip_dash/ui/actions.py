@@ -44,6 +44,8 @@ from rip_dash.ui.state import Results
 __all__ = [
     "EXPORT_LABELS",
     "EXPORT_WAIT",
+    "MAX_OWN_PLANTS",
+    "MAX_PLANT_LABEL",
     "MAX_UPLOAD_BYTES",
     "REPORT_LABEL",
     "TAP_END_GUARD",
@@ -62,6 +64,8 @@ TAP_PREROLL = 0.3  # after a tap the rig replays from this long [s] before it
 TAP_END_GUARD = 1.5  # a tap needs this much run after it [s]; later, it goes to min(1 s, duration / 2)
 TAP_DEFAULT = 3.0  # tap size without a tap control [rad/s]
 MAX_UPLOAD_BYTES = 1024 * 1024
+MAX_OWN_PLANTS = 4  # fitted or loaded plants the preset dropdown offers besides the built-in ones
+MAX_PLANT_LABEL = 48  # a loaded file's name for its plant is shown at most this long [characters]
 """Largest file the upload button accepts [bytes] (1 MB): an export is a few kB. Larger files are
 refused before they are decoded, and no uploaded content is kept once it has been read."""
 _SWINGUP_MIN_DURATION = 10.0  # the swing-up scenario simulates at least this long [s]
@@ -215,6 +219,9 @@ class Actions:
         self._show_error, self._flush = show_error, flush
         self._loading = False
         self._report: Future[str | None] | None = None  # the HTML report being built
+        #: The session's own plants (fitted in the Rig tab, loaded from a file), offered in the
+        #: preset dropdown after the built-in presets: label -> (plant, encoder counts/rev).
+        self.own_plants: dict[str, tuple[PlantParams, int]] = {}
         self.table = ActionTable(
             {
                 ActionId.PAUSE: lambda _: player.handle(Toggle()),
@@ -284,6 +291,17 @@ class Actions:
         except RipDashError as exc:  # a plant whose swing-up defaults cannot be computed
             self._show_error(str(exc))
 
+    def _offer(self, label: str, params: PlantParams, counts: int) -> tuple[str, ...]:
+        """The preset dropdown's choices once ``label`` is the plant: the built-in presets, then
+        the session's own plants, ``label`` among them unless it is built in (at most
+        :data:`MAX_OWN_PLANTS`, the oldest dropped first)."""
+        if label not in PRESETS:
+            self.own_plants.pop(label, None)
+            self.own_plants[label] = (params, counts)
+            while len(self.own_plants) > MAX_OWN_PLANTS:
+                del self.own_plants[next(iter(self.own_plants))]
+        return (*PRESETS, *self.own_plants)
+
     def _follow_plant(self, params: PlantParams) -> None:
         """Slider ranges that follow the plant (:func:`rip_dash.ui.controls.control_ranges`)."""
         self.panel.set_ranges(control_ranges(params))
@@ -294,7 +312,10 @@ class Actions:
         if self._loading:  # load_state sets the preset itself
             return
         name = self.panel.preset_name
-        if name not in PRESETS:  # never a path: the panel accepts only the built-in names
+        if name in self.own_plants:  # a plant fitted or loaded earlier in this session, chosen again
+            self.use_plant(name, *self.own_plants[name])
+            return
+        if name not in PRESETS:  # never a path: the panel accepts only its own choices
             self._show_error(f"unknown preset {name[:40]!r}; built-in presets: {', '.join(PRESETS)}")
             return
         try:
@@ -319,7 +340,7 @@ class Actions:
             self._show_error(str(exc))
             return False
         self.setup.preset, self.setup.params, self.setup.counts = label, params, counts
-        self.panel.show_plant(label, params)
+        self.panel.show_plant(label, params, self._offer(label, params, counts))
         self.rig.set_lengths(params.r, params.L)
         self.panel.apply(values)
         self._follow_plant(params)
@@ -437,19 +458,20 @@ class Actions:
             self._flush()
             return False
         self.load_state(state.preset, state.params, design, sim)
-        self.export.message.content = f"✔ loaded **{name}** (preset {state.preset})"
+        self.export.message.content = f"✔ loaded **{name}** (preset {self.setup.preset})"
         self._flush()
         return True
 
     def load_state(self, preset: str, params: PlantParams, design: DesignSpec, sim: Any) -> None:
         """Make the dashboard show a saved state (plant, design and simulation inputs)."""
+        preset = " ".join(preset.split())  # a file's name for its plant, shown in the preset dropdown
+        if len(preset) > MAX_PLANT_LABEL:
+            preset = preset[: MAX_PLANT_LABEL - 1] + "…"
         self._loading = True
         try:
             self.setup.preset, self.setup.params, self.setup.tap = preset, params, None
             self.setup.counts = sim.counts
-            if preset in PRESETS:
-                self.panel.apply({"preset": preset})
-            self.panel.show_plant(preset, params)
+            self.panel.show_plant(preset, params, self._offer(preset, params, sim.counts))
             self.rig.set_lengths(params.r, params.L)
             self.panel.apply(values_from_specs(params, design, sim))
             self._follow_plant(params)

@@ -222,7 +222,8 @@ class ControlPanel:
 
     @property
     def preset_name(self) -> str:
-        """The chosen preset (always one of :data:`rip_dash.params.PRESETS`)."""
+        """The chosen preset: one of :data:`rip_dash.params.PRESETS`, or of the session's own
+        plants offered by :meth:`show_plant`."""
         with self._lock:
             return self._choices["preset"]
 
@@ -291,12 +292,29 @@ class ControlPanel:
             if name in self.inputs:
                 self.set_range(name, lo, hi, step)
 
-    def show_plant(self, preset: str, params: PlantParams) -> None:
-        """The plant line for a new preset or a loaded file (and the uniform rod it implies)."""
+    def show_plant(self, preset: str, params: PlantParams, choices: tuple[str, ...] = PRESETS) -> None:
+        """The plant line for a new preset, a fitted plant or a loaded file (and the uniform rod
+        it implies), and the preset dropdown showing ``preset`` among ``choices``.
+
+        ``choices`` are the built-in presets and then the session's own plants (fitted in
+        the Rig tab, or loaded from a file), so that choosing one of those again brings it
+        back; ``preset`` must be one of them. The dropdown's own callback does not act on
+        these writes.
+        """
+        if preset not in choices:
+            raise ValueError(f"{preset!r} is not one of the choices {choices}")
         with self._lock:
             self._params = params
             self.plant_md.content = plant_markdown(preset, params)
             self._show_rod(bool(self.uniform_rod.value))
+            self._restoring = True  # our own writes: the dropdown's callback must not act
+            try:
+                self._choices["preset"], self._options["preset"] = preset, choices
+                if tuple(self.preset.options) != choices:
+                    self.preset.options = choices  # viser may move the value to choices[0] meanwhile
+                self.preset.value = preset
+            finally:
+                self._restoring = False
 
     def close(self) -> None:
         """Cancel pending rewrites of the weight boxes (the tab has gone)."""
