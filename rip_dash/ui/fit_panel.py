@@ -162,13 +162,7 @@ class FitPanel:
                 return False
             run.cancelled.set()
             self.job.cancel()
-            put = self._cache.put
-            put(self.progress, "animated", False)
-            put(self.progress, "value", 0.0)
-            put(self.cancel_button, "disabled", True)
-            put(self.fit_button, "disabled", False)
-            if why is not None:
-                put(self.status, "content", f"■ the fit was stopped: {why}")
+            self._ended(0.0, None if why is None else f"■ the fit was stopped: {why}")
         return True
 
     def wait(self, timeout: float = 60.0) -> bool:
@@ -196,12 +190,7 @@ class FitPanel:
         with self._lock:
             if run is not self._run:
                 return
-            put = self._cache.put
-            put(self.progress, "animated", False)
-            put(self.progress, "value", 100.0)
-            put(self.status, "content", f"✔ fitted in {res.iterations} iterations: {tx.escape(res.message)}")
-            put(self.fit_button, "disabled", False)
-            put(self.cancel_button, "disabled", True)
+            self._ended(100.0, f"✔ fitted in {res.iterations} iterations: {tx.escape(res.message)}")
             self._on_result(run, res)
             self._run = None  # last: a fit is running until its result is in place
         self._flush()
@@ -211,10 +200,15 @@ class FitPanel:
             if run is not self._run:
                 return
             self._run = None
-            put = self._cache.put
-            put(self.progress, "animated", False)
-            put(self.progress, "value", 0.0)
-            put(self.status, "content", f"✖ the fit failed: {tx.escape(message)}")
-            put(self.fit_button, "disabled", False)
-            put(self.cancel_button, "disabled", True)
+            self._ended(0.0, f"✖ the fit failed: {tx.escape(message)}")
         self._flush()
+
+    def _ended(self, progress: float, status: str | None) -> None:
+        """The widgets once a fit has ended: the bar at ``progress`` [%], Fit offered again."""
+        put = self._cache.put
+        put(self.progress, "animated", False)
+        put(self.progress, "value", progress)
+        if status is not None:
+            put(self.status, "content", status)
+        put(self.fit_button, "disabled", False)
+        put(self.cancel_button, "disabled", True)
