@@ -15,7 +15,9 @@ Modules, one job each:
 * :mod:`~rip_dash.ui.results_view`: status, gains, plots, analysis, Table 1;
 * :mod:`~rip_dash.ui.playback`: the rig's playback state machine (pure, no viser);
 * :mod:`~rip_dash.ui.player`: the Playback folder and the thread applying it to the rig;
-* :mod:`~rip_dash.ui.actions`: buttons and choices dispatched by stable ids;
+* :mod:`~rip_dash.ui.actions`: what the buttons and choices do (plant, scenario, tap, reset);
+* :mod:`~rip_dash.ui.dispatch`: the actions' stable ids and their dispatch table (no viser);
+* :mod:`~rip_dash.ui.files`: the Export tab: downloads, the HTML report on a thread, uploads;
 * :mod:`~rip_dash.ui.controls`: the controls, their defaults, ranges and checks (no viser);
 * :mod:`~rip_dash.ui.state`: the engine calls and the shared run cache (no viser);
 * :mod:`~rip_dash.ui.texts`: the markdown of gains, poles, Table 1 and status (no viser);

@@ -1,31 +1,25 @@
 """What the dashboard's buttons and choices do, dispatched by stable ids.
 
-Every action has an id (:class:`ActionId`); widgets translate their labels to
-ids once, where they are built, and :class:`ActionTable` maps an id to its
-handler. Nothing here compares label text at dispatch time, so relabelling a
-button (or the Pause button reading "Play") cannot change what it does.
-
-:class:`Setup` holds what the dashboard computes from besides the widget
-values: the preset, its plant and the tap. :class:`Actions` implements the
-handlers on the session's parts.
+Every action has an id (:class:`~rip_dash.ui.dispatch.ActionId`), and an
+:class:`~rip_dash.ui.dispatch.ActionTable` maps it to its handler (both in
+:mod:`rip_dash.ui.dispatch`, re-exported here). :class:`Setup` holds what the
+dashboard computes from besides the widget values: the preset, its plant and the
+tap. :class:`Actions` implements the handlers on the session's parts: the
+playback buttons, the tap, the scenario, reset and the plant (a preset, a fitted
+plant, a loaded file's state). The file actions (downloads, the HTML report,
+uploads) are a :class:`~rip_dash.ui.files.Files` it composes and delegates to;
+that module's names are re-exported here too.
 """
 
 from __future__ import annotations
 
-import enum
-import json
-import logging
-import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
-import viser
-
-from rip_dash.design import DesignSpec, default_design
+from rip_dash.design import DesignSpec
 from rip_dash.errors import RipDashError
-from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_json
 from rip_dash.params import DEFAULT_ENCODER_COUNTS, PRESETS, PlantParams, preset_info
 from rip_dash.ui.controls import (
     CONTROL_BY_NAME,
@@ -35,6 +29,8 @@ from rip_dash.ui.controls import (
     preset_values,
     values_from_specs,
 )
+from rip_dash.ui.dispatch import ActionId, ActionTable
+from rip_dash.ui.files import EXPORT_LABELS, EXPORT_WAIT, MAX_UPLOAD_BYTES, REPORT_LABEL, ExportPanel, Files
 from rip_dash.ui.panel import ControlPanel
 from rip_dash.ui.playback import Toggle
 from rip_dash.ui.player import Player
@@ -57,70 +53,12 @@ __all__ = [
     "Setup",
 ]
 
-log = logging.getLogger("rip_dash.ui")
-
-EXPORT_WAIT = 1.0  # an export waits at most this long [s] for a recompute in progress
 TAP_PREROLL = 0.3  # after a tap the rig replays from this long [s] before it
 TAP_END_GUARD = 1.5  # a tap needs this much run after it [s]; later, it goes to min(1 s, duration / 2)
 TAP_DEFAULT = 3.0  # tap size without a tap control [rad/s]
-MAX_UPLOAD_BYTES = 1024 * 1024
 MAX_OWN_PLANTS = 4  # fitted or loaded plants the preset dropdown offers besides the built-in ones
 MAX_PLANT_LABEL = 48  # a loaded file's name for its plant is shown at most this long [characters]
-"""Largest file the upload button accepts [bytes] (1 MB): an export is a few kB. Larger files are
-refused before they are decoded, and no uploaded content is kept once it has been read."""
 _SWINGUP_MIN_DURATION = 10.0  # the swing-up scenario simulates at least this long [s]
-
-
-class ActionId(enum.StrEnum):
-    """Stable ids of the dashboard's actions."""
-
-    PAUSE = "pause"  # Pause / Play toggle
-    RESTART = "restart"
-    TAP = "tap"
-    CLEAR_TAP = "clear_tap"
-    EXPORT_JSON = "export_json"
-    EXPORT_M = "export_m"
-    EXPORT_H = "export_h"
-    EXPORT_PY = "export_py"
-    EXPORT_REPORT = "export_report"
-    UPLOAD = "upload"
-    PRESET = "preset"
-    SCENARIO = "scenario"
-    RESET = "reset"
-
-
-#: Download buttons: export format -> label.
-EXPORT_LABELS: dict[str, str] = {"json": "JSON", "m": "MATLAB", "h": "C header", "py": "Python"}
-REPORT_LABEL = "HTML report"  # the download button of rip_dash.report's page
-
-
-class ActionTable:
-    """Handlers by :class:`ActionId`.
-
-    ``dispatch(id, event)`` calls the handler registered for ``id`` with the
-    widget event (or None when called from Python). An id without a handler
-    is logged and ignored: a stale click must not raise inside viser.
-    """
-
-    def __init__(self, handlers: dict[ActionId, Callable[[Any], None]] | None = None) -> None:
-        self._handlers: dict[ActionId, Callable[[Any], None]] = dict(handlers or {})
-
-    def register(self, action: ActionId, handler: Callable[[Any], None]) -> None:
-        """Set the handler of ``action``."""
-        self._handlers[action] = handler
-
-    def __contains__(self, action: object) -> bool:
-        return action in self._handlers
-
-    def dispatch(self, action: str, event: Any = None) -> bool:
-        """Run the handler of ``action``; False when there is none."""
-        try:
-            handler = self._handlers[ActionId(action)]
-        except (ValueError, KeyError):
-            log.warning("no handler for action %r", action)
-            return False
-        handler(event)
-        return True
 
 
 @dataclass
@@ -131,46 +69,6 @@ class Setup:
     params: PlantParams  # the preset's (or a loaded file's) plant; Vmax comes from the widgets
     tap: tuple[float, float] | None = None  # (time [s], size [rad/s]) of a tap on the pendulum
     counts: int = DEFAULT_ENCODER_COUNTS  # the preset's (or a loaded file's) encoder counts/rev
-
-
-class ExportPanel:
-    """The Export tab's widgets (build it inside the tab); clicks go to ``dispatch(id, event)``.
-
-    viser keeps an uploaded file's bytes as the upload button's value until the tab closes,
-    and offers no public way to empty it; :meth:`renew_upload` replaces the button by a new,
-    empty one in the same place (its own folder), so no upload stays in memory.
-    """
-
-    def __init__(self, gui: viser.GuiApi, dispatch: Callable[[str, Any], Any]) -> None:
-        self.gui, self._dispatch = gui, dispatch
-        gui.add_markdown("Download the current gains and the inputs that made them, or a report of it all.")
-        labels = (*(EXPORT_LABELS[f] for f in EXPORT_FORMATS), REPORT_LABEL)
-        self.downloads = gui.add_button_group("download", labels)
-        ids = {EXPORT_LABELS[f]: f"export_{f}" for f in EXPORT_FORMATS} | {
-            REPORT_LABEL: ActionId.EXPORT_REPORT
-        }
-        self.downloads.on_click(lambda e: dispatch(ids.get(self.downloads.value, ""), e))
-        self._load_folder = gui.add_folder("Load a saved file")
-        with self._load_folder:
-            self.upload = self._add_upload()
-        self.message = gui.add_markdown("")
-
-    def _add_upload(self) -> Any:
-        upload = self.gui.add_upload_button(
-            "Load a saved JSON",
-            icon=viser.Icon.UPLOAD,
-            mime_type="application/json",
-            hint=f"A JSON export or preset file, at most {MAX_UPLOAD_BYTES // (1024 * 1024)} MB.",
-        )
-        upload.on_upload(lambda e: self._dispatch(ActionId.UPLOAD, e))
-        return upload
-
-    def renew_upload(self) -> None:
-        """Replace the upload button by an empty one (dropping the uploaded bytes viser holds)."""
-        old = self.upload
-        with self._load_folder:
-            self.upload = self._add_upload()
-        old.remove()
 
 
 class Actions:
@@ -187,11 +85,11 @@ class Actions:
     rig : Rig
         Redrawn for a new plant.
     export : ExportPanel
-        Where export and upload report.
+        Where the file actions report (:attr:`files` writes it).
     request : callable
         Ask for a recompute.
     wait_idle : callable
-        ``wait_idle(timeout)``: wait for a recompute in progress.
+        ``wait_idle(timeout)``: wait for a recompute in progress (before an export).
     results : callable
         The latest results, or None.
     show_error : callable
@@ -214,11 +112,18 @@ class Actions:
         show_error: Callable[[str], None],
         flush: Callable[[], None] = lambda: None,
     ) -> None:
-        self.setup, self.panel, self.player, self.rig, self.export = setup, panel, player, rig, export
-        self._request, self._wait_idle, self._results = request, wait_idle, results
-        self._show_error, self._flush = show_error, flush
+        self.setup, self.panel, self.player, self.rig = setup, panel, player, rig
+        self._request, self._show_error = request, show_error
         self._loading = False
-        self._report: Future[str | None] | None = None  # the HTML report being built
+        #: Downloads, the HTML report and uploads; a loaded file's state comes back to :meth:`load_state`.
+        self.files = Files(
+            export,
+            preset=lambda: setup.preset,
+            wait_idle=wait_idle,
+            results=results,
+            load_state=self.load_state,
+            flush=flush,
+        )
         #: The session's own plants (fitted in the Rig tab, loaded from a file), offered in the
         #: preset dropdown after the built-in presets: label -> (plant, encoder counts/rev).
         self.own_plants: dict[str, tuple[PlantParams, int]] = {}
@@ -228,15 +133,12 @@ class Actions:
                 ActionId.RESTART: lambda _: player.seek(0.0, play=True),
                 ActionId.TAP: lambda _: self.tap(),
                 ActionId.CLEAR_TAP: lambda _: self.clear_tap(),
-                ActionId.UPLOAD: self.upload,
                 ActionId.PRESET: lambda _: self.preset(),
                 ActionId.SCENARIO: lambda _: self.scenario(),
                 ActionId.RESET: lambda _: self.reset(),
-                ActionId.EXPORT_REPORT: self.report,
+                **self.files.handlers(),  # every download, the HTML report, the upload
             }
         )
-        for fmt in EXPORT_FORMATS:
-            self.table.register(ActionId(f"export_{fmt}"), lambda e, f=fmt: self.download(f, e))
         panel.report_rejections_to(show_error)
         if setup.preset in PRESETS:  # the starting preset's encoders and slider ranges
             setup.counts = preset_info(setup.preset).encoder_counts
@@ -347,120 +249,18 @@ class Actions:
         self._request()
         return True
 
-    # ------------------------------------------------------------------ files
+    # ------------------------------------------------------------------ files (delegated)
     def download(self, fmt: str, event: Any = None) -> str | None:
-        """Export the current results as ``fmt``; sends the file to the clicking tab. Returns the text."""
-        self._wait_idle(EXPORT_WAIT)
-        res = self._results()
-        if res is None:
-            self.export.message.content = "✖ nothing to export yet"
-            return None
-        try:
-            text = export_text(fmt, res.designs, sim=res.sim, preset=self.setup.preset)
-        except RipDashError as exc:
-            self.export.message.content = f"✖ export failed: {exc}"
-            return None
-        name = default_filename(fmt)
-        client = getattr(event, "client", None)
-        if client is not None:
-            client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
-        self.export.message.content = f"✔ downloaded **{name}** ({len(text)} bytes)"
-        self._flush()
-        return text
+        """Export the current results as ``fmt`` (:meth:`rip_dash.ui.files.Files.download`)."""
+        return self.files.download(fmt, event)
 
     def report(self, event: Any = None) -> Future[str | None]:
-        """Build the HTML report of the current inputs off viser's thread (it takes about a second:
-        the sweeps) and send it to the clicking tab; the future gives its text (None on failure)."""
-        if self._report is not None and not self._report.done():
-            self.export.message.content = "the HTML report is still being built…"
-            self._flush()
-            return self._report
-        future: Future[str | None] = Future()
-        self._report = future
-        self.export.message.content = "building the HTML report (robustness and region of attraction)…"
-        self._flush()
-
-        def build() -> None:
-            try:
-                future.set_result(self._build_report(getattr(event, "client", None)))
-            except BaseException as exc:  # a bug: logged, and the page says so
-                log.exception("HTML report failed")
-                self.export.message.content = "✖ the HTML report failed (internal error, see the server log)"
-                self._flush()
-                future.set_exception(exc)
-
-        threading.Thread(target=build, name="rip-dash-report", daemon=True).start()
-        return future
-
-    def _build_report(self, client: Any) -> str | None:
-        from rip_dash.report import REPORT_FILENAME, build_report  # plotly: on the first report only
-
-        self._wait_idle(EXPORT_WAIT)
-        res = self._results()
-        if res is None:
-            self.export.message.content = "✖ nothing to report yet"
-            self._flush()
-            return None
-        try:
-            text = build_report(
-                res.params, res.designs.spec, res.sim, preset=self.setup.preset, skip_failed_sweeps=True
-            )
-        except RipDashError as exc:
-            self.export.message.content = f"✖ the HTML report failed: {exc}"
-            self._flush()
-            return None
-        data = text.encode("utf-8")
-        if client is not None:
-            client.send_file_download(REPORT_FILENAME, data, save_immediately=True)
-        self.export.message.content = f"✔ downloaded **{REPORT_FILENAME}** ({len(data) / 1e6:.1f} MB)"
-        self._flush()
-        return text
-
-    def upload(self, event: Any = None) -> None:
-        """Load the uploaded JSON file (a message in the page when it cannot be); keep no bytes."""
-        target = getattr(event, "target", None)
-        file = (target if target is not None else self.export.upload).value
-        self.export.renew_upload()
-        self.load_file(file.name, file.content)
+        """Build and send the HTML report off viser's thread (:meth:`rip_dash.ui.files.Files.report`)."""
+        return self.files.report(event)
 
     def load_file(self, name: str, content: bytes) -> bool:
-        """Load a saved JSON export given as bytes; True if it was loaded.
-
-        Files over :data:`MAX_UPLOAD_BYTES` are refused before they are decoded.
-        """
-        name = name if len(name) <= 80 else name[:80] + "…"
-        if len(content) > MAX_UPLOAD_BYTES:
-            self.export.message.content = (
-                f"✖ could not load **{name}**: {len(content) / (1024 * 1024):.1f} MB is over the "
-                f"{MAX_UPLOAD_BYTES // (1024 * 1024)} MB limit of an upload"
-            )
-            self._flush()
-            return False
-        try:
-            state = load_json(content.decode("utf-8"))
-        except UnicodeDecodeError:
-            self.export.message.content = f"✖ could not load **{name}**: not UTF-8 text"
-            self._flush()
-            return False
-        except RipDashError as exc:
-            self.export.message.content = f"✖ could not load **{name}**: {exc}"
-            self._flush()
-            return False
-        design, sim = state.design, state.sim
-        data = json.loads(content)  # valid: load_json read it
-        try:
-            if data.get("design") is None:  # a preset file: the plant's own design defaults
-                design = default_design(state.params)
-            if data.get("sim") is None and isinstance(data.get("encoder_counts"), int):
-                sim = sim.replace(counts=data["encoder_counts"])
-        except RipDashError as exc:
-            self.export.message.content = f"✖ could not load **{name}**: {exc}"
-            self._flush()
-            return False
-        self.load_state(state.preset, state.params, design, sim)
-        self.export.message.content = f"✔ loaded **{name}** (preset {self.setup.preset})"
-        self._flush()
-        return True
+        """Load a saved JSON export given as bytes (:meth:`rip_dash.ui.files.Files.load_file`)."""
+        return self.files.load_file(name, content)
 
     def load_state(self, preset: str, params: PlantParams, design: DesignSpec, sim: Any) -> None:
         """Make the dashboard show a saved state (plant, design and simulation inputs)."""

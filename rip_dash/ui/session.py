@@ -12,8 +12,10 @@ Parts (each one job, each with its own tests)
 * :class:`~rip_dash.ui.results_view.ResultsView`: status, gains, plots, analysis;
 * :class:`~rip_dash.ui.player.Player`: the rig's playback (state machine in
   :mod:`rip_dash.ui.playback`) on its own thread;
-* :class:`~rip_dash.ui.actions.Actions`: export, upload, preset, scenario, tap
-  and the playback buttons, dispatched by id;
+* :class:`~rip_dash.ui.actions.Actions`: preset, scenario, tap, reset and the
+  playback buttons, dispatched by id (:mod:`rip_dash.ui.dispatch`), and its
+  :class:`~rip_dash.ui.files.Files`: downloads, the HTML report, uploads (the
+  Export tab, :class:`~rip_dash.ui.files.ExportPanel`);
 * :class:`~rip_dash.ui.rig_view.RigView`: the Rig tab (a recording against the model,
   its fit on a thread of its own, the fitted plant used or exported);
 * :class:`~rip_dash.ui.analysis_views.AnalysisViews`: the Robustness, Region of
@@ -35,9 +37,11 @@ import viser
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import state
-from rip_dash.ui.actions import ActionId, Actions, ExportPanel, Setup
+from rip_dash.ui.actions import Actions, Setup
 from rip_dash.ui.analysis_views import AnalysisViews
 from rip_dash.ui.controls import CONTROLLERS, default_values, specs_from_values
+from rip_dash.ui.dispatch import ActionId
+from rip_dash.ui.files import ExportPanel
 from rip_dash.ui.history import RunHistory
 from rip_dash.ui.layout import tab_icon
 from rip_dash.ui.panel import ControlPanel
@@ -173,7 +177,7 @@ class Session:
         self.request()
 
     def dispatch(self, action: str, event: Any = None) -> bool:
-        """Run an action by its id (:class:`~rip_dash.ui.actions.ActionId`)."""
+        """Run an action by its id (:class:`~rip_dash.ui.dispatch.ActionId`)."""
         return self.actions.dispatch(action, event)
 
     def request(self) -> None:
