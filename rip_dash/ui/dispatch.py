@@ -42,6 +42,11 @@ class ActionTable:
     ``dispatch(id, event)`` calls the handler registered for ``id`` with the
     widget event (or None when called from Python). An id without a handler
     is logged and ignored: a stale click must not raise inside viser.
+
+    Parameters
+    ----------
+    handlers : dict, optional
+        The first handlers by id; :meth:`register` sets more.
     """
 
     def __init__(self, handlers: dict[ActionId, Callable[[Any], None]] | None = None) -> None:

@@ -45,6 +45,14 @@ class ExportPanel:
     viser keeps an uploaded file's bytes as the upload button's value until the tab closes,
     and offers no public way to empty it; :meth:`renew_upload` replaces the button by a new,
     empty one in the same place (its own folder), so no upload stays in memory.
+
+    Parameters
+    ----------
+    gui : viser.GuiApi
+        The session's GUI API, inside the Export tab.
+    dispatch : callable
+        ``dispatch(id, event)``: runs the action of a click or an upload by its
+        :class:`~rip_dash.ui.dispatch.ActionId` value.
     """
 
     def __init__(self, gui: viser.GuiApi, dispatch: Callable[[str, Any], Any]) -> None:
