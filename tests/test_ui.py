@@ -256,7 +256,8 @@ def test_changing_q22_changes_lqr_gains_and_plots_but_not_fsf(session: Session) 
 def test_apply_writes_a_weights_text_and_its_log_slider(session: Session) -> None:
     _change(session, "q22", 0.002)
     assert session.panel.inputs["q22"].value == "0.002"
-    assert session.panel.log_sliders["q22"].value == pytest.approx(math.log10(0.002))
+    slider = session.panel.log_sliders["q22"]  # log10(0.002) = -2.699: at the step's decimals (0.05)
+    assert slider.value == -2.70 and slider.precision == 2  # the exact value is the text box's
     _change(session, "q44", 0.0)  # 0 is allowed for q: the slider's far left
     assert session.panel.inputs["q44"].value == "0"
     assert session.panel.log_sliders["q44"].value == ct.CONTROL_BY_NAME["q44"].lo
@@ -783,7 +784,8 @@ def test_weight_box_on_its_own(server: viser.ViserServer) -> None:
     )
     client = _Client(f"http://127.0.0.1:{server.get_port()}")
     try:
-        assert (box.text.value, box.slider.value) == ("4", pytest.approx(math.log10(4.0)))
+        assert (box.text.value, box.slider.value) == ("4", round(math.log10(4.0), 2))  # step 0.05
+        assert box.slider.precision == 2  # not log10(4)'s 0.60206: the box beside it would cut it off
         client.send("q22 (α)", "1E-2")
         _wait_for(lambda: box.value == 0.01)
         assert box.slider.value == pytest.approx(-2.0) and box.problem is None

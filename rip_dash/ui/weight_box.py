@@ -76,13 +76,13 @@ class WeightBox:
         #: The text box (its ``value`` is the text shown, which may be bad text being mended).
         self.text = gui.add_text(ctl.label, format_number(value), hint=ctl.hint)
         position = math.log10(value) if value > 0 else ctl.lo
-        #: The ``log10`` slider.
+        #: The ``log10`` slider (its position rounded to its step's decimals: :func:`log_position`).
         self.slider = gui.add_slider(
             f"   log₁₀ {ctl.name}",
             ctl.lo,
             ctl.hi,
             ctl.step,
-            min(max(position, ctl.lo), ctl.hi),
+            round(min(max(position, ctl.lo), ctl.hi), _digits(ctl.step)),
             hint=ctl.hint,
         )
         self.text.on_update(self._on_text)
@@ -121,7 +121,8 @@ class WeightBox:
             if step is not None:
                 self.slider.step = float(step)
             good = self._good
-            fit_slider(self.slider, lo, hi, math.log10(good) if good > 0 else lo)
+            position = round(math.log10(good), _digits(float(self.slider.step))) if good > 0 else lo
+            fit_slider(self.slider, lo, hi, position)
             self.slider.value = log_position(self.slider, good)
 
     @property
@@ -243,11 +244,13 @@ def log_position(slider: Any, value: float) -> float:
     Returns
     -------
     float
-        The slider position, in ``log10`` units.
+        The slider position, in ``log10`` units, rounded to the decimals of the slider's step.
     """
     lo, hi = float(slider.min), float(slider.max)
     position = math.log10(value) if value > 0 else lo
-    return min(max(position, lo), hi)
+    # to the step's decimals: the box beside the slider shows them all (log10(6) as 0.7781513,
+    # cut off); the exact value is the text box's
+    return round(min(max(position, lo), hi), _digits(float(slider.step)))
 
 
 def _digits(x: float) -> int:
