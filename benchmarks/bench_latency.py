@@ -219,8 +219,8 @@ def _expected_rows(values: tuple[str, ...]) -> dict[str, str]:
     """The LQR row the page must show for each typed q22 (a fresh design here)."""
     from rip_dash.design import design_all
     from rip_dash.params import load_preset
-    from rip_dash.ui.controls import default_values, specs_from_values
     from rip_dash.ui.texts import gains_markdown
+    from rip_dash.ui.values import default_values, specs_from_values
 
     base = load_preset("paper")
     rows = {}

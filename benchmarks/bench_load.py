@@ -405,8 +405,8 @@ def expected_gains(q22_values: list[float]) -> dict[str, float]:
     """Gains text of a fresh design for each q22 (all other values at their defaults)."""
     from rip_dash.design import design_all
     from rip_dash.params import load_preset
-    from rip_dash.ui.controls import default_values, specs_from_values
     from rip_dash.ui.texts import gains_markdown
+    from rip_dash.ui.values import default_values, specs_from_values
 
     base = load_preset("paper")
     out: dict[str, float] = {}
@@ -471,7 +471,7 @@ async def run_load(
         for text, v in expected_gains(client_values(c, values_per_client)).items():
             by_text[text] = (c, v)
     # the gains of the starting q22: a tab may see them again while it is being synced (not cross-talk)
-    from rip_dash.ui.controls import default_values
+    from rip_dash.ui.values import default_values
 
     initial = set(expected_gains([float(default_values()["q22"])]))
     conns = [ViserClient(url) for _ in range(clients)]

@@ -20,13 +20,14 @@ from rip_dash.params import load_preset
 from rip_dash.simulate import simulate
 from rip_dash.ui import controls as ct
 from rip_dash.ui import state as st
+from rip_dash.ui import values as cv
 from scripts.soak import POOL_MAX, soak
 
 
 def test_shared_runs_equal_fresh_simulations() -> None:
     """compute() reuses runs across calls: each must equal a fresh simulation of its own designs."""
     base = load_preset("paper")
-    values = ct.default_values(base)
+    values = cv.default_values(base)
     steps = [
         {"q22": 7.0},  # LQR only: the FSF and PID runs are reused
         {"omega0": 12.0},  # FSF only
@@ -40,7 +41,7 @@ def test_shared_runs_equal_fresh_simulations() -> None:
     ]
     for change in steps:
         values.update(change)
-        params, design, sim = ct.specs_from_values(values, base)
+        params, design, sim = cv.specs_from_values(values, base)
         for tap in (None, (1.0, 3.0)):
             res = st.compute(params, design, sim, tap=tap)
             for key, run in res.runs.items():
@@ -52,15 +53,15 @@ def test_shared_runs_equal_fresh_simulations() -> None:
 
 def test_check_value_refuses_non_numbers_with_the_controls_label() -> None:
     ctl = ct.CONTROL_BY_NAME["q22"]
-    assert ct.check_value(ctl, 3) == 3.0
+    assert cv.check_value(ctl, 3) == 3.0
     for bad, text in ((float("nan"), "finite"), (float("inf"), "finite"), ("1", "number"), (True, "number")):
-        with pytest.raises(ct.ControlValueError, match=r"q22 \(α\)") as info:
-            ct.check_value(ctl, bad)
+        with pytest.raises(cv.ControlValueError, match=r"q22 \(α\)") as info:
+            cv.check_value(ctl, bad)
         assert text in str(info.value)
-    values = ct.default_values()
+    values = cv.default_values()
     values["R"] = float("-inf")
-    with pytest.raises(ct.ControlValueError, match="R"):
-        ct.specs_from_values(values, load_preset("paper"))
+    with pytest.raises(cv.ControlValueError, match="R"):
+        cv.specs_from_values(values, load_preset("paper"))
 
 
 @pytest.mark.slow

@@ -32,6 +32,7 @@ from rip_dash.ui import DashApp
 from rip_dash.ui import controls as ct
 from rip_dash.ui import state as st
 from rip_dash.ui import texts as tx
+from rip_dash.ui import values as cv
 from rip_dash.ui.actions import ActionId
 from rip_dash.ui.history import GESTURE_GAP
 from rip_dash.ui.panel import NORMALISE_AFTER
@@ -59,7 +60,7 @@ def test_default_values_reproduce_engine_defaults() -> None:
     from rip_dash.params import PlantParams
     from rip_dash.simulate import SimSpec
 
-    params, design, sim = ct.specs_from_values(ct.default_values(), PlantParams())
+    params, design, sim = cv.specs_from_values(cv.default_values(), PlantParams())
     assert design == DesignSpec()
     assert sim == SimSpec()
     assert params == PlantParams()
@@ -68,13 +69,13 @@ def test_default_values_reproduce_engine_defaults() -> None:
 def test_values_round_trip_through_specs() -> None:
     from rip_dash.params import PlantParams
 
-    values = ct.default_values()
+    values = cv.default_values()
     values.update(q22=12.5, Ki=95.0, alpha0=180.0, scenario="swingup", duration=8.0, Vmax=7.5, model="full")
-    params, design, sim = ct.specs_from_values(values, PlantParams())
+    params, design, sim = cv.specs_from_values(values, PlantParams())
     assert design.q[1] == 12.5 and design.pid_inner[0] == 95.0
     assert sim.swingup and sim.model == "full" and math.isclose(sim.x0[1], math.pi)
     assert params.Vmax == 7.5
-    back = ct.values_from_specs(params, design, sim)
+    back = cv.values_from_specs(params, design, sim)
     for key in ("q22", "Ki", "alpha0", "duration", "Vmax"):
         assert math.isclose(back[key], values[key]), key
     assert back["scenario"] == "swingup" and back["model"] == "full"
@@ -83,14 +84,14 @@ def test_values_round_trip_through_specs() -> None:
 def test_bad_values_raise_value_error_with_the_engines_message() -> None:
     from rip_dash.params import PlantParams
 
-    values = ct.default_values()
+    values = cv.default_values()
     values["R"] = 0.0
     with pytest.raises(ValueError, match="R must be > 0"):
-        ct.specs_from_values(values, PlantParams())
-    values = ct.default_values()
+        cv.specs_from_values(values, PlantParams())
+    values = cv.default_values()
     values.update(catch_enter_deg=30.0, catch_exit_deg=10.0)
     with pytest.raises(ValueError, match="catch angles"):
-        ct.specs_from_values(values, PlantParams())
+        cv.specs_from_values(values, PlantParams())
 
 
 def test_gains_markdown_shows_the_papers_gains_to_4_decimals(designs) -> None:
@@ -185,13 +186,13 @@ def session(shared_app: DashApp) -> Iterator[Session]:
     s = shared_app.shared_session
     assert s is not None
     s.dispatch(ActionId.CLEAR_TAP)
-    s.apply_values(ct.default_values(s.setup.params))
+    s.apply_values(cv.default_values(s.setup.params))
     assert s.wait_idle(10)
     yield s
     s.dispatch(ActionId.CLEAR_TAP)
     s.playback.loop.value = False
     s.apply_values({"preset": "paper"})
-    s.apply_values(ct.default_values(s.setup.params))
+    s.apply_values(cv.default_values(s.setup.params))
     s.wait_idle(10)
 
 

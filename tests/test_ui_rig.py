@@ -24,6 +24,7 @@ from rip_dash.simulate import SimSpec
 from rip_dash.ui import controls as ct
 from rip_dash.ui import state as st
 from rip_dash.ui import texts as tx
+from rip_dash.ui import values as cv
 from rip_dash.ui.actions import ActionId
 from rip_dash.ui.session import Session
 
@@ -179,7 +180,7 @@ def test_a_fractional_sample_count_is_a_message_not_a_crash(session: Session) ->
 
 
 def _rig_values(params: PlantParams) -> dict[str, Any]:
-    values = ct.default_values(params)
+    values = cv.default_values(params)
     values.update(
         uniform_rod=False,
         lp=0.15,
@@ -198,20 +199,20 @@ def _rig_values(params: PlantParams) -> dict[str, Any]:
 
 def test_values_round_trip_through_the_specs() -> None:
     values = _rig_values(PlantParams())
-    params, design, sim = ct.specs_from_values(values, PlantParams())
+    params, design, sim = cv.specs_from_values(values, PlantParams())
     assert (params.lp, params.Jp, params.Bp, params.Tc) == (0.15, 1.3e-3, 2e-3, 1e-3)
     assert (design.ts_fb, design.delay_samples) == (0.005, 2)
     assert (sim.delay, sim.counts, sim.discrete) == (0.01, 2000, True)
-    back = ct.values_from_specs(params, design, sim)
+    back = cv.values_from_specs(params, design, sim)
     for key, value in back.items():
         assert values[key] == value, key
-    assert ct.specs_from_values(back, PlantParams()) == (params, design, sim)
+    assert cv.specs_from_values(back, PlantParams()) == (params, design, sim)
 
 
 def test_the_rod_round_trips_as_absent() -> None:
-    params, design, sim = ct.specs_from_values(ct.default_values(), PlantParams())
+    params, design, sim = cv.specs_from_values(cv.default_values(), PlantParams())
     assert params.lp is None and params.Jp is None
-    assert ct.values_from_specs(params, design, sim)["uniform_rod"]
+    assert cv.values_from_specs(params, design, sim)["uniform_rod"]
 
 
 def test_export_and_upload_round_trip_every_new_input(session: Session) -> None:
@@ -251,10 +252,10 @@ def test_a_preset_file_upload_gets_the_plants_own_design_defaults(session: Sessi
 
 def test_default_design_is_used_for_missing_design_inputs() -> None:
     params = preset_info("qube-servo-2").params
-    values = {k: v for k, v in ct.default_values(params).items() if k not in ct.SCALED_CONTROLS}
-    _, design, _ = ct.specs_from_values(values, params)
+    values = {k: v for k, v in cv.default_values(params).items() if k not in ct.SCALED_CONTROLS}
+    _, design, _ = cv.specs_from_values(values, params)
     assert design == default_design(params)
-    _, design, _ = ct.specs_from_values(ct.default_values(params), params)
+    _, design, _ = cv.specs_from_values(cv.default_values(params), params)
     assert design == default_design(params)
     assert SimSpec().counts == 4096  # the paper rigs' encoders, which default_values keeps
     assert design_all(params, design).swingup.energy_target == default_design(params).energy_target
@@ -270,7 +271,7 @@ def test_a_tap_with_a_non_finite_size_is_refused_and_not_stored(session: Session
 
 def test_a_zero_on_a_log_slider_sits_at_the_far_left_of_its_new_range(session: Session) -> None:
     _choose_preset(session, "rotpen-srv02")  # Tc = 0
-    lo, hi, _ = ct.control_ranges(preset_info("rotpen-srv02").params)["Tc"]
+    lo, hi, _ = cv.control_ranges(preset_info("rotpen-srv02").params)["Tc"]
     slider = session.panel.log_sliders["Tc"]
     assert (slider.min, slider.max) == (lo, hi) and slider.value == lo
     assert session.values()["Tc"] == 0.0
@@ -279,8 +280,8 @@ def test_a_zero_on_a_log_slider_sits_at_the_far_left_of_its_new_range(session: S
 def test_a_delay_the_pid_cannot_take_leaves_the_other_runs() -> None:
     """1 ms of delay is one FSF/LQR sample but not a whole 10 ms PID sample: the PID alone is skipped."""
     params = load_preset("paper")
-    values = ct.default_values(params) | {"delay": 1}
-    p, design, sim = ct.specs_from_values(values, params)
+    values = cv.default_values(params) | {"delay": 1}
+    p, design, sim = cv.specs_from_values(values, params)
     assert math.isclose(sim.delay, 0.001)
     res = st.compute(p, design, sim)
     assert set(res.runs) == {"fsf", "lqr"} and res.runs["lqr"].balanced

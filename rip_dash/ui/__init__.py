@@ -16,7 +16,7 @@ Modules, one job each:
 * :mod:`~rip_dash.ui.playback`: the rig's playback state machine (pure, no viser);
 * :mod:`~rip_dash.ui.player`: the Playback folder and the thread applying it to the rig;
 * :mod:`~rip_dash.ui.actions`: buttons and choices dispatched by stable ids;
-* :mod:`~rip_dash.ui.controls`: the controls, their defaults, ranges and checks (no viser);
+* :mod:`~rip_dash.ui.controls`: the controls; :mod:`~rip_dash.ui.values`: their values to specs (no viser);
 * :mod:`~rip_dash.ui.state`: the engine calls and the shared run cache (no viser);
 * :mod:`~rip_dash.ui.texts`: the markdown of gains, poles, Table 1 and status (no viser);
 * :mod:`~rip_dash.ui.layout`: panel widths for small windows, tab icons;

@@ -1,29 +1,34 @@
-"""The dashboard's controls: what each input is, its default and range, and where it goes.
+"""The dashboard's controls: what each input is, its slider range, and where its value goes.
 
 Every control of the dashboard is one :class:`Control` in :data:`CONTROLS`:
 its label (the paper's symbol first), its range and where its value goes
-(plant, design or simulation input). :func:`default_values`,
-:func:`preset_values` and :func:`control_ranges` give the values and slider
-ranges that follow a plant; :func:`specs_from_values` turns the current values
-into the engine's input objects (each value checked by :func:`check_value`)
-and :func:`values_from_specs` does the inverse (loading a JSON export).
-No viser, and no physics or design math: defaults come from
-:mod:`rip_dash.design` and :mod:`rip_dash.params`.
+(plant, design or simulation input); :data:`CONTROL_BY_NAME` keeps those the
+engine has. Also declared here: the stabilisers (:data:`CONTROLLERS`), the
+scenarios (:data:`SCENARIOS`), and which controls edit the plant
+(:data:`PLANT_CONTROLS`) or scale with it (:data:`SCALED_CONTROLS`).
+The values of the controls (defaults, ranges that follow a plant, checks, and
+the conversion to and from the engine's inputs) are in :mod:`rip_dash.ui.values`.
+No viser, and no physics or design math.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
-import numpy as np
-
-from rip_dash.design import MAX_DELAY_SAMPLES, DesignSpec, default_design
-from rip_dash.errors import RipDashError
-from rip_dash.params import DEFAULT_ENCODER_COUNTS, PlantParams, suggested_range
+from rip_dash.design import MAX_DELAY_SAMPLES, DesignSpec
 from rip_dash.simulate import SimSpec
+
+#: Re-exported from :mod:`rip_dash.ui.values` for session.py and actions.py (lazily, by ``__getattr__``).
+_FROM_VALUES = (
+    "check_value",
+    "control_ranges",
+    "default_values",
+    "preset_values",
+    "specs_from_values",
+    "values_from_specs",
+)
 
 __all__ = [
     "CONTROLLERS",
@@ -32,14 +37,9 @@ __all__ = [
     "PLANT_CONTROLS",
     "SCALED_CONTROLS",
     "SCENARIOS",
+    "TUPLE_FIELDS",
     "Control",
-    "ControlValueError",
-    "check_value",
-    "control_ranges",
-    "default_values",
-    "preset_values",
-    "specs_from_values",
-    "values_from_specs",
+    *_FROM_VALUES,
 ]
 
 #: The stabilisers compared, in display order, with their display names.
@@ -110,12 +110,11 @@ class Control:
 _DEG = math.pi / 180.0
 
 #: Tuple-valued design fields, split into one control per element.
-_TUPLE_FIELDS: dict[str, tuple[str, ...]] = {
+TUPLE_FIELDS: dict[str, tuple[str, ...]] = {
     "q": ("q11", "q22", "q33", "q44"),
     "pid_inner": ("Ki", "za", "zb"),
     "pid_outer": ("Ko", "zc"),
 }
-_X0_NAMES = ("theta0", "alpha0", "thetadot0", "alphadot0")
 
 CONTROLS: tuple[Control, ...] = (
     # FSF
@@ -426,7 +425,7 @@ CONTROLS: tuple[Control, ...] = (
 #: Controls by name, restricted to the fields the engine currently has.
 CONTROL_BY_NAME: dict[str, Control] = {}
 for _c in CONTROLS:
-    _parent = next((k for k, v in _TUPLE_FIELDS.items() if _c.name in v), _c.name)
+    _parent = next((k for k, v in TUPLE_FIELDS.items() if _c.name in v), _c.name)
     if _c.target == "design" and _parent not in _DESIGN_FIELDS:
         continue
     if _c.target == "sim" and _c.name not in _SIM_FIELDS:
@@ -440,196 +439,14 @@ PLANT_CONTROLS = ("Vmax", "lp", "Jp", "Bp", "Tc")
 SCALED_CONTROLS = ("energy_gain", "energy_target", "accel_max", "centring", "centring_damping")
 
 
-def default_values(params: PlantParams | None = None, counts: int = DEFAULT_ENCODER_COUNTS) -> dict[str, Any]:
-    """Values of every control for the engine's defaults and ``params``.
+def __getattr__(name: str) -> Any:
+    """The names re-exported from :mod:`rip_dash.ui.values`, imported on first use.
 
-    The design inputs are :func:`rip_dash.design.default_design` of the plant (the
-    swing-up scaled to it), the encoder resolution ``counts`` [counts/rev].
-
-    Returns
-    -------
-    dict
-        ``{control name: value in displayed units}`` plus the non-numeric
-        choices ``scenario``, ``model``, ``quantize``, ``discrete``,
-        ``uniform_rod`` and ``show_*``.
-
-    Raises
-    ------
-    DesignError
-        If the plant is so extreme that its swing-up defaults cannot be computed.
+    Lazy, so that imports flow one way: ``values`` imports this module, never the reverse
+    at import time.
     """
-    params = PlantParams() if params is None else params
-    values = values_from_specs(params, default_design(params), SimSpec(counts=counts))
-    values["tap"] = 3.0
-    for key in CONTROLLERS:
-        values[f"show_{key}"] = True
-    return values
+    if name in _FROM_VALUES:
+        from rip_dash.ui import values
 
-
-def preset_values(params: PlantParams, counts: int = DEFAULT_ENCODER_COUNTS) -> dict[str, Any]:
-    """What choosing a plant changes: its parameters, its design defaults and its encoders.
-
-    The scenario (initial state, duration, noise, model, the encoders and gains toggles)
-    and the loop's sampling (``ts_fb``, ``delay_samples``: the user's controller, not the
-    plant) are left as they are.
-    """
-    values = default_values(params, counts)
-    keep = {c.name for c in CONTROLS if c.target in ("design", "plant") and c.folder != "Sampling"}
-    keep |= {"uniform_rod", "counts"}
-    return {k: v for k, v in values.items() if k in keep}
-
-
-def _nice_step(x: float) -> float:
-    """``x`` rounded to 1, 2 or 5 times a power of ten."""
-    power = 10.0 ** math.floor(math.log10(x))
-    f = x / power
-    return float(f"{power * (1 if f < 1.5 else 2 if f < 3.5 else 5 if f < 7.5 else 10):.3g}")
-
-
-def _tidy(x: float) -> float:
-    """``x`` without the float noise of a product (``16.400000000000002`` -> ``16.4``)."""
-    return float(f"{x:.10g}")
-
-
-def control_ranges(params: PlantParams) -> dict[str, tuple[float, float, float]]:
-    """Slider ranges that follow the plant: ``{control name: (lo, hi, step)}``.
-
-    * the swing-up inputs of :data:`SCALED_CONTROLS`: the paper's range and step, scaled by
-      the ratio of the plant's default (:func:`rip_dash.design.default_design`) to the
-      paper's (left out when the plant's defaults cannot be computed);
-    * ``lp``: :func:`rip_dash.params.suggested_range`, in about 200 steps;
-    * ``Jp``, ``Bp``, ``Tc`` (log10 sliders): four decades up to the top of their
-      :func:`~rip_dash.params.suggested_range`.
-    """
-    out: dict[str, tuple[float, float, float]] = {}
-    try:
-        plant, paper = default_design(params), DesignSpec()
-    except RipDashError:
-        plant = None
-    for name in SCALED_CONTROLS if plant is not None else ():
-        ctl, ratio = CONTROL_BY_NAME[name], getattr(plant, name) / getattr(paper, name)
-        step = _nice_step(ctl.step * ratio)
-        out[name] = (
-            _tidy(math.floor(ctl.lo * ratio / step) * step),
-            _tidy(math.ceil(ctl.hi * ratio / step) * step),
-            step,
-        )
-    lo, hi = suggested_range(params, "lp")
-    step = _nice_step((hi - lo) / 200.0)
-    out["lp"] = (_tidy(math.floor(lo / step) * step), _tidy(math.ceil(hi / step) * step), step)
-    for name in ("Jp", "Bp", "Tc"):
-        top = math.ceil(math.log10(suggested_range(params, name)[1]) * 20.0) / 20.0
-        out[name] = (round(top - 4.0, 2), round(top, 2), 0.05)
-    return out
-
-
-def values_from_specs(params: PlantParams, design: DesignSpec, sim: SimSpec) -> dict[str, Any]:
-    """Control values (displayed units) that reproduce the given engine inputs.
-
-    An absent ``lp`` and ``Jp`` (the uniform rod) give ``uniform_rod = True`` and the
-    rod's values; the simulated delay is given in samples of ``design.ts_fb``.
-    """
-    values: dict[str, Any] = {}
-    for name in _DESIGN_FIELDS:
-        value = getattr(design, name)
-        if name in _TUPLE_FIELDS:
-            values.update(dict(zip(_TUPLE_FIELDS[name], value, strict=True)))
-        elif name in CONTROL_BY_NAME:
-            scale = CONTROL_BY_NAME[name].scale  # ts_fb in ms: 0.007 s shows as 7, not 7.000000000000001
-            values[name] = float(value) if scale == 1.0 else round(float(value) / scale, 12)
-    for name, value in zip(_X0_NAMES, sim.x0, strict=True):
-        values[name] = float(value) / CONTROL_BY_NAME[name].scale
-    values["duration"] = float(sim.duration)
-    values["noise_std"] = float(sim.noise_std) / _DEG
-    values["Vmax"] = float(params.Vmax)
-    values["uniform_rod"] = params.lp is None and params.Jp is None
-    values["lp"], values["Jp"] = float(params.l_com), float(params.J_com)
-    values["Bp"], values["Tc"] = float(params.Bp), float(params.Tc)
-    values["delay"] = float(round(sim.delay / design.ts_fb))
-    values["counts"] = float(sim.counts)
-    values["discrete"] = bool(sim.discrete)
-    values["model"] = sim.model
-    values["quantize"] = bool(sim.quantize)
-    values["scenario"] = "swingup" if sim.swingup else "balance"
-    return {k: v for k, v in values.items() if k in CONTROL_BY_NAME or not isinstance(v, float)}
-
-
-class ControlValueError(RipDashError):
-    """A control's value is not a finite number (a hostile or broken client sent it)."""
-
-
-def check_value(ctl: Control, value: Any) -> float:
-    """``value`` as a float if it is a finite real number, else :class:`ControlValueError`.
-
-    The browser's widgets send numbers, but anything can arrive over the websocket
-    (``NaN``, ``±inf``, a string): this keeps such values away from the engine and
-    names the control in the message the page shows. An ``integer`` control also
-    needs a whole number.
-    """
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ControlValueError(f"{ctl.label.strip()}: a number is needed, got {type(value).__name__}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ControlValueError(f"{ctl.label.strip()} must be a finite number, got {x}")
-    if ctl.integer and x != round(x):
-        raise ControlValueError(f"{ctl.label.strip()} must be a whole number, got {x:g}")
-    return x
-
-
-def specs_from_values(
-    values: Mapping[str, Any], params: PlantParams
-) -> tuple[PlantParams, DesignSpec, SimSpec]:
-    """Engine inputs from control values.
-
-    Parameters
-    ----------
-    values : mapping
-        Control values in displayed units (see :func:`default_values`).
-    params : PlantParams
-        The plant of the chosen preset (or a loaded file); ``Vmax``, ``Bp``, ``Tc``
-        and (unless ``uniform_rod``) ``lp`` and ``Jp`` are taken from ``values``.
-        Design inputs missing from ``values`` take :func:`~rip_dash.design.default_design`
-        of the plant.
-
-    Raises
-    ------
-    ValueError
-        (``ParamError``, ``DesignError``, ``SimError``) naming a bad value;
-        :class:`ControlValueError` for a value that is not a finite number.
-    """
-    for name, ctl in CONTROL_BY_NAME.items():
-        if name in values:
-            check_value(ctl, values[name])
-    plant_changes: dict[str, Any] = {k: float(values[k]) for k in ("Vmax", "Bp", "Tc") if k in values}
-    if "uniform_rod" in values:
-        rod = bool(values["uniform_rod"])
-        plant_changes["lp"] = None if rod else float(values.get("lp", params.l_com))
-        plant_changes["Jp"] = None if rod else float(values.get("Jp", params.J_com))
-    plant = params.replace(**plant_changes) if plant_changes else params
-    changes: dict[str, Any] = {}
-    for parent, names in _TUPLE_FIELDS.items():
-        if parent in _DESIGN_FIELDS and all(n in values for n in names):
-            changes[parent] = tuple(float(values[n]) for n in names)
-    for name, ctl in CONTROL_BY_NAME.items():
-        if ctl.target == "design" and name in _DESIGN_FIELDS and name in values:
-            x = float(values[name]) * ctl.scale
-            changes[name] = int(round(x)) if name == "delay_samples" else x
-    given = set(changes) | {"poles"}
-    base = DesignSpec() if given >= _DESIGN_FIELDS else default_design(plant)
-    design = base.replace(**changes)
-    x0 = tuple(float(values[n]) * CONTROL_BY_NAME[n].scale for n in _X0_NAMES)
-    sim_changes: dict[str, Any] = {
-        "x0": x0,
-        "duration": float(values["duration"]),
-        "model": values.get("model", "paper"),
-        "swingup": values.get("scenario") == "swingup",
-        "delay": int(round(float(values.get("delay", 0.0)))) * design.ts_fb,
-        "counts": int(round(float(values.get("counts", DEFAULT_ENCODER_COUNTS)))),
-        "discrete": bool(values.get("discrete", False)),
-    }
-    if "noise_std" in CONTROL_BY_NAME:
-        sim_changes["noise_std"] = float(values.get("noise_std", 0.0)) * _DEG
-    if "quantize" in _SIM_FIELDS:
-        sim_changes["quantize"] = bool(values.get("quantize", False))
-    sim = SimSpec().replace(**sim_changes)
-    return plant, design, sim
+        return getattr(values, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
