@@ -18,7 +18,7 @@ Modules, one job each:
 * :mod:`~rip_dash.ui.actions`: what the buttons and choices do (plant, scenario, tap, reset);
 * :mod:`~rip_dash.ui.dispatch`: the actions' stable ids and their dispatch table (no viser);
 * :mod:`~rip_dash.ui.files`: the Export tab: downloads, the HTML report on a thread, uploads;
-* :mod:`~rip_dash.ui.controls`: the controls, their defaults, ranges and checks (no viser);
+* :mod:`~rip_dash.ui.controls`: the controls; :mod:`~rip_dash.ui.values`: their values to specs (no viser);
 * :mod:`~rip_dash.ui.state`: the engine calls and the shared run cache (no viser);
 * :mod:`~rip_dash.ui.texts`: the markdown of gains, poles, Table 1 and status (no viser);
 * :mod:`~rip_dash.ui.layout`: panel widths for small windows, tab icons;
