@@ -196,7 +196,7 @@ def test_non_finite_numbers_show_a_message_and_never_reach_the_engine(app: DashA
         hostile = await _connected(app)
         n = len(hostile.gains)
         await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
-        # the page says which control is wrong, in one line (rip_dash.ui.controls.check_value)
+        # the page says which control is wrong, in one line (rip_dash.ui.values.check_value)
         assert await hostile.wait_for(
             lambda: any("ω0 (ITAE) [rad/s] must be a finite number" in t for t in _errors_in_page(hostile)),
             20,

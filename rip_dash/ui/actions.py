@@ -21,14 +21,7 @@ from typing import Any
 from rip_dash.design import DesignSpec
 from rip_dash.errors import RipDashError
 from rip_dash.params import DEFAULT_ENCODER_COUNTS, PRESETS, PlantParams, preset_info
-from rip_dash.ui.controls import (
-    CONTROL_BY_NAME,
-    check_value,
-    control_ranges,
-    default_values,
-    preset_values,
-    values_from_specs,
-)
+from rip_dash.ui.controls import CONTROL_BY_NAME
 from rip_dash.ui.dispatch import ActionId, ActionTable
 from rip_dash.ui.files import EXPORT_LABELS, EXPORT_WAIT, MAX_UPLOAD_BYTES, REPORT_LABEL, ExportPanel, Files
 from rip_dash.ui.panel import ControlPanel
@@ -36,6 +29,7 @@ from rip_dash.ui.playback import Toggle
 from rip_dash.ui.player import Player
 from rip_dash.ui.scene import Rig
 from rip_dash.ui.state import Results
+from rip_dash.ui.values import check_value, control_ranges, default_values, preset_values, values_from_specs
 
 __all__ = [
     "EXPORT_LABELS",
@@ -205,7 +199,7 @@ class Actions:
         return (*PRESETS, *self.own_plants)
 
     def _follow_plant(self, params: PlantParams) -> None:
-        """Slider ranges that follow the plant (:func:`rip_dash.ui.controls.control_ranges`)."""
+        """Slider ranges that follow the plant (:func:`rip_dash.ui.values.control_ranges`)."""
         self.panel.set_ranges(control_ranges(params))
 
     def preset(self) -> None:

@@ -15,31 +15,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any, Literal
+from typing import Literal
 
 from rip_dash.design import MAX_DELAY_SAMPLES, DesignSpec
 from rip_dash.simulate import SimSpec
-
-#: Re-exported from :mod:`rip_dash.ui.values` for session.py and actions.py (lazily, by ``__getattr__``).
-_FROM_VALUES = (
-    "check_value",
-    "control_ranges",
-    "default_values",
-    "preset_values",
-    "specs_from_values",
-    "values_from_specs",
-)
 
 __all__ = [
     "CONTROLLERS",
     "CONTROLS",
     "CONTROL_BY_NAME",
+    "DESIGN_FIELDS",
     "PLANT_CONTROLS",
     "SCALED_CONTROLS",
     "SCENARIOS",
+    "SIM_FIELDS",
     "TUPLE_FIELDS",
     "Control",
-    *_FROM_VALUES,
 ]
 
 #: The stabilisers compared, in display order, with their display names.
@@ -54,8 +45,9 @@ SCENARIOS: dict[str, str] = {
 Kind = Literal["slider", "log", "number"]
 Target = Literal["design", "plant", "sim", "x0", "ui"]
 
-_DESIGN_FIELDS = {f.name for f in fields(DesignSpec)}
-_SIM_FIELDS = {f.name for f in fields(SimSpec)}
+#: The fields of the engine's input objects, which the controls' names refer to.
+DESIGN_FIELDS = frozenset(f.name for f in fields(DesignSpec))
+SIM_FIELDS = frozenset(f.name for f in fields(SimSpec))
 
 
 @dataclass(frozen=True, slots=True)
@@ -426,9 +418,9 @@ CONTROLS: tuple[Control, ...] = (
 CONTROL_BY_NAME: dict[str, Control] = {}
 for _c in CONTROLS:
     _parent = next((k for k, v in TUPLE_FIELDS.items() if _c.name in v), _c.name)
-    if _c.target == "design" and _parent not in _DESIGN_FIELDS:
+    if _c.target == "design" and _parent not in DESIGN_FIELDS:
         continue
-    if _c.target == "sim" and _c.name not in _SIM_FIELDS:
+    if _c.target == "sim" and _c.name not in SIM_FIELDS:
         continue
     CONTROL_BY_NAME[_c.name] = _c
 
@@ -437,16 +429,3 @@ for _c in CONTROLS:
 PLANT_CONTROLS = ("Vmax", "lp", "Jp", "Bp", "Tc")
 #: Swing-up inputs whose defaults and slider ranges scale with the plant (design.default_design).
 SCALED_CONTROLS = ("energy_gain", "energy_target", "accel_max", "centring", "centring_damping")
-
-
-def __getattr__(name: str) -> Any:
-    """The names re-exported from :mod:`rip_dash.ui.values`, imported on first use.
-
-    Lazy, so that imports flow one way: ``values`` imports this module, never the reverse
-    at import time.
-    """
-    if name in _FROM_VALUES:
-        from rip_dash.ui import values
-
-        return getattr(values, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

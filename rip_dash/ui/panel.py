@@ -69,7 +69,7 @@ class ControlPanel:
         The left panel's tab group; the Design, Swing-up and Scenario tabs are
         added to it (more can follow, from other builders).
     defaults : mapping
-        Initial values (:func:`rip_dash.ui.controls.default_values`).
+        Initial values (:func:`rip_dash.ui.values.default_values`).
     preset : str
         Initial preset.
     params : PlantParams
@@ -287,7 +287,7 @@ class ControlPanel:
             fit_slider(handle, lo, hi, float(handle.value))
 
     def set_ranges(self, ranges: Mapping[str, tuple[float, float, float]]) -> None:
-        """``set_range`` for each ``{name: (lo, hi, step)}`` (:func:`rip_dash.ui.controls.control_ranges`)."""
+        """``set_range`` for each ``{name: (lo, hi, step)}`` (:func:`rip_dash.ui.values.control_ranges`)."""
         for name, (lo, hi, step) in ranges.items():
             if name in self.inputs:
                 self.set_range(name, lo, hi, step)

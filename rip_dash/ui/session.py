@@ -39,7 +39,7 @@ from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import state
 from rip_dash.ui.actions import Actions, Setup
 from rip_dash.ui.analysis_views import AnalysisViews
-from rip_dash.ui.controls import CONTROLLERS, default_values, specs_from_values
+from rip_dash.ui.controls import CONTROLLERS
 from rip_dash.ui.dispatch import ActionId
 from rip_dash.ui.files import ExportPanel
 from rip_dash.ui.history import RunHistory
@@ -51,6 +51,7 @@ from rip_dash.ui.rig_view import RigView
 from rip_dash.ui.scene import Rig
 from rip_dash.ui.state import Results
 from rip_dash.ui.sweep_widgets import SessionLink
+from rip_dash.ui.values import default_values, specs_from_values
 from rip_dash.ui.worker import Worker
 
 __all__ = ["POSE_QUIET", "Session"]

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -28,7 +27,9 @@ from rip_dash.ui.controls import (
     CONTROL_BY_NAME,
     CONTROLLERS,
     CONTROLS,
+    DESIGN_FIELDS,
     SCALED_CONTROLS,
+    SIM_FIELDS,
     TUPLE_FIELDS,
     Control,
 )
@@ -43,8 +44,6 @@ __all__ = [
     "values_from_specs",
 ]
 
-_DESIGN_FIELDS = {f.name for f in fields(DesignSpec)}
-_SIM_FIELDS = {f.name for f in fields(SimSpec)}
 _X0_NAMES = ("theta0", "alpha0", "thetadot0", "alphadot0")
 
 
@@ -139,7 +138,7 @@ def values_from_specs(params: PlantParams, design: DesignSpec, sim: SimSpec) -> 
     rod's values; the simulated delay is given in samples of ``design.ts_fb``.
     """
     values: dict[str, Any] = {}
-    for name in _DESIGN_FIELDS:
+    for name in DESIGN_FIELDS:
         value = getattr(design, name)
         if name in TUPLE_FIELDS:
             values.update(dict(zip(TUPLE_FIELDS[name], value, strict=True)))
@@ -217,14 +216,14 @@ def specs_from_values(
     plant = params.replace(**plant_changes) if plant_changes else params
     changes: dict[str, Any] = {}
     for parent, names in TUPLE_FIELDS.items():
-        if parent in _DESIGN_FIELDS and all(n in values for n in names):
+        if parent in DESIGN_FIELDS and all(n in values for n in names):
             changes[parent] = tuple(float(values[n]) for n in names)
     for name, ctl in CONTROL_BY_NAME.items():
-        if ctl.target == "design" and name in _DESIGN_FIELDS and name in values:
+        if ctl.target == "design" and name in DESIGN_FIELDS and name in values:
             x = float(values[name]) * ctl.scale
             changes[name] = int(round(x)) if name == "delay_samples" else x
     given = set(changes) | {"poles"}
-    base = DesignSpec() if given >= _DESIGN_FIELDS else default_design(plant)
+    base = DesignSpec() if given >= DESIGN_FIELDS else default_design(plant)
     design = base.replace(**changes)
     x0 = tuple(float(values[n]) * CONTROL_BY_NAME[n].scale for n in _X0_NAMES)
     sim_changes: dict[str, Any] = {
@@ -238,7 +237,7 @@ def specs_from_values(
     }
     if "noise_std" in CONTROL_BY_NAME:
         sim_changes["noise_std"] = float(values.get("noise_std", 0.0)) * CONTROL_BY_NAME["noise_std"].scale
-    if "quantize" in _SIM_FIELDS:
+    if "quantize" in SIM_FIELDS:
         sim_changes["quantize"] = bool(values.get("quantize", False))
     sim = SimSpec().replace(**sim_changes)
     return plant, design, sim
