@@ -366,6 +366,9 @@ def _wait(condition: Any, timeout: float = 120.0) -> None:
 def test_the_export_button_downloads_the_report_of_the_current_inputs(session: Session) -> None:
     session.apply_values({"q22": 12.0})
     assert session.wait_idle(30) and session.error is None
+    mc, roa = session.analyses.robustness, session.analyses.roa  # the report's sweeps are the tabs'
+    mc.samples.value, mc.tolerance.value, mc.seed.value = 37, 15.0, 4
+    roa.alpha.value, roa.alpha_dot.value = "-20:20:5", "-100:100:3"
     res = session.results
     client = _Client()
     assert session.dispatch(ActionId.EXPORT_REPORT, SimpleNamespace(client=client))
@@ -378,15 +381,33 @@ def test_the_export_button_downloads_the_report_of_the_current_inputs(session: S
     assert np.array_equal(data["lqr"]["K"], res.designs.lqr.K) and data["design"]["q"][1] == 12.0
     assert load_json(json.dumps(data)).sim == res.sim  # the dashboard's scenario, reproducible
     assert data == json.loads(export_text("json", res.designs, res.sim, session.setup.preset))
-    sweeps = json_block(page, "rip-dash-results")["sweeps"]
-    assert sweeps["samples"] == SweepOptions().samples  # the report's default sizes
+    results = json_block(page, "rip-dash-results")
+    sweeps = results["sweeps"]
+    assert (sweeps["samples"], sweeps["tolerance_pct"], sweeps["seed"]) == (37, 15.0, 4)
+    assert {r["n"] for r in sweeps["robustness"].values()} == {37}
+    assert "--alpha-deg=-20:20:5 --alpha-dot-deg=-100:100:3" in results["reproduce"]
     assert page.count("Plotly.newPlot(") == FIGURES_WITH_SWEEPS
     _wait(lambda: "downloaded" in session.export.message.content, 10)
-    assert "rip_dash_report.html" in session.export.message.content
+    message = session.export.message.content
+    assert "rip_dash_report.html" in message
+    assert "tabs' sizes: 37 plants within ±15 %, 5 × 3 starts" in message
+
+
+def test_a_report_of_sizes_the_tabs_refuse_says_why_and_sends_nothing(session: Session) -> None:
+    session.analyses.roa.alpha.value = "-20:20"  # no N: the tab's own Run would refuse it too
+    client = _Client()
+    assert session.actions.report(SimpleNamespace(client=client)).result(timeout=60) is None
+    assert session.export.message.content.startswith("✖ the HTML report failed: α0 grid: ")
+    assert client.files == [] and session.export.message.content.count("\n") == 0
+    session.analyses.roa.alpha.value = "-20:20:5"
+    session.analyses.robustness.samples.value = 20_001  # beyond the dashboard's limit
+    assert session.actions.report(SimpleNamespace(client=client)).result(timeout=60) is None
+    assert "at most 20,000 samples in the dashboard" in session.export.message.content
 
 
 def test_sweeps_that_cannot_run_leave_a_report_that_says_why(session: Session) -> None:
-    # eta = 0.95: the default +-10 % Monte Carlo would take it past 1, an illegal plant
+    # eta = 0.95: a +-10 % Monte Carlo would take it past 1, an illegal plant
+    session.analyses.robustness.tolerance.value = 10.0
     text = export_text("json", design_all(session.plant.replace(eta=0.95)), SimSpec(), "custom")
     assert session.actions.load_file("eta.json", text.encode("utf-8"))
     assert session.wait_idle(30) and session.error is None

@@ -13,7 +13,7 @@ that module's names are re-exported here too.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
@@ -88,6 +88,8 @@ class Actions:
         The latest results, or None.
     show_error : callable
         Report bad input in the status line.
+    report_sweeps : callable, optional
+        The HTML report's sweep sizes (:class:`rip_dash.ui.files.Files`).
     flush : callable
         Send buffered messages now.
     """
@@ -104,6 +106,7 @@ class Actions:
         wait_idle: Callable[[float], bool],
         results: Callable[[], Results | None],
         show_error: Callable[[str], None],
+        report_sweeps: Callable[[], Mapping[str, Any]] | None = None,
         flush: Callable[[], None] = lambda: None,
     ) -> None:
         self.setup, self.panel, self.player, self.rig = setup, panel, player, rig
@@ -116,6 +119,7 @@ class Actions:
             wait_idle=wait_idle,
             results=results,
             load_state=self.load_state,
+            report_sweeps=report_sweeps,
             flush=flush,
         )
         #: The session's own plants (fitted in the Rig tab, loaded from a file), offered in the

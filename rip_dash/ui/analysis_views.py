@@ -83,6 +83,29 @@ class AnalysisViews:
             if self._bridge is None:
                 self._bridge = self.gui.add_html(bridge_html())  # on the job thread: the root container
 
+    def report_sizes(self) -> dict[str, Any]:
+        """The sweep sizes the Robustness and Region of attraction tabs hold, for the HTML report.
+
+        Checked as those tabs' Run buttons check them, so the report's sweeps are the ones
+        the tabs would run; the keys are :class:`rip_dash.report.SweepOptions`'s.
+
+        Raises
+        ------
+        RobustnessError, RoaError
+            A size beyond the dashboard's limits, or a grid that does not parse.
+        """
+        mc = self.robustness.inputs()
+        RobustnessView.check_limits(mc["samples"], mc["seed"])
+        alpha, alpha_dot = self.roa.texts()
+        RoaView.grids(alpha, alpha_dot)
+        return {
+            "samples": mc["samples"],
+            "tolerance": mc["tolerance"],
+            "seed": mc["seed"],
+            "alpha_deg": alpha,
+            "alpha_dot_deg": alpha_dot,
+        }
+
     def inputs_changed(self) -> None:
         """A change of the dashboard's inputs: cancel the sweep in flight."""
         self.job.cancel()

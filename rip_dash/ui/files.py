@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from typing import Any
 
@@ -102,6 +102,11 @@ class Files:
         The latest results, or None.
     load_state : callable
         ``load_state(preset, params, design, sim)``: show a loaded file's state.
+    report_sweeps : callable, optional
+        The sizes of the HTML report's sweeps, the keyword arguments of
+        :class:`rip_dash.report.SweepOptions` (the analysis tabs': the report shows what
+        they would run); may raise a :class:`~rip_dash.errors.RipDashError`, which the page
+        shows. None: the report's own defaults.
     flush : callable
         Send buffered messages now.
     """
@@ -114,10 +119,12 @@ class Files:
         wait_idle: Callable[[float], bool],
         results: Callable[[], Results | None],
         load_state: Callable[[str, PlantParams, DesignSpec, Any], None],
+        report_sweeps: Callable[[], Mapping[str, Any]] | None = None,
         flush: Callable[[], None] = lambda: None,
     ) -> None:
         self.export, self._preset = export, preset
         self._wait_idle, self._results, self._load_state = wait_idle, results, load_state
+        self._report_sweeps = report_sweeps
         self._flush = flush
         self._report: Future[str | None] | None = None  # the HTML report being built
 
@@ -171,7 +178,7 @@ class Files:
         return future
 
     def _build_report(self, client: Any) -> str | None:
-        from rip_dash.report import REPORT_FILENAME, build_report  # plotly: on the first report only
+        from rip_dash.report import REPORT_FILENAME, SweepOptions, build_report  # plotly: on the first report
 
         self._wait_idle(EXPORT_WAIT)
         res = self._results()
@@ -180,8 +187,15 @@ class Files:
             self._flush()
             return None
         try:
+            sizes = self._report_sweeps() if self._report_sweeps is not None else {}
+            sweeps = SweepOptions(**sizes)
             text = build_report(
-                res.params, res.designs.spec, res.sim, preset=self._preset(), skip_failed_sweeps=True
+                res.params,
+                res.designs.spec,
+                res.sim,
+                sweeps=sweeps,
+                preset=self._preset(),
+                skip_failed_sweeps=True,
             )
         except RipDashError as exc:
             self.export.message.content = f"✖ the HTML report failed: {exc}"
@@ -190,7 +204,12 @@ class Files:
         data = text.encode("utf-8")
         if client is not None:
             client.send_file_download(REPORT_FILENAME, data, save_immediately=True)
-        self.export.message.content = f"✔ downloaded **{REPORT_FILENAME}** ({len(data) / 1e6:.1f} MB)"
+        ga, gb = sweeps.grids()
+        whose = "default" if self._report_sweeps is None else "the Robustness and Region of attraction tabs'"
+        self.export.message.content = (
+            f"✔ downloaded **{REPORT_FILENAME}** ({len(data) / 1e6:.1f} MB); sweeps of {whose} sizes: "
+            f"{sweeps.samples:,} plants within ±{sweeps.tolerance:g} %, {ga.n} × {gb.n} starts"
+        )
         self._flush()
         return text
 

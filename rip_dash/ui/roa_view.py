@@ -87,15 +87,25 @@ class RoaView:
     # ------------------------------------------------------------------ run
     def run(self) -> None:
         """The button: map the regions of the current inputs (on the job thread)."""
-        texts = (str(self.alpha.value), str(self.alpha_dot.value))
+        texts = self.texts()
         task = self.panel.task(
             lambda: self.recipe(self.link.current(), *texts), self._finish, self._started, self._show
         )
         self.job.submit(task)
 
+    def texts(self) -> tuple[str, str]:
+        """The α0 and α̇0 grids as typed (``'LO:HI:N'``, [deg] and [deg/s])."""
+        return str(self.alpha.value), str(self.alpha_dot.value)
+
     @staticmethod
-    def recipe(results: Results, alpha: str, alpha_dot: str) -> Concat:
-        """The three maps' recipes (FSF, LQR, PID) as one sweep."""
+    def grids(alpha: str, alpha_dot: str) -> tuple[GridSpec, GridSpec]:
+        """The two grids, parsed and held to the dashboard's :data:`MAX_POINTS` a side.
+
+        Raises
+        ------
+        RoaError
+            A grid that does not parse, or has too many points; the message names it.
+        """
         grids: list[GridSpec] = []
         for text, what in ((alpha, "α0"), (alpha_dot, "α̇0")):
             try:
@@ -105,6 +115,12 @@ class RoaView:
             if g.n > MAX_POINTS:
                 raise RoaError(f"{what} grid: at most {MAX_POINTS} points in the dashboard, got {g.n}")
             grids.append(g)
+        return grids[0], grids[1]
+
+    @staticmethod
+    def recipe(results: Results, alpha: str, alpha_dot: str) -> Concat:
+        """The three maps' recipes (FSF, LQR, PID) as one sweep."""
+        grids = RoaView.grids(alpha, alpha_dot)
         spec = sweep_spec(results).replace(swingup=False)
         theta_dot = math.degrees(spec.x0[2])
         a, b = (tuple(g.linear().tolist()) for g in grids)

@@ -89,11 +89,22 @@ class RobustnessView:
         results: Results, controllers: tuple[str, ...], samples: Any, tolerance: Any, seed: Any
     ) -> MonteCarlo:
         """The :class:`~rip_dash.robustness.MonteCarlo` of the results on screen (checked by it)."""
+        RobustnessView.check_limits(samples, seed)
+        return MonteCarlo(results.designs, sweep_spec(results), controllers, samples, tolerance, seed)
+
+    @staticmethod
+    def check_limits(samples: Any, seed: Any) -> None:
+        """The dashboard's own limits on a Monte Carlo (the engine checks the rest).
+
+        Raises
+        ------
+        RobustnessError
+            More than :data:`MAX_SAMPLES` samples, or a seed of 2**32 or more.
+        """
         if isinstance(samples, int) and samples > MAX_SAMPLES:
             raise RobustnessError(f"at most {MAX_SAMPLES:,} samples in the dashboard, got {samples:,}")
         if isinstance(seed, int) and seed >= 2**32:
             raise RobustnessError(f"seed must be below 2**32 in the dashboard, got {seed}")
-        return MonteCarlo(results.designs, sweep_spec(results), controllers, samples, tolerance, seed)
 
     def _started(self, mc: MonteCarlo) -> None:
         self._ensure_plots()

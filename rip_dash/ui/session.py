@@ -158,6 +158,7 @@ class Session:
             wait_idle=self.wait_idle,
             results=lambda: self.results,
             show_error=self._show_error,
+            report_sweeps=self.analyses.report_sizes,  # the report's sweeps are the tabs' own
             flush=flush,
         )
         self.request()
