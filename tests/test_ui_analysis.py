@@ -268,6 +268,12 @@ def test_a_click_on_a_sample_plays_that_run(app: DashApp) -> None:
         assert await _until(lambda: s.player.run is not None and np.array_equal(s.player.run.x, want.x))
         assert s.playback.animate.value == "FSF"
         assert f"FSF sample #{sample} (not caught)" in view.panel.message.content
+        drawn = view.result.mc.run(3 * sample).params  # the rig is drawn to the sample's lengths
+        assert (s.rig.r, s.rig.L) == (drawn.r, drawn.L) != (s.plant.r, s.plant.L)
+        assert s.player.run_plant == drawn
+        s.apply_values({"q22": 2.0})  # the next change shows the session's plant again
+        assert await _until(lambda: s.player.run_plant == s.plant and s.player.run is not None)
+        assert (s.rig.r, s.rig.L) == (s.plant.r, s.plant.L)
         await c.close()
 
     _go(go())

@@ -123,7 +123,9 @@ class Player:
         self._lock = threading.RLock()
         self._state = pb.Playback()
         self._runs: dict[str, SimResult] = {}
+        self._runs_plant: PlantParams | None = None  # the plant of _runs when not the session's
         self.run: SimResult | None = None  #: the run the rig shows
+        self.run_plant: PlantParams | None = None  #: the plant of that run (the rig's lengths)
         self._tips = np.zeros((0, 3))
         self._version = 0
         self._still_shown: tuple[float, float, int, str, np.ndarray] | None = None
@@ -166,10 +168,14 @@ class Player:
         """Show simulated time ``t`` [s]; ``play`` plays from there, else pauses."""
         self.handle(pb.Seek(t, play))
 
-    def follow(self, runs: dict[str, SimResult]) -> None:
-        """The runs on screen: the rig shows the one chosen in ``animate``."""
+    def follow(self, runs: dict[str, SimResult], plant: PlantParams | None = None) -> None:
+        """The runs on screen: the rig shows the one chosen in ``animate``.
+
+        ``plant``: the plant the runs are of, when it is not the session's (a Monte Carlo
+        sample's): the rig is drawn to its lengths while they are shown.
+        """
         with self._lock:
-            self._runs = dict(runs)
+            self._runs, self._runs_plant = dict(runs), plant
             self._take_run()
 
     def set_max_time(self, duration: float) -> None:
@@ -210,8 +216,11 @@ class Player:
         run = self._runs.get(self.controls.animated_key)
         if run is None or run is self.run:
             return
-        p = self._plant()
-        self.run, self._tips = run, tip_positions(run.x[:, 0], run.x[:, 1], p.r, p.L)
+        p = self._runs_plant if self._runs_plant is not None else self._plant()
+        if (self.rig.r, self.rig.L) != (p.r, p.L):  # a sample's plant, or back from one
+            self.rig.set_lengths(p.r, p.L)
+        self.run_plant, self.run = p, run  # the plant first: a reader that sees the run sees its plant
+        self._tips = tip_positions(run.x[:, 0], run.x[:, 1], p.r, p.L)
         self._version += 1
         end = float(run.t[-1]) if run.t.size else 0.0
         self._state, _ = pb.step(
@@ -254,9 +263,8 @@ class Player:
                 self.controls.buttons.options = (first, *options[1:])
 
     def _send_clip(self, action: pb.SendClip) -> None:
-        run = self.run
-        assert run is not None
-        p = self._plant()
+        run, p = self.run, self.run_plant
+        assert run is not None and p is not None
         trail = bool(self.controls.trail.value)
         glb = playback_glb(
             run, p.r, p.L, t0=action.t0, speed=action.speed, trail=trail, lead=action.lead, hold=action.hold

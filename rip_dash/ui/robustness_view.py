@@ -167,8 +167,9 @@ class RobustnessView:
         name, sample = parse_sample(text, mc.controllers, mc.samples)
         c = mc.controllers.index(name)
         i = sample * len(mc.controllers) + c
-        replay = simulate_run(mc.run(i))
-        self.link.play(name, replay)
+        sample_run = mc.run(i)
+        replay = simulate_run(sample_run)
+        self.link.play(name, replay, sample_run.params)  # the rig drawn to the sample's r and L
         ok = bool(run.outcomes.success[i])
         dev = dict(zip(mc.vary or (), mc.deviations()[sample].tolist(), strict=True))
         top = sorted(dev, key=lambda k: -abs(dev[k]))[:3]

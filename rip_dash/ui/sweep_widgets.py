@@ -17,6 +17,7 @@ from typing import Any
 import viser
 
 from rip_dash.errors import RipDashError
+from rip_dash.params import PlantParams
 from rip_dash.simulate import SimResult, SimSpec
 from rip_dash.sweep import Progress
 from rip_dash.ui.controls import CONTROLLERS
@@ -64,10 +65,14 @@ class SessionLink:
             raise RipDashError("no results yet: fix the inputs first")
         return res
 
-    def play(self, controller: str, run: SimResult) -> None:
-        """Play ``run`` on the rig from its start (until the next change replaces it)."""
+    def play(self, controller: str, run: SimResult, plant: PlantParams | None = None) -> None:
+        """Play ``run`` on the rig from its start (until the next change replaces it).
+
+        ``plant``: the plant of the run when it is not the session's (a Monte Carlo sample):
+        the rig is drawn to its lengths meanwhile.
+        """
         p = self.player
-        p.follow({controller: run})  # before ``animate``: its callback takes the run from here
+        p.follow({controller: run}, plant)  # before ``animate``: its callback takes the run from here
         p.controls.animate.value = CONTROLLERS[controller]
         p.seek(0.0, play=True)
 
