@@ -23,6 +23,7 @@ Modules, one job each:
 * :mod:`~rip_dash.ui.texts`: the markdown of gains, poles, Table 1 and status (no viser);
 * :mod:`~rip_dash.ui.layout`: panel widths for small windows, tab icons;
 * :mod:`~rip_dash.ui.netlog`: one-line network logs;
+* :mod:`~rip_dash.ui.browser`: Debian's headless Chromium for the browser tests and scripts;
 * :mod:`~rip_dash.ui.plots`, :mod:`~rip_dash.ui.scene`, :mod:`~rip_dash.ui.gltf`:
   chart data, the 3D rig and its animated GLB clips;
 * the Rig tab: :mod:`~rip_dash.ui.rig_view` (a recording against the model),
