@@ -211,13 +211,25 @@ def test_newer_run_replays_only_after_the_changes_pause() -> None:
     assert actions[0] == SendClip(0.0, 1.0) and state.clip_run == 2
 
 
-def test_newer_run_replaces_a_playing_clip_after_the_changes_pause() -> None:
+def test_a_playing_clip_holds_still_while_changes_come_then_the_newer_run_plays() -> None:
     state = playing_at(0.0)
     state, _ = step(state, NewRun(2, 3.0), 0.5)
-    _, actions = step(state, idle(last_change=0.5), 0.5 + REPLAY_AFTER - 0.01)
-    assert not any(isinstance(a, SendClip) for a in actions)
-    state, actions = step(state, idle(last_change=0.5), 0.5 + REPLAY_AFTER)
+    shown = state.clip.time(0.55)
+    held, actions = step(state, idle(last_change=0.5), 0.55)  # the first tick: the old clip stops there
+    assert actions == [StopClip(shown), MoveTimeSlider(round(shown, 2))]
+    assert held.mode is Mode.ENDED and held.clip is None and held.t == shown and held.playing
+    for now in (0.6, 0.5 + REPLAY_AFTER - 0.01):  # the changes go on: nothing moves, nothing is sent
+        held, actions = step(held, idle(last_change=0.5), now)
+        assert actions == []
+    state, actions = step(held, idle(last_change=0.5), 0.5 + REPLAY_AFTER)
     assert SendClip(0.0, 1.0) in actions and state.clip.run == 2 and state.clip.end == 3.0
+
+
+def test_a_clip_of_the_newest_run_plays_on_through_changes() -> None:
+    # a change whose results have not come yet (no newer run): the clip shown is still current
+    state = playing_at(0.0)
+    state, actions = step(state, Tick(idle=False, last_change=0.5), 0.6)
+    assert state.mode is Mode.PLAYING and not any(isinstance(a, StopClip) for a in actions)
 
 
 def test_paused_rig_takes_a_newer_run_as_a_still_pose_when_the_changes_pause() -> None:

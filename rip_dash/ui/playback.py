@@ -17,7 +17,8 @@ Modes
 ``PLAYING``
     A clip plays in the browser.
 ``ENDED``
-    The clip reached the end of its run; the still rig holds the last pose.
+    The clip reached the end of its run, or was stopped by changes to the inputs;
+    the still rig holds the pose it stopped at.
     The rig replays the run once the user stops changing things and a newer
     run is there, or, with ``loop`` on, :data:`LOOP_HOLD` after the end.
 ``PAUSED``
@@ -27,7 +28,14 @@ Scene messages delay the next results in the browser (viser applies queued
 messages only when it renders a frame), so the transitions that follow from
 new results wait until the changes pause (:data:`QUIET`, :data:`REPLAY_AFTER`);
 a clip that ends during a burst of changes keeps resting on its last pose
-meanwhile (at most until :data:`HOLD_LIMIT`).
+meanwhile (at most until :data:`HOLD_LIMIT`). A clip of an older run, though,
+stops where it is at the first tick after a newer run arrives while the
+changes go on (one scene message per burst): the rig holds still until they
+pause and then plays the newer run from its start. A playing clip makes the
+page render every frame, which on a machine without a GPU (software WebGL)
+takes the page's main thread for hundreds of milliseconds a frame, and the
+results of each change wait behind it (``benchmarks/bench_latency.py --type``:
+the stalls of up to a second were such frames).
 """
 
 from __future__ import annotations
@@ -286,7 +294,13 @@ def _tick(state: Playback, tick: Tick, now: float) -> tuple[Playback, list[Actio
     newer = settled and state.run > state.clip_run
     actions: list[Action] = []
     clip = state.clip
-    if clip is not None:
+    if clip is not None and state.run > clip.run and not settled:  # changes are coming: hold still
+        t = clip.time(now)
+        state = dataclasses.replace(
+            state, mode=Mode.ENDED, t=t, clip=None, replay_at=None, still_dirty=False, still_stale=False
+        )
+        actions += [StopClip(t), MoveTimeSlider(round(t, 2))]
+    elif clip is not None:
         if not clip.still_hidden and now >= clip.started + HIDE_STILL_AFTER:
             clip = dataclasses.replace(clip, still_hidden=True)
             state = dataclasses.replace(state, clip=clip)
