@@ -171,7 +171,7 @@ def test_wrong_types_for_a_number_are_dropped(app: DashApp, value: object, caplo
     async def go() -> None:
         bystander = await _connected(app)
         hostile = await _connected(app)
-        n = len(hostile.gains)
+        n = await _settled_count(hostile)  # its first results may still be on their way
         await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
         await asyncio.sleep(0.5)
         assert len(hostile.gains) == n  # nothing recomputed from it
@@ -194,7 +194,7 @@ def test_non_finite_numbers_show_a_message_and_never_reach_the_engine(app: DashA
     async def go() -> None:
         bystander = await _connected(app)
         hostile = await _connected(app)
-        n = len(hostile.gains)
+        n = await _settled_count(hostile)  # its first results may still be on their way
         await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
         # the page says which control is wrong, in one line (rip_dash.ui.values.check_value)
         assert await hostile.wait_for(
@@ -243,7 +243,7 @@ def test_bad_text_in_a_weight_box_shows_one_line(app: DashApp, text: str, messag
     async def go() -> None:
         bystander = await _connected(app)
         hostile = await _connected(app)
-        n = len(hostile.gains)
+        n = await _settled_count(hostile)  # its first results may still be on their way
         await hostile.send(gui_update(await hostile.uuid(Q22_LABEL), value=text))
         assert await hostile.wait_for(lambda: any(message in t for t in _errors_in_page(hostile)), 20), (
             hostile.markdown
@@ -531,7 +531,7 @@ def test_bad_numbers_for_the_rig_inputs_show_one_line(
 ) -> None:
     async def go() -> None:
         hostile = await _connected(app)
-        n = len(hostile.gains)
+        n = await _settled_count(hostile)  # its first results may still be on their way
         await hostile.send(gui_update(await hostile.uuid(label), value=value))
         assert await hostile.wait_for(lambda: any(message in t for t in _errors_in_page(hostile)), 20), (
             hostile.markdown
