@@ -178,6 +178,35 @@ def test_sent_cache_sends_only_what_changed_per_handle_and_attribute() -> None:
     assert not cache.put(a, "content", "z") and a.content == "y"  # closed: nothing more is sent
 
 
+def test_sent_cache_sends_in_the_order_it_records_across_threads() -> None:
+    # thread A's assignment is slow (it waits up to 0.5 s for thread B to finish); B puts a newer
+    # value meanwhile. The page must end on B's value, the one the cache holds as sent.
+    b_done = threading.Event()
+
+    class Slow:
+        def __init__(self) -> None:
+            self.values: list[str] = []
+
+        def __setattr__(self, name: str, value: object) -> None:
+            if name == "content":
+                if value == "a":
+                    b_done.wait(0.5)
+                self.values.append(value)  # type: ignore[arg-type]
+            object.__setattr__(self, name, value)
+
+    cache, handle = SentCache(), Slow()
+    a = threading.Thread(target=cache.put, args=(handle, "content", "a"))
+    a.start()
+    while not cache.sent:  # A has recorded "a" and is assigning it
+        pass
+    b = threading.Thread(target=lambda: (cache.put(handle, "content", "b"), b_done.set()))
+    b.start()
+    a.join(5)
+    b.join(5)
+    assert handle.values == ["a", "b"] and handle.content == "b"
+    assert not cache.put(handle, "content", "b")  # what the cache holds is what the page shows
+
+
 # --- the action table ---------------------------------------------------------------------
 
 

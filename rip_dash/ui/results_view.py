@@ -39,7 +39,7 @@ class SentCache:
 
     def __init__(self) -> None:
         self._sent: dict[int, tuple[Any, dict[str, Any]]] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: an assignment may call back into put()
         self._closed = False
         self.sent = 0  #: assignments made
         self.skipped = 0  #: assignments saved because the value was already there
@@ -56,7 +56,10 @@ class SentCache:
                 return False
             entry[1][attr] = value
             self.sent += 1
-        setattr(handle, attr, value)
+            # under the lock: two threads writing one handle (the status line is written by the
+            # worker and by callbacks) must send in the order they recorded, or the page could
+            # keep the older value while the cache holds the newer one and skips it from then on
+            setattr(handle, attr, value)
         return True
 
     def close(self) -> None:
