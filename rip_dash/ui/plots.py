@@ -100,6 +100,7 @@ class RunSignals:
     """
 
     def __init__(self) -> None:
+        self._grid_of: tuple[float, float] | None = None  # (duration, dt) of the grid held
         self._t: np.ndarray | None = None
         self._nan: np.ndarray = np.zeros(0)
         # id(run) -> (run, {signal key: (values on the grid, finite min, finite max)})
@@ -107,9 +108,9 @@ class RunSignals:
 
     def grid(self, duration: float, dt: float = 0.001) -> np.ndarray:
         """:func:`time_grid`, the same array object while ``duration`` and ``dt`` hold."""
-        t = time_grid(duration, dt)
-        if self._t is None or not np.array_equal(self._t, t):
-            self._t, self._nan = t, np.full(t.shape, np.nan)
+        if self._t is None or self._grid_of != (duration, dt):
+            self._grid_of, self._t = (duration, dt), time_grid(duration, dt)
+            self._nan = np.full(self._t.shape, np.nan)
             self._runs.clear()
         return self._t
 
@@ -124,7 +125,7 @@ class RunSignals:
         if t is not self._t:
             raise ValueError("series() takes the grid that grid() returned")
         columns: list[np.ndarray] = [t]
-        lows: list[float] = []
+        extremes: list[float] = []  # each shown run's finite min and max
         live = {id(r) for r in (*runs.values(), *previous.values()) if r is not None}
         for run in (*(runs.get(c) for c in CONTROLLERS), *(previous.get(c) for c in CONTROLLERS)):
             if run is None or run.t.size == 0:
@@ -138,10 +139,10 @@ class RunSignals:
                 signals[key] = (y, *((float(finite.min()), float(finite.max())) if finite.size else ()))
             y, *limits = signals[key]
             columns.append(y)
-            lows.extend(limits)
+            extremes.extend(limits)
         for stale in self._runs.keys() - live:
             del self._runs[stale]
-        return tuple(columns), nice_range([np.array(lows)])
+        return tuple(columns), nice_range([np.array(extremes)])
 
 
 def nice_range(arrays: Sequence[np.ndarray], pad: float = 0.06) -> tuple[float, float]:
