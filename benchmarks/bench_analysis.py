@@ -15,12 +15,12 @@ Measured in the same run:
 
 * ``kernel``: ``run_kernel`` alone on records built beforehand, one core, over the first
   500 runs of the Monte Carlo (the baseline of benchmarks/bench_sweep.py);
-* ``engine``: :func:`rip_dash.sweep.run_sweep` of the same recipe with the dashboard's
-  chunks (:data:`rip_dash.ui.sweep_job.UI_CHUNK`) on both cores;
+* ``engine``: :func:`rip_dash.sweeps.engine.run_sweep` of the same recipe with the dashboard's
+  chunks (:data:`rip_dash.ui.analysis.sweep_job.UI_CHUNK`) on both cores;
 * ``view``: the dashboard, as above; ``first progress``: from Run to the first progress
   update; ``updates``: progress updates per run. The first Run of a session (importing
   plotly and queueing viser's 4.8 MB plotly.min.js) is reported apart;
-* the recompute worker during a sweep: the time of its job (:func:`rip_dash.ui.state.compute`
+* the recompute worker during a sweep: the time of its job (:func:`rip_dash.ui.results.state.compute`
   of a new q22: design + 3 runs, on this thread), idle and while a 60,000-run Monte Carlo
   streams on the session's sweep job (a change in the page would cancel that sweep; this
   measures what the sweep costs a recompute that runs beside it).
@@ -62,14 +62,14 @@ import time  # noqa: E402
 
 import viser  # noqa: E402
 
-from rip_dash.roa import RegionRecipe  # noqa: E402
-from rip_dash.robustness import MonteCarlo  # noqa: E402
 from rip_dash.simulate import run_kernel  # noqa: E402
-from rip_dash.sweep import kernel_record, run_sweep  # noqa: E402
-from rip_dash.ui.roa_view import RoaView  # noqa: E402
+from rip_dash.sweeps.engine import kernel_record, run_sweep  # noqa: E402
+from rip_dash.sweeps.roa import RegionRecipe  # noqa: E402
+from rip_dash.sweeps.robustness import MonteCarlo  # noqa: E402
+from rip_dash.ui.analysis.roa_view import RoaView  # noqa: E402
+from rip_dash.ui.analysis.sweep_job import UI_CHUNK  # noqa: E402
+from rip_dash.ui.analysis.sweep_widgets import sweep_spec  # noqa: E402
 from rip_dash.ui.session import Session  # noqa: E402
-from rip_dash.ui.sweep_job import UI_CHUNK  # noqa: E402
-from rip_dash.ui.sweep_widgets import sweep_spec  # noqa: E402
 
 
 def _median(xs: list[float]) -> float:
@@ -100,7 +100,7 @@ def _time_view(session: Session, view, repeat: int) -> dict[str, float]:
 
 def _recompute_latency(res, values: list[float]) -> float:
     """Median time of the recompute worker's job (design + 3 runs) for new q22 values [s]."""
-    from rip_dash.ui import state
+    from rip_dash.ui.results import state
 
     out = []
     for v in values:

@@ -6,7 +6,7 @@ rip_dash does not depend on it. Prints a Markdown table and the figures as
 JSON on the last line; every figure is from this one run, the two writers
 alternating call by call.
 
-The clip is the dashboard's: :func:`rip_dash.ui.scene.playback_glb` of a 10 s
+The clip is the dashboard's: :func:`rip_dash.ui.playback.scene.playback_glb` of a 10 s
 energy swing-up and LQR catch (``paper`` preset, 1 kHz), from t0 = 0 at speed 1,
 with the tip trail. It needs what the writer offers: meshes with one material
 per colour, a node tree, a skinned mesh with per-vertex colours (the 60 trail
@@ -14,7 +14,7 @@ dots in one draw call), node animations of ``translation`` and ``rotation``
 with ``LINEAR`` samplers, ``STEP`` samplers for the mode colour, and accessor
 windows into one long array (the trail dots replay one tip path, offset).
 
-``PygltflibBuilder`` below has :class:`rip_dash.ui.gltf.GlbBuilder`'s methods
+``PygltflibBuilder`` below has :class:`rip_dash.ui.playback.gltf.GlbBuilder`'s methods
 but builds pygltflib's document objects and lets pygltflib write the
 container, and ``playback_glb`` runs unchanged with either builder. Both
 outputs are decoded with an independent reader written from the glTF 2.0
@@ -48,11 +48,11 @@ try:
 except ImportError:
     gl = None
 
-import rip_dash.ui.scene as scene
+import rip_dash.ui.playback.scene as scene
 from rip_dash.design import design_all
 from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec, simulate
-from rip_dash.ui.gltf import GlbBuilder, Mesh, srgb_to_linear
+from rip_dash.ui.playback.gltf import GlbBuilder, Mesh, srgb_to_linear
 
 _FLOAT, _UINT, _USHORT = 5126, 5125, 5123
 _COMPONENT = {np.dtype(np.uint32): _UINT, np.dtype(np.uint16): _USHORT}

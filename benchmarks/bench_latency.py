@@ -86,11 +86,12 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, not an installed copy
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/chromium.py
 
+from chromium import launch_chromium, text_box
 from playwright.sync_api import Page, sync_playwright
 
 from rip_dash.ui import DashApp
-from rip_dash.ui.browser import launch_chromium, text_box
 
 BLOCK = 8  # typed changes per block (and arrow steps per block in --compare); --gap pauses between blocks
 STALL_MS = 200.0  # a change slower than this is a stall and gets attributed
@@ -219,8 +220,8 @@ def _expected_rows(values: tuple[str, ...]) -> dict[str, str]:
     """The LQR row the page must show for each typed q22 (a fresh design here)."""
     from rip_dash.design import design_all
     from rip_dash.params import load_preset
-    from rip_dash.ui.texts import gains_markdown
-    from rip_dash.ui.values import default_values, specs_from_values
+    from rip_dash.ui.panel.values import default_values, specs_from_values
+    from rip_dash.ui.results.texts import gains_markdown
 
     base = load_preset("paper")
     rows = {}
@@ -277,7 +278,7 @@ class ServerLog:
         amb.AsyncMessageBuffer.window_generator = logged
 
         # the recompute itself: wherever the dashboard imported state.compute
-        from rip_dash.ui import state
+        from rip_dash.ui.results import state
 
         compute = state.compute
 

@@ -29,7 +29,7 @@ What is measured, per change
 * **CPU per change**: the server's user+system CPU time over the run divided by the
   number of changes sent; **RSS** before and after.
 * **Nothing lost**: after the last change, each client's final gains text must equal
-  :func:`rip_dash.ui.texts.gains_markdown` of :func:`rip_dash.design.design_all` on its own
+  :func:`rip_dash.ui.results.texts.gains_markdown` of :func:`rip_dash.design.design_all` on its own
   final values; every gains text a client received must belong to one of its own values
   (the clients' value sets are disjoint), so there is no cross-talk.
 
@@ -46,7 +46,7 @@ Target (issue 7): with 30 clients changing q22 twice a second, p95 <= 250 ms.
 Measured 2026-12-14 on the shared 2-core machine (load average 4-8 from other jobs, so the
 server got only 0.6-0.9 of a core; latencies at N = 30 varied 30x between repeats of the
 SAME code, CPU per result is the steadier figure). "before" is commit 750d29d, "after"
-adds the shared run cache (rip_dash.ui.state) and the faster GLB trail:
+adds the shared run cache (rip_dash.ui.results.state) and the faster GLB trail:
 
     N   code    median   p95     max     CPU/result  RSS connected -> end
     1   before  13 ms    53 ms   91 ms   15.8 ms     185 -> 187 MB
@@ -405,8 +405,8 @@ def expected_gains(q22_values: list[float]) -> dict[str, float]:
     """Gains text of a fresh design for each q22 (all other values at their defaults)."""
     from rip_dash.design import design_all
     from rip_dash.params import load_preset
-    from rip_dash.ui.texts import gains_markdown
-    from rip_dash.ui.values import default_values, specs_from_values
+    from rip_dash.ui.panel.values import default_values, specs_from_values
+    from rip_dash.ui.results.texts import gains_markdown
 
     base = load_preset("paper")
     out: dict[str, float] = {}
@@ -471,7 +471,7 @@ async def run_load(
         for text, v in expected_gains(client_values(c, values_per_client)).items():
             by_text[text] = (c, v)
     # the gains of the starting q22: a tab may see them again while it is being synced (not cross-talk)
-    from rip_dash.ui.values import default_values
+    from rip_dash.ui.panel.values import default_values
 
     initial = set(expected_gains([float(default_values()["q22"])]))
     conns = [ViserClient(url) for _ in range(clients)]

@@ -39,7 +39,7 @@ import time
 
 from rip_dash.design import design_all
 from rip_dash.params import load_preset
-from rip_dash.report import SweepOptions, build_report
+from rip_dash.report.build import SweepOptions, build_report
 from rip_dash.simulate import SimSpec, simulate
 
 

@@ -40,10 +40,10 @@ import time
 
 from rip_dash.design import design_all
 from rip_dash.params import load_preset
-from rip_dash.roa import RegionRecipe
-from rip_dash.robustness import MonteCarlo
 from rip_dash.simulate import SimSpec, run_kernel
-from rip_dash.sweep import kernel_record, run_chunk, run_sweep
+from rip_dash.sweeps.engine import kernel_record, run_chunk, run_sweep
+from rip_dash.sweeps.roa import RegionRecipe
+from rip_dash.sweeps.robustness import MonteCarlo
 
 
 def _median_time(fn, repeat: int) -> float:

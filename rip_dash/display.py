@@ -1,7 +1,7 @@
 """How numbers read on the page: fixed decimals and poles, for the dashboard and the report.
 
-Pure formatting, no viser: :mod:`rip_dash.ui.texts` (the dashboard's markdown) and
-:mod:`rip_dash.report_html` (the HTML report) write gains, poles and metrics alike.
+Pure formatting, no viser: :mod:`rip_dash.ui.results.texts` (the dashboard's markdown) and
+:mod:`rip_dash.report.html` (the HTML report) write gains, poles and metrics alike.
 """
 
 from __future__ import annotations

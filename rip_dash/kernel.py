@@ -2,7 +2,7 @@
 
 It integrates the nonlinear plant (:mod:`rip_dash.model`) with classical RK4 under
 sample-and-hold control, exactly as :mod:`rip_dash.simulate` documents the loop; that module
-fills the kernel's record and wraps its output. :mod:`rip_dash.sweep_kernel` runs the same
+fills the kernel's record and wraps its output. :mod:`rip_dash.sweeps.kernel` runs the same
 function on many records, so a sweep's run is bitwise the single run.
 
 Control structure (the paper's section III-B)
@@ -84,7 +84,7 @@ class Controller(IntEnum):
 class Mode(IntEnum):
     """What the controller is doing at a sample; the values of :attr:`SimResult.mode`.
 
-    The dashboard colours the rig by these values (``rip_dash.ui.scene.MODE_COLORS``).
+    The dashboard colours the rig by these values (``rip_dash.ui.playback.scene.MODE_COLORS``).
     """
 
     OFF = 0

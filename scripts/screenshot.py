@@ -3,7 +3,7 @@
 Starts the dashboard in-process on a free port, opens it in Debian's
 ``chromium`` through Playwright, waits for the first results and a few
 animation frames, and saves a screenshot. The panels adapt to the window
-(:func:`rip_dash.ui.layout.adapt_to_viewport`), so the projector sizes are::
+(:func:`rip_dash.ui.web.layout.adapt_to_viewport`), so the projector sizes are::
 
     python scripts/screenshot.py --width 1024 --height 768 --out assets/projector-1024x768.png
     python scripts/screenshot.py --width 1280 --height 720 --out assets/projector-1280x720.png
@@ -24,10 +24,12 @@ from pathlib import Path
 from playwright.sync_api import sync_playwright
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, not an installed copy
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/chromium.py
 
+
+from chromium import launch_chromium
 
 from rip_dash.ui import DashApp
-from rip_dash.ui.browser import launch_chromium
 
 
 def main() -> None:

@@ -8,12 +8,12 @@ from collections.abc import Iterator
 
 import pytest
 import viser
+from chromium import chromium_path, launch_chromium
 from playwright.sync_api import Browser, sync_playwright
 
 from rip_dash.design import Designs, design_all
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import DashApp
-from rip_dash.ui.browser import chromium_path, launch_chromium
 from rip_dash.ui.session import Session
 
 
@@ -48,7 +48,7 @@ def app() -> Iterator[DashApp]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
-    """Debian's headless Chromium with software WebGL (rip_dash.ui.browser)."""
+    """Debian's headless Chromium with software WebGL (tests/chromium.py)."""
     assert chromium_path(), "Debian's chromium must be installed (apt-get install chromium)"
     with sync_playwright() as pw:
         b = launch_chromium(pw)

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from chromium import text_box
 from playwright.sync_api import Browser, Page, expect
 
 from rip_dash.export import load_json
 from rip_dash.ui import DashApp
-from rip_dash.ui.browser import text_box
 
 pytestmark = pytest.mark.browser
 expect.set_options(timeout=20_000)  # a loaded 2-core CI machine renders WebGL in software

@@ -1,6 +1,6 @@
 """The analysis tabs in a real Chromium: a mouse click on a plotly heat-map cell reaches the server.
 
-This is the test of the click bridge (:mod:`rip_dash.ui.plot_clicks`): the page's own
+This is the test of the click bridge (:mod:`rip_dash.ui.analysis.plot_clicks`): the page's own
 ``plotly_click`` event, from a real mouse click on a cell of the region-of-attraction map,
 writes the cell into the "ROA start" box, and the session's initial state becomes that
 cell. Every request the page makes, websockets included, is recorded: nothing may go to
@@ -14,11 +14,11 @@ import time
 from collections.abc import Iterator
 
 import pytest
+from chromium import text_box
 from playwright.sync_api import Browser, Page, expect
 
 from rip_dash.ui import DashApp
-from rip_dash.ui.browser import text_box
-from rip_dash.ui.roa_view import START_LABEL
+from rip_dash.ui.analysis.roa_view import START_LABEL
 
 pytestmark = pytest.mark.browser
 expect.set_options(timeout=60_000)  # plotly.min.js (4.8 MB) is evaluated on a loaded 2-core machine

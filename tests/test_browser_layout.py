@@ -1,6 +1,6 @@
 """The panels adapt to small windows: a classroom projector keeps half its width for the 3D view.
 
-The rule itself (:func:`rip_dash.ui.layout.layout_for`) is tested directly;
+The rule itself (:func:`rip_dash.ui.web.layout.layout_for`) is tested directly;
 the tests marked ``browser`` load the dashboard in Debian's Chromium at the
 two usual projector sizes and measure what is on screen.
 """
@@ -11,12 +11,12 @@ import itertools
 import math
 
 import pytest
+from chromium import text_box
 from playwright.sync_api import Browser, Page, expect
 
 from rip_dash.errors import RipDashError
 from rip_dash.ui import DashApp
-from rip_dash.ui.browser import text_box
-from rip_dash.ui.layout import (
+from rip_dash.ui.web.layout import (
     DESKTOP_LEFT,
     DESKTOP_RIGHT,
     MIN_LEFT,

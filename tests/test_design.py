@@ -356,8 +356,12 @@ def test_outer_loop_bode_and_margins_agree_with_python_control(designs_pid):
     w = pid.bode_omega[::20]
     resp = L(np.exp(1j * w * pid.ts))
     np.testing.assert_allclose(20 * np.log10(np.abs(resp)), pid.bode_mag_db[::20], atol=1e-6)
-    gm, pm, w_pc, w_gc = ct.margin(L)
-    # margins are interpolated on a 400-point grid: 0.01 dB, 0.01 deg, 0.1 % in frequency
+    # python-control's polynomial margins find spurious crossings near w = 1e-5 rad/s, where the loop's
+    # pole at z = 1 nearly cancels (which ones depends on the numpy release): take its margins of the
+    # frequency response from 0.01 rad/s to Nyquist, 4000 log-spaced points, instead
+    w_frd = np.logspace(-2, np.log10(np.pi / pid.ts) - 1e-6, 4000)
+    gm, pm, w_pc, w_gc = ct.margin(ct.frd(L, w_frd))
+    # ours are interpolated on a 400-point grid: 0.01 dB, 0.01 deg, 0.1 % in frequency
     assert pid.gain_margin_db == pytest.approx(20 * np.log10(gm), abs=0.01)
     assert pid.phase_margin_deg == pytest.approx(pm, abs=0.01)
     assert pid.w_gain_cross == pytest.approx(w_gc, rel=1e-3)

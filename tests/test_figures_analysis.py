@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from rip_dash.figures.analysis import influential_parameters, qmap_figure, roa_figure, robustness_figures
-from rip_dash.qmap import QMap
-from rip_dash.roa import GridSpec, region_of_attraction
-from rip_dash.robustness import RobustnessRun, robustness, robustness_run
 from rip_dash.simulate import SimSpec
-from rip_dash.sweep import run_sweep
+from rip_dash.sweeps.engine import run_sweep
+from rip_dash.sweeps.qmap import QMap
+from rip_dash.sweeps.roa import GridSpec, region_of_attraction
+from rip_dash.sweeps.robustness import RobustnessRun, robustness, robustness_run
 
 SPEC = SimSpec(duration=2.0, x0=(0.0, math.radians(8.0), 0.0, 0.0))
 

@@ -1,7 +1,7 @@
 """The GLB writer and the playback clip, read back with an independent minimal glTF reader.
 
 The reader follows the glTF 2.0 specification (container layout, accessors,
-animation samplers) and shares no code with :mod:`rip_dash.ui.gltf`. A real
+animation samplers) and shares no code with :mod:`rip_dash.ui.playback.gltf`. A real
 consumer, three.js's GLTFLoader, plays the clip in ``test_browser.py``.
 """
 
@@ -17,8 +17,8 @@ import pytest
 from rip_dash.design import DesignSpec, design_all
 from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec, simulate
-from rip_dash.ui.gltf import GlbBuilder, Mesh, srgb_to_linear
-from rip_dash.ui.scene import (
+from rip_dash.ui.playback.gltf import GlbBuilder, Mesh, srgb_to_linear
+from rip_dash.ui.playback.scene import (
     JOINT_OFFSET,
     KEY_PERIOD,
     PIVOT_HEIGHT,

@@ -133,7 +133,7 @@ def test_malformed_frames_close_at_most_their_own_connection(
 
     with caplog.at_level(logging.INFO):
         _run(go())
-    assert "Traceback" not in caplog.text  # at most one line (rip_dash.ui.netlog)
+    assert "Traceback" not in caplog.text  # at most one line (rip_dash.ui.web.netlog)
 
 
 def test_frame_over_the_size_limit_closes_only_that_connection(app: DashApp) -> None:
@@ -196,7 +196,7 @@ def test_non_finite_numbers_show_a_message_and_never_reach_the_engine(app: DashA
         hostile = await _connected(app)
         n = await _settled_count(hostile)  # its first results may still be on their way
         await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
-        # the page says which control is wrong, in one line (rip_dash.ui.values.check_value)
+        # the page says which control is wrong, in one line (rip_dash.ui.panel.values.check_value)
         assert await hostile.wait_for(
             lambda: any("ω0 (ITAE) [rad/s] must be a finite number" in t for t in _errors_in_page(hostile)),
             20,
@@ -364,7 +364,7 @@ def test_bad_uploads_give_one_line_in_the_page(app: DashApp, name: str, content:
 
 
 def test_netlog_install_is_idempotent_and_leaves_other_records_alone() -> None:
-    from rip_dash.ui import netlog
+    from rip_dash.ui.web import netlog
 
     netlog.install()
     netlog.install()
@@ -482,7 +482,7 @@ def test_a_log_slider_position_that_is_no_finite_number_in_range_is_refused(
 
 
 def test_an_upload_over_1mb_is_refused_by_size_and_not_kept(app: DashApp) -> None:
-    from rip_dash.ui.actions import MAX_UPLOAD_BYTES
+    from rip_dash.ui.panel.actions import MAX_UPLOAD_BYTES
 
     async def go() -> None:
         bystander = await _connected(app)

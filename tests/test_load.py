@@ -18,9 +18,9 @@ import pytest
 from benchmarks.bench_load import ServerProcess, run_load, summary
 from rip_dash.params import load_preset
 from rip_dash.simulate import simulate
-from rip_dash.ui import controls as ct
-from rip_dash.ui import state as st
-from rip_dash.ui import values as cv
+from rip_dash.ui.panel import controls as ct
+from rip_dash.ui.panel import values as cv
+from rip_dash.ui.results import state as st
 from scripts.soak import POOL_MAX, soak
 
 

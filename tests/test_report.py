@@ -1,9 +1,9 @@
-"""The HTML report (rip_dash.report, ``rip-dash report``, the Export tab's button).
+"""The HTML report (rip_dash.report.build, ``rip-dash report``, the Export tab's button).
 
 Expected values come from the engine, computed here independently of the report
 (:func:`rip_dash.design.design_all`, :func:`rip_dash.simulate.simulate`,
-:func:`rip_dash.metrics.table1`, :func:`rip_dash.robustness.robustness`,
-:func:`rip_dash.roa.region_of_attraction`), and are read back from the page: from the two
+:func:`rip_dash.metrics.table1`, :func:`rip_dash.sweeps.robustness.robustness`,
+:func:`rip_dash.sweeps.roa.region_of_attraction`), and are read back from the page: from the two
 JSON blocks it embeds and from the tables it shows.
 """
 
@@ -30,12 +30,12 @@ from rip_dash.figures import data as fdata
 from rip_dash.figures.design import locus_figure, poles_figure
 from rip_dash.metrics import PAPER_TABLE1, table1
 from rip_dash.params import PlantParams
-from rip_dash.report import INPUTS_FILENAME, SweepOptions, build_report
-from rip_dash.roa import region_of_attraction
-from rip_dash.robustness import robustness
+from rip_dash.report.build import INPUTS_FILENAME, SweepOptions, build_report
 from rip_dash.simulate import SimSpec, simulate
-from rip_dash.ui import plots
-from rip_dash.ui.actions import ActionId
+from rip_dash.sweeps.roa import region_of_attraction
+from rip_dash.sweeps.robustness import robustness
+from rip_dash.ui.panel.actions import ActionId
+from rip_dash.ui.results import plots
 from rip_dash.ui.session import Session
 
 #: Small sweeps: the tests check the report's numbers, not the sweeps' sizes.
@@ -429,8 +429,8 @@ def test_the_cli_refuses_sweeps_that_cannot_run(tmp_path: Path, capsys: pytest.C
 
 
 def test_a_report_that_fails_says_so_in_the_page(session: Session, monkeypatch: pytest.MonkeyPatch) -> None:
-    from rip_dash import report
     from rip_dash.errors import RipDashError
+    from rip_dash.report import build as report
 
     def fail(*args: Any, **kwargs: Any) -> str:
         raise RipDashError("the disk is full")

@@ -20,11 +20,8 @@ from rip_dash.cli import main
 from rip_dash.design import design_all
 from rip_dash.metrics import table1
 from rip_dash.params import PlantParams
-from rip_dash.qmap import q_landscape
-from rip_dash.roa import GridSpec, RegionRecipe, RoaError, parse_grid, region_of_attraction
-from rip_dash.robustness import MonteCarlo, RobustnessError, robustness, variable_parameters
 from rip_dash.simulate import SimSpec, kernel_constants, run_kernel
-from rip_dash.sweep import (
+from rip_dash.sweeps.engine import (
     Outcomes,
     Run,
     RunList,
@@ -34,6 +31,9 @@ from rip_dash.sweep import (
     run_sweep,
     stabiliser_on,
 )
+from rip_dash.sweeps.qmap import q_landscape
+from rip_dash.sweeps.roa import GridSpec, RegionRecipe, RoaError, parse_grid, region_of_attraction
+from rip_dash.sweeps.robustness import MonteCarlo, RobustnessError, robustness, variable_parameters
 
 
 def _single(run: Run):
@@ -305,7 +305,8 @@ def test_q_landscape_roa_area(paper):
 
 def test_dask_is_not_imported_by_the_package_or_the_dashboard():
     code = (
-        "import sys, rip_dash, rip_dash.cli, rip_dash.ui, rip_dash.sweep, rip_dash.robustness, rip_dash.roa; "
+        "import sys, rip_dash, rip_dash.cli, rip_dash.ui, rip_dash.sweeps.engine, "
+        "rip_dash.sweeps.robustness, rip_dash.sweeps.roa; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -16,10 +16,10 @@ import distributed
 import pytest
 
 from rip_dash.cli import main
-from rip_dash.roa import RegionRecipe
-from rip_dash.robustness import MonteCarlo
 from rip_dash.simulate import SimSpec
-from rip_dash.sweep import run_sweep
+from rip_dash.sweeps.engine import run_sweep
+from rip_dash.sweeps.roa import RegionRecipe
+from rip_dash.sweeps.robustness import MonteCarlo
 
 pytestmark = pytest.mark.slow
 
@@ -47,14 +47,19 @@ def test_cluster_outcomes_equal_local(cluster, monte_carlo, designs):
         assert remote.equal(local)
         # the tasks really ran in the worker processes
         assert (
-            sum(client.run(lambda: __import__("sys").modules.get("rip_dash.sweep") is not None).values()) == 2
+            sum(
+                client.run(
+                    lambda: __import__("sys").modules.get("rip_dash.sweeps.engine") is not None
+                ).values()
+            )
+            == 2
         )
         roa = RegionRecipe(designs, SimSpec(controller="lqr"), (-30.0, 0.0, 30.0), (-300.0, 0.0, 300.0))
         assert run_sweep(roa, dask=client, chunk_size=2).equal(run_sweep(roa))
 
 
 def test_cancel_on_the_cluster(cluster, monte_carlo):
-    from rip_dash.sweep import iter_sweep
+    from rip_dash.sweeps.engine import iter_sweep
 
     stop = threading.Event()
     with distributed.Client(cluster) as client:

@@ -29,18 +29,18 @@ import websockets
 from benchmarks.bench_load import CAMERA, decode_frame, encode, gui_update
 from rip_dash.export import load_json
 from rip_dash.ui import DashApp
-from rip_dash.ui import controls as ct
-from rip_dash.ui import state as st
-from rip_dash.ui import texts as tx
-from rip_dash.ui import values as cv
-from rip_dash.ui.actions import ActionId
-from rip_dash.ui.history import GESTURE_GAP
-from rip_dash.ui.panel import NORMALISE_AFTER
-from rip_dash.ui.playback import REPLAY_AFTER, Mode
-from rip_dash.ui.plots import locus_data, nice_range, s_plane_data, time_grid, time_series_data
-from rip_dash.ui.scene import JOINT_OFFSET, tip_positions
+from rip_dash.ui.panel import controls as ct
+from rip_dash.ui.panel import values as cv
+from rip_dash.ui.panel.actions import ActionId
+from rip_dash.ui.panel.panel import NORMALISE_AFTER
+from rip_dash.ui.panel.weight_box import WeightBox
+from rip_dash.ui.playback.playback import REPLAY_AFTER, Mode
+from rip_dash.ui.playback.scene import JOINT_OFFSET, tip_positions
+from rip_dash.ui.results import state as st
+from rip_dash.ui.results import texts as tx
+from rip_dash.ui.results.history import GESTURE_GAP
+from rip_dash.ui.results.plots import locus_data, nice_range, s_plane_data, time_grid, time_series_data
 from rip_dash.ui.session import Session
-from rip_dash.ui.weight_box import WeightBox
 
 # --- pure state helpers --------------------------------------------------------------
 
@@ -139,7 +139,7 @@ def test_plot_helpers_keep_shapes_and_ranges(designs) -> None:
 
 def test_run_signals_equal_the_plain_series_and_reuse_unchanged_runs(designs) -> None:
     from rip_dash.simulate import SimSpec, simulate
-    from rip_dash.ui.plots import RunSignals
+    from rip_dash.ui.results.plots import RunSignals
 
     fsf = simulate(designs, SimSpec(duration=2.0, controller="fsf"))
     lqr = simulate(designs, SimSpec(duration=2.0))
@@ -434,7 +434,7 @@ def test_export_text_loads_back_into_the_dashboard(session: Session) -> None:
 
 
 def test_a_loaded_plant_is_named_in_the_preset_dropdown(session: Session) -> None:
-    from rip_dash.ui.actions import MAX_PLANT_LABEL
+    from rip_dash.ui.panel.actions import MAX_PLANT_LABEL
 
     params = dataclasses.asdict(dataclasses.replace(session.setup.params, Beq=0.006))
     name = "my\n rig  " + "x" * 80  # a file's own name for its plant: any string
@@ -469,7 +469,7 @@ def test_preset_change_redraws_and_redesigns(session: Session) -> None:
 def test_a_fitted_plant_is_offered_in_the_preset_dropdown_and_comes_back(session: Session) -> None:
     from rip_dash.design import design_all
     from rip_dash.params import PRESETS
-    from rip_dash.ui.actions import MAX_OWN_PLANTS
+    from rip_dash.ui.panel.actions import MAX_OWN_PLANTS
 
     paper, dropdown = session.setup.params, session.panel.preset
     fitted = dataclasses.replace(paper, Rm=paper.Rm * 1.3, Beq=paper.Beq * 2.0)
@@ -592,8 +592,8 @@ def test_still_rig_is_resent_only_when_it_moves(session: Session) -> None:
 def test_player_flushes_only_when_it_has_sent_something(server: viser.ViserServer, designs) -> None:
     """A flush wakes the server's event loop: idle ticks of 30 tabs at 20 Hz must not flush."""
     from rip_dash.simulate import SimSpec, simulate
-    from rip_dash.ui.player import PlaybackPanel, Player
-    from rip_dash.ui.scene import Rig
+    from rip_dash.ui.playback.player import PlaybackPanel, Player
+    from rip_dash.ui.playback.scene import Rig
 
     flushes, ticks, ticked = [], [0], threading.Event()
 
@@ -913,7 +913,7 @@ def test_set_range_changes_a_slider_but_always_covers_its_value(session: Session
 def test_pid_figures_follow_the_pid_and_only_the_pid(session: Session) -> None:
     """The locus, Bode and margins are redrawn when the PID changes, and left as sent when only
     the LQR does (the design cache hands back the same PID object for the same inputs)."""
-    from rip_dash.ui.plots import bode_data
+    from rip_dash.ui.results.plots import bode_data
 
     view = session.view.views["Poles & analysis"]
     _change(session, "q22", 7.0)

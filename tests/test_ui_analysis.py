@@ -1,11 +1,11 @@
 """The dashboard's analysis tabs (Robustness, Region of attraction, Q landscape) on a real server.
 
 Sessions run on a real viser server with the real engine. The views' results are compared
-with the engine called directly on the same inputs (:func:`rip_dash.roa.region_of_attraction`,
-:func:`rip_dash.robustness.robustness`, :func:`rip_dash.qmap.q_landscape`,
-:func:`rip_dash.sweep.simulate_run`), never with typed-in numbers. Clicks are written into
+with the engine called directly on the same inputs (:func:`rip_dash.sweeps.roa.region_of_attraction`,
+:func:`rip_dash.sweeps.robustness.robustness`, :func:`rip_dash.sweeps.qmap.q_landscape`,
+:func:`rip_dash.sweeps.engine.simulate_run`), never with typed-in numbers. Clicks are written into
 the click boxes over a real websocket (what the page's click bridge does,
-:mod:`rip_dash.ui.plot_clicks`); the browser test of the bridge itself is in
+:mod:`rip_dash.ui.analysis.plot_clicks`); the browser test of the bridge itself is in
 ``tests/test_browser_analysis.py``.
 """
 
@@ -23,17 +23,17 @@ import pytest
 import viser
 
 from benchmarks.bench_load import ViserClient, gui_update
-from rip_dash.qmap import q_landscape
-from rip_dash.roa import GridSpec, region_of_attraction
-from rip_dash.robustness import robustness
-from rip_dash.sweep import simulate_run
+from rip_dash.sweeps.engine import simulate_run
+from rip_dash.sweeps.qmap import q_landscape
+from rip_dash.sweeps.roa import GridSpec, region_of_attraction
+from rip_dash.sweeps.robustness import robustness
 from rip_dash.ui import DashApp
-from rip_dash.ui.plot_clicks import ClickTextError, parse_pair, parse_sample
-from rip_dash.ui.qmap_view import WEIGHTS_LABEL
-from rip_dash.ui.roa_view import START_LABEL
-from rip_dash.ui.robustness_view import SAMPLE_LABEL
+from rip_dash.ui.analysis.plot_clicks import ClickTextError, parse_pair, parse_sample
+from rip_dash.ui.analysis.qmap_view import WEIGHTS_LABEL
+from rip_dash.ui.analysis.roa_view import START_LABEL
+from rip_dash.ui.analysis.robustness_view import SAMPLE_LABEL
+from rip_dash.ui.analysis.sweep_widgets import SETTLE
 from rip_dash.ui.session import Session
-from rip_dash.ui.sweep_widgets import SETTLE
 
 
 def _small_roa(session: Session) -> None:
@@ -267,7 +267,8 @@ def test_a_click_on_a_sample_plays_that_run(app: DashApp) -> None:
         want = simulate_run(view.result.mc.run(3 * sample))
         assert await _until(lambda: s.player.run is not None and np.array_equal(s.player.run.x, want.x))
         assert s.playback.animate.value == "FSF"
-        assert f"FSF sample #{sample} (not caught)" in view.panel.message.content
+        # the message is written after the run reaches the player: wait for it too
+        assert await _until(lambda: f"FSF sample #{sample} (not caught)" in view.panel.message.content)
         drawn = view.result.mc.run(3 * sample).params  # the rig is drawn to the sample's lengths
         assert (s.rig.r, s.rig.L) == (drawn.r, drawn.L) != (s.plant.r, s.plant.L)
         assert s.player.run_plant == drawn

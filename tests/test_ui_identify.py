@@ -2,7 +2,7 @@
 
 A :class:`~rip_dash.ui.session.Session` runs on a real viser server (no browser) with the real
 engine, driven through its public seams (``session.rig_view``: ``load_recording``, ``fit``,
-``cancel``, ``use``, ``export``); its fit run (:class:`~rip_dash.ui.fit_panel.FitPanel`) is also
+``cancel``, ``use``, ``export``); its fit run (:class:`~rip_dash.ui.rig.fit_panel.FitPanel`) is also
 driven alone, with an injected engine. The recording is a ``rip-dash simulate --csv`` file of a
 swing-up and LQR balance on the SRV02 + ROTPEN with four parameters changed (the secret); the
 expected values come from the engine (:func:`rip_dash.identify.compare`,
@@ -29,9 +29,10 @@ from rip_dash.export import load_json
 from rip_dash.identify import compare
 from rip_dash.params import load_preset, preset_info
 from rip_dash.recording import MIN_ROWS, read_recording
-from rip_dash.ui import DashApp, rig_plots
-from rip_dash.ui.fit_job import JOIN_TIMEOUT
-from rip_dash.ui.rig_view import DEFAULT_FIT, MAX_RECORDING_BYTES
+from rip_dash.ui import DashApp
+from rip_dash.ui.rig import rig_plots
+from rip_dash.ui.rig.fit_job import JOIN_TIMEOUT
+from rip_dash.ui.rig.rig_view import DEFAULT_FIT, MAX_RECORDING_BYTES
 from rip_dash.ui.session import Session
 
 SECRET = {
@@ -227,7 +228,7 @@ def test_a_closed_tab_stops_its_fit(server: viser.ViserServer, recording_csv: Pa
 def test_a_failed_fit_is_one_line_and_a_bug_is_logged_not_raised(caplog: pytest.LogCaptureFixture) -> None:
     """FitJob's error paths, with an injected engine: the engine's message, or a generic line and the log."""
     from rip_dash.identify import IdentifyError
-    from rip_dash.ui.fit_job import INTERNAL_FIT_ERROR, FitJob
+    from rip_dash.ui.rig.fit_job import INTERNAL_FIT_ERROR, FitJob
 
     def failing(error: Exception):
         def fit(*args, **kwargs):
@@ -277,8 +278,8 @@ def test_the_fit_panel_ignores_a_superseded_run_and_cancel_and_stop_end_its_thre
     from types import SimpleNamespace
 
     from rip_dash.identify import FitCancelled, FitProgress
-    from rip_dash.ui.fit_panel import FitPanel
-    from rip_dash.ui.results_view import SentCache
+    from rip_dash.ui.results.results_view import SentCache
+    from rip_dash.ui.rig.fit_panel import FitPanel
 
     release = threading.Event()
 
@@ -339,7 +340,7 @@ def test_the_fit_panel_ignores_a_superseded_run_and_cancel_and_stop_end_its_thre
 
 
 def test_names_from_an_upload_are_shown_safely() -> None:
-    from rip_dash.ui import rig_texts as tx
+    from rip_dash.ui.rig import rig_texts as tx
 
     assert tx.safe_name("a\nb\x00.csv") == "a b .csv" and len(tx.safe_name("x" * 500)) == 81
     assert tx.escape("**bold** [link](x) <b>") == r"\*\*bold\*\* \[link\](x) \<b\>"

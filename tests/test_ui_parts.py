@@ -15,12 +15,12 @@ from types import SimpleNamespace
 import pytest
 
 from rip_dash.errors import RipDashError
-from rip_dash.ui.actions import ActionId, ActionTable
-from rip_dash.ui.controls import CONTROL_BY_NAME
-from rip_dash.ui.history import GESTURE_GAP, RunHistory
-from rip_dash.ui.numtext import NumberTextError, format_number, is_settled_text, parse_number
-from rip_dash.ui.results_view import SentCache
-from rip_dash.ui.worker import Worker
+from rip_dash.ui.panel.actions import ActionId, ActionTable
+from rip_dash.ui.panel.controls import CONTROL_BY_NAME
+from rip_dash.ui.panel.numtext import NumberTextError, format_number, is_settled_text, parse_number
+from rip_dash.ui.results.history import GESTURE_GAP, RunHistory
+from rip_dash.ui.results.results_view import SentCache
+from rip_dash.ui.web.worker import Worker
 
 # --- the worker ---------------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-"""The rig's playback state machine (rip_dash.ui.playback), driven by a fake clock.
+"""The rig's playback state machine (rip_dash.ui.playback.playback), driven by a fake clock.
 
 :func:`step` is pure, so every transition is checked with plain numbers: no
 threads, no viser, no sleeping. Times are seconds on the fake clock.
@@ -10,8 +10,8 @@ import dataclasses
 
 import pytest
 
-from rip_dash.ui import playback as pb
-from rip_dash.ui.playback import (
+from rip_dash.ui.playback import playback as pb
+from rip_dash.ui.playback.playback import (
     END_MARGIN,
     HIDE_STILL_AFTER,
     HOLD_LIMIT,

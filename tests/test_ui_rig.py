@@ -1,7 +1,7 @@
 """The dashboard on the rigs people own: presets, plant effects, the loop and discrete designs.
 
 A :class:`~rip_dash.ui.session.Session` runs on a real viser server (no browser) with the
-real engine (:func:`rip_dash.ui.state.compute`), driven through its public seams
+real engine (:func:`rip_dash.ui.results.state.compute`), driven through its public seams
 (``apply_values``, ``dispatch``, ``actions``, ``panel``). Expected values come from the
 engine itself (:func:`rip_dash.design.default_design`, :func:`rip_dash.params.preset_info`,
 :func:`rip_dash.design.design_all`), never typed in.
@@ -21,11 +21,11 @@ from rip_dash.design import DesignSpec, default_design, design_all
 from rip_dash.export import load_json
 from rip_dash.params import PRESETS, PlantParams, load_preset, preset_info
 from rip_dash.simulate import SimSpec
-from rip_dash.ui import controls as ct
-from rip_dash.ui import state as st
-from rip_dash.ui import texts as tx
-from rip_dash.ui import values as cv
-from rip_dash.ui.actions import ActionId
+from rip_dash.ui.panel import controls as ct
+from rip_dash.ui.panel import values as cv
+from rip_dash.ui.panel.actions import ActionId
+from rip_dash.ui.results import state as st
+from rip_dash.ui.results import texts as tx
 from rip_dash.ui.session import Session
 
 

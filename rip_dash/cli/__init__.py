@@ -16,10 +16,10 @@ Commands
     values with 95 % intervals and the RMSE (``--json``), and a preset file (``-o``).
 ``robustness``, ``roa``, ``qmap``
     Sweeps: Monte Carlo robustness of the nominal gains, the region of attraction of a
-    stabiliser, a metric of the LQR over two weights (:mod:`rip_dash.sweep`).
+    stabiliser, a metric of the LQR over two weights (:mod:`rip_dash.sweeps.engine`).
 ``report``
     One self-contained HTML report of the designs, runs and sweeps, with the inputs that
-    reproduce it (:mod:`rip_dash.report`).
+    reproduce it (:mod:`rip_dash.report.build`).
 ``serve``
     The browser dashboard (:mod:`rip_dash.ui`, imported only here).
 

@@ -1,4 +1,4 @@
-"""``rip-dash report``: the HTML report (:mod:`rip_dash.report`) from the command line.
+"""``rip-dash report``: the HTML report (:mod:`rip_dash.report.build`) from the command line.
 
 It takes the design and simulation options of ``rip-dash simulate`` (the same option
 groups, :mod:`rip_dash.cli.options`; ``--controller`` and the noise ``--seed`` are left out:
@@ -34,8 +34,8 @@ __all__ = ["add_report_command"]
 
 def add_report_command(sub: Any) -> None:
     """Add the ``report`` command to the subparsers ``sub`` of :func:`rip_dash.cli.build_parser`."""
-    from rip_dash.report import REPORT_FILENAME
-    from rip_dash.report import SweepOptions as d  # its defaults are class attributes: nothing is built
+    from rip_dash.report.build import REPORT_FILENAME
+    from rip_dash.report.build import SweepOptions as d  # its defaults are class attributes: nothing is built
 
     p = sub.add_parser(
         "report",
@@ -104,7 +104,7 @@ def add_report_command(sub: Any) -> None:
 
 def _target(path: str) -> Path:
     """The file to write (a directory gets the default name), checked writable before any work."""
-    from rip_dash.report import REPORT_FILENAME
+    from rip_dash.report.build import REPORT_FILENAME
 
     target = Path(path)
     try:
@@ -124,7 +124,7 @@ def _target(path: str) -> Path:
 
 
 def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.report import SweepOptions, build_report
+    from rip_dash.report.build import SweepOptions, build_report
 
     target = _target(args.output)
     if args.tolerance < 0:

@@ -1,4 +1,4 @@
-"""``rip-dash robustness``, ``roa`` and ``qmap``: sweeps of many runs (:mod:`rip_dash.sweep`;
+"""``rip-dash robustness``, ``roa`` and ``qmap``: sweeps of many runs (:mod:`rip_dash.sweeps.engine`;
 numba and dask are imported only when they run).
 """
 
@@ -171,7 +171,7 @@ def _sweep_options(args: argparse.Namespace) -> dict[str, Any]:
 
     dask = args.dask
     if dask is not None and dask != "local":
-        from rip_dash.sweep_dask import connect
+        from rip_dash.sweeps.dask_engine import connect
 
         dask, _ = connect(dask, 1)  # first of all: an unreachable scheduler fails before any design
     return {
@@ -202,7 +202,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _robustness(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.robustness import robustness
+    from rip_dash.sweeps.robustness import robustness
 
     if args.tolerance < 0:
         raise UsageError(f"--tolerance must be >= 0 %, got {args.tolerance:g}")
@@ -256,8 +256,8 @@ def _write_rows(path: str, header: str, rows: Iterator[str]) -> None:
 
 
 def _roa(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.roa import parse_grid, region_of_attraction
-    from rip_dash.robustness import check_controllers
+    from rip_dash.sweeps.roa import parse_grid, region_of_attraction
+    from rip_dash.sweeps.robustness import check_controllers
 
     (controller,) = check_controllers((args.controller,))
     alpha, alpha_dot = parse_grid(args.alpha_deg), parse_grid(args.alpha_dot_deg)
@@ -294,8 +294,8 @@ def _roa(args: argparse.Namespace, engine: dict[str, Any]) -> int:
 
 
 def _qmap(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.qmap import q_landscape
-    from rip_dash.roa import parse_grid
+    from rip_dash.sweeps.qmap import q_landscape
+    from rip_dash.sweeps.roa import parse_grid
 
     x, y = parse_grid(args.x), parse_grid(args.y)
     weights = _names(args.weights)

@@ -1,7 +1,7 @@
 """Plotly figures of the sweeps: regions of attraction, Monte Carlo robustness, Q landscapes.
 
-Pure functions from the engine's results (:mod:`rip_dash.roa`, :mod:`rip_dash.robustness`,
-:mod:`rip_dash.qmap`) to ``plotly.graph_objects.Figure`` s, shared by the dashboard's
+Pure functions from the engine's results (:mod:`rip_dash.sweeps.roa`, :mod:`rip_dash.sweeps.robustness`,
+:mod:`rip_dash.sweeps.qmap`) to ``plotly.graph_objects.Figure`` s, shared by the dashboard's
 analysis views and the HTML report. No viser here, and no sweep: a builder only lays out
 numbers it is given.
 
@@ -11,7 +11,7 @@ Data layout (what the tests check, and what a click on a figure gives back)
   ``x = alpha_deg`` [deg], ``y = alpha_dot_deg`` [deg/s] and ``z = success.T`` as 0/1
   (plotly's ``z[row][col]`` is at ``y[row]``, ``x[col]``), so a clicked cell's ``x, y``
   is the initial state it stands for. Its subplot title carries
-  :attr:`rip_dash.roa.RegionMap.area`.
+  :attr:`rip_dash.sweeps.roa.RegionMap.area`.
 * :func:`robustness_figures`: every sample's marker in the scatter has
   ``customdata = [sample]``, and its trace ``meta = controller``.
 * :func:`qmap_figure`: ``x, y`` are the two weights' grids, ``z = values.T``.
@@ -26,10 +26,10 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from rip_dash.qmap import QMap
-from rip_dash.roa import RegionMap
-from rip_dash.robustness import MonteCarlo
-from rip_dash.sweep import Outcomes
+from rip_dash.sweeps.engine import Outcomes
+from rip_dash.sweeps.qmap import QMap
+from rip_dash.sweeps.roa import RegionMap
+from rip_dash.sweeps.robustness import MonteCarlo
 
 __all__ = [
     "METRIC_LABELS",
@@ -152,7 +152,7 @@ def influential_parameters(summary: dict[str, dict[str, Any]], n: int = 2) -> li
     """The ``n`` varied parameters most correlated with success, over all controllers.
 
     A parameter's score is the largest ``|correlation|`` of its deviation with success
-    among the controllers of ``summary`` (:func:`rip_dash.robustness.summarise`'s
+    among the controllers of ``summary`` (:func:`rip_dash.sweeps.robustness.summarise`'s
     ``influence``; None counts as 0); ties keep the order of ``varied``.
     """
     scores: dict[str, float] = {}
@@ -180,7 +180,7 @@ def robustness_figures(
     outcomes : Outcomes
         The sweep's outcomes, in run order (run ``i`` is sample ``i // len(mc.controllers)``).
     summary : dict
-        :func:`rip_dash.robustness.summarise` of the two.
+        :func:`rip_dash.sweeps.robustness.summarise` of the two.
 
     Returns
     -------

@@ -1,6 +1,6 @@
 """The numbers behind the design figures: pole maps, root locus, Bode plot, responses in display units.
 
-Pure numpy, no drawing library: the dashboard's uPlot charts (:mod:`rip_dash.ui.plots`) and
+Pure numpy, no drawing library: the dashboard's uPlot charts (:mod:`rip_dash.ui.results.plots`) and
 the report's plotly figures (:mod:`rip_dash.figures.design`) draw the same arrays. The point
 sets come in uPlot's *aligned* layout: one ascending x array shared by every set and one y
 array per set, ``NaN`` where that set has no point at this x.

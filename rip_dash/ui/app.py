@@ -20,9 +20,9 @@ import viser
 
 from rip_dash.params import load_preset
 from rip_dash.simulate import warm_up
-from rip_dash.ui import netlog
-from rip_dash.ui.layout import adapt_to_viewport
 from rip_dash.ui.session import Session
+from rip_dash.ui.web import netlog
+from rip_dash.ui.web.layout import adapt_to_viewport
 
 __all__ = ["DashApp", "serve"]
 

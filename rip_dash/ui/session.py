@@ -6,19 +6,19 @@ A :class:`Session` is built on a GUI and a scene API: a browser tab's own
 
 Parts (each one job, each with its own tests)
 ---------------------------------------------
-* :class:`~rip_dash.ui.panel.ControlPanel`: the input widgets and their values;
-* :class:`~rip_dash.ui.worker.Worker`: the latest-wins recompute thread;
-* :class:`~rip_dash.ui.history.RunHistory`: good, shown and previous runs;
-* :class:`~rip_dash.ui.results_view.ResultsView`: status, gains, plots, analysis;
-* :class:`~rip_dash.ui.player.Player`: the rig's playback (state machine in
-  :mod:`rip_dash.ui.playback`) on its own thread;
-* :class:`~rip_dash.ui.actions.Actions`: preset, scenario, tap, reset and the
-  playback buttons, dispatched by id (:mod:`rip_dash.ui.dispatch`), and its
-  :class:`~rip_dash.ui.files.Files`: downloads, the HTML report, uploads (the
-  Export tab, :class:`~rip_dash.ui.files.ExportPanel`);
-* :class:`~rip_dash.ui.rig_view.RigView`: the Rig tab (a recording against the model,
+* :class:`~rip_dash.ui.panel.panel.ControlPanel`: the input widgets and their values;
+* :class:`~rip_dash.ui.web.worker.Worker`: the latest-wins recompute thread;
+* :class:`~rip_dash.ui.results.history.RunHistory`: good, shown and previous runs;
+* :class:`~rip_dash.ui.results.results_view.ResultsView`: status, gains, plots, analysis;
+* :class:`~rip_dash.ui.playback.player.Player`: the rig's playback (state machine in
+  :mod:`rip_dash.ui.playback.playback`) on its own thread;
+* :class:`~rip_dash.ui.panel.actions.Actions`: preset, scenario, tap, reset and the
+  playback buttons, dispatched by id (:mod:`rip_dash.ui.panel.dispatch`), and its
+  :class:`~rip_dash.ui.panel.files.Files`: downloads, the HTML report, uploads (the
+  Export tab, :class:`~rip_dash.ui.panel.files.ExportPanel`);
+* :class:`~rip_dash.ui.rig.rig_view.RigView`: the Rig tab (a recording against the model,
   its fit on a thread of its own, the fitted plant used or exported);
-* :class:`~rip_dash.ui.analysis_views.AnalysisViews`: the Robustness, Region of
+* :class:`~rip_dash.ui.analysis.analysis_views.AnalysisViews`: the Robustness, Region of
   attraction and Q landscape tabs, their sweeps on one cancellable thread.
 
 Threads: viser runs widget callbacks on its thread pool; they only record what
@@ -36,23 +36,23 @@ import viser
 
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams, load_preset
-from rip_dash.ui import state
-from rip_dash.ui.actions import Actions, Setup
-from rip_dash.ui.analysis_views import AnalysisViews
-from rip_dash.ui.controls import CONTROLLERS
-from rip_dash.ui.dispatch import ActionId
-from rip_dash.ui.files import ExportPanel
-from rip_dash.ui.history import RunHistory
-from rip_dash.ui.layout import tab_icon
-from rip_dash.ui.panel import ControlPanel
-from rip_dash.ui.player import PlaybackPanel, Player
-from rip_dash.ui.results_view import ResultsView
-from rip_dash.ui.rig_view import RigView
-from rip_dash.ui.scene import Rig
-from rip_dash.ui.state import Results
-from rip_dash.ui.sweep_widgets import SessionLink
-from rip_dash.ui.values import default_values, specs_from_values
-from rip_dash.ui.worker import Worker
+from rip_dash.ui.analysis.analysis_views import AnalysisViews
+from rip_dash.ui.analysis.sweep_widgets import SessionLink
+from rip_dash.ui.panel.actions import Actions, Setup
+from rip_dash.ui.panel.controls import CONTROLLERS
+from rip_dash.ui.panel.dispatch import ActionId
+from rip_dash.ui.panel.files import ExportPanel
+from rip_dash.ui.panel.panel import ControlPanel
+from rip_dash.ui.panel.values import default_values, specs_from_values
+from rip_dash.ui.playback.player import PlaybackPanel, Player
+from rip_dash.ui.playback.scene import Rig
+from rip_dash.ui.results import state
+from rip_dash.ui.results.history import RunHistory
+from rip_dash.ui.results.results_view import ResultsView
+from rip_dash.ui.results.state import Results
+from rip_dash.ui.rig.rig_view import RigView
+from rip_dash.ui.web.layout import tab_icon
+from rip_dash.ui.web.worker import Worker
 
 __all__ = ["POSE_QUIET", "Session"]
 
@@ -81,7 +81,7 @@ class Session:
         Context manager grouping messages (``client.atomic`` or ``server.atomic``).
     compute : callable, optional
         ``compute(params, design, sim, tap=...) -> Results``: the engine;
-        :func:`rip_dash.ui.state.compute` when None (tests may inject another).
+        :func:`rip_dash.ui.results.state.compute` when None (tests may inject another).
     """
 
     def __init__(
@@ -179,7 +179,7 @@ class Session:
         self.request()
 
     def dispatch(self, action: str, event: Any = None) -> bool:
-        """Run an action by its id (:class:`~rip_dash.ui.dispatch.ActionId`)."""
+        """Run an action by its id (:class:`~rip_dash.ui.panel.dispatch.ActionId`)."""
         return self.actions.dispatch(action, event)
 
     def request(self) -> None:

@@ -1,0 +1,1 @@
+"""The HTML report: one self-contained file of the current inputs, their results and sweeps."""

@@ -1,0 +1,266 @@
+"""One self-contained HTML report of a design: what a student hands in.
+
+:func:`build_report` designs every controller (:func:`rip_dash.design.design_all`), runs
+each on the nonlinear model (:func:`rip_dash.simulate.simulate`), takes its Table 1
+metrics (:func:`rip_dash.metrics.table1`), and, unless told not to, runs a Monte Carlo
+robustness sweep (:class:`rip_dash.sweeps.robustness.MonteCarlo`) and one region-of-attraction
+map per stabiliser (:func:`rip_dash.sweeps.roa.region_of_attraction`). It returns one HTML page
+holding:
+
+* the plant (every :class:`~rip_dash.params.PlantParams` value, with its unit), the gains
+  and closed-loop poles of the FSF, the LQR and the PID, the discrete FSF/LQR gains at the
+  sample period ``ts_fb``, and the swing-up PD gains;
+* the responses and Table 1 beside the paper's printed values
+  (:data:`rip_dash.metrics.PAPER_TABLE1`);
+* the closed-loop poles, the PID inner loop's root locus and the outer loop's Bode plot;
+* the robustness and region-of-attraction figures;
+* the inputs that reproduce it: the JSON that ``rip-dash export --format json`` writes (and
+  ``rip-dash report --params`` reads back) and the command line.
+
+Every figure is interactive plotly (:mod:`rip_dash.figures`). The page opens offline:
+plotly.js is inlined from the installed ``plotly`` package, MathJax is left out and no
+script, style sheet, font or image is fetched. Two ``<script type="application/json">``
+blocks carry the numbers for programs: ``rip-dash-inputs`` (the export JSON, inputs and
+gains) and ``rip-dash-results`` (Table 1, robustness summary, basin areas).
+
+The page's HTML is written by :mod:`rip_dash.report.html`. The default sweeps (200 samples
+at +-10 %, a 21 x 21 grid per stabiliser: 1923 runs of 5 s) make a warm build take about
+1 s on two cores, 0.2-0.5 s without them; the page is about 5.3 MB, 4.8 MB of it plotly.js
+(``benchmarks/bench_report.py``).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import TYPE_CHECKING, Any
+
+from rip_dash import __version__
+from rip_dash.design import Designs, DesignSpec, design_all
+from rip_dash.errors import RipDashError
+from rip_dash.export import export_text
+from rip_dash.export.payload import clean as jsonable
+from rip_dash.figures.data import LABELS
+from rip_dash.params import PlantParams
+from rip_dash.report import html as rh
+
+if TYPE_CHECKING:  # imported when a report is built: the simulator loads numba, the figures plotly
+    from rip_dash.simulate import SimResult, SimSpec
+    from rip_dash.sweeps.roa import GridSpec
+
+__all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", "build_report"]
+
+REPORT_FILENAME = "rip_dash_report.html"
+INPUTS_FILENAME = "rip_report_inputs.json"
+STABILISERS = tuple(LABELS)  # each one simulated, swept and tabled, in this order
+
+
+class ReportError(RipDashError):
+    """A report request is invalid."""
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """Sizes of the report's robustness and region-of-attraction sweeps.
+
+    The defaults are class attributes (``SweepOptions.samples`` is 200), readable without
+    making one (which imports the sweep engine, to check the grids).
+
+    Parameters
+    ----------
+    samples : int
+        Perturbed plants of the Monte Carlo, >= 1.
+    tolerance : float
+        Half-width of the uniform perturbation of every parameter but ``g`` [% of nominal].
+    seed : int
+        Seed of the Monte Carlo samples, >= 0.
+    alpha_deg, alpha_dot_deg : str
+        Axes of each region-of-attraction map, ``'LO:HI:N'`` [deg, deg/s]
+        (:func:`rip_dash.sweeps.roa.parse_grid`).
+    """
+
+    samples: int = 200
+    tolerance: float = 10.0
+    seed: int = 0
+    alpha_deg: str = "-40:40:21"
+    alpha_dot_deg: str = "-400:400:21"
+
+    def __post_init__(self) -> None:
+        self.grids()  # each a valid LO:HI:N
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1:
+            raise ReportError(f"samples must be a whole number >= 1, got {self.samples!r}")
+        t = self.tolerance
+        if isinstance(t, bool) or not isinstance(t, int | float) or not 0 <= t < 100:
+            raise ReportError(f"tolerance must be a percentage in [0, 100), got {t!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ReportError(f"seed must be a whole number >= 0, got {self.seed!r}")
+
+    def grids(self) -> tuple[GridSpec, GridSpec]:
+        """The alpha and alpha_dot axes of the maps."""
+        from rip_dash.sweeps.roa import parse_grid
+
+        return parse_grid(self.alpha_deg), parse_grid(self.alpha_dot_deg)
+
+    def args(self) -> list[str]:
+        """The ``rip-dash report`` options that ask for these sweeps."""
+        return [
+            f"--samples={self.samples}",
+            f"--tolerance={float(self.tolerance)!r}",
+            f"--seed={self.seed}",
+            f"--alpha-deg={self.alpha_deg}",
+            f"--alpha-dot-deg={self.alpha_dot_deg}",
+        ]
+
+
+# --- the numbers -------------------------------------------------------------------------
+
+
+def _runs(designs: Designs, sim: SimSpec) -> tuple[dict[str, SimResult], dict[str, str]]:
+    from rip_dash.simulate import SimError, simulate
+
+    runs: dict[str, SimResult] = {}
+    problems: dict[str, str] = {}
+    for key in STABILISERS:
+        try:  # one controller's loop may not fit the scenario (a delay that is not whole PID samples)
+            runs[key] = simulate(designs, sim.replace(controller=key))
+        except SimError as exc:
+            problems[key] = f"not simulated: {exc}"
+    return runs, problems
+
+
+def _sweeps(
+    designs: Designs, sim: SimSpec, opts: SweepOptions, controllers: Sequence[str], engine: dict[str, Any]
+) -> rh.Sweeps:
+    from rip_dash.figures.analysis import roa_figure, robustness_figures
+    from rip_dash.sweeps.roa import region_of_attraction
+    from rip_dash.sweeps.robustness import robustness_run
+
+    mc = robustness_run(
+        designs,
+        sim,
+        tuple(controllers),
+        samples=opts.samples,
+        tolerance=opts.tolerance,
+        seed=opts.seed,
+        **engine,
+    )
+    figures = dict(robustness_figures(mc.mc, mc.outcomes, mc.summary))
+    roa_spec = sim.replace(swingup=False, impulse_time=None, impulse=0.0)
+    grid = opts.grids()
+    maps = [region_of_attraction(designs, c, *grid, spec=roa_spec, **engine) for c in controllers]
+    x0 = None if sim.swingup else (math.degrees(sim.x0[1]), math.degrees(sim.x0[3]))
+    figures["roa"] = roa_figure(maps, x0=x0)
+    basins = {m.controller: {"fraction": m.fraction, "area_deg2_per_s": m.area} for m in maps}
+    return rh.Sweeps(opts.samples, opts.tolerance, opts.seed, grid, figures, mc.summary, basins)
+
+
+# --- the report ----------------------------------------------------------------------------
+
+
+def build_report(
+    params: PlantParams,
+    design: DesignSpec | None,
+    sim: SimSpec,
+    *,
+    sweeps: SweepOptions | bool = True,
+    preset: str = "custom",
+    command: str | None = None,
+    engine: Mapping[str, Any] | None = None,
+    skip_failed_sweeps: bool = False,
+) -> str:
+    """The HTML report of one plant, design and scenario (see the module docstring).
+
+    Parameters
+    ----------
+    params : PlantParams
+    design : DesignSpec, optional
+        Default: :func:`rip_dash.design.default_design` of the plant.
+    sim : SimSpec
+        The scenario every controller runs (its ``controller`` is replaced by each
+        stabiliser), and of the Monte Carlo sweep.
+    sweeps : SweepOptions or bool
+        Sizes of the robustness and region-of-attraction sweeps; True (the default) the
+        :class:`SweepOptions` defaults, False leaves the sweeps out.
+    preset : str
+        Name of the preset the plant came from (informational).
+    command : str, optional
+        The command line that asked for the report, shown in it.
+    engine : mapping, optional
+        Options of :func:`rip_dash.sweeps.engine.run_sweep` (``backend``, ``workers``, ``dask``,
+        ``progress``, ``cancel``); the results do not depend on them.
+    skip_failed_sweeps : bool
+        True: sweeps that cannot run (a tolerance that takes a parameter out of its range,
+        say) leave their sections saying why, instead of raising.
+
+    Returns
+    -------
+    str
+        The page, one self-contained HTML document.
+
+    Raises
+    ------
+    RipDashError
+        A design that fails, an invalid scenario or sweep (one-line message).
+    """
+    from rip_dash.metrics import PAPER_TABLE1, table1
+
+    opts = SweepOptions() if sweeps is True else sweeps or None
+    designs = design_all(params, design)
+    runs, problems = _runs(designs, sim)
+    tables = {k: table1(r) for k, r in runs.items()}
+    swept, why = None, "<code>--no-sweeps</code>" if opts is None else "no controller could be simulated"
+    if opts is not None and runs:
+        try:
+            swept = _sweeps(designs, sim, opts, tuple(runs), dict(engine or {}))
+        except RipDashError as exc:  # e.g. a tolerance that takes a parameter out of its range
+            if not skip_failed_sweeps:
+                raise
+            why = html.escape(str(exc))
+    inputs = export_text("json", designs, sim, preset)
+    reproduce = " ".join(
+        ["rip-dash report", f"--params {INPUTS_FILENAME}", *(opts.args() if opts else ["--no-sweeps"])]
+    )
+    commands = (
+        [f"# this report was made by:\n{command}", "# the same numbers from the JSON below:"]
+        if command
+        else []
+    )
+    commands.append(reproduce + f" -o {REPORT_FILENAME}")
+    results = {
+        "rip_dash_version": __version__,
+        "reproduce": reproduce,
+        "command": command,
+        "status": {k: r.message for k, r in runs.items()} | problems,
+        "table1": {k: t.to_dict() for k, t in tables.items()},
+        "paper_table1": PAPER_TABLE1,
+        "sweeps_not_computed": None if swept is not None else html.unescape(why),
+        "sweeps": None
+        if swept is None
+        else {
+            "samples": swept.samples,
+            "tolerance_pct": swept.tolerance,
+            "seed": swept.seed,
+            "robustness": swept.summary,
+            "roa": swept.basins,
+        },
+    }
+    made = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    body = "".join(
+        [
+            rh.heading(__version__, made),
+            rh.plant_section(params, preset),
+            rh.design_section(designs, sim),
+            rh.responses_section(runs, problems, sim),
+            rh.table1_section(tables),
+            rh.analysis_section(designs),
+            rh.sweeps_section(swept, sim, why),
+            rh.reproduce_section(inputs, commands, INPUTS_FILENAME),
+            rh.json_block("rip-dash-inputs", inputs),
+            rh.json_block("rip-dash-results", json.dumps(jsonable(results), allow_nan=False)),
+        ]
+    )
+    return rh.page(f"rip-dash report: {preset}", body)

@@ -1,0 +1,1 @@
+"""Sweeps of many closed-loop runs: the engine, its kernel, Dask, and the robustness, ROA and Q studies."""

@@ -1,0 +1,1 @@
+"""The analysis tabs (Robustness, Region of attraction, Q landscape) and their background sweeps."""

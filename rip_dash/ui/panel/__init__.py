@@ -1,0 +1,1 @@
+"""The left panel: controls and their values, the widgets, what the buttons do, and the Export tab."""
