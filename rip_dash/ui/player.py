@@ -34,6 +34,7 @@ log = logging.getLogger("rip_dash.ui")
 TICK = 0.05  # period of the player's clock [s]
 STILL_TOLERANCE = 2e-3  # still-rig moves below this [rad] (and trail moves below this x L) are not sent
 JOIN_TIMEOUT = 2.0  # stop() waits at most this long [s] for a tick in progress
+MAX_TICK_FAILURES = 20  # distinct tick failures logged at WARNING; repeats and any beyond at DEBUG
 
 #: The playback buttons: stable action id -> label. The first one reads "Play" while paused.
 PLAYBACK_BUTTONS: dict[str, str] = {
@@ -135,6 +136,7 @@ class Player:
         self.still_poses = 0  #: still-rig poses sent
         self.last_scene_message = 0.0  #: ``time.perf_counter()`` of the latest scene message [s]
         self._stopped = threading.Event()
+        self._tick_failures: set[str] = set()  # failures already logged at WARNING
         controls.time_slider.on_update(self._on_scrub)
         controls.speed.on_update(lambda _: self.handle(pb.ClipSetting()))
         controls.trail.on_update(lambda _: self.handle(pb.ClipSetting()))
@@ -232,11 +234,21 @@ class Player:
             start = time.perf_counter()
             try:
                 self.tick()
-            except Exception:  # a closed connection must not kill the thread noisily
+            except Exception as exc:  # a closed connection must not kill the thread noisily
                 if self._stopped.is_set():
                     return
-                log.debug("playback tick failed", exc_info=True)
+                self._log_tick_failure(exc)
             self._stopped.wait(max(0.0, TICK - (time.perf_counter() - start)))
+
+    def _log_tick_failure(self, exc: Exception) -> None:
+        """WARNING with the traceback the first time a failure is seen, DEBUG when it repeats
+        (a persistent failure fails every tick, 20 times a second)."""
+        key = f"{type(exc).__qualname__}: {exc}"
+        if key in self._tick_failures or len(self._tick_failures) >= MAX_TICK_FAILURES:
+            log.debug("playback tick failed again (%s)", key, exc_info=True)
+            return
+        self._tick_failures.add(key)
+        log.warning("playback tick failed (%s); repeats are logged at DEBUG", key, exc_info=True)
 
     # ------------------------------------------------------------------ actions
     def _apply(self, actions: list[pb.Action]) -> None:
