@@ -60,6 +60,15 @@ def test_rk4_agrees_with_a_high_accuracy_integration_over_0_1_s_windows(designs,
         assert err.max() < 1e-6, (k0, err)
 
 
+def assert_balance_voltage_is_the_state_feedback(run, K: np.ndarray, vmax: float, k: int) -> None:
+    """From sample ``k`` on, the recorded V is sat(-K x) of the run's own (clean) states, with
+    alpha wrapped to (-pi, pi] as the kernel measures it: sample by sample, to round-off (the
+    kernel wraps and sums in its own order: ~1e-14 V measured)."""
+    x = run.x[k:].copy()
+    x[:, 1] = np.angle(np.exp(1j * x[:, 1]))
+    np.testing.assert_allclose(run.u[k:], np.clip(-(x @ K), -vmax, vmax), rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("controller", ["fsf", "lqr"])
 def test_swingup_from_exact_rest_is_caught_and_held(designs, controller, model):
@@ -69,12 +78,13 @@ def test_swingup_from_exact_rest_is_caught_and_held(designs, controller, model):
     assert run.status == "ok"
     assert run.catch_times, "never caught"
     assert run.balanced
-    assert np.max(np.abs(run.u)) <= designs.params.Vmax
     k = int(round(run.catch_times[-1] / run.spec.dt))
-    # once caught for the last time it stays in balance, upright, and the arm returns home
+    # once caught for the last time it stays in balance, driven by the stabiliser's own law
     assert np.all(run.mode[k:] == MODE_BALANCE)
+    assert_balance_voltage_is_the_state_feedback(run, getattr(designs, controller).K, designs.params.Vmax, k)
+    # the catch transient dies out: within 1 deg from 1 s after the catch (measured 0.49-0.76 s)
     alpha = np.angle(np.exp(1j * run.x[:, 1]))
-    assert np.max(np.abs(alpha[k:])) < math.radians(25)
+    assert np.max(np.abs(alpha[k + int(round(1.0 / run.spec.dt)) :])) < math.radians(1)
     assert abs(alpha[-1]) < math.radians(0.1)
     assert abs(run.x[-1, 0]) < 0.05
     # it really swung: the run started in swing mode, hanging
@@ -218,7 +228,14 @@ def test_catch_window_and_angle_wrapping(designs):
     narrow = simulate(designs, SimSpec(controller="lqr", swingup=True, duration=10, x0=HANGING_AT_REST))
     wide_d = design_all(designs.params, DesignSpec(catch_enter_deg=15.0))
     wide = simulate(wide_d, SimSpec(controller="lqr", swingup=True, duration=10, x0=HANGING_AT_REST))
-    assert wide.catch_times[0] <= narrow.catch_times[0]
+    # both swing alike until the wide window catches, at the first sample within 15 deg, which
+    # the narrow run passes through still swinging (measured: 14.9 deg, 49 ms before its catch)
+    k_wide, k_narrow = (int(round(r.catch_times[0] / r.spec.dt)) for r in (wide, narrow))
+    np.testing.assert_array_equal(wide.x[: k_wide + 1], narrow.x[: k_wide + 1])
+    narrow_alpha = np.degrees(np.abs(np.angle(np.exp(1j * narrow.x[:, 1]))))
+    assert k_wide == np.flatnonzero(narrow_alpha < 15.0)[0]
+    assert np.all(narrow.mode[k_wide:k_narrow] == MODE_SWING) and k_wide < k_narrow
+    assert k_narrow == np.flatnonzero(narrow_alpha < 5.0)[0]
 
 
 def test_no_controller_is_open_loop(designs):
@@ -288,7 +305,9 @@ def test_lqr_catches_every_random_hanging_start(preset, model, request):
         x0 = (rng.uniform(-1, 1), math.pi + rng.uniform(-0.5, 0.5), rng.uniform(-1, 1), rng.uniform(-1, 1))
         run = simulate(d, SimSpec(controller="lqr", swingup=True, model=model, duration=15, x0=x0))
         assert run.balanced and abs(run.x[-1, 0]) < 0.05, x0
-        assert np.max(np.abs(run.u)) <= d.params.Vmax
+        k = int(round(run.catch_times[-1] / run.spec.dt))  # balanced: caught, and held since
+        assert np.all(run.mode[k:] == MODE_BALANCE), x0
+        assert_balance_voltage_is_the_state_feedback(run, d.lqr.K, d.params.Vmax, k)
 
 
 # --- the kernel's named contract ---------------------------------------------------------------
