@@ -11,7 +11,9 @@ import math
 import control as ct
 import numpy as np
 import pytest
+import scipy.integrate
 import scipy.linalg
+import scipy.signal
 from scipy.optimize import linear_sum_assignment
 
 from rip_dash.design import (
@@ -31,15 +33,6 @@ PAPER_K_FSF = np.array([-8.9144, 32.6339, -5.1506, 5.7392])  # section III-A-1
 PAPER_K_LQR = np.array([-2.4495, 27.5815, -2.5505, 3.9197])  # section III-A-2
 # the printed gains have 4-5 significant digits and the fitted Jeq, eta reproduce them to ~1e-4
 GAIN_RTOL = 5e-4
-
-# The paper's Fig. 5 (ITAE table, section III-A-1), as printed: coefficients of omega0^k s^(n-k), k = 0..n
-PAPER_FIG5_ITAE = {
-    2: (1, 3.2, 1),
-    3: (1, 1.75, 3.25, 1),
-    4: (1, 2.41, 4.93, 5.14, 1),
-    5: (1, 2.19, 6.50, 6.30, 5.24, 1),
-    6: (1, 6.12, 13.42, 17.16, 14.14, 6.76, 1),
-}
 
 
 def assert_poly(coeffs: np.ndarray, expected: list[float], rtol: float) -> None:
@@ -69,13 +62,48 @@ def test_itae_order_4_is_the_papers_polynomial():
     np.testing.assert_allclose(np.poly(itae_poles(4, 10.0)).real, [1, 24.1, 493, 5140, 10000], rtol=1e-12)
 
 
-@pytest.mark.parametrize("order", sorted(PAPER_FIG5_ITAE))
-def test_itae_poles_are_the_roots_of_the_papers_fig5_polynomials(order):
+def step_itae_zero_velocity_error(coeffs: np.ndarray) -> float:
+    """ITAE, the integral of t |e(t)| [s^2], of the unit step response of the zero-velocity-error
+    loop T(s) = (a1 s + a0) / (s^n + ... + a1 s + a0) of the monic ``coeffs`` (the forms of the
+    paper's Fig. 5 are Graham & Lathrop's for zero velocity error, rip_dash.design.ITAE_TABLE).
+
+    Independent of rip_dash: e = 1 - y has E(s) = (s^(n-1) + ... + a2 s) / D(s), integrated as
+    that transfer function's impulse response (scipy.signal) on a 0.1 ms grid over 60 s, where
+    it has decayed to nothing for omega0 = 1 rad/s.
+    """
+    c = np.asarray(coeffs, dtype=float)
+    t = np.linspace(0.0, 60.0, 600_001)
+    _, e = scipy.signal.impulse((np.r_[c[:-2], 0.0], c), T=t)
+    return float(scipy.integrate.trapezoid(t * np.abs(e), t))
+
+
+def test_itae_order_4_poles_minimise_the_itae_criterion():
+    """The 4th-order ITAE poles (the FSF's) are the ITAE optimum, found from the criterion itself
+    rather than from a copy of the table: changing any free coefficient of their polynomial by
+    +-10 % raises the ITAE of the step response (measured: by 0.8 % to 8.7 %).
+
+    (The table's other orders, as printed, are not all local optima of this criterion to +-10 %:
+    the printed forms are rounded from analog-computer studies. Only order 4 is used.)
+    """
+    coeffs = np.poly(itae_poles(4, 1.0)).real
+    best = step_itae_zero_velocity_error(coeffs)
+    for k in (1, 2, 3):
+        for factor in (0.9, 1.1):
+            moved = coeffs.copy()
+            moved[k] *= factor
+            assert step_itae_zero_velocity_error(moved) > 1.005 * best, (k, factor)
+
+
+@pytest.mark.parametrize("order", [2, 3, 4, 5, 6])
+def test_itae_poles_scale_with_omega0_and_are_stable(order):
+    """itae_poles(n, w) is w times the normalised prototype's poles: its polynomial is monic with
+    constant term w^n, and every pole is in the open left half-plane."""
     w = 7.0
-    coeffs = np.poly(itae_poles(order, w)).real
-    expected = np.array(PAPER_FIG5_ITAE[order]) * w ** np.arange(order + 1)
-    # roots and back again: round-off only (condition of these well-separated roots)
-    np.testing.assert_allclose(coeffs, expected, rtol=1e-10)
+    poles = itae_poles(order, w)
+    np.testing.assert_allclose(poles, w * itae_poles(order, 1.0), rtol=1e-10)
+    coeffs = np.poly(poles).real
+    assert coeffs[0] == 1.0 and coeffs[-1] == pytest.approx(w**order, rel=1e-10)
+    assert poles.size == order and np.all(poles.real < 0)
 
 
 @pytest.mark.parametrize("omega0", [3.0, 10.0, 25.0])
