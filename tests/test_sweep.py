@@ -213,9 +213,11 @@ def test_monte_carlo_summary_matches_independent_runs(designs):
         peaks = [table1(r).peak_voltage for r in results]
         assert entry["peak_voltage"]["median"] == pytest.approx(float(np.median(peaks)), rel=1e-12)
         settle = [table1(r).alpha.settling_time for r, good in zip(results, ok, strict=True) if good]
-        settle = [t for t in settle if math.isfinite(t)]  # noise can keep alpha outside the 2 % band
-        if settle:  # each settling time within one sample (see above), so the median too
-            assert abs(entry["settling_time"]["median"] - float(np.median(settle))) <= spec.dt + 1e-12
+        # noise could keep alpha outside the 2 % band (a NaN settling time); here every successful
+        # run settles (measured: 18 of 18 FSF, 39 of 39 LQR), so the median is over all of them
+        assert sum(math.isfinite(t) for t in settle) == len(settle) == entry["successes"] > 0, name
+        # each settling time within one sample (see above), so the median too
+        assert abs(entry["settling_time"]["median"] - float(np.median(settle))) <= spec.dt + 1e-12
         worst = entry["worst"][0]
         assert worst["params"] == mc.plant(worst["sample"]).to_dict()
         if not ok.all():
