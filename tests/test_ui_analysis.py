@@ -102,14 +102,19 @@ def test_qmap_view_equals_the_engine(session: Session) -> None:
 # --- cancelling ------------------------------------------------------------------------
 
 
+def _progress_passes(view: Any, value: float, timeout: float = 60.0) -> bool:
+    """Wait until ``view``'s progress bar is past ``value`` [%] (False after ``timeout`` s)."""
+    deadline = time.monotonic() + timeout
+    while view.panel.progress.value <= value and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return view.panel.progress.value > value
+
+
 def _start_big_monte_carlo(session: Session) -> None:
     view = session.analyses.robustness
     view.samples.value = 20_000  # 60,000 runs: half a minute, far longer than the test waits
     view.run()
-    deadline = time.monotonic() + 60
-    while view.panel.progress.value <= 0 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert view.panel.progress.value > 0, "no progress within 60 s"
+    assert _progress_passes(view, 0.0), "no progress within 60 s"
 
 
 def test_a_change_of_the_inputs_cancels_the_sweep_in_flight(session: Session) -> None:
@@ -135,11 +140,20 @@ def test_a_new_run_cancels_the_sweep_in_flight_and_runs(session: Session) -> Non
 
 
 def test_the_recompute_stays_responsive_during_a_sweep(session: Session) -> None:
+    """Ordering, not timing: a recompute asked for while a sweep runs publishes its results while
+    that sweep is still in flight (neither finished nor cancelled), and the sweep runs on after."""
     _start_big_monte_carlo(session)
-    session.worker.request()  # a recompute of the same inputs: runs while the sweep runs
-    assert session.wait_idle(30)
-    assert session.analyses.job.busy  # still sweeping: the recompute did not wait for it
-    session.analyses.job.cancel()
+    view, job = session.analyses.robustness, session.analyses.job
+    cycles, before = session.cycles, session.results
+    session.worker.request()  # a recompute of the same inputs: it does not cancel the sweep
+    assert session.wait_idle(60)
+    at_results = view.panel.progress.value  # where the sweep stood once the results were out
+    assert session.cycles == cycles + 1 and session.results is not before  # the new results are out
+    assert job.busy and job.completed == 0 and job.cancelled == 0  # ... and the sweep still runs
+    assert 0 < at_results < 100
+    assert _progress_passes(view, at_results), "the sweep stalled after the recompute"
+    assert job.completed == 0 and view.result is None  # 60,000 runs: still far from done
+    job.cancel()
     assert session.analyses.wait_idle(10)
 
 
