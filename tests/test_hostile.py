@@ -49,6 +49,22 @@ async def _works(c: ViserClient) -> None:
     assert await c.wait_for(lambda: c.gains[-1].text == _EXPECTED[v], 30), f"no results for q22 = {v}"
 
 
+async def _handled(c: ViserClient) -> bool:
+    """Wait until the server has handled everything ``c`` sent so far, without sleeping: it closed
+    ``c``, or a later q22 change sent on ``c`` got its results (the server handles one connection's
+    messages in order). True if ``c`` is still open, and then its gains are a fresh design's of q22."""
+    if c.closed:
+        return False
+    v = next(_next_value)
+    try:
+        await c.set_value(Q22_LABEL, str(v))
+    except Exception:  # closed between the check and the send
+        assert c.closed
+        return False
+    assert await c.wait_for(lambda: c.closed or c.gains[-1].text == _EXPECTED[v], 30), f"q22 = {v} unanswered"
+    return not c.closed
+
+
 async def _settled_count(c: ViserClient, quiet: float = 0.5) -> int:
     """How many gains texts ``c`` has received once none has come for ``quiet`` seconds: a tab's
     first results can still be on their way (a busy machine) when its widgets are known."""
@@ -77,7 +93,11 @@ def test_port_probe_logs_one_line_without_traceback(app: DashApp, caplog: pytest
         s.close()  # connect and close: a port probe
         s = socket.create_connection(("127.0.0.1", app.port))
         s.sendall(b"\x16\x03\x01 not http at all\r\n\r\n")  # garbage (e.g. TLS to a plain port)
-        time.sleep(0.3)
+        # no sleep: the server closes it once it has read the garbage (end of stream), and the line it
+        # logs quotes what it read (checked below)
+        s.settimeout(10)
+        while s.recv(4096):
+            pass
         s.close()
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
@@ -89,6 +109,7 @@ def test_port_probe_logs_one_line_without_traceback(app: DashApp, caplog: pytest
     assert len(lines) == 2 and not probes, [r.getMessage() for r in caplog.records]
     for r in lines:
         assert r.exc_info is None and r.levelno == logging.INFO and "127.0.0.1:" in r.getMessage()
+    assert sum("not http at all" in r.getMessage() for r in lines) == 1  # the garbage was read, as sent
     text = caplog.text
     assert "Traceback" not in text
     assert len([line for line in text.splitlines() if "HTTP request" in line]) == 2
@@ -173,11 +194,10 @@ def test_wrong_types_for_a_number_are_dropped(app: DashApp, value: object, caplo
         hostile = await _connected(app)
         n = await _settled_count(hostile)  # its first results may still be on their way
         await hostile.send(gui_update(await hostile.uuid(OMEGA0_LABEL), value=value))
-        await asyncio.sleep(0.5)
-        assert len(hostile.gains) == n  # nothing recomputed from it
+        if await _handled(hostile):  # the tab that sent it still works, and nothing came of the value:
+            assert len(hostile.gains) == n + 1  # one recompute (the later q22 change's), whose gains are
+            assert not _errors_in_page(hostile)  # those of the default omega0 (_handled), and no error
         await _works(bystander)
-        if not hostile.closed:
-            await _works(hostile)  # the tab that sent it still works
         for c in (bystander, hostile):
             await c.close()
 
@@ -274,10 +294,8 @@ def test_unknown_uuid_or_property_is_ignored(app: DashApp, message: dict | None,
         hostile = await _connected(app)
         msg = message or {"type": "GuiUpdateMessage", "uuid": hostile.labels[Q22_LABEL], "updates": {"x": 1}}
         await hostile.send(msgspec.msgpack.encode(msg))
-        await asyncio.sleep(0.3)
+        await _handled(hostile)  # handled (so logged, if at all) before the log is read
         await _works(bystander)
-        if not hostile.closed:
-            await _works(hostile)
         for c in (bystander, hostile):
             await c.close()
 
@@ -293,7 +311,7 @@ def test_10mb_string_for_a_dropdown_leaves_other_tabs_alone(app: DashApp) -> Non
         bystander = await _connected(app)
         hostile = await _connected(app)
         await hostile.send(gui_update(await hostile.uuid("scenario"), value=huge))
-        await asyncio.sleep(1.0)
+        await _handled(hostile)  # the server is done with the string: anything it sent on is sent
         await _works(bystander)
         assert bystander.bytes_in < 5 * MB  # the string was not sent to another tab
         newcomer = await _connected(app)
