@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 from playwright.sync_api import Browser, Page, expect
 
+from rip_dash.design import DesignSpec, design_all
 from rip_dash.export import load_json
+from rip_dash.params import load_preset
 from rip_dash.ui import DashApp
 from rip_dash.ui.browser import text_box
 
@@ -192,8 +194,12 @@ def test_two_tabs_are_independent(browser: Browser, app: DashApp) -> None:
         before = lqr_row(a)
         type_weight(a, "q22 (α)", "200")
         wait_row_change(a, before)
-        time.sleep(0.5)
-        assert lqr_row(b) == row_b
+        # no sleep: a later change in b itself. The server sends b its messages in order, so once b
+        # shows the results of its own change, anything a's change had sent to b has arrived too
+        type_weight(b, "q11 (θ)", "3")
+        shown = wait_row_change(b, row_b).split()[1:]
+        fresh = design_all(load_preset("paper"), DesignSpec(q=(3.0, 1.0, 1.0, 0.0))).lqr.K  # q22 = 1
+        assert shown == [f"{k:.4f}" for k in fresh]  # b's results are of its own values only
         assert text_box(b, "q22 (α)").input_value() == "1"
     finally:
         a.close()
