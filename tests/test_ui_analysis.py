@@ -119,10 +119,12 @@ def _start_big_monte_carlo(session: Session) -> None:
 
 def test_a_change_of_the_inputs_cancels_the_sweep_in_flight(session: Session) -> None:
     _start_big_monte_carlo(session)
-    t = time.monotonic()
-    session.apply_values({"q22": 2.0})
+    progress = session.analyses.robustness.panel.progress
+    at_change = progress.value  # [%]; one chunk of UI_CHUNK = 128 runs is 0.2 % of 60,000
+    session.apply_values({"q22": 2.0})  # cancels the sweep at once (AnalysisViews.inputs_changed)
     assert session.analyses.wait_idle(10)
-    assert time.monotonic() - t < 5.0  # stopped at a chunk boundary, not after 60,000 runs
+    # stopped at the next chunk boundary: the progress moved on by the chunk or two in flight at most
+    assert progress.value <= at_change + 1.0, (at_change, progress.value)
     assert session.analyses.job.cancelled == 1 and session.analyses.job.completed == 0
     assert session.analyses.robustness.result is None  # nothing stale shown
     assert "cancelled" in session.analyses.robustness.panel.message.content
