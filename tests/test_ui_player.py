@@ -8,8 +8,8 @@ import threading
 import pytest
 import viser
 
-from rip_dash.ui.player import PlaybackPanel, Player
-from rip_dash.ui.scene import Rig
+from rip_dash.ui.playback.player import PlaybackPanel, Player
+from rip_dash.ui.playback.scene import Rig
 
 
 class _FailingClock:
