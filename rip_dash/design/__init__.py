@@ -24,29 +24,34 @@ theta_dot, alpha_dot]`` and reports its closed-loop poles. The package is split 
 Design failures raise :class:`DesignError`.
 
 The dashboard redesigns on every slider event, so :func:`design_all` must stay
-well under ~3 ms. python-control does each step unless
-``benchmarks/bench_design.py`` shows it too slow for that budget: it gives the
-ZOH discretisation (``control.c2d``) and Ackermann's formula (``control.acker``);
-the LQR, the discrete transfer functions, the margins and the root locus stay
-hand-written, each with the measured figure in a comment, and the tests check
-each against python-control. python-control is imported on first use, not with
-this package: the import alone adds 1.1-1.4 s to a fresh interpreter (same
-benchmark), which commands that never design (``--help``, a bad argument)
-should not pay; the first design of a process pays it.
+well under ~3 ms, and ``rip-dash design`` must start and finish in about a second.
+Every step is hand-written on numpy and scipy.linalg, each with its measured figure
+in a comment, and the tests check each against python-control (``control.acker``,
+``control.c2d``, ``control.lqr``, ``control.dlqr``, ``ss2tf``, the margins, the root
+locus). python-control is not imported by this package at all: the import alone takes
+2.5 s (python-control 0.10.2 imports matplotlib.pyplot and scipy.signal;
+``benchmarks/bench_startup.py``), more than the whole command-line budget.
+
+The names below are loaded on first use (PEP 562): ``from rip_dash.design import
+DesignSpec`` reads :mod:`~rip_dash.design.spec` alone, without numpy, scipy.linalg or the
+model, so ``rip-dash --help`` and a bad argument (whose parsers show the design defaults)
+start in a tenth of a second; the first design loads the rest.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from rip_dash.design.discrete import c2d_delay, dare, dfsf, discrete_designs, dlqr
-from rip_dash.design.parts import PARTS, design_part, linearization, numerically
-from rip_dash.design.pid import c2d_zoh, dominant_pole_z, pid_cascade
-from rip_dash.design.results import Designs, DiscreteDesigns, PIDDesign, StateFeedback, SwingUpDesign
 from rip_dash.design.spec import MAX_DELAY_SAMPLES, DesignError, DesignSpec, default_design
-from rip_dash.design.statefbk import ITAE_TABLE, acker, care, controllable, fsf, itae_poles, lqr
-from rip_dash.design.swingup import swingup_pd
 from rip_dash.params import PlantParams
+
+if TYPE_CHECKING:
+    from rip_dash.design.discrete import c2d_delay, c2d_zoh, dare, dfsf, discrete_designs, dlqr
+    from rip_dash.design.pid import dominant_pole_z, pid_cascade
+    from rip_dash.design.results import Designs, DiscreteDesigns, PIDDesign, StateFeedback, SwingUpDesign
+    from rip_dash.design.statefbk import ITAE_TABLE, acker, care, controllable, fsf, itae_poles, lqr
+    from rip_dash.design.swingup import swingup_pd
 
 __all__ = [
     "ITAE_TABLE",
@@ -77,6 +82,28 @@ __all__ = [
     "swingup_pd",
 ]
 
+#: Submodule of each name loaded on first use.
+_LAZY = {
+    **dict.fromkeys(("c2d_delay", "c2d_zoh", "dare", "dfsf", "discrete_designs", "dlqr"), "discrete"),
+    **dict.fromkeys(("dominant_pole_z", "pid_cascade"), "pid"),
+    **dict.fromkeys(("Designs", "DiscreteDesigns", "PIDDesign", "StateFeedback", "SwingUpDesign"), "results"),
+    **dict.fromkeys(("ITAE_TABLE", "acker", "care", "controllable", "fsf", "itae_poles", "lqr"), "statefbk"),
+    "swingup_pd": "swingup",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # the next lookup is an ordinary one
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 def design_all(params: PlantParams, spec: DesignSpec | None = None, *, cache: bool = True) -> Designs:
     """Every design of the paper for one plant, and the discrete FSF and LQR at ``spec.ts_fb``.
@@ -105,6 +132,9 @@ def design_all(params: PlantParams, spec: DesignSpec | None = None, *, cache: bo
         in floating point for these inputs (a plant so stiff that a matrix overflows, say):
         one line naming the design, never numpy's or python-control's own error.
     """
+    from rip_dash.design.parts import PARTS, design_part, linearization, numerically
+    from rip_dash.design.results import Designs, DiscreteDesigns
+
     spec = numerically("the swing-up defaults", default_design, params) if spec is None else spec
     if not cache:
         return _design_all_fresh(params, spec)
@@ -135,6 +165,15 @@ def design_all(params: PlantParams, spec: DesignSpec | None = None, *, cache: bo
 
 def _design_all_fresh(params: PlantParams, spec: DesignSpec) -> Designs:
     """:func:`design_all` without the cache: each design in turn, on the whole spec."""
+    import numpy as np
+
+    from rip_dash.design.discrete import discrete_designs
+    from rip_dash.design.parts import linearization, numerically
+    from rip_dash.design.pid import pid_cascade
+    from rip_dash.design.results import Designs
+    from rip_dash.design.statefbk import fsf, lqr
+    from rip_dash.design.swingup import swingup_pd
+
     A, B = linearization(params, cache=False)
     fsf_d = numerically("FSF design", fsf, A, B, spec)
     lqr_d = numerically("LQR design", lqr, A, B, np.diag(spec.q), spec.R)

@@ -1,5 +1,6 @@
 """Discrete state feedback at the rig's sample period ``ts_fb``, optionally with delay.
 
+* :func:`c2d_zoh` -- the zero-order-hold discretisation (one matrix exponential);
 * :func:`c2d_delay` -- the ZOH model, augmented by ``delay_samples`` samples of
   measurement-to-actuation delay;
 * :func:`dare`, :func:`dlqr` -- the discrete LQR (discrete Riccati equation, generalised
@@ -20,7 +21,41 @@ import scipy.linalg
 
 from rip_dash.design.results import DiscreteDesigns, StateFeedback
 from rip_dash.design.spec import DesignError, DesignSpec
-from rip_dash.design.statefbk import _eig_sorted, acker
+from rip_dash.design.statefbk import acker, sorted_eigvals
+
+
+def c2d_zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation: one matrix exponential of ``[[A, B], [0, 0]] ts``.
+
+    ``expm([[A, B], [0, 0]] ts) = [[Phi, Gamma], [0, I]]`` with ``Phi = exp(A ts)`` and
+    ``Gamma = integral_0^ts exp(A s) ds B``, what ``control.c2d(sys, ts, 'zoh')`` computes
+    (through ``scipy.signal.cont2discrete``, the same exponential); the tests compare the
+    two to 1e-10 relative.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        Continuous state matrix ``x' = A x + B u`` [1/s, ...].
+    B : ndarray, shape (n, m)
+        Input matrix.
+    ts : float
+        Sample period [s], > 0.
+
+    Returns
+    -------
+    Phi : ndarray, shape (n, n)
+    Gamma : ndarray, shape (n, m)
+        ``x[k+1] = Phi x[k] + Gamma u[k]`` with ``u`` held over each sample.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    m = B.shape[1]
+    # hand-written, not control.c2d: importing python-control takes 2.5 s (benchmarks/bench_startup.py)
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = scipy.linalg.expm(M * ts)
+    return E[:n, :n], E[:n, n:]
 
 
 def c2d_delay(A: np.ndarray, B: np.ndarray, ts: float, delay: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -53,12 +88,7 @@ def c2d_delay(A: np.ndarray, B: np.ndarray, ts: float, delay: int = 0) -> tuple[
     Bd : ndarray, shape (n + delay, 1)
     """
     n, d = A.shape[0], int(delay)
-    # hand-written, one expm of [[A, B], [0, 0]] ts: 0.02 ms vs control.c2d 0.27 ms
-    # (benchmarks/bench_discrete.py; the tests compare it with c2d_zoh)
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n:] = A, B
-    E = scipy.linalg.expm(M * ts)
-    Phi, Gamma = E[:n, :n], E[:n, n:]
+    Phi, Gamma = c2d_zoh(A, B, ts)  # 0.02 ms vs control.c2d 0.27 ms (benchmarks/bench_discrete.py)
     if d == 0:
         return Phi, Gamma
     Ad = np.zeros((n + d, n + d))
@@ -127,7 +157,7 @@ def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float | np.ndarray) -> 
     # hand-written: 0.23 ms vs control.dlqr 0.98 ms (benchmarks/bench_discrete.py)
     P = dare(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).ravel()
-    poles = _eig_sorted(A - B @ K[None, :])
+    poles = sorted_eigvals(A - B @ K[None, :])
     if not np.all(np.isfinite(K)) or np.max(np.abs(poles)) >= 1.0:
         raise DesignError("discrete LQR failed: no stabilising solution (is (A, Q) detectable?)")
     return StateFeedback(K=K, poles=poles)
@@ -169,7 +199,9 @@ def dfsf(Ad: np.ndarray, Bd: np.ndarray, poles_s: np.ndarray, ts: float) -> Stat
         K = acker((Ad - eye) / ts, Bd / ts, (requested - 1.0) / ts)
     except DesignError:
         K = acker(Ad, Bd, requested)
-    return StateFeedback(K=K, poles=_eig_sorted(Ad - Bd @ K[None, :]), requested=np.sort_complex(requested))
+    return StateFeedback(
+        K=K, poles=sorted_eigvals(Ad - Bd @ K[None, :]), requested=np.sort_complex(requested)
+    )
 
 
 def discrete_designs(

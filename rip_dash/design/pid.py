@@ -3,8 +3,8 @@
 :func:`pid_cascade` analyses, at sample time ``ts``, ``C1(z) = Ki (z-za)(z-zb) / (z (z-1))``
 on alpha and ``C2(z) = Ko (z-zc) / z`` on theta, ``V = -(C1 alpha + C2 theta)``: the
 8-state closed loop's poles, the inner loop's root locus and the outer loop's frequency
-response with its stability margins. :func:`c2d_zoh` is python-control's ZOH
-discretisation; the discrete transfer functions, the margins and the root locus are
+response with its stability margins, on the ZOH model of
+:func:`~rip_dash.design.discrete.c2d_zoh`. The discrete transfer functions, the margins and the root locus are
 hand-written, each with the measured figure against python-control in a comment
 (``benchmarks/bench_design.py``), and the tests check each against python-control.
 :func:`dominant_pole_z` gives the section-C target pole from an overshoot and settling time.
@@ -16,29 +16,9 @@ import math
 
 import numpy as np
 
+from rip_dash.design.discrete import c2d_zoh
 from rip_dash.design.results import PIDDesign
 from rip_dash.design.spec import DesignError, DesignSpec
-from rip_dash.design.statefbk import _control
-
-
-def c2d_zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation by ``control.c2d(..., method='zoh')``.
-
-    Parameters
-    ----------
-    A, B : ndarray
-        Continuous plant ``x' = A x + B u``.
-    ts : float
-        Sample time [s].
-
-    Returns
-    -------
-    Ad, Bd : ndarray
-        ``x_{k+1} = Ad x_k + Bd u_k`` with ``u`` held over each sample.
-    """
-    ct = _control()
-    dsys = ct.c2d(ct.ss(A, B, np.eye(A.shape[0]), 0.0), ts, method="zoh")
-    return np.asarray(dsys.A), np.asarray(dsys.B)
 
 
 def _ss2tf_siso(

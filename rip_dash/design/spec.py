@@ -31,7 +31,25 @@ class DesignError(RipDashError):
     """A design request is impossible or its inputs are invalid."""
 
 
-def _finite(name: str, value: Any) -> float:
+def finite_number(name: str, value: Any) -> float:
+    """``value`` as a finite float, else a :class:`DesignError` naming ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The input's name, for the message.
+    value : Any
+        A number (a bool is refused: ``True`` is no frequency).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    DesignError
+        If ``value`` is not a number or is not finite.
+    """
     if isinstance(value, bool):
         raise DesignError(f"{name} must be a number, got {value!r}")
     try:
@@ -50,7 +68,7 @@ def _vector(name: str, value: Any, n: int) -> tuple[float, ...]:
         raise DesignError(f"{name} must have {n} numbers, got {value!r}") from None
     if len(items) != n:
         raise DesignError(f"{name} must have {n} numbers, got {len(items)}")
-    return tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+    return tuple(finite_number(f"{name}[{i}]", v) for i, v in enumerate(items))
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +142,7 @@ class DesignSpec:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "omega0", _finite("omega0", self.omega0))
+        s(self, "omega0", finite_number("omega0", self.omega0))
         if self.omega0 <= 0:
             raise DesignError(f"omega0 must be > 0 rad/s, got {self.omega0:g}")
         if self.poles is not None:
@@ -135,7 +153,7 @@ class DesignSpec:
         s(self, "q", _vector("q", self.q, 4))
         if min(self.q) < 0:
             raise DesignError(f"Q weights must be >= 0, got {list(self.q)}")
-        s(self, "R", _finite("R", self.R))
+        s(self, "R", finite_number("R", self.R))
         if self.R <= 0:
             raise DesignError(f"R must be > 0, got {self.R:g}")
         s(self, "pid_inner", _vector("pid_inner (Ki, za, zb)", self.pid_inner, 3))
@@ -150,9 +168,9 @@ class DesignSpec:
             "centring",
             "centring_damping",
         ):
-            s(self, name, _finite(name, getattr(self, name)))
-        s(self, "catch_enter_deg", _finite("catch_enter_deg", self.catch_enter_deg))
-        s(self, "catch_exit_deg", _finite("catch_exit_deg", self.catch_exit_deg))
+            s(self, name, finite_number(name, getattr(self, name)))
+        s(self, "catch_enter_deg", finite_number("catch_enter_deg", self.catch_enter_deg))
+        s(self, "catch_exit_deg", finite_number("catch_exit_deg", self.catch_exit_deg))
         if not 0 < self.ts <= 1.0:
             raise DesignError(f"ts must be in (0, 1] s, got {self.ts:g}")
         if not 0 < self.zeta < 1:
@@ -170,7 +188,7 @@ class DesignSpec:
 
     def _check_discrete_and_bounds(self) -> None:
         """The sample period and delay of the discrete designs, and the numeric bounds."""
-        object.__setattr__(self, "ts_fb", _finite("ts_fb", self.ts_fb))
+        object.__setattr__(self, "ts_fb", finite_number("ts_fb", self.ts_fb))
         if not 1e-5 <= self.ts_fb <= 1.0:
             raise DesignError(f"ts_fb must be in [1e-5, 1] s, got {self.ts_fb:g}")
         n = self.delay_samples

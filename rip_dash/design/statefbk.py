@@ -4,28 +4,28 @@ Every design uses the control law ``u = -K x`` on ``x = [theta, alpha, theta_dot
 alpha_dot]`` and reports its closed-loop poles:
 
 * :func:`acker` / :func:`fsf` -- full state feedback by Ackermann's formula,
-  ``K = [0 ... 0 1] Mc^-1 phi_d(A)`` (``control.acker``), with the ITAE prototype poles of
+  ``K = [0 ... 0 1] Mc^-1 phi_d(A)`` (:func:`ackermann_gain`), with the ITAE prototype poles of
   the paper's Fig. 5 scaled by ``omega0`` (:func:`itae_poles`) or any poles;
   :func:`controllable` is the scale-invariant PBH test it falls back on;
 * :func:`lqr` -- the linear quadratic regulator from ``Q = diag(q)``, ``R``, with
   :func:`care` the hand-written continuous Riccati solver (its figure against
   ``control.lqr`` is in a comment, from ``benchmarks/bench_design.py``).
 
-python-control is imported on first use (:func:`_control`), not with this module: the
-import alone adds 1.1-1.4 s to a fresh interpreter (``benchmarks/bench_design.py``), which
-commands that never design (``--help``, a bad argument) should not pay.
+Ackermann's formula is hand-written (:func:`acker`), not ``control.acker``: importing
+python-control 0.10.2 takes 2.5 s (it imports matplotlib.pyplot and scipy.signal), 2.5 times
+the whole ``rip-dash design`` budget (``benchmarks/bench_startup.py``). The tests check it
+against ``control.acker`` to 1e-9 relative.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import scipy.linalg
 
 from rip_dash.design.results import StateFeedback
-from rip_dash.design.spec import DesignError, DesignSpec, _finite
+from rip_dash.design.spec import DesignError, DesignSpec, finite_number
 
 CONTROLLABLE_TOL = 1e-10  # balanced PBH test: smallest relative singular value (see controllable)
 
@@ -59,18 +59,11 @@ def itae_poles(order: int, omega0: float) -> np.ndarray:
     """
     if order not in ITAE_TABLE:
         raise DesignError(f"ITAE order must be one of {sorted(ITAE_TABLE)}, got {order}")
-    omega0 = _finite("omega0", omega0)
+    omega0 = finite_number("omega0", omega0)
     if omega0 <= 0:
         raise DesignError(f"omega0 must be > 0 rad/s, got {omega0:g}")
     coeffs = np.array(ITAE_TABLE[order]) * omega0 ** np.arange(order + 1)
     return np.sort_complex(np.roots(coeffs))
-
-
-def _control() -> Any:
-    """The python-control module, imported on first use (the import takes 1.1-1.4 s)."""
-    import control
-
-    return control
 
 
 def _char_poly_from_poles(poles: np.ndarray, n: int) -> np.ndarray:
@@ -124,8 +117,54 @@ def controllable(A: np.ndarray, B: np.ndarray, tol: float = CONTROLLABLE_TOL) ->
     return True
 
 
+def ackermann_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Ackermann's formula ``K = [0 ... 0 1] Mc^-1 phi_d(A)`` for a single-input plant.
+
+    ``Mc = [B, A B, ..., A^(n-1) B]`` is the controllability matrix and ``phi_d`` the
+    monic polynomial with roots ``poles``, evaluated at ``A`` by Horner's rule. The same
+    steps as ``control.acker`` (python-control 0.10.2), including its rank test of ``Mc``,
+    without importing python-control (2.5 s) on the command line's path.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        State matrix [1/s, ...].
+    B : ndarray, shape (n, 1)
+        Input matrix.
+    poles : array_like of complex, shape (n,)
+        Requested closed-loop poles [1/s], complex ones in conjugate pairs.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Gain ``K`` of ``u = -K x``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If ``Mc`` is rank-deficient to numpy's default tolerance (``control.acker`` raises
+        ``ValueError("System not reachable")`` there).
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    Mc = np.empty((n, n))
+    col = B[:, 0]
+    for k in range(n):
+        Mc[:, k] = col
+        col = A @ col
+    if np.linalg.matrix_rank(Mc) != n:
+        raise np.linalg.LinAlgError("the controllability matrix is rank-deficient")
+    phi = np.poly(np.asarray(poles, dtype=complex).ravel()).real
+    phi_A = np.zeros((n, n))
+    for c in phi:  # Horner: phi_d(A) = (((A + c1 I) A + c2 I) A + ...) + cn I
+        phi_A = phi_A @ A
+        phi_A[np.diag_indices(n)] += c
+    return np.linalg.solve(Mc, phi_A)[-1, :]
+
+
 def acker(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
-    """Ackermann's formula ``K = [0 ... 0 1] Mc^-1 phi_d(A)`` (single input), by ``control.acker``.
+    """Full state feedback placing ``poles``, by Ackermann's formula (:func:`ackermann_gain`).
 
     Where Ackermann's formula is too ill-conditioned for the plant (its controllability
     matrix is, for a stiff plant: :func:`controllable`), the same unique single-input gain
@@ -152,13 +191,12 @@ def acker(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
         Wrong number of poles, non-conjugate poles, an uncontrollable plant, or a pole
         placement that cannot be computed accurately for this plant.
     """
-    ct = _control()
     n = A.shape[0]
     _char_poly_from_poles(poles, n)
     poles = np.asarray(poles, dtype=complex).ravel()
-    try:
-        K = np.asarray(ct.acker(A, B, poles), dtype=float).ravel()
-    except (ValueError, np.linalg.LinAlgError):  # "System not reachable": Mc ill-conditioned
+    try:  # hand-written, not control.acker: importing python-control takes 2.5 s (bench_startup.py)
+        K = ackermann_gain(A, B, poles)
+    except (ValueError, np.linalg.LinAlgError):  # Mc rank-deficient or singular
         K = np.full(n, np.nan)
     if not _placed(A, B, K, poles):  # placed poles prove controllability; else test it
         if not controllable(A, B):
@@ -166,7 +204,7 @@ def acker(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
                 "the plant is not controllable, or numerically too close to it "
                 "(PBH test on the balanced model)"
             )
-        import scipy.signal
+        import scipy.signal  # 1 s to import: only for the rare plant Ackermann fails on
 
         try:
             K = np.asarray(scipy.signal.place_poles(A, B, poles).gain_matrix, dtype=float).ravel()
@@ -216,7 +254,7 @@ def fsf(A: np.ndarray, B: np.ndarray, spec: DesignSpec) -> StateFeedback:
         np.asarray(spec.poles, dtype=complex) if spec.poles is not None else itae_poles(n, spec.omega0)
     )
     K = acker(A, B, requested)
-    return StateFeedback(K=K, poles=_eig_sorted(A - B @ K[None, :]), requested=np.sort_complex(requested))
+    return StateFeedback(K=K, poles=sorted_eigvals(A - B @ K[None, :]), requested=np.sort_complex(requested))
 
 
 def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -263,11 +301,22 @@ def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float | np.ndarray) -> S
     # hand-written: 0.22 ms vs control.lqr 0.87 ms (benchmarks/bench_design.py)
     P = care(A, B, Q, R)
     K = np.linalg.solve(R, B.T @ P).ravel()
-    poles = _eig_sorted(A - B @ K[None, :])
+    poles = sorted_eigvals(A - B @ K[None, :])
     if not np.all(np.isfinite(K)) or np.max(poles.real) >= 0:
         raise DesignError("LQR failed: no stabilising solution (is (A, Q) detectable?)")
     return StateFeedback(K=K, poles=poles)
 
 
-def _eig_sorted(M: np.ndarray) -> np.ndarray:
+def sorted_eigvals(M: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a square matrix, sorted by real part, then imaginary part.
+
+    Parameters
+    ----------
+    M : ndarray, shape (n, n)
+        E.g. a closed loop ``A - B K`` [1/s] or ``Ad - Bd K`` [-].
+
+    Returns
+    -------
+    ndarray of complex, shape (n,)
+    """
     return np.sort_complex(np.linalg.eigvals(M))
