@@ -669,6 +669,43 @@ def test_design_does_not_load_the_simulator_or_viser() -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+#: Imported by no command of the command line that does not need them: python-control (2.5 s
+#: to import, with matplotlib.pyplot and scipy.signal), the figures, the dashboard, the sweeps.
+NEVER_ON_THE_COMMAND_LINE = ("control", "matplotlib", "scipy.signal", "plotly", "viser", "dask", "tqdm")
+
+
+@pytest.mark.parametrize(
+    ("argv", "status", "also_not"),
+    [
+        (["design", "--json"], 0, ("rip_dash.simulate",)),
+        (["design", "--preset", "paper-pid", "--ts-fb", "0.01", "--delay-samples", "1"], 0, ()),
+        (["export", "--format", "h"], 0, ()),
+        (["export", "--format", "py"], 0, ()),
+        (["simulate", "--controller", "lqr", "--duration", "0.05"], 0, ()),
+        (["simulate", "--controller", "pid", "--preset", "paper-pid", "--duration", "0.05", "--json"], 0, ()),
+        (["--help"], 0, ("numba", "scipy", "rip_dash.design.parts")),
+        (["design", "--q", "1,2"], 2, ("numba", "scipy", "rip_dash.design.parts")),
+    ],
+)
+def test_the_command_line_imports_neither_python_control_nor_matplotlib(
+    argv: list[str], status: int, also_not: tuple[str, ...]
+) -> None:
+    """A fresh interpreter runs one command; then none of the heavy packages may be loaded.
+
+    ``--help`` and a bad argument load neither numba nor scipy (nor the designs) either.
+    """
+    banned = NEVER_ON_THE_COMMAND_LINE + also_not
+    code = (
+        "import contextlib, io, sys; from rip_dash.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+        f"    status = main({argv!r})\n"
+        f"print(status, [m for m in {banned!r} if m in sys.modules])"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == f"{status} []\n"  # the exit status, and no banned module loaded
+
+
 def test_python_dash_m_works(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "rip_dash", "design", "--json"],
