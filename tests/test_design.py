@@ -25,7 +25,9 @@ from rip_dash.design import (
     itae_poles,
     lqr,
 )
-from rip_dash.params import PlantParams
+from rip_dash.design.statefbk import ackermann_gain
+from rip_dash.model import linearize
+from rip_dash.params import PlantParams, load_preset
 
 PAPER_K_FSF = np.array([-8.9144, 32.6339, -5.1506, 5.7392])  # section III-A-1
 PAPER_K_LQR = np.array([-2.4495, 27.5815, -2.5505, 3.9197])  # section III-A-2
@@ -96,6 +98,28 @@ def test_user_poles_match_python_control_acker_and_place(designs):
     np.testing.assert_allclose(K, np.asarray(ct.place(A, B, poles)).ravel(), rtol=1e-6)
     sf = fsf(A, B, DesignSpec(poles=tuple(poles)))
     np.testing.assert_allclose(sf.poles, np.sort_complex(poles), rtol=1e-8)
+
+
+@pytest.mark.parametrize("preset", ["paper", "paper-pid", "qube-servo-2", "rotpen-srv02"])
+@pytest.mark.parametrize("omega0", [2.0, 10.0, 40.0])
+def test_ackermann_gain_is_python_controls_acker(preset: str, omega0: float) -> None:
+    """The hand-written formula (the designs do not import python-control, 2.5 s) against
+    ``control.acker``: equal to 1e-9 relative, and to 1e-9 of the largest gain entry."""
+    A, B = linearize(load_preset(preset))
+    poles = itae_poles(4, omega0)
+    K = ackermann_gain(A, B, poles)
+    ref = np.ravel(ct.acker(A, B, poles))
+    np.testing.assert_allclose(K, ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+    assert np.allclose(np.poly(A - B @ K[None, :]), np.poly(poles).real, rtol=1e-8)
+
+
+def test_ackermann_gain_refuses_a_rank_deficient_controllability_matrix_as_control_does() -> None:
+    A, _ = linearize(load_preset("paper"))
+    B = np.array([[1.0], [0.0], [0.0], [0.0]])  # only theta, which no other state feeds
+    with pytest.raises(np.linalg.LinAlgError, match="rank-deficient"):
+        ackermann_gain(A, B, itae_poles(4, 10.0))
+    with pytest.raises(ValueError, match="not reachable"):
+        ct.acker(A, B, itae_poles(4, 10.0))
 
 
 def test_lqr_matches_scipy_riccati_and_python_control(designs):

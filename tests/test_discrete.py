@@ -26,6 +26,7 @@ from rip_dash.design import (
     dfsf,
     dlqr,
 )
+from rip_dash.model import linearize
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.simulate import SimError, SimSpec, kernel_constants, simulate
 
@@ -79,6 +80,20 @@ def test_dare_equals_scipy_and_solves_the_riccati_equation(paper):
         np.testing.assert_allclose(P, P_ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(P_ref)))
         res = Ad.T @ P @ Ad - Ad.T @ P @ Bd @ np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad) + Q - P
         assert np.max(np.abs(res)) < 1e-9 * np.max(np.abs(P))
+
+
+@pytest.mark.parametrize("preset", ["paper", "paper-pid", "qube-servo-2", "rotpen-srv02"])
+@pytest.mark.parametrize("ts", [1e-4, 1e-3, 0.01, 0.05])
+def test_c2d_zoh_is_python_controls_c2d(preset: str, ts: float) -> None:
+    """One expm of the augmented matrix (the designs do not import python-control, 2.5 s)
+    against ``control.c2d(..., 'zoh')``: 1e-10 relative, 1e-14 absolute, one or two inputs."""
+    A, B = linearize(load_preset(preset))
+    for Bm in (B, np.hstack([B, A[:, 2:3]])):
+        Phi, Gamma = c2d_zoh(A, Bm, ts)
+        ref = ct.c2d(ct.ss(A, Bm, np.eye(4), 0.0), ts, method="zoh")
+        np.testing.assert_allclose(Phi, ref.A, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(Gamma, ref.B, rtol=1e-10, atol=1e-14)
+        assert Gamma.shape == Bm.shape
 
 
 def test_delay_augmented_model_is_the_zoh_model_with_a_shift_register(paper):

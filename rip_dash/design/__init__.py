@@ -7,11 +7,11 @@ theta_dot, alpha_dot]`` and reports its closed-loop poles. The package is split 
   construction), :func:`default_design` and :class:`DesignError`;
 * :mod:`~rip_dash.design.results` -- the immutable result records;
 * :mod:`~rip_dash.design.statefbk` -- :func:`acker` / :func:`fsf` (full state feedback by
-  Ackermann's formula with the ITAE poles of the paper's Fig. 5, :func:`itae_poles`, or
-  any poles) and :func:`lqr` (``Q = diag(q)``, ``R``);
+  Ackermann's formula, :func:`ackermann_gain`, with the ITAE poles of the paper's Fig. 5,
+  :func:`itae_poles`, or any poles) and :func:`lqr` (``Q = diag(q)``, ``R``);
 * :mod:`~rip_dash.design.swingup` -- :func:`swingup_pd`, the paper's inner PD position
   loop (eq. 21-23);
-* :mod:`~rip_dash.design.discrete` -- :func:`c2d_delay`, :func:`dare`, :func:`dlqr`,
+* :mod:`~rip_dash.design.discrete` -- :func:`c2d_zoh`, :func:`c2d_delay`, :func:`dare`, :func:`dlqr`,
   :func:`dfsf`: the discrete designs at the FSF/LQR sample period ``ts_fb``, optionally
   augmented by ``delay_samples`` samples of measurement-to-actuation delay;
 * :mod:`~rip_dash.design.pid` -- :func:`pid_cascade`, the discrete two-degree-of-freedom
@@ -50,7 +50,17 @@ if TYPE_CHECKING:
     from rip_dash.design.discrete import c2d_delay, c2d_zoh, dare, dfsf, discrete_designs, dlqr
     from rip_dash.design.pid import dominant_pole_z, pid_cascade
     from rip_dash.design.results import Designs, DiscreteDesigns, PIDDesign, StateFeedback, SwingUpDesign
-    from rip_dash.design.statefbk import ITAE_TABLE, acker, care, controllable, fsf, itae_poles, lqr
+    from rip_dash.design.statefbk import (
+        ITAE_TABLE,
+        acker,
+        ackermann_gain,
+        care,
+        controllable,
+        fsf,
+        itae_poles,
+        lqr,
+        sorted_eigvals,
+    )
     from rip_dash.design.swingup import swingup_pd
 
 __all__ = [
@@ -64,6 +74,7 @@ __all__ = [
     "StateFeedback",
     "SwingUpDesign",
     "acker",
+    "ackermann_gain",
     "c2d_delay",
     "c2d_zoh",
     "care",
@@ -79,6 +90,7 @@ __all__ = [
     "itae_poles",
     "lqr",
     "pid_cascade",
+    "sorted_eigvals",
     "swingup_pd",
 ]
 
@@ -87,7 +99,11 @@ _LAZY = {
     **dict.fromkeys(("c2d_delay", "c2d_zoh", "dare", "dfsf", "discrete_designs", "dlqr"), "discrete"),
     **dict.fromkeys(("dominant_pole_z", "pid_cascade"), "pid"),
     **dict.fromkeys(("Designs", "DiscreteDesigns", "PIDDesign", "StateFeedback", "SwingUpDesign"), "results"),
-    **dict.fromkeys(("ITAE_TABLE", "acker", "care", "controllable", "fsf", "itae_poles", "lqr"), "statefbk"),
+    **dict.fromkeys(
+        ("ITAE_TABLE", "acker", "ackermann_gain", "care", "controllable", "fsf", "itae_poles", "lqr"),
+        "statefbk",
+    ),
+    "sorted_eigvals": "statefbk",
     "swingup_pd": "swingup",
 }
 
