@@ -51,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from rip_dash.errors import RipDashError
+from rip_dash.linearization import linearize  # re-exported; it lives apart because it needs no numba
 from rip_dash.params import PlantParams
 
 __all__ = [
@@ -322,31 +323,3 @@ def energy(params: PlantParams, x: np.ndarray, model: str = "paper") -> np.ndarr
     a_eff = a + c * np.sin(al) ** 2 if model == "full" else a
     T = 0.5 * a_eff * thd**2 - b * np.cos(al) * thd * ald + 0.5 * c * ald**2
     return T + d * np.cos(al)
-
-
-def linearize(params: PlantParams) -> tuple[np.ndarray, np.ndarray]:
-    """Analytic linearisation at upright, the paper's section II.
-
-    Returns
-    -------
-    A : ndarray, shape (4, 4)
-        ``[[0,0,1,0],[0,0,0,1],[0,bd/e,-pc/e,-Bp b/e],[0,ad/e,-pb/e,-Bp a/e]]``
-        [1/s, 1/s^2]; with ``Bp = 0`` (the paper) the last column is the paper's.
-    B : ndarray, shape (4, 1)
-        ``[0, 0, c K1/e, b K1/e]^T`` [rad/(s^2 V)].
-
-    The Coulomb friction ``Tc`` has no linearisation (it is not differentiable at
-    ``th' = 0``) and is left out, as every design leaves it out.
-    """
-    a, b, c, d, K1, p, e = (params.a, params.b, params.c, params.d, params.K1, params.p, params.e)
-    Bp = params.Bp
-    A = np.array(
-        [
-            [0.0, 0.0, 1.0, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-            [0.0, b * d / e, -p * c / e, -Bp * b / e],
-            [0.0, a * d / e, -p * b / e, -Bp * a / e],
-        ]
-    )
-    B = np.array([[0.0], [0.0], [c * K1 / e], [b * K1 / e]])
-    return A, B

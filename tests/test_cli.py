@@ -677,8 +677,8 @@ NEVER_ON_THE_COMMAND_LINE = ("control", "matplotlib", "scipy.signal", "plotly", 
 @pytest.mark.parametrize(
     ("argv", "status", "also_not"),
     [
-        (["design", "--json"], 0, ("rip_dash.simulate",)),
-        (["design", "--preset", "paper-pid", "--ts-fb", "0.01", "--delay-samples", "1"], 0, ()),
+        (["design", "--json"], 0, ("rip_dash.simulate", "numba")),
+        (["design", "--preset", "paper-pid", "--ts-fb", "0.01", "--delay-samples", "1"], 0, ("numba",)),
         (["export", "--format", "h"], 0, ()),
         (["export", "--format", "py"], 0, ()),
         (["simulate", "--controller", "lqr", "--duration", "0.05"], 0, ()),
@@ -692,7 +692,8 @@ def test_the_command_line_imports_neither_python_control_nor_matplotlib(
 ) -> None:
     """A fresh interpreter runs one command; then none of the heavy packages may be loaded.
 
-    ``--help`` and a bad argument load neither numba nor scipy (nor the designs) either.
+    ``design`` does not load numba (0.2-0.35 s; the simulator's), ``--help`` and a bad argument
+    neither numba nor scipy (nor the designs).
     """
     banned = NEVER_ON_THE_COMMAND_LINE + also_not
     code = (

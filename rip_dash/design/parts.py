@@ -31,7 +31,7 @@ from rip_dash.design.spec import DesignError, DesignSpec
 from rip_dash.design.statefbk import fsf, lqr
 from rip_dash.design.swingup import swingup_pd
 from rip_dash.errors import RipDashError
-from rip_dash.model import linearize
+from rip_dash.linearization import linearize
 from rip_dash.params import PlantParams
 
 __all__ = ["CACHE", "CACHE_SIZE", "PARTS", "Part", "design_part", "linearization", "project"]
