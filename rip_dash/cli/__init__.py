@@ -24,8 +24,15 @@ Commands
     The browser dashboard (:mod:`rip_dash.ui`, imported only here).
 
 Bad input of any kind prints one line ``rip-dash: error: <what is wrong>`` to
-stderr and exits with status 2. The numba-compiled simulator is imported only
-by ``simulate``, so ``design`` starts quickly.
+stderr and exits with status 2.
+
+Start-up time is most of a command's time (``benchmarks/bench_startup.py``), so each
+command imports only what it uses: ``--help`` and a bad argument import neither scipy nor
+numba nor the designs (:mod:`rip_dash.design` loads its parts on first use); ``design``
+adds scipy.linalg but not numba, which only ``simulate`` and the scenario that ``export``
+records need. No command imports python-control or matplotlib, and only the report, the
+sweeps and ``serve`` import plotly, dask, tqdm or viser
+(``tests/test_cli.py`` checks the hot ones).
 
 One module per command (:mod:`~rip_dash.cli.design` with ``export``, :mod:`~rip_dash.cli.simulate`,
 :mod:`~rip_dash.cli.identify`, :mod:`~rip_dash.cli.serve`, :mod:`~rip_dash.cli.sweeps`,
