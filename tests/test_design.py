@@ -120,6 +120,8 @@ def test_ackermann_gain_refuses_a_rank_deficient_controllability_matrix_as_contr
         ackermann_gain(A, B, itae_poles(4, 10.0))
     with pytest.raises(ValueError, match="not reachable"):
         ct.acker(A, B, itae_poles(4, 10.0))
+    with pytest.raises(ValueError, match="single input"):
+        ackermann_gain(A, np.eye(4)[:, :2], itae_poles(4, 10.0))
 
 
 def test_lqr_matches_scipy_riccati_and_python_control(designs):

@@ -141,6 +141,8 @@ def ackermann_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarra
 
     Raises
     ------
+    ValueError
+        If ``B`` has more than one column (Ackermann's formula is for one input).
     numpy.linalg.LinAlgError
         If ``Mc`` is rank-deficient to numpy's default tolerance (``control.acker`` raises
         ``ValueError("System not reachable")`` there).
@@ -148,6 +150,8 @@ def ackermann_gain(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarra
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)
+    if B.shape[1] != 1:
+        raise ValueError(f"Ackermann's formula needs a single input, got B of shape {B.shape}")
     Mc = np.empty((n, n))
     col = B[:, 0]
     for k in range(n):
