@@ -4,10 +4,10 @@ Run: ``python benchmarks/bench_startup.py [--repeat N] [--against DIR]`` from th
 root. Each command runs as ``python -m rip_dash ...`` with this checkout first on
 ``PYTHONPATH`` (so the editable install's copy is not the one timed), once to warm up
 (which fills numba's on-disk cache), then ``N`` times, the commands interleaved round by
-round so load from other processes hits them alike. Prints, per command, the median and
-the largest wall time and the median CPU time (user + system of the child process, which
-load from other processes inflates much less than wall time), then the references measured
-in the same rounds: a bare interpreter (``python -c pass``: the floor every command pays)
+round so load from other processes hits them alike. Prints, per command, the median, the
+smallest and the largest wall time and the median CPU time (user + system of the child
+process, which load from other processes inflates much less than wall time), then the
+references measured in the same rounds: a bare interpreter (``python -c pass``: the floor every command pays)
 and ``import control`` alone (python-control, which the hot paths no longer import). The
 same figures are printed as JSON on the last line.
 
@@ -118,6 +118,7 @@ def main() -> None:
                 "tree": tree,
                 "command": name,
                 "median_s": statistics.median(w),
+                "min_s": min(w),
                 "max_s": max(w),
                 "cpu_median_s": statistics.median(c),
                 "target_s": target,
@@ -127,7 +128,7 @@ def main() -> None:
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"fresh processes, {args.repeat} runs each after one warm-up, interleaved [s]; load average {load}")
     print()
-    header = "| command | median | max | CPU median | target |"
+    header = "| command | median | min | max | CPU median | target |"
     if args.against:
         header += " against: median | this / against |"
     print(header)
@@ -136,7 +137,7 @@ def main() -> None:
         if r["tree"] == "against":
             continue
         target = "" if r["target_s"] is None else f"<= {r['target_s']:g}"
-        times = f"{r['median_s']:.3f} | {r['max_s']:.3f} | {r['cpu_median_s']:.3f}"
+        times = f"{r['median_s']:.3f} | {r['min_s']:.3f} | {r['max_s']:.3f} | {r['cpu_median_s']:.3f}"
         line = f"| {r['command']} | {times} | {target} |"
         if args.against:
             other = by.get(("against", r["command"]))

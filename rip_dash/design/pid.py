@@ -4,9 +4,10 @@
 on alpha and ``C2(z) = Ko (z-zc) / z`` on theta, ``V = -(C1 alpha + C2 theta)``: the
 8-state closed loop's poles, the inner loop's root locus and the outer loop's frequency
 response with its stability margins, on the ZOH model of
-:func:`~rip_dash.design.discrete.c2d_zoh`. The discrete transfer functions, the margins and the root locus are
-hand-written, each with the measured figure against python-control in a comment
-(``benchmarks/bench_design.py``), and the tests check each against python-control.
+:func:`~rip_dash.design.discrete.c2d_zoh`. The discrete transfer functions, the margins
+and the root locus are hand-written, each with the measured figure against python-control
+in a comment (``benchmarks/bench_design.py``), and the tests check each against
+python-control.
 :func:`dominant_pole_z` gives the section-C target pole from an overshoot and settling time.
 """
 

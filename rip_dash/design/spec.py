@@ -5,7 +5,8 @@
   finite and within bounds far enough from overflow that every design stays finite;
 * :func:`default_design` -- the paper's inputs with the energy swing-up's defaults scaled
   to a plant (docs/model.md §8.4);
-* :class:`DesignError` -- a design request is impossible or its inputs are invalid.
+* :class:`DesignError` -- a design request is impossible or its inputs are invalid;
+* :func:`finite_number` -- the finiteness check of every numeric input (:func:`itae_poles` uses it too).
 """
 
 from __future__ import annotations
