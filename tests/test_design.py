@@ -471,3 +471,20 @@ def test_the_controllability_test_ignores_units_and_scaling():
     assert not controllable(np.zeros((2, 2)), np.array([[1.0], [1.0]]))
     assert not controllable(np.diag([-1.0, -1.0]), np.array([[1.0], [2.0]]))
     assert controllable(np.diag([-1.0, -2.0]), np.array([[1.0], [2.0]]))
+
+
+def test_every_public_name_of_the_design_package_resolves_to_its_submodules_object() -> None:
+    """The package loads its names on first use (PEP 562): each one must be there, and be
+    the submodule's own object (not a copy), and an unknown name an AttributeError."""
+    import importlib
+
+    import rip_dash.design as design
+
+    for name in design.__all__:
+        value = getattr(design, name)
+        home = importlib.import_module(getattr(value, "__module__", None) or "rip_dash.design")
+        if callable(value) and home.__name__.startswith("rip_dash.design"):
+            assert getattr(home, name) is value, name
+    assert set(design.__all__) <= set(dir(design))
+    with pytest.raises(AttributeError, match="no_such_design"):
+        design.no_such_design  # noqa: B018

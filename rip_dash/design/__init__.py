@@ -35,7 +35,7 @@ locus). python-control is not imported by this package at all: the import alone 
 The names below are loaded on first use (PEP 562): ``from rip_dash.design import
 DesignSpec`` reads :mod:`~rip_dash.design.spec` alone, without numpy, scipy.linalg or the
 model, so ``rip-dash --help`` and a bad argument (whose parsers show the design defaults)
-start in a tenth of a second; the first design loads the rest.
+do not pay for scipy.linalg (0.25-0.35 s to import); the first design loads the rest.
 """
 
 from __future__ import annotations
