@@ -27,7 +27,9 @@ from rip_dash.design import (
     itae_poles,
     lqr,
 )
-from rip_dash.params import PlantParams
+from rip_dash.design.statefbk import ackermann_gain
+from rip_dash.model import linearize
+from rip_dash.params import PlantParams, load_preset
 
 PAPER_K_FSF = np.array([-8.9144, 32.6339, -5.1506, 5.7392])  # section III-A-1
 PAPER_K_LQR = np.array([-2.4495, 27.5815, -2.5505, 3.9197])  # section III-A-2
@@ -124,6 +126,30 @@ def test_user_poles_match_python_control_acker_and_place(designs):
     np.testing.assert_allclose(K, np.asarray(ct.place(A, B, poles)).ravel(), rtol=1e-6)
     sf = fsf(A, B, DesignSpec(poles=tuple(poles)))
     np.testing.assert_allclose(sf.poles, np.sort_complex(poles), rtol=1e-8)
+
+
+@pytest.mark.parametrize("preset", ["paper", "paper-pid", "qube-servo-2", "rotpen-srv02"])
+@pytest.mark.parametrize("omega0", [2.0, 10.0, 40.0])
+def test_ackermann_gain_is_python_controls_acker(preset: str, omega0: float) -> None:
+    """The hand-written formula (the designs do not import python-control, 2.5 s) against
+    ``control.acker``: equal to 1e-9 relative, and to 1e-9 of the largest gain entry."""
+    A, B = linearize(load_preset(preset))
+    poles = itae_poles(4, omega0)
+    K = ackermann_gain(A, B, poles)
+    ref = np.ravel(ct.acker(A, B, poles))
+    np.testing.assert_allclose(K, ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+    assert np.allclose(np.poly(A - B @ K[None, :]), np.poly(poles).real, rtol=1e-8)
+
+
+def test_ackermann_gain_refuses_a_rank_deficient_controllability_matrix_as_control_does() -> None:
+    A, _ = linearize(load_preset("paper"))
+    B = np.array([[1.0], [0.0], [0.0], [0.0]])  # only theta, which no other state feeds
+    with pytest.raises(np.linalg.LinAlgError, match="rank-deficient"):
+        ackermann_gain(A, B, itae_poles(4, 10.0))
+    with pytest.raises(ValueError, match="not reachable"):
+        ct.acker(A, B, itae_poles(4, 10.0))
+    with pytest.raises(ValueError, match="single input"):
+        ackermann_gain(A, np.eye(4)[:, :2], itae_poles(4, 10.0))
 
 
 def test_lqr_matches_scipy_riccati_and_python_control(designs):
@@ -477,3 +503,20 @@ def test_the_controllability_test_ignores_units_and_scaling():
     assert not controllable(np.zeros((2, 2)), np.array([[1.0], [1.0]]))
     assert not controllable(np.diag([-1.0, -1.0]), np.array([[1.0], [2.0]]))
     assert controllable(np.diag([-1.0, -2.0]), np.array([[1.0], [2.0]]))
+
+
+def test_every_public_name_of_the_design_package_resolves_to_its_submodules_object() -> None:
+    """The package loads its names on first use (PEP 562): each one must be there, and be
+    the submodule's own object (not a copy), and an unknown name an AttributeError."""
+    import importlib
+
+    import rip_dash.design as design
+
+    for name in design.__all__:
+        value = getattr(design, name)
+        home = importlib.import_module(getattr(value, "__module__", None) or "rip_dash.design")
+        if callable(value) and home.__name__.startswith("rip_dash.design"):
+            assert getattr(home, name) is value, name
+    assert set(design.__all__) <= set(dir(design))
+    with pytest.raises(AttributeError, match="no_such_design"):
+        design.no_such_design  # noqa: B018
