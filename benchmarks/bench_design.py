@@ -34,9 +34,10 @@ plant with the default design inputs:
     Closed inner-loop poles for 150 gains, one batched eigenvalue call on
     companion matrices, against ``control.root_locus_map`` at the same gains.
 
-Then the whole ``design_all`` as shipped and with the two former hand-written
-steps put back, and the cost of importing
-python-control on top of the package (fresh interpreters, median wall time).
+Then the whole ``design_all`` as shipped (every step hand-written) and with
+python-control's ``c2d`` and ``acker`` put in, and the cost of importing
+python-control on top of the package (fresh interpreters, median wall time): the
+ZOH and Ackermann stay hand-written for that import (issue 14), not for speed.
 """
 
 from __future__ import annotations
@@ -56,40 +57,26 @@ from collections.abc import Callable
 
 import control as ct
 import numpy as np
-import scipy.linalg
 
 import rip_dash.design.discrete as rd_discrete
 import rip_dash.design.pid as rd_pid
 import rip_dash.design.statefbk as rd_statefbk
 from rip_dash.design import DesignSpec, design_all, itae_poles, lqr, pid_cascade
-from rip_dash.design.pid import _companion_roots, _margins, _ss2tf_siso
+from rip_dash.design.discrete import c2d_zoh
+from rip_dash.design.pid import companion_roots, sampled_margins, ss2tf_siso
+from rip_dash.design.statefbk import ackermann_gain
 from rip_dash.model import linearize
 from rip_dash.params import load_preset
 
 BUDGET_MS = 3.0  # the whole design_all, per slider event
 
 
-# --- the former hand-written steps that python-control now replaces in rip_dash ---------
+# --- python-control's ZOH and Ackermann, for the design_all comparison -------------------
 
 
-def hand_c2d(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = scipy.linalg.expm(M * ts)
-    return E[:n, :n], E[:n, n:]
-
-
-def hand_acker(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> np.ndarray:
-    n = A.shape[0]
-    phi = np.poly(poles).real
-    Mc = np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(n)])
-    phiA = np.zeros_like(A)
-    for c in phi:
-        phiA = phiA @ A + c * np.eye(n)
-    en = np.zeros(n)
-    en[-1] = 1.0
-    return np.linalg.solve(Mc.T, en) @ phiA
+def control_c2d(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    sysd = ct.c2d(ct.ss(A, B, np.eye(A.shape[0]), 0), ts, method="zoh")
+    return sysd.A, sysd.B
 
 
 # --- timing ------------------------------------------------------------------------------
@@ -160,25 +147,25 @@ def main() -> None:
         return ct.ss2tf(ct.ss(Ad, Bd, C2, 0, T))
 
     def hand_ss2tf() -> tuple[np.ndarray, ...]:
-        na, d = _ss2tf_siso(Ad, Bd, C_al)
-        nt, _ = _ss2tf_siso(Ad, Bd, C_th, d)
+        na, d = ss2tf_siso(Ad, Bd, C_al)
+        nt, _ = ss2tf_siso(Ad, Bd, C_th, d)
         return na, nt, d
 
     rows = [
         # name, hand, control, agreement check (raises if the two differ)
-        ("ZOH", lambda: hand_c2d(A, B, T), lambda: ct.c2d(ct.ss(A, B, C2, 0), T, "zoh")),
-        ("Ackermann", lambda: hand_acker(A, B, poles4), lambda: ct.acker(A, B, poles4)),
+        ("ZOH", lambda: c2d_zoh(A, B, T), lambda: ct.c2d(ct.ss(A, B, C2, 0), T, "zoh")),
+        ("Ackermann", lambda: ackermann_gain(A, B, poles4), lambda: ct.acker(A, B, poles4)),
         ("LQR", lambda: lqr(A, B, Q, R), lambda: ct.lqr(A, B, Q, R)),
         ("transfer functions", hand_ss2tf, ct_ss2tf),
-        ("margins", lambda: _margins(w, Lw), ct_margins),
-        ("root locus", lambda: _companion_roots(open_den[None, :] + gains[:, None] * padded[None, :]),
+        ("margins", lambda: sampled_margins(w, Lw), ct_margins),
+        ("root locus", lambda: companion_roots(open_den[None, :] + gains[:, None] * padded[None, :]),
          lambda: ct.root_locus_map(ct.tf(open_num, open_den, T), gains)),
     ]  # fmt: skip
 
     # --- the pairs compute the same numbers -------------------------------------------------
     Adc = ct.c2d(ct.ss(A, B, C2, 0), T, "zoh")
-    np.testing.assert_allclose(hand_c2d(A, B, T)[0], Adc.A, rtol=1e-10, atol=1e-14)
-    np.testing.assert_allclose(hand_acker(A, B, poles4), np.ravel(ct.acker(A, B, poles4)), rtol=1e-9)
+    np.testing.assert_allclose(c2d_zoh(A, B, T)[0], Adc.A, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(ackermann_gain(A, B, poles4), np.ravel(ct.acker(A, B, poles4)), rtol=1e-9)
     np.testing.assert_allclose(lqr(A, B, Q, R).K, np.ravel(ct.lqr(A, B, Q, R)[0]), rtol=1e-8)
     tf = ct_ss2tf()
     na, nt, d = hand_ss2tf()
@@ -187,11 +174,11 @@ def main() -> None:
     np.testing.assert_allclose(np.trim_zeros(tf.num[0][0], "f"), nt, rtol=1e-6)
     np.testing.assert_allclose(tf.den[0][0], d, rtol=1e-9)
     gm, pm, _, wpc, wgc, _ = ct_margins()
-    h = _margins(w, Lw)
+    h = sampled_margins(w, Lw)
     assert abs(h[0] - 20 * math.log10(gm)) < 0.01 and abs(h[1] - pm) < 0.01, (h, gm, pm)
     assert abs(h[2] / wgc - 1) < 1e-3 and abs(h[3] / wpc - 1) < 1e-3
     rl = ct.root_locus_map(ct.tf(open_num, open_den, T), gains)
-    mine = _companion_roots(open_den[None, :] + gains[:, None] * padded[None, :])
+    mine = companion_roots(open_den[None, :] + gains[:, None] * padded[None, :])
     for a, b in zip(np.sort_complex(mine), np.sort_complex(rl.loci), strict=True):
         np.testing.assert_allclose(a, b, atol=1e-7)
 
@@ -201,12 +188,12 @@ def main() -> None:
         t = interleaved({"hand": hand, "control": lib}, args.repeat)
         results.append({"step": name, "hand_ms": t["hand"], "control_ms": t["control"]})
     shipped = {"c2d_zoh": rd_pid.c2d_zoh, "acker": rd_statefbk.acker}
-    former = {"c2d_zoh": hand_c2d, "acker": hand_acker}
+    library = {"c2d_zoh": control_c2d, "acker": lambda A, B, poles: np.atleast_2d(ct.acker(A, B, poles))}
 
     def use(impl: dict[str, Callable]) -> None:
         # the designs look these up in their modules at each call: c2d_zoh in pid_cascade,
         # acker in fsf and dfsf
-        rd_pid.c2d_zoh = impl["c2d_zoh"]
+        rd_pid.c2d_zoh = rd_discrete.c2d_zoh = impl["c2d_zoh"]
         rd_statefbk.acker = rd_discrete.acker = impl["acker"]
 
     def design_with(impl: dict[str, Callable]) -> Callable[[], object]:
@@ -216,7 +203,7 @@ def main() -> None:
 
         return run
 
-    totals = interleaved({"shipped": design_with(shipped), "hand": design_with(former)}, args.repeat)
+    totals = interleaved({"shipped": design_with(shipped), "control": design_with(library)}, args.repeat)
     use(shipped)
     total = totals["shipped"]
 
@@ -233,8 +220,8 @@ def main() -> None:
         ratio = r["control_ms"] / r["hand_ms"]
         print(f"| {r['step']} | {r['hand_ms']:.3f} | {r['control_ms']:.3f} | {ratio:.1f} |")
     print(
-        f"\ndesign_all as shipped: {total:.2f} ms; with the former hand-written ZOH and Ackermann: "
-        f"{totals['hand']:.2f} ms (budget: well under {BUDGET_MS:g} ms per slider event)"
+        f"\ndesign_all as shipped: {total:.2f} ms; with python-control's ZOH and Ackermann: "
+        f"{totals['control']:.2f} ms (budget: well under {BUDGET_MS:g} ms per slider event)"
     )
     print(
         "\nimport, fresh interpreter, median of "
@@ -247,7 +234,7 @@ def main() -> None:
             {
                 "steps": results,
                 "design_all_ms": total,
-                "design_all_hand_zoh_acker_ms": totals["hand"],
+                "design_all_control_zoh_acker_ms": totals["control"],
                 "import_ms": {
                     "engine": imp_pkg,
                     "engine+control": imp_pkg_ct,

@@ -22,7 +22,7 @@ from rip_dash.design.results import PIDDesign
 from rip_dash.design.spec import DesignError, DesignSpec
 
 
-def _ss2tf_siso(
+def ss2tf_siso(
     Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, den: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """SISO transfer function of ``(Ad, Bd, C, 0)``: num, den as real polynomials.
@@ -51,7 +51,7 @@ def _cancel_at_one(num: np.ndarray, den: np.ndarray, tol: float = 1e-6) -> tuple
     return num, den
 
 
-def _companion_roots(polys: np.ndarray) -> np.ndarray:
+def companion_roots(polys: np.ndarray) -> np.ndarray:
     """Roots of many monic-normalised polynomials of one degree, batched.
 
     ``polys`` has shape (k, deg + 1); returns shape (k, deg).
@@ -74,7 +74,7 @@ def _integer_crossings(levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, f
 
 
-def _margins(w: np.ndarray, L: np.ndarray) -> tuple[float, float, float, float]:
+def sampled_margins(w: np.ndarray, L: np.ndarray) -> tuple[float, float, float, float]:
     """Gain margin [dB], phase margin [deg] and their crossover frequencies.
 
     Read off a sampled frequency response with linear interpolation; where
@@ -161,8 +161,8 @@ def pid_cascade(
     cl = cl[np.argsort(-np.abs(cl), kind="stable")]
 
     # hand-written: 0.14 ms vs control.ss2tf 0.62 ms (benchmarks/bench_design.py)
-    num_a, den = _ss2tf_siso(Ad, Bd, C_al)
-    num_t, _ = _ss2tf_siso(Ad, Bd, C_th, den)
+    num_a, den = ss2tf_siso(Ad, Bd, C_al)
+    num_t, _ = ss2tf_siso(Ad, Bd, C_th, den)
     num_a_c, den_a_c = _cancel_at_one(num_a, den)
 
     # inner loop root locus
@@ -175,7 +175,7 @@ def pid_cascade(
     sign = -1.0 if Ki < 0 else 1.0
     gains = sign * kmax * np.concatenate([[0.0], np.geomspace(1e-3, 1.0, n_locus - 1)])
     # hand-written: 1.2 ms vs control.root_locus_map 20 ms (benchmarks/bench_design.py)
-    locus = _companion_roots(open_den[None, :] + gains[:, None] * open_num[None, :])
+    locus = companion_roots(open_den[None, :] + gains[:, None] * open_num[None, :])
     inner_char = open_den + Ki * open_num  # z (z - 1) D' + Ki (z - za)(z - zb) N_alpha'
     inner = np.roots(inner_char)
 
@@ -190,7 +190,7 @@ def pid_cascade(
     Lnum = Ko * np.polymul([1.0, -zc], num_t)
     L = np.polyval(Lnum, z) / np.polyval(inner_char, z)
     # hand-written: 0.14 ms vs control.stability_margins 3.0 ms (benchmarks/bench_design.py)
-    gm, pm, wg, wp = _margins(w, L)
+    gm, pm, wg, wp = sampled_margins(w, L)
     return PIDDesign(
         ts=ts,
         Ki=Ki,
