@@ -1,19 +1,23 @@
-"""The Dask back end of :mod:`rip_dash.sweeps.engine`; imported only when a sweep runs on Dask.
+"""The Dask back end of :mod:`rip_dash.sweeps.engine`.
 
-``distributed`` is imported here and nowhere else, so neither ``import rip_dash`` nor the
-dashboard pays for it (``tests/test_sweep.py`` checks ``sys.modules``). See
+``distributed`` is imported here and nowhere else, and only inside the functions that
+connect or run a sweep, so neither ``import rip_dash`` nor the dashboard pays for it
+(``tests/test_sweep.py`` checks ``sys.modules``). The engine imports this module and
+hands it the function that runs a chunk; this module knows only
+:mod:`rip_dash.sweeps.base`. See
 :mod:`rip_dash.sweeps.engine` for pointing rip_dash at a cluster of several machines.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import socket
 from collections.abc import Iterator
 from typing import Any
 
-from rip_dash.sweeps.engine import Chunk, Progress, Recipe, SweepError, _cancelled, run_chunk
+from rip_dash.sweeps.base import Cancel, Chunk, ChunkRunner, Progress, Recipe, SweepError, is_cancelled
 
 __all__ = ["CONNECT_TIMEOUT", "connect", "iter_dask"]
 
@@ -101,32 +105,44 @@ def _quiet() -> Iterator[None]:
 
 def iter_dask(
     recipe: Recipe,
-    bounds: list[tuple[int, int]],
+    bounds: Iterator[tuple[int, int]],
+    total: int,
     workers: int,
     address: Any,
-    cancel: Any,
-    total: int,
+    cancel: Cancel,
+    run: ChunkRunner,
+    window: int,
 ) -> Iterator[Progress]:
-    """:func:`rip_dash.sweeps.engine.iter_sweep` on a Dask cluster: one task per chunk."""
+    """:func:`rip_dash.sweeps.engine.iter_sweep` on a Dask cluster: one task ``run(recipe, start, stop)``
+    per chunk, at most ``window`` of them submitted and not yet consumed (the next one is
+    submitted as one finishes), so the client holds a bounded number of futures and results."""
     import distributed
 
     client, cluster = connect(address, workers)
     owned = client is not address  # a client this call made is closed at the end
-    futures: list[Any] = []
+    futures: set[Any] = set()
     try:
         shared = client.scatter(recipe, broadcast=True, hash=False)  # once, not once per task
-        futures = [client.submit(run_chunk, shared, s, e, pure=False) for s, e in bounds]
+        futures = {client.submit(run, shared, s, e, pure=False) for s, e in itertools.islice(bounds, window)}
+        queue = distributed.as_completed(futures)
         done = 0
-        for fut in distributed.as_completed(futures):
-            if _cancelled(cancel):
+        for fut in queue:
+            futures.discard(fut)
+            if is_cancelled(cancel):
                 return
             chunk: Chunk = fut.result()
+            fut.release()
             done += chunk.stop - chunk.start
             yield Progress(done, total, chunk)
+            following = next(bounds, None)
+            if following is not None:
+                new = client.submit(run, shared, *following, pure=False)
+                futures.add(new)
+                queue.add(new)
     finally:
         if futures:
             with contextlib.suppress(Exception):
-                client.cancel(futures)
+                client.cancel(list(futures))
         if owned:
             client.close()
         if cluster is not None:

@@ -72,19 +72,31 @@ import os
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields, replace
-from typing import Any, Protocol
+from typing import Any
 
 import numba
 import numpy as np
 
 from rip_dash.design import Designs
-from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult, SimSpec, kernel_constants, run_kernel
+from rip_dash.simulate import SimResult, kernel_constants, run_kernel
+from rip_dash.sweeps import dask_engine
+from rip_dash.sweeps.base import (
+    Cancel,
+    Chunk,
+    Progress,
+    Recipe,
+    Run,
+    SweepCancelled,
+    SweepError,
+    chunk_bounds,
+    is_cancelled,
+)
 from rip_dash.sweeps.kernel import SUCCESS_ALPHA_DEG, SUCCESS_ALPHA_DOT_DEG, Outcomes, summarise_batch
 
 __all__ = [
     "BACKENDS",
+    "IN_FLIGHT",
     "SUCCESS_ALPHA_DEG",
     "SUCCESS_ALPHA_DOT_DEG",
     "Chunk",
@@ -101,52 +113,11 @@ __all__ = [
     "run_sweep",
     "simulate_run",
     "stabiliser_on",
+    "stream_sweep",
 ]
 
 BACKENDS = ("local", "processes", "dask")
 LOCAL_CHUNK = 256  # runs per chunk on the local threads: ~50 ms of work, progress at ~20 Hz
-
-
-class SweepError(RipDashError):
-    """A sweep request is invalid (workers, chunk size, backend, scheduler address)."""
-
-
-class SweepCancelled(Exception):
-    """A sweep was cancelled in flight (by its cancel hook)."""
-
-
-@dataclass(frozen=True, slots=True)
-class Run:
-    """One run of a sweep.
-
-    Parameters
-    ----------
-    params : PlantParams
-        The plant simulated.
-    spec : SimSpec
-        The scenario.
-    designs : Designs, optional
-        The gains; they may have been designed on another plant (the nominal one of a
-        Monte Carlo): they are applied unchanged to ``params``. Needed unless
-        ``spec.controller`` is ``'none'``.
-    """
-
-    params: PlantParams
-    spec: SimSpec
-    designs: Designs | None = None
-
-
-class Recipe(Protocol):
-    """Anything with a length and ``run(i)`` for ``0 <= i < len``; picklable to go to workers.
-
-    A recipe may also have ``runs(start, stop)`` returning runs ``start .. stop - 1`` as a
-    list (built at once, e.g. a chunk's Monte Carlo samples in one draw); it must equal
-    ``[run(i) for i in range(start, stop)]``.
-    """
-
-    def __len__(self) -> int: ...
-
-    def run(self, i: int) -> Run: ...
 
 
 @dataclass(frozen=True)
@@ -227,15 +198,6 @@ def simulate_run(run: Run) -> SimResult:
 # --- chunks ----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Chunk:
-    """The outcomes of runs ``start .. stop - 1`` of a sweep."""
-
-    start: int
-    stop: int
-    outcomes: Outcomes
-
-
 _PARALLEL_LOCK = threading.Lock()  # one parallel launch at a time (numba's thread pool)
 
 
@@ -294,30 +256,6 @@ def _execute(prepared: _Prepared, threads: int) -> Chunk:
 # --- streaming ------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Progress:
-    """One chunk done: ``done`` of ``total`` runs finished so far."""
-
-    done: int
-    total: int
-    chunk: Chunk
-
-    @property
-    def fraction(self) -> float:
-        return self.done / self.total if self.total else 1.0
-
-
-Cancel = Callable[[], bool] | threading.Event | None
-
-
-def _cancelled(cancel: Cancel) -> bool:
-    if cancel is None:
-        return False
-    if isinstance(cancel, threading.Event):
-        return cancel.is_set()
-    return bool(cancel())
-
-
 def max_workers() -> int:
     """Cores available to numba's parallel loops (and the default number of workers)."""
     return int(numba.config.NUMBA_NUM_THREADS)
@@ -373,7 +311,9 @@ def iter_sweep(
     Yields
     ------
     Progress
-        Locally in run order; on processes and Dask in order of completion.
+        Locally in run order; on processes and Dask in order of completion. Chunks are
+        made as they are needed (at most :data:`IN_FLIGHT` per worker wait on processes
+        or Dask), so a sweep of any length holds a bounded number of them.
 
     Raises
     ------
@@ -384,27 +324,41 @@ def iter_sweep(
         backend = "dask"
     total = len(recipe)
     workers, chunk_size = _check(total, backend, workers, chunk_size)
-    bounds = [(s, min(s + chunk_size, total)) for s in range(0, total, chunk_size)]
+    bounds = _Bounds(total, chunk_size)
     if backend == "local":
-        yield from _iter_local(recipe, bounds, workers, cancel, total)
-        return
-    if backend == "processes":
-        yield from _iter_processes(recipe, bounds, workers, cancel, total)
+        yield from _iter_local(recipe, bounds, workers, cancel)
+    elif backend == "processes":
+        yield from _iter_processes(recipe, bounds, workers, cancel)
     else:
-        from rip_dash.sweeps.dask_engine import iter_dask  # distributed: only now
+        window = IN_FLIGHT * workers
+        yield from dask_engine.iter_dask(
+            recipe, bounds.pairs(), total, workers, dask, cancel, run_chunk, window
+        )
 
-        yield from iter_dask(recipe, bounds, workers, dask, cancel, total)
+
+IN_FLIGHT = 4  # chunks submitted ahead per worker on processes and Dask
 
 
-def _iter_local(
-    recipe: Recipe, bounds: list[tuple[int, int]], workers: int, cancel: Cancel, total: int
-) -> Iterator[Progress]:
+@dataclass(frozen=True)
+class _Bounds:
+    """The chunks of a sweep: ``(start, stop)`` pairs made lazily."""
+
+    total: int
+    size: int
+
+    def pairs(self) -> Iterator[tuple[int, int]]:
+        for s in chunk_bounds(self.total, self.size):
+            yield s, min(s + self.size, self.total)
+
+
+def _iter_local(recipe: Recipe, bounds: _Bounds, workers: int, cancel: Cancel) -> Iterator[Progress]:
     """Chunks in order on numba's threads. With 2 or more workers the next chunk's records
     are built (Python, this thread) while the compiled loop runs the current one (no GIL)."""
-    done = 0
+    done, total = 0, bounds.total
+    pairs = bounds.pairs()
     if workers == 1:
-        for start, stop in bounds:
-            if _cancelled(cancel):
+        for start, stop in pairs:
+            if is_cancelled(cancel):
                 return
             chunk = run_chunk(recipe, start, stop)
             done += stop - start
@@ -413,40 +367,87 @@ def _iter_local(
     import concurrent.futures as cf
 
     with cf.ThreadPoolExecutor(1, thread_name_prefix="rip-dash-sweep") as pool:
-        if _cancelled(cancel):
+        if is_cancelled(cancel):
             return
-        ready = _prepare(recipe, *bounds[0])
-        for k in range(len(bounds)):
+        following = next(pairs, None)
+        ready = _prepare(recipe, *following) if following is not None else None
+        while ready is not None:
             running = pool.submit(_execute, ready, workers)
-            if k + 1 < len(bounds) and not _cancelled(cancel):
-                ready = _prepare(recipe, *bounds[k + 1])
+            following = next(pairs, None)
+            ready = None
+            if following is not None and not is_cancelled(cancel):
+                ready = _prepare(recipe, *following)
             chunk = running.result()
             done += chunk.stop - chunk.start
             yield Progress(done, total, chunk)
-            if _cancelled(cancel):
+            if is_cancelled(cancel):
                 return
 
 
-def _iter_processes(
-    recipe: Recipe, bounds: list[tuple[int, int]], workers: int, cancel: Cancel, total: int
-) -> Iterator[Progress]:
+def _iter_processes(recipe: Recipe, bounds: _Bounds, workers: int, cancel: Cancel) -> Iterator[Progress]:
     import concurrent.futures as cf
+    import itertools
     import multiprocessing
 
-    done = 0
+    done, total = 0, bounds.total
+    pairs = bounds.pairs()
     # spawn, not fork: numba's OpenMP threads do not survive a fork
     with cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(run_chunk, recipe, s, e) for s, e in bounds]
+        pending = {
+            pool.submit(run_chunk, recipe, s, e) for s, e in itertools.islice(pairs, IN_FLIGHT * workers)
+        }
         try:
-            for fut in cf.as_completed(futures):
-                if _cancelled(cancel):
-                    return
-                chunk = fut.result()
-                done += chunk.stop - chunk.start
-                yield Progress(done, total, chunk)
+            while pending:
+                finished, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                for fut in finished:
+                    if is_cancelled(cancel):
+                        return
+                    chunk = fut.result()
+                    done += chunk.stop - chunk.start
+                    yield Progress(done, total, chunk)
+                    following = next(pairs, None)
+                    if following is not None:
+                        pending.add(pool.submit(run_chunk, recipe, *following))
         finally:
-            for fut in futures:
+            for fut in pending:
                 fut.cancel()
+
+
+def stream_sweep(
+    recipe: Recipe,
+    consume: Callable[[Chunk], None],
+    *,
+    progress: Callable[[Progress], None] | None = None,
+    cancel: Cancel = None,
+    **options: Any,
+) -> None:
+    """Run a whole sweep, handing each chunk to ``consume`` and keeping none of them.
+
+    What a sweep too long to hold runs through: ``consume`` reduces each chunk (a summary,
+    a map) and the chunk is dropped, so memory is bounded by the reduction, not by the
+    number of runs.
+
+    Parameters
+    ----------
+    recipe : Recipe
+    consume : callable
+        ``consume(chunk)``, once per chunk, in order of completion.
+    progress, cancel, **options
+        As in :func:`run_sweep`.
+
+    Raises
+    ------
+    SweepCancelled
+        If ``cancel`` stopped the sweep.
+    """
+    done = 0
+    for p in iter_sweep(recipe, cancel=cancel, **options):
+        consume(p.chunk)
+        done += p.chunk.stop - p.chunk.start
+        if progress is not None:
+            progress(p)
+    if done < len(recipe):
+        raise SweepCancelled("the sweep was cancelled")
 
 
 def run_sweep(
@@ -478,11 +479,6 @@ def run_sweep(
         If ``cancel`` stopped the sweep.
     """
     chunks: list[Chunk] = []
-    for p in iter_sweep(recipe, cancel=cancel, **options):
-        chunks.append(p.chunk)
-        if progress is not None:
-            progress(p)
-    if sum(c.stop - c.start for c in chunks) < len(recipe):
-        raise SweepCancelled("the sweep was cancelled")
+    stream_sweep(recipe, chunks.append, progress=progress, cancel=cancel, **options)
     chunks.sort(key=lambda c: c.start)
     return Outcomes.concatenate([c.outcomes for c in chunks])
