@@ -27,9 +27,18 @@ from rip_dash.cli.options import (
     read_inputs,
     sim_spec,
 )
-from rip_dash.cli.sweeps import _add_sweep_engine, _with_engine
+from rip_dash.cli.sweeps import add_sweep_engine, with_engine
 
-__all__ = ["add_report_command"]
+__all__ = ["REPORT_MAX_RUNS", "add_report_command"]
+
+#: Runs of a report's Monte Carlo (samples x 3 stabilisers) and of its three maps: its
+#: figures draw every one (about 50 B of HTML a point), and every row is kept.
+REPORT_MAX_RUNS = 10**5
+REPORT_LIMITS = (
+    "Sizes are checked before any work starts (exit 2 with the estimate): at most 10^5 runs "
+    "(samples x 3, and map cells x 3: the report draws every one) and 1 h of estimated work "
+    "(~0.42 ms per 5 s run at dt = 1 ms per core, benchmarks/bench_sweep.py, scaled by duration/dt)."
+)
 
 
 def add_report_command(sub: Any) -> None:
@@ -98,8 +107,8 @@ def add_report_command(sub: Any) -> None:
     g.add_argument(
         "--no-sweeps", action="store_true", help="leave out the robustness and region of attraction"
     )
-    _add_sweep_engine(p)
-    p.set_defaults(func=_with_engine(_report))
+    add_sweep_engine(p, REPORT_LIMITS)
+    p.set_defaults(func=with_engine(_report))
 
 
 def _target(path: str) -> Path:
@@ -136,6 +145,8 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
         sweeps = SweepOptions(args.samples, args.tolerance, args.mc_seed, args.alpha_deg, args.alpha_dot_deg)
     inp = read_inputs(args)
     sim = sim_spec(args, inp.sim, inp.preset)
+    if not args.no_sweeps:
+        _check_sizes(args, sim)
     command = shlex.join(["rip-dash", *getattr(args, "argv", ("report",))])
     text = build_report(
         inp.params, inp.design, sim, sweeps=sweeps, preset=inp.preset, command=command, engine=engine
@@ -146,3 +157,15 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
         raise UsageError(f"cannot write {str(target)!r}: {getattr(exc, 'strerror', None) or exc}") from None
     print(f"wrote {target} ({len(text.encode('utf-8')) / 1e6:.1f} MB)", file=sys.stderr)
     return 0
+
+
+def _check_sizes(args: argparse.Namespace, sim: Any) -> None:
+    """Refuse report sweeps beyond :data:`REPORT_MAX_RUNS` before any grid is made or run started."""
+    from rip_dash.report.build import STABILISERS
+    from rip_dash.sweeps.limits import check_sweep
+    from rip_dash.sweeps.roa import parse_grid
+
+    alpha, alpha_dot = parse_grid(args.alpha_deg), parse_grid(args.alpha_dot_deg)
+    n = len(STABILISERS)
+    for runs in (args.samples * n, float(alpha.n) * float(alpha_dot.n) * n):
+        check_sweep(runs, sim.duration, sim.dt, max_runs=REPORT_MAX_RUNS, where="in a report")

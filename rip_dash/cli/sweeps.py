@@ -28,7 +28,7 @@ from rip_dash.design import design_all
 if TYPE_CHECKING:
     from rip_dash.simulate import SimSpec
 
-__all__ = ["add_sweep_commands"]
+__all__ = ["SIZE_LIMITS", "add_sweep_commands", "add_sweep_engine", "with_engine"]
 
 
 def _add_sweep_scenario(p: argparse.ArgumentParser, swingup: bool) -> None:
@@ -53,8 +53,19 @@ def _add_sweep_scenario(p: argparse.ArgumentParser, swingup: bool) -> None:
     add_option(g, "--dt", metavar="S", type=number, help="FSF/LQR sample period [s] (default 0.001)")
 
 
-def _add_sweep_engine(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("where the runs go")
+#: The size limits of :mod:`rip_dash.sweeps.limits`, as the --help text says them.
+SIZE_LIMITS = (
+    "Sizes are checked before any work starts (exit 2 with the estimate): locally at most 10^7 runs "
+    "(~200 B of results each) and 1 h of estimated work (~0.42 ms per 5 s run at dt = 1 ms per core, "
+    "from benchmarks/bench_sweep.py, scaled by duration/dt); with --dask at most 10^9 runs, reduced "
+    "chunk by chunk; a map at most 10^7 cells; a Q landscape at most 10^5 cells (each designed here)."
+)
+
+
+def add_sweep_engine(p: argparse.ArgumentParser, limits: str = SIZE_LIMITS) -> None:
+    """Add the "where the runs go" options (``--workers``, ``--chunk-size``, ``--backend``,
+    ``--dask``) to ``p``, the group described by ``limits``."""
+    g = p.add_argument_group("where the runs go", limits)
     add_option(g, "--workers", metavar="K", type=integer, help="threads or processes (default: every core)")
     add_option(g, "--chunk-size", metavar="N", type=integer, help="runs per chunk (default 256 locally)")
     add_option(
@@ -86,9 +97,9 @@ def add_sweep_commands(sub: Any) -> None:
     )
     add_option(g, "--worst", metavar="K", type=integer, default=5, help="worst samples listed (default 5)")
     _add_sweep_scenario(p, swingup=True)
-    _add_sweep_engine(p)
+    add_sweep_engine(p)
     p.add_argument("--json", action="store_true", help="print one JSON object keyed by controller")
-    p.set_defaults(func=_with_engine(_robustness))
+    p.set_defaults(func=with_engine(_robustness))
 
     p = sub.add_parser("roa", allow_abbrev=False, help="region of attraction of one stabiliser")
     add_design_options(p)
@@ -108,11 +119,11 @@ def add_sweep_commands(sub: Any) -> None:
         g, "--theta-dot-deg", metavar="V", type=number, default=0.0, help="theta_dot0 [deg/s] (default 0)"
     )
     _add_sweep_scenario(p, swingup=False)
-    _add_sweep_engine(p)
+    add_sweep_engine(p)
     out = p.add_argument_group("output").add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print axes, success[i][j] and area as JSON")
     add_option(out, "--csv", metavar="PATH", help="write alpha_deg,alpha_dot_deg,success,settling_time rows")
-    p.set_defaults(func=_with_engine(_roa))
+    p.set_defaults(func=with_engine(_roa))
 
     p = sub.add_parser("qmap", allow_abbrev=False, help="a metric of the LQR over two log-spaced weights")
     add_design_options(p)
@@ -140,11 +151,11 @@ def add_sweep_commands(sub: Any) -> None:
         g, "--tolerance", metavar="PCT", type=number, default=20.0, help="success_rate: +-%% (default 20)"
     )
     _add_sweep_scenario(p, swingup=False)
-    _add_sweep_engine(p)
+    add_sweep_engine(p)
     out = p.add_argument_group("output").add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print the axes and values[i][j] as JSON")
     add_option(out, "--csv", metavar="PATH", help="write x,y,value rows")
-    p.set_defaults(func=_with_engine(_qmap))
+    p.set_defaults(func=with_engine(_qmap))
 
 
 def _sweep_spec(args: argparse.Namespace, base: SimSpec | None) -> SimSpec:
@@ -183,8 +194,9 @@ def _sweep_options(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def _with_engine(command: Callable[[argparse.Namespace, dict[str, Any]], int]) -> Callable[..., int]:
-    """``command(args, engine)`` as a command: the sweep options made first, a client closed last."""
+def with_engine(command: Callable[[argparse.Namespace, dict[str, Any]], int]) -> Callable[..., int]:
+    """``command(args, engine)`` as a command: the sweep options (:func:`add_sweep_engine`) made
+    first (an unreachable scheduler fails before anything else), a Dask client closed last."""
 
     def run(args: argparse.Namespace) -> int:
         engine = _sweep_options(args)
@@ -202,20 +214,23 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _robustness(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.sweeps.robustness import robustness
+    from rip_dash.sweeps.limits import check_options
+    from rip_dash.sweeps.robustness import check_controllers, robustness
 
     if args.tolerance < 0:
         raise UsageError(f"--tolerance must be >= 0 %, got {args.tolerance:g}")
     if args.samples < 1:
         raise UsageError(f"--samples must be at least 1, got {args.samples}")
+    controllers = check_controllers(_names(args.controllers))
     inp = read_inputs(args)
     spec = _sweep_spec(args, inp.sim)
+    check_options(args.samples * len(controllers), spec.duration, spec.dt, engine)  # before any work
     designs = design_all(inp.params, inp.design)
     vary = _names(args.vary) if args.vary is not None else None
     result = robustness(
         designs,
         spec,
-        _names(args.controllers),
+        controllers,
         samples=args.samples,
         tolerance=args.tolerance,
         seed=args.seed,
@@ -256,13 +271,14 @@ def _write_rows(path: str, header: str, rows: Iterator[str]) -> None:
 
 
 def _roa(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.sweeps.roa import parse_grid, region_of_attraction
+    from rip_dash.sweeps.roa import check_region, parse_grid, region_of_attraction
     from rip_dash.sweeps.robustness import check_controllers
 
     (controller,) = check_controllers((args.controller,))
     alpha, alpha_dot = parse_grid(args.alpha_deg), parse_grid(args.alpha_dot_deg)
     inp = read_inputs(args)
     spec = _sweep_spec(args, inp.sim)
+    check_region(float(alpha.n) * float(alpha_dot.n), spec, engine)  # before the grid is made
     designs = design_all(inp.params, inp.design)
     roa = region_of_attraction(
         designs,
@@ -294,7 +310,7 @@ def _roa(args: argparse.Namespace, engine: dict[str, Any]) -> int:
 
 
 def _qmap(args: argparse.Namespace, engine: dict[str, Any]) -> int:
-    from rip_dash.sweeps.qmap import q_landscape
+    from rip_dash.sweeps.qmap import check_landscape, q_landscape
     from rip_dash.sweeps.roa import parse_grid
 
     x, y = parse_grid(args.x), parse_grid(args.y)
@@ -303,6 +319,7 @@ def _qmap(args: argparse.Namespace, engine: dict[str, Any]) -> int:
         raise UsageError(f"--weights takes two names, got {args.weights!r}")
     inp = read_inputs(args)
     spec = _sweep_spec(args, inp.sim)
+    check_landscape(float(x.n) * float(y.n), args.metric, spec, engine, {"samples": args.samples})
     qm = q_landscape(
         inp.params,
         x,

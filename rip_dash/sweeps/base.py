@@ -11,13 +11,15 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimSpec
-from rip_dash.sweeps.kernel import Outcomes
+
+if TYPE_CHECKING:  # annotations only: the size checks (rip_dash.sweeps.limits) load no numba
+    from rip_dash.design import Designs
+    from rip_dash.params import PlantParams
+    from rip_dash.simulate import SimSpec
+    from rip_dash.sweeps.kernel import Outcomes
 
 __all__ = [
     "Cancel",

@@ -30,11 +30,21 @@ from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams
 from rip_dash.simulate import SimSpec
-from rip_dash.sweeps.engine import Outcomes, Run, run_sweep
-from rip_dash.sweeps.roa import GridSpec, RegionMap, RegionRecipe
+from rip_dash.sweeps.engine import Chunk, Outcomes, Run, stream_sweep
+from rip_dash.sweeps.limits import QMAP_MAX_CELLS, check_cells, check_options, estimate_seconds
+from rip_dash.sweeps.roa import GridSpec, RegionRecipe
 from rip_dash.sweeps.robustness import MonteCarlo
 
-__all__ = ["METRICS", "WEIGHTS", "QMap", "QMapError", "QMapRecipe", "q_landscape"]
+__all__ = [
+    "METRICS",
+    "WEIGHTS",
+    "QMap",
+    "QMapError",
+    "QMapFill",
+    "QMapRecipe",
+    "check_landscape",
+    "q_landscape",
+]
 
 _ROA_ALPHA = GridSpec(-40.0, 40.0, 11)  # [deg], the roa_area metric's default grid
 _ROA_ALPHA_DOT = GridSpec(-400.0, 400.0, 11)  # [deg/s]
@@ -115,22 +125,79 @@ class QMapRecipe:
 
     def reduce(self, outcomes: Outcomes) -> np.ndarray:
         """``(len(x), len(y))`` metric values from the sweep's outcomes."""
-        out = np.full(len(self.x) * len(self.y), np.nan)
-        n = self.inner
-        for k, cell in enumerate(self.valid):
-            part = slice(k * n, (k + 1) * n)
-            ok = outcomes.success[part]
-            if self.metric == "settling_time":
-                out[cell] = outcomes.settling_time[part][0] if ok[0] else np.nan
-            elif self.metric == "peak_voltage":
-                out[cell] = outcomes.peak_voltage[part][0] if ok[0] else np.nan
-            elif self.metric == "success_rate":
-                out[cell] = ok.mean()
-            else:
-                recipe = _inner(self, cell)
-                sub = Outcomes(**{f: getattr(outcomes, f)[part] for f in Outcomes.__dataclass_fields__})
-                out[cell] = RegionMap.from_outcomes(recipe, sub).area
-        return out.reshape(len(self.x), len(self.y))
+        fill = QMapFill(self)
+        fill.add(Chunk(0, len(outcomes), outcomes))
+        return fill.values()
+
+
+class QMapFill:
+    """A Q landscape reduced chunk by chunk: a count or a value per cell, no run's row kept.
+
+    ``fill.add`` is the ``consume`` of :func:`rip_dash.sweeps.engine.stream_sweep`;
+    :meth:`values` equals :meth:`QMapRecipe.reduce` of the whole sweep's outcomes.
+    """
+
+    def __init__(self, recipe: QMapRecipe) -> None:
+        self.recipe = recipe
+        k = len(recipe.valid)
+        self.successes = np.zeros(k, dtype=np.int64)  # per valid cell
+        self.first = np.full(k, np.nan)  # the settling time or peak |V| of a cell's one run
+
+    def add(self, chunk: Chunk) -> None:
+        r, o = self.recipe, chunk.outcomes
+        cell = np.arange(chunk.start, chunk.stop) // r.inner
+        np.add.at(self.successes, cell, o.success)
+        if r.metric in ("settling_time", "peak_voltage"):
+            v = o.settling_time if r.metric == "settling_time" else o.peak_voltage
+            self.first[cell] = np.where(o.success, v, np.nan)
+
+    def values(self) -> np.ndarray:
+        """``(len(x), len(y))`` metric values."""
+        r = self.recipe
+        out = np.full(len(r.x) * len(r.y), np.nan)
+        valid = np.asarray(r.valid, dtype=np.int64)
+        if r.metric in ("settling_time", "peak_voltage"):
+            out[valid] = self.first
+        elif r.metric == "success_rate":
+            out[valid] = self.successes / r.inner
+        else:  # RegionMap's area: the fraction of the cells that succeed times the grid's rectangle
+            a, b = r.roa_alpha.linear(), r.roa_alpha_dot.linear()
+            span = float((a[-1] - a[0]) * (b[-1] - b[0]))
+            out[valid] = (self.successes / r.inner) * span
+        return out.reshape(len(r.x), len(r.y))
+
+
+def check_landscape(
+    cells: float,
+    metric: str,
+    spec: SimSpec,
+    sweep: dict[str, Any],
+    inner: dict[str, Any] | None = None,
+) -> None:
+    """Refuse a landscape of ``cells`` cells too large (before any cell is designed).
+
+    ``inner``: the ``roa_alpha``, ``roa_alpha_dot``, ``samples`` of :class:`QMapRecipe`
+    that set the runs per cell.
+
+    Raises
+    ------
+    SweepTooLarge
+        More than :data:`rip_dash.sweeps.limits.QMAP_MAX_CELLS` cells (each designed on
+        this machine), or more runs than :mod:`rip_dash.sweeps.limits` allows.
+    """
+    inner = inner or {}
+    per_cell = 1.0
+    if metric == "roa_area":
+        per_cell = float(inner.get("roa_alpha", _ROA_ALPHA).n) * float(
+            inner.get("roa_alpha_dot", _ROA_ALPHA_DOT).n
+        )
+    elif metric == "success_rate":
+        per_cell = float(inner.get("samples", 100))
+    runs = cells * per_cell
+    check_cells(
+        cells, "designs", QMAP_MAX_CELLS, estimate_seconds(runs, spec.duration, spec.dt, designs=cells)
+    )
+    check_options(runs, spec.duration, spec.dt, sweep, designs=cells)
 
 
 @functools.lru_cache(maxsize=4096)
@@ -187,23 +254,36 @@ def q_landscape(
     """Grid two LQR weights (log-spaced :class:`rip_dash.sweeps.roa.GridSpec` s) and measure ``metric``.
 
     ``options``: ``roa_alpha``, ``roa_alpha_dot``, ``samples``, ``tolerance``, ``seed`` of
-    :class:`QMapRecipe`, and the options of :func:`rip_dash.sweeps.engine.run_sweep`.
+    :class:`QMapRecipe`, and the options of :func:`rip_dash.sweeps.engine.run_sweep`. The
+    landscape is reduced chunk by chunk (:class:`QMapFill`).
+
+    Raises
+    ------
+    QMapError, RoaError
+        Bad inputs.
+    SweepTooLarge
+        A landscape beyond the limits of :mod:`rip_dash.sweeps.limits` (checked before any
+        cell is designed).
     """
     inner = {
         k: options.pop(k)
         for k in ("roa_alpha", "roa_alpha_dot", "samples", "tolerance", "seed")
         if k in options
     }
+    scenario = SimSpec() if spec is None else spec
+    check_landscape(float(x.n) * float(y.n), metric, scenario, options, inner)
     recipe = QMapRecipe(
         params,
         DesignSpec() if design is None else design,
-        SimSpec() if spec is None else spec,
+        scenario,
         tuple(weights),
         tuple(x.log().tolist()),
         tuple(y.log().tolist()),
         metric,
         **inner,
     )
-    outcomes = run_sweep(recipe, **options) if len(recipe) else None
-    values = recipe.reduce(outcomes) if outcomes is not None else np.full((x.n, y.n), np.nan)
+    fill = QMapFill(recipe)
+    if len(recipe):
+        stream_sweep(recipe, fill.add, **options)
+    values = fill.values()
     return QMap(recipe.weights, metric, np.asarray(recipe.x), np.asarray(recipe.y), values)

@@ -22,9 +22,19 @@ import numpy as np
 from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
 from rip_dash.simulate import SimSpec
-from rip_dash.sweeps.engine import Outcomes, Run, run_sweep
+from rip_dash.sweeps.engine import Chunk, Outcomes, Run, stream_sweep
+from rip_dash.sweeps.limits import MAX_MAP_CELLS, check_cells, check_options, estimate_seconds
 
-__all__ = ["GridSpec", "RegionMap", "RegionRecipe", "RoaError", "parse_grid", "region_of_attraction"]
+__all__ = [
+    "GridSpec",
+    "RegionFill",
+    "RegionMap",
+    "RegionRecipe",
+    "RoaError",
+    "check_region",
+    "parse_grid",
+    "region_of_attraction",
+]
 
 
 class RoaError(RipDashError):
@@ -173,6 +183,52 @@ class RegionMap:
         }
 
 
+class RegionFill:
+    """A region-of-attraction map filled chunk by chunk: one byte and one float a cell, no run's row kept.
+
+    ``fill.add`` is the ``consume`` of :func:`rip_dash.sweeps.engine.stream_sweep`;
+    :meth:`map` is the :class:`RegionMap` (the same arrays as
+    :meth:`RegionMap.from_outcomes` of the whole sweep's outcomes).
+    """
+
+    def __init__(self, recipe: RegionRecipe) -> None:
+        self.recipe = recipe
+        self.success = np.zeros(len(recipe), dtype=bool)
+        self.settling_time = np.full(len(recipe), np.nan)
+        self.filled = 0  #: runs filled in
+
+    def add(self, chunk: Chunk) -> None:
+        self.success[chunk.start : chunk.stop] = chunk.outcomes.success
+        self.settling_time[chunk.start : chunk.stop] = chunk.outcomes.settling_time
+        self.filled += chunk.stop - chunk.start
+
+    def map(self) -> RegionMap:
+        r = self.recipe
+        shape = (len(r.alpha_deg), len(r.alpha_dot_deg))
+        return RegionMap(
+            controller=r.spec.controller,
+            alpha_deg=np.asarray(r.alpha_deg, dtype=float),
+            alpha_dot_deg=np.asarray(r.alpha_dot_deg, dtype=float),
+            theta_dot_deg=r.theta_dot_deg,
+            success=self.success.reshape(shape),
+            settling_time=self.settling_time.reshape(shape),
+        )
+
+
+def check_region(cells: float, spec: SimSpec, sweep: dict[str, Any], maps: int = 1) -> None:
+    """Refuse ``maps`` maps of ``cells`` cells too large for where they run (before any grid is made).
+
+    Raises
+    ------
+    SweepTooLarge
+        More than :data:`rip_dash.sweeps.limits.MAX_MAP_CELLS` cells a map, or more runs
+        than the limits of :mod:`rip_dash.sweeps.limits` allow.
+    """
+    seconds = estimate_seconds(cells * maps, spec.duration, spec.dt)
+    check_cells(cells, "cells", MAX_MAP_CELLS, seconds)
+    check_options(cells * maps, spec.duration, spec.dt, sweep)
+
+
 def region_of_attraction(
     designs: Designs,
     controller: str,
@@ -197,8 +253,21 @@ def region_of_attraction(
         Scenario (duration, model, dt, noise ...); default ``SimSpec()`` (5 s).
     **sweep
         Options of :func:`rip_dash.sweeps.engine.run_sweep`.
+
+    The map is filled chunk by chunk (:class:`RegionFill`): memory is the map's, not
+    the runs'.
+
+    Raises
+    ------
+    RoaError
+        Bad inputs.
+    SweepTooLarge
+        A map beyond the limits of :mod:`rip_dash.sweeps.limits` (checked before the grid
+        is made).
     """
     spec = (SimSpec() if spec is None else spec).replace(controller=controller)
+    sizes = [a.n if isinstance(a, GridSpec) else np.size(a) for a in (alpha_deg, alpha_dot_deg)]
+    check_region(float(sizes[0]) * float(sizes[1]), spec, sweep)
     axes = [
         a.linear() if isinstance(a, GridSpec) else np.asarray(a, dtype=float)
         for a in (alpha_deg, alpha_dot_deg)
@@ -206,4 +275,6 @@ def region_of_attraction(
     recipe = RegionRecipe(
         designs, spec, tuple(axes[0].tolist()), tuple(axes[1].tolist()), float(theta_dot_deg)
     )
-    return RegionMap.from_outcomes(recipe, run_sweep(recipe, **sweep))
+    fill = RegionFill(recipe)
+    stream_sweep(recipe, fill.add, **sweep)
+    return fill.map()

@@ -34,13 +34,23 @@ from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams
 from rip_dash.simulate import SimSpec
-from rip_dash.sweeps.engine import SUCCESS_ALPHA_DEG, SUCCESS_ALPHA_DOT_DEG, Outcomes, Run, run_sweep
+from rip_dash.sweeps.engine import (
+    SUCCESS_ALPHA_DEG,
+    SUCCESS_ALPHA_DOT_DEG,
+    Chunk,
+    Outcomes,
+    Run,
+    run_sweep,
+    stream_sweep,
+)
+from rip_dash.sweeps.limits import LOCAL_MAX_RUNS, check_options, check_sweep
 
 __all__ = [
     "STABILISERS",
     "MonteCarlo",
     "RobustnessError",
     "RobustnessRun",
+    "RobustnessStream",
     "robustness",
     "robustness_run",
     "summarise",
@@ -191,9 +201,16 @@ class MonteCarlo:
             out.append(Run(plants[s - first], spec, self.designs))
         return out
 
-    def deviations(self) -> np.ndarray:
-        """``(samples, len(vary))`` relative deviations of the varied parameters [%]."""
-        return self.draws(0, self.samples)[0][:, list(self._slots)] * self.tolerance
+    @property
+    def slots(self) -> tuple[int, ...]:
+        """The columns of :meth:`draws`'s ``u`` that the varied parameters take, in ``vary`` order."""
+        return self._slots
+
+    def deviations(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """``(stop - start, len(vary))`` relative deviations of the varied parameters of samples
+        ``start .. stop - 1`` (default all) [%]."""
+        stop = self.samples if stop is None else stop
+        return self.draws(start, stop)[0][:, list(self._slots)] * self.tolerance
 
 
 def _stats(x: np.ndarray) -> dict[str, float | None]:
@@ -201,6 +218,26 @@ def _stats(x: np.ndarray) -> dict[str, float | None]:
     if x.size == 0:
         return {"median": None, "p95": None}
     return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95))}
+
+
+def _badness(ok: np.ndarray, diverged: np.ndarray, fs: np.ndarray, settle: np.ndarray) -> np.ndarray:
+    """How bad each sample is: its settling time if it succeeds, else inf if it diverged, else
+    how far outside the success box it ended (in multiples of the box)."""
+    miss = np.maximum(
+        np.abs(np.degrees(np.angle(np.exp(1j * fs[:, 1])))) / SUCCESS_ALPHA_DEG,
+        np.abs(np.degrees(fs[:, 3])) / SUCCESS_ALPHA_DOT_DEG,
+    )
+    return np.where(ok, np.nan_to_num(settle, nan=0.0), np.where(diverged, np.inf, miss))
+
+
+def _worst_entry(mc: MonteCarlo, sample: int, row: dict[str, Any]) -> dict[str, Any]:
+    dev = mc.draws(sample, sample + 1)[0][0, list(mc.slots)] * mc.tolerance
+    return {
+        "sample": sample,
+        **row,
+        "deviation_pct": dict(zip(mc.vary or (), dev.tolist(), strict=True)),
+        "params": mc.plant(sample).to_dict(),
+    }
 
 
 def summarise(mc: MonteCarlo, outcomes: Outcomes, worst: int = 5) -> dict[str, dict[str, Any]]:
@@ -223,12 +260,8 @@ def summarise(mc: MonteCarlo, outcomes: Outcomes, worst: int = 5) -> dict[str, d
         idx = np.arange(c, len(outcomes), nc)
         ok = outcomes.success[idx]
         fs = outcomes.final_state[idx]
-        miss = np.maximum(
-            np.abs(np.degrees(np.angle(np.exp(1j * fs[:, 1])))) / SUCCESS_ALPHA_DEG,
-            np.abs(np.degrees(fs[:, 3])) / SUCCESS_ALPHA_DOT_DEG,
-        )
         settle = outcomes.settling_time[idx]
-        bad = np.where(ok, np.nan_to_num(settle, nan=0.0), np.where(outcomes.diverged[idx], np.inf, miss))
+        bad = _badness(ok, outcomes.diverged[idx], fs, settle)
         order = sorted(range(idx.size), key=lambda s: (bool(ok[s]), -bad[s], s))[:worst]
         influence = []
         for j, pname in enumerate(mc.vary or ()):
@@ -265,6 +298,165 @@ def summarise(mc: MonteCarlo, outcomes: Outcomes, worst: int = 5) -> dict[str, d
     return out
 
 
+HIST_BINS = 8192  # bins of a streamed summary's histograms
+
+
+class _Histogram:
+    """Counts of values in fixed bins, for quantiles of a stream (linear or log-spaced bins)."""
+
+    def __init__(self, lo: float, hi: float, log: bool) -> None:
+        self.log = log
+        self.lo, self.hi = (math.log(lo), math.log(hi)) if log else (lo, hi)
+        self.counts = np.zeros(HIST_BINS, dtype=np.int64)
+
+    def add(self, x: np.ndarray) -> None:
+        x = x[np.isfinite(x)]
+        if self.log:
+            x = np.log(np.maximum(x, 1e-300))
+        k = np.clip(((x - self.lo) / (self.hi - self.lo) * HIST_BINS).astype(np.int64), 0, HIST_BINS - 1)
+        self.counts += np.bincount(k, minlength=HIST_BINS)
+
+    def quantile(self, q: float) -> float | None:
+        """numpy's linear ``q``-quantile, each order statistic to within its bin."""
+        n = int(self.counts.sum())
+        if n == 0:
+            return None
+        rank = q * (n - 1)
+        lo, frac = int(math.floor(rank)), rank - math.floor(rank)
+        a, b = self._order(lo), self._order(min(lo + 1, n - 1))
+        return float(a + frac * (b - a))
+
+    def _order(self, k: int) -> float:
+        """Where the ``k``-th smallest value lies (its bin's values spread evenly)."""
+        cum = np.cumsum(self.counts)
+        b = int(np.searchsorted(cum, k, side="right"))
+        below = int(cum[b - 1]) if b else 0
+        inside = (k - below + 0.5) / self.counts[b]
+        v = self.lo + (b + inside) / HIST_BINS * (self.hi - self.lo)
+        return math.exp(v) if self.log else v
+
+    def stats(self) -> dict[str, float | None]:
+        return {"median": self.quantile(0.5), "p95": self.quantile(0.95)}
+
+
+class _Correlation:
+    """Running sums for the correlation of each varied parameter's deviation with success."""
+
+    def __init__(self, k: int) -> None:
+        self.n = 0
+        self.sx, self.sxx, self.sxy = np.zeros(k), np.zeros(k), np.zeros(k)
+        self.sy = 0.0
+        self.xmin, self.xmax = np.full(k, np.inf), np.full(k, -np.inf)
+
+    def add(self, x: np.ndarray, ok: np.ndarray) -> None:
+        y = ok.astype(float)
+        self.n += y.size
+        self.sx += x.sum(axis=0)
+        self.sxx += (x * x).sum(axis=0)
+        self.sxy += (x * y[:, None]).sum(axis=0)
+        self.sy += float(y.sum())
+        if y.size:
+            self.xmin = np.minimum(self.xmin, x.min(axis=0))
+            self.xmax = np.maximum(self.xmax, x.max(axis=0))
+
+    def r(self, j: int) -> float | None:
+        n, sy = self.n, self.sy
+        if sy in (0.0, float(n)) or not self.xmax[j] > self.xmin[j]:
+            return None  # success does not vary, or the parameter does not
+        cov = n * self.sxy[j] - self.sx[j] * sy
+        var = (n * self.sxx[j] - self.sx[j] ** 2) * (n * sy - sy**2)
+        return float(cov / math.sqrt(var)) if var > 0 else None
+
+
+class RobustnessStream:
+    """The summary of a Monte Carlo reduced chunk by chunk: no run's row is kept.
+
+    For a sweep too long to hold (more than :data:`rip_dash.sweeps.limits.LOCAL_MAX_RUNS`
+    runs, on Dask). :meth:`summary` has the keys of :func:`summarise` with the same
+    counts, success rates, worst samples and (to rounding) correlations; the medians and
+    95th percentiles come from histograms of :data:`HIST_BINS` bins (settling time:
+    linear over ``[0, duration]``; peak ``|V|``: log-spaced over ``[1e-4, 1e4]`` V), so
+    they are within one bin of :func:`summarise`'s, and ``"approximate": True`` says so.
+
+    Parameters
+    ----------
+    mc : MonteCarlo
+    worst : int
+        Worst samples kept per controller.
+    """
+
+    def __init__(self, mc: MonteCarlo, worst: int = 5) -> None:
+        self.mc, self.worst = mc, worst
+        nc, k = len(mc.controllers), len(mc.vary or ())
+        self.counts = np.zeros((nc, 2), dtype=np.int64)  # runs, successes
+        self.settle = [_Histogram(0.0, mc.spec.duration, log=False) for _ in range(nc)]
+        self.peak = [_Histogram(1e-4, 1e4, log=True) for _ in range(nc)]
+        self.corr = [_Correlation(k) for _ in range(nc)]
+        self.held: list[list[tuple[tuple[bool, float, int], dict[str, Any]]]] = [[] for _ in range(nc)]
+        self.chunks = 0  #: chunks consumed
+        self.most_rows = 0  #: the most runs' rows held at once (one chunk's)
+
+    def add(self, chunk: Chunk) -> None:
+        """Reduce one chunk of the sweep into the summary (then the chunk may go)."""
+        mc, o = self.mc, chunk.outcomes
+        nc = len(mc.controllers)
+        self.chunks += 1
+        self.most_rows = max(self.most_rows, len(o))
+        idx = np.arange(chunk.start, chunk.stop)
+        sample, ctrl = idx // nc, idx % nc
+        first = int(sample[0])
+        dev = mc.deviations(first, int(sample[-1]) + 1)[sample - first]
+        for c in range(nc):
+            m = ctrl == c
+            ok, settle, samples = o.success[m], o.settling_time[m], sample[m]
+            self.counts[c] += (ok.size, int(ok.sum()))
+            self.settle[c].add(settle[ok])
+            self.peak[c].add(o.peak_voltage[m])
+            self.corr[c].add(dev[m], ok)
+            self._keep_worst(c, m, o, _badness(ok, o.diverged[m], o.final_state[m], settle), samples)
+
+    def _keep_worst(self, c: int, m: np.ndarray, o: Outcomes, bad: np.ndarray, samples: np.ndarray) -> None:
+        ok = o.success[m]
+        keys = [(bool(ok[j]), -float(bad[j]), int(samples[j])) for j in range(ok.size)]
+        rows = self.held[c]
+        for j in sorted(range(ok.size), key=keys.__getitem__)[: self.worst]:
+            row = {
+                "success": bool(ok[j]),
+                "diverged": bool(o.diverged[m][j]),
+                "settling_time": float(o.settling_time[m][j]),
+                "peak_voltage": float(o.peak_voltage[m][j]),
+                "final_state": o.final_state[m][j].tolist(),
+            }
+            rows.append((keys[j], row))
+        rows.sort(key=lambda e: e[0])
+        del rows[self.worst :]
+
+    def summary(self) -> dict[str, dict[str, Any]]:
+        """The result object (:func:`summarise`'s keys, and ``approximate``)."""
+        mc = self.mc
+        out: dict[str, dict[str, Any]] = {}
+        for c, name in enumerate(mc.controllers):
+            n, ok = (int(v) for v in self.counts[c])
+            influence = [
+                {"parameter": p, "correlation": self.corr[c].r(j)} for j, p in enumerate(mc.vary or ())
+            ]
+            influence.sort(key=lambda e: -abs(e["correlation"] or 0.0))
+            out[name] = {
+                "n": n,
+                "successes": ok,
+                "success_rate": ok / n if n else 0.0,
+                "settling_time": self.settle[c].stats(),
+                "peak_voltage": self.peak[c].stats(),
+                "worst": [_worst_entry(mc, key[2], row) for key, row in self.held[c]],
+                "influence": influence,
+                "tolerance_pct": mc.tolerance,
+                "seed": mc.seed,
+                "varied": list(mc.vary or ()),
+                "approximate": True,
+            }
+        return out
+
+
 @dataclass(frozen=True)
 class RobustnessRun:
     """A whole Monte Carlo sweep: its recipe, its per-run outcomes and their summary.
@@ -294,7 +486,19 @@ def robustness_run(
     """Run a Monte Carlo robustness sweep; return recipe, outcomes and summary together.
 
     The arguments are those of :func:`robustness`, whose result is this one's ``summary``.
+    Every run's row is kept: at most :data:`rip_dash.sweeps.limits.LOCAL_MAX_RUNS` runs
+    (:func:`robustness` streams longer sweeps).
+
+    Raises
+    ------
+    RobustnessError
+        Bad inputs.
+    SweepTooLarge
+        More than :data:`rip_dash.sweeps.limits.LOCAL_MAX_RUNS` runs (checked first).
     """
+    if isinstance(samples, int) and not isinstance(samples, bool):
+        runs = samples * max(len(tuple(controllers)), 1)
+        check_sweep(runs, spec.duration, spec.dt, max_seconds=math.inf, where="with every run kept")
     mc = MonteCarlo(designs, spec, tuple(controllers), samples, tolerance, seed, vary)
     outcomes = run_sweep(mc, **sweep)
     return RobustnessRun(mc, outcomes, summarise(mc, outcomes, worst))
@@ -310,13 +514,33 @@ def robustness(
     seed: int = 0,
     vary: tuple[str, ...] | None = None,
     worst: int = 5,
+    stream: bool | None = None,
     **sweep: Any,
 ) -> dict[str, dict[str, Any]]:
     """Run a Monte Carlo robustness sweep and summarise it (:func:`summarise`).
 
     ``sweep`` takes the options of :func:`rip_dash.sweeps.engine.run_sweep` (``backend``,
-    ``workers``, ``chunk_size``, ``dask``, ``progress``, ``cancel``).
+    ``workers``, ``chunk_size``, ``dask``, ``progress``, ``cancel``). ``stream``: reduce the
+    sweep chunk by chunk (:class:`RobustnessStream`) instead of keeping every run's row;
+    default: when it has more than :data:`rip_dash.sweeps.limits.LOCAL_MAX_RUNS` runs.
+
+    Raises
+    ------
+    RobustnessError
+        Bad inputs.
+    SweepTooLarge
+        More runs than :mod:`rip_dash.sweeps.limits` allows where they go (checked first).
     """
+    controllers = check_controllers(controllers)
+    if isinstance(samples, int) and not isinstance(samples, bool):
+        check_options(samples * len(controllers), spec.duration, spec.dt, sweep)
+    if stream or (
+        stream is None and isinstance(samples, int) and samples * len(controllers) > LOCAL_MAX_RUNS
+    ):
+        mc = MonteCarlo(designs, spec, tuple(controllers), samples, tolerance, seed, vary)
+        reduced = RobustnessStream(mc, worst)
+        stream_sweep(mc, reduced.add, **sweep)
+        return reduced.summary()
     return robustness_run(
         designs,
         spec,

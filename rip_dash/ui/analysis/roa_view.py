@@ -20,11 +20,12 @@ import viser
 
 from rip_dash.errors import RipDashError
 from rip_dash.simulate import SimSpec
+from rip_dash.sweeps.concat import Concat
 from rip_dash.sweeps.engine import Outcomes
 from rip_dash.sweeps.roa import GridSpec, RegionMap, RegionRecipe, RoaError, parse_grid
 from rip_dash.sweeps.robustness import STABILISERS
 from rip_dash.ui.analysis.plot_clicks import click_meta, parse_pair
-from rip_dash.ui.analysis.sweep_job import Concat, SweepJob
+from rip_dash.ui.analysis.sweep_job import SweepJob
 from rip_dash.ui.analysis.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
 from rip_dash.ui.results.state import Results
 

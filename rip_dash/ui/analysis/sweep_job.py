@@ -18,7 +18,6 @@ shown.
 
 from __future__ import annotations
 
-import itertools
 import logging
 import threading
 from collections.abc import Callable
@@ -26,66 +25,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from rip_dash.errors import RipDashError
-from rip_dash.sweeps.engine import Chunk, Outcomes, Progress, Recipe, Run, iter_sweep
+from rip_dash.sweeps.engine import Chunk, Outcomes, Progress, Recipe, iter_sweep
 
-__all__ = ["JOIN_TIMEOUT", "UI_CHUNK", "Concat", "SweepJob", "SweepTask"]
+__all__ = ["JOIN_TIMEOUT", "UI_CHUNK", "SweepJob", "SweepTask"]
 
 log = logging.getLogger("rip_dash.ui")
 
 UI_CHUNK = 128  # runs per dashboard chunk: ~25 ms of work on 2 cores, so progress and cancel are prompt
 JOIN_TIMEOUT = 2.0  # stop() waits at most this long [s] for the chunk in progress
-
-
-@dataclass(frozen=True)
-class Concat:
-    """Several recipes run as one sweep (one progress bar): the runs of the parts in order.
-
-    ``tag``: anything the caller wants back with the recipe (the inputs it was made from).
-    """
-
-    parts: tuple[Recipe, ...]
-    tag: Any = None
-
-    def __post_init__(self) -> None:
-        starts, total = [], 0
-        for p in self.parts:
-            starts.append(total)
-            total += len(p)
-        object.__setattr__(self, "starts", tuple(starts))
-        object.__setattr__(self, "total", total)
-
-    def __len__(self) -> int:
-        return self.total  # type: ignore[attr-defined]
-
-    def locate(self, i: int) -> tuple[int, int]:
-        """``(part, index in that part)`` of run ``i``."""
-        starts: tuple[int, ...] = self.starts  # type: ignore[attr-defined]
-        k = max(j for j, s in enumerate(starts) if s <= i)
-        return k, i - starts[k]
-
-    def run(self, i: int) -> Run:
-        k, j = self.locate(i)
-        return self.parts[k].run(j)
-
-    def runs(self, start: int, stop: int) -> list[Run]:
-        out: list[Run] = []
-        i = start
-        while i < stop:
-            k, j = self.locate(i)
-            part = self.parts[k]
-            end = min(stop - i, len(part) - j) + j
-            batch = getattr(part, "runs", None)
-            out.extend(batch(j, end) if callable(batch) else [part.run(m) for m in range(j, end)])
-            i += end - j
-        return out
-
-    def split(self, outcomes: Outcomes) -> list[Outcomes]:
-        """The outcomes of each part, from the outcomes of the whole."""
-        names = Outcomes.__dataclass_fields__
-        bounds = [*self.starts, len(self)]  # type: ignore[attr-defined]
-        return [
-            Outcomes(**{f: getattr(outcomes, f)[a:b] for f in names}) for a, b in itertools.pairwise(bounds)
-        ]
 
 
 @dataclass(frozen=True)
