@@ -17,10 +17,11 @@ tab that never runs an analysis costs a few widgets and no plotly.
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import Any, TypeVar
 
 import viser
 
+from rip_dash.ui.analysis.analysis_view import AnalysisView
 from rip_dash.ui.analysis.plot_clicks import bridge_html
 from rip_dash.ui.analysis.qmap_view import QMapView
 from rip_dash.ui.analysis.roa_view import RoaView
@@ -31,6 +32,8 @@ from rip_dash.ui.results.results_view import ResultsView
 from rip_dash.ui.web.layout import tab_icon
 
 __all__ = ["TABS", "AnalysisViews"]
+
+V = TypeVar("V", bound=AnalysisView[Any, Any])
 
 #: Tab labels of the three views, in order.
 TABS = ("Robustness", "Region of attraction", "Q landscape")
@@ -61,17 +64,18 @@ class AnalysisViews:
         self.job = SweepJob("rip-dash-analysis", sweep_options)
         self._bridge: Any = None
         self._bridge_lock = threading.Lock()
-        icons = (viser.Icon.SHIELD_CHECK, viser.Icon.TARGET, viser.Icon.GRID_DOTS)
-        views: list[Any] = []
-        for label, icon, cls in zip(TABS, icons, (RobustnessView, RoaView, QMapView), strict=True):
-            tab = results_view.add_tab(label, tab_icon(icon))
-            with tab:
-                view = cls(gui, tab, self.job, link, self._ensure_bridge)
-            results_view.add_view(label, view)
-            views.append(view)
-        self.robustness: RobustnessView = views[0]
-        self.roa: RoaView = views[1]
-        self.qmap: QMapView = views[2]
+        args = (results_view, link)
+        self.robustness = self._add(*args, TABS[0], viser.Icon.SHIELD_CHECK, RobustnessView)
+        self.roa = self._add(*args, TABS[1], viser.Icon.TARGET, RoaView)
+        self.qmap = self._add(*args, TABS[2], viser.Icon.GRID_DOTS, QMapView)
+
+    def _add(self, results_view: ResultsView, link: SessionLink, label: str, icon: Any, cls: type[V]) -> V:
+        """A tab of the results panel and its view, made inside it."""
+        tab = results_view.add_tab(label, tab_icon(icon))
+        with tab:
+            view = cls(self.gui, tab, self.job, link, self._ensure_bridge)
+        results_view.add_view(label, view)
+        return view
 
     def _ensure_bridge(self) -> None:
         """Put the click bridge into the page, once (with the first plot).

@@ -10,16 +10,17 @@ weights' boxes and sliders to it, and the dashboard re-designs and re-simulates.
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 import numpy as np
 import viser
 
 from rip_dash.design import DesignSpec
+from rip_dash.simulate import SimSpec
 from rip_dash.sweeps.engine import Outcomes
 from rip_dash.sweeps.qmap import METRICS, WEIGHTS, QMap, QMapError, QMapRecipe
 from rip_dash.sweeps.roa import GridSpec, RoaError, parse_grid
+from rip_dash.ui.analysis.analysis_view import AnalysisView, OnPlots, check_dashboard
 from rip_dash.ui.analysis.plot_clicks import click_meta, parse_pair
 from rip_dash.ui.analysis.sweep_job import SweepJob
 from rip_dash.ui.analysis.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
@@ -41,12 +42,13 @@ def weight_of(design: DesignSpec, name: str) -> float:
     return float(design.R) if name == "R" else float(design.q[int(name[1]) - 1])
 
 
-class QMapView:
+class QMapView(AnalysisView[QMapRecipe, tuple[QMap, Any]]):
     """Widgets and behaviour of the Q landscape tab (build inside the tab)."""
 
-    def __init__(self, gui: viser.GuiApi, tab: Any, job: SweepJob, link: SessionLink, on_plots: Any) -> None:
-        self.gui, self.tab, self.job, self.link = gui, tab, job, link
-        self._on_plots = on_plots
+    def __init__(
+        self, gui: viser.GuiApi, tab: Any, job: SweepJob, link: SessionLink, on_plots: OnPlots
+    ) -> None:
+        super().__init__(gui, tab, job, link, on_plots)
         gui.add_markdown(
             "The LQR redesigned at every cell of a log grid of two weights (the others as set), "
             "measured by the metric chosen. Empty cells: no design, or the run fails."
@@ -69,7 +71,6 @@ class QMapView:
         self.result: QMap | None = None  #: the landscape shown
         self._key: Any = None
         self._figure: Any = None
-        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ run
     def inputs(self) -> dict[str, Any]:
@@ -81,17 +82,26 @@ class QMapView:
             "metric": METRIC_CHOICES.get(str(self.metric.value), str(self.metric.value)),
         }
 
-    def run(self) -> None:
-        """The button: map the landscape of the current inputs (on the job thread)."""
-        inputs = self.inputs()
-        task = self.panel.task(
-            lambda: self.recipe(self.link.current(), **inputs), self._finish, self._started, self._show
-        )
-        self.job.submit(task)
+    def check(self, inputs: dict[str, Any], spec: SimSpec) -> None:
+        """The grids parse (log-spaced), hold :data:`MAX_POINTS` a side, and their runs and
+        designs the dashboard's time."""
+        gx, gy = self.grids(inputs["x"], inputs["y"])
+        cells = float(gx.n) * float(gy.n)
+        per_cell = {"roa_area": 121, "success_rate": 100}.get(inputs["metric"], 1)  # QMapRecipe's defaults
+        check_dashboard(cells * per_cell, spec, MAX_POINTS**2 * 121)
+
+    def build(self, results: Results, inputs: dict[str, Any]) -> QMapRecipe:
+        return self.recipe(results, **inputs)
 
     @staticmethod
-    def recipe(results: Results, weights: tuple[str, str], x: str, y: str, metric: str) -> QMapRecipe:
-        """The :class:`~rip_dash.sweeps.qmap.QMapRecipe` of the results on screen (designs every cell)."""
+    def grids(x: str, y: str) -> tuple[GridSpec, GridSpec]:
+        """The two grids, parsed, log-spaced and held to the dashboard's :data:`MAX_POINTS` a side.
+
+        Raises
+        ------
+        QMapError
+            A grid that does not parse, starts at 0 or below, or has too many points.
+        """
         grids: list[GridSpec] = []
         for text, what in ((x, "x"), (y, "y")):
             try:
@@ -100,32 +110,33 @@ class QMapView:
             except RoaError as exc:
                 raise QMapError(f"{what} grid: {exc}") from None
             if g.n > MAX_POINTS:
-                raise QMapError(f"{what} grid: at most {MAX_POINTS} points in the dashboard, got {g.n}")
+                raise QMapError(f"{what} grid: at most {MAX_POINTS} points in the dashboard, got {g.n:,}")
             grids.append(g)
+        return grids[0], grids[1]
+
+    @staticmethod
+    def recipe(results: Results, weights: tuple[str, str], x: str, y: str, metric: str) -> QMapRecipe:
+        """The :class:`~rip_dash.sweeps.qmap.QMapRecipe` of the results on screen (designs every cell)."""
+        gx, gy = QMapView.grids(x, y)
         recipe = QMapRecipe(
             results.params,
             results.designs.spec,
             sweep_spec(results),
             weights,
-            tuple(grids[0].log().tolist()),
-            tuple(grids[1].log().tolist()),
+            tuple(gx.log().tolist()),
+            tuple(gy.log().tolist()),
             metric,
         )
         if len(recipe) == 0:
             raise QMapError("no cell of this grid gives an LQR design: change the grids")
         return recipe
 
-    def _started(self, recipe: QMapRecipe) -> None:
-        if self.plot is None:
-            import plotly.graph_objects as go  # only now: a tab that never maps never loads plotly
+    def make_plots(self) -> None:
+        import plotly.graph_objects as go  # only now: a tab that never maps never loads plotly
 
-            self._on_plots()
-            with self.tab:
-                self.plot = self.gui.add_plotly(go.Figure(), aspect=0.8, visible=False)
-        self.panel.started(len(recipe))
+        self.plot = self.gui.add_plotly(go.Figure(), aspect=0.8, visible=False)
 
-    @staticmethod
-    def _finish(recipe: QMapRecipe, outcomes: Outcomes) -> tuple[QMap, Any]:
+    def finish(self, recipe: QMapRecipe, outcomes: Outcomes) -> tuple[QMap, Any]:
         qmap = QMap(
             recipe.weights, recipe.metric, np.asarray(recipe.x), np.asarray(recipe.y), recipe.reduce(outcomes)
         )
@@ -140,7 +151,7 @@ class QMapView:
         fig.update_layout(meta=click_meta(WEIGHTS_LABEL, "xy"))
         return fig
 
-    def _show(self, done: tuple[QMap, Any]) -> None:
+    def present(self, done: tuple[QMap, Any]) -> None:
         qmap, key = done
         fig = self._figure_of(qmap, key[1])
         self.panel.progress.visible = False

@@ -12,7 +12,6 @@ box) sets the scenario's initial state to it and plays the new run.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +23,7 @@ from rip_dash.sweeps.concat import Concat
 from rip_dash.sweeps.engine import Outcomes
 from rip_dash.sweeps.roa import GridSpec, RegionMap, RegionRecipe, RoaError, parse_grid
 from rip_dash.sweeps.robustness import STABILISERS
+from rip_dash.ui.analysis.analysis_view import AnalysisView, OnPlots, check_dashboard
 from rip_dash.ui.analysis.plot_clicks import click_meta, parse_pair
 from rip_dash.ui.analysis.sweep_job import SweepJob
 from rip_dash.ui.analysis.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
@@ -60,12 +60,13 @@ def _marked(results: Results | None) -> tuple[float, float] | None:
     return (math.degrees(results.sim.x0[1]), math.degrees(results.sim.x0[3]))
 
 
-class RoaView:
+class RoaView(AnalysisView[Concat, RoaResult]):
     """Widgets and behaviour of the Region of attraction tab (build inside the tab)."""
 
-    def __init__(self, gui: viser.GuiApi, tab: Any, job: SweepJob, link: SessionLink, on_plots: Any) -> None:
-        self.gui, self.tab, self.job, self.link = gui, tab, job, link
-        self._on_plots = on_plots  # called once before the first plot is made (the click bridge)
+    def __init__(
+        self, gui: viser.GuiApi, tab: Any, job: SweepJob, link: SessionLink, on_plots: OnPlots
+    ) -> None:
+        super().__init__(gui, tab, job, link, on_plots)
         gui.add_markdown(
             "From which starts does each stabiliser catch the pendulum? θ0 = 0, θ̇0 of the scenario, "
             "stabiliser on from t = 0; success: |α| < 1° and |α̇| < 10°/s at the end."
@@ -83,20 +84,25 @@ class RoaView:
         self.plot: Any = None
         self.result: RoaResult | None = None  #: the maps shown
         self._figure: Any = None
-        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ run
-    def run(self) -> None:
-        """The button: map the regions of the current inputs (on the job thread)."""
-        texts = self.texts()
-        task = self.panel.task(
-            lambda: self.recipe(self.link.current(), *texts), self._finish, self._started, self._show
-        )
-        self.job.submit(task)
+    def inputs(self) -> dict[str, Any]:
+        """The α0 and α̇0 grids as typed."""
+        alpha, alpha_dot = self.texts()
+        return {"alpha": alpha, "alpha_dot": alpha_dot}
 
     def texts(self) -> tuple[str, str]:
         """The α0 and α̇0 grids as typed (``'LO:HI:N'``, [deg] and [deg/s])."""
         return str(self.alpha.value), str(self.alpha_dot.value)
+
+    def check(self, inputs: dict[str, Any], spec: SimSpec) -> None:
+        """The grids parse, hold :data:`MAX_POINTS` a side, and their runs the dashboard's time."""
+        a, b = self.grids(inputs["alpha"], inputs["alpha_dot"])
+        maps = len(STABILISERS)
+        check_dashboard(float(a.n) * float(b.n) * maps, spec, MAX_POINTS**2 * maps)
+
+    def build(self, results: Results, inputs: dict[str, Any]) -> Concat:
+        return self.recipe(results, inputs["alpha"], inputs["alpha_dot"])
 
     @staticmethod
     def grids(alpha: str, alpha_dot: str) -> tuple[GridSpec, GridSpec]:
@@ -114,7 +120,7 @@ class RoaView:
             except RoaError as exc:
                 raise RoaError(f"{what} grid: {exc}") from None
             if g.n > MAX_POINTS:
-                raise RoaError(f"{what} grid: at most {MAX_POINTS} points in the dashboard, got {g.n}")
+                raise RoaError(f"{what} grid: at most {MAX_POINTS} points in the dashboard, got {g.n:,}")
             grids.append(g)
         return grids[0], grids[1]
 
@@ -130,26 +136,19 @@ class RoaView:
         )
         return Concat(parts, tag=_key(results))
 
-    def _started(self, recipe: Concat) -> None:
-        self._ensure_plot()
-        self.panel.started(len(recipe))
+    def make_plots(self) -> None:
+        import plotly.graph_objects as go  # only now: a tab that never maps never loads plotly
 
-    def _ensure_plot(self) -> None:
-        if self.plot is None:
-            import plotly.graph_objects as go  # only now: a tab that never maps never loads plotly
+        self.plot = self.gui.add_plotly(go.Figure(), aspect=ASPECT, visible=False)
 
-            self._on_plots()
-            with self.tab:
-                self.plot = self.gui.add_plotly(go.Figure(), aspect=ASPECT, visible=False)
-
-    def _finish(self, recipe: Concat, outcomes: Outcomes) -> RoaResult:
+    def finish(self, recipe: Concat, outcomes: Outcomes) -> RoaResult:
         maps = tuple(
             RegionMap.from_outcomes(part, out)
             for part, out in zip(recipe.parts, recipe.split(outcomes), strict=True)
         )
         return RoaResult(maps, recipe.tag)
 
-    def _show(self, result: RoaResult) -> None:
+    def present(self, result: RoaResult) -> None:
         from rip_dash.figures.analysis import roa_figure
 
         fig = roa_figure(result.maps, x0=_marked(self.link.results()))

@@ -12,13 +12,14 @@ The rig keeps the nominal arm and pendulum lengths.
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 import viser
 
+from rip_dash.simulate import SimSpec
 from rip_dash.sweeps.engine import Outcomes, simulate_run
 from rip_dash.sweeps.robustness import STABILISERS, MonteCarlo, RobustnessError, RobustnessRun, summarise
+from rip_dash.ui.analysis.analysis_view import AnalysisView, OnPlots, check_dashboard
 from rip_dash.ui.analysis.plot_clicks import click_meta, parse_sample
 from rip_dash.ui.analysis.sweep_job import SweepJob
 from rip_dash.ui.analysis.sweep_widgets import ClickBox, SessionLink, SweepPanel, sweep_spec
@@ -40,12 +41,13 @@ def _whole(x: Any) -> Any:
     return x
 
 
-class RobustnessView:
+class RobustnessView(AnalysisView[MonteCarlo, tuple[RobustnessRun, dict[str, Any]]]):
     """Widgets and behaviour of the Robustness tab (build inside the tab)."""
 
-    def __init__(self, gui: viser.GuiApi, tab: Any, job: SweepJob, link: SessionLink, on_plots: Any) -> None:
-        self.gui, self.tab, self.job, self.link = gui, tab, job, link
-        self._on_plots = on_plots
+    def __init__(
+        self, gui: viser.GuiApi, tab: Any, job: SweepJob, link: SessionLink, on_plots: OnPlots
+    ) -> None:
+        super().__init__(gui, tab, job, link, on_plots)
         gui.add_markdown(
             "Will these gains work on a rig that is not the model? Each sample draws every plant "
             "parameter but g uniformly within ±tolerance of nominal and runs the gains designed on "
@@ -65,7 +67,6 @@ class RobustnessView:
         )
         self.plots: dict[str, Any] = {}
         self.result: RobustnessRun | None = None  #: the sweep shown
-        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ run
     def inputs(self) -> dict[str, Any]:
@@ -77,13 +78,15 @@ class RobustnessView:
             "seed": _whole(self.seed.value),
         }
 
-    def run(self) -> None:
-        """The button: run the Monte Carlo of the current inputs (on the job thread)."""
-        inputs = self.inputs()
-        task = self.panel.task(
-            lambda: self.recipe(self.link.current(), **inputs), self._finish, self._started, self._show
-        )
-        self.job.submit(task)
+    def check(self, inputs: dict[str, Any], spec: SimSpec) -> None:
+        """The dashboard's limits (:meth:`check_limits`, then the runs' estimated time)."""
+        samples = inputs["samples"]
+        self.check_limits(samples, inputs["seed"])
+        if isinstance(samples, int) and inputs["controllers"]:
+            check_dashboard(samples * len(inputs["controllers"]), spec, MAX_SAMPLES * len(STABILISERS))
+
+    def build(self, results: Results, inputs: dict[str, Any]) -> MonteCarlo:
+        return self.recipe(results, **inputs)
 
     @staticmethod
     def recipe(
@@ -107,21 +110,13 @@ class RobustnessView:
         if isinstance(seed, int) and seed >= 2**32:
             raise RobustnessError(f"seed must be below 2**32 in the dashboard, got {seed}")
 
-    def _started(self, mc: MonteCarlo) -> None:
-        self._ensure_plots()
-        self.panel.started(len(mc))
+    def make_plots(self) -> None:
+        import plotly.graph_objects as go  # only now: a tab that never runs never loads plotly
 
-    def _ensure_plots(self) -> None:
-        if not self.plots:
-            import plotly.graph_objects as go  # only now: a tab that never runs never loads plotly
+        for key, aspect in (("success", 0.45), ("histograms", 0.45), ("scatter", 0.5)):
+            self.plots[key] = self.gui.add_plotly(go.Figure(), aspect=aspect, visible=False)
 
-            self._on_plots()
-            with self.tab:
-                for key, aspect in (("success", 0.45), ("histograms", 0.45), ("scatter", 0.5)):
-                    self.plots[key] = self.gui.add_plotly(go.Figure(), aspect=aspect, visible=False)
-
-    @staticmethod
-    def _finish(mc: MonteCarlo, outcomes: Outcomes) -> tuple[RobustnessRun, dict[str, Any]]:
+    def finish(self, mc: MonteCarlo, outcomes: Outcomes) -> tuple[RobustnessRun, dict[str, Any]]:
         from rip_dash.figures.analysis import robustness_figures
 
         run = RobustnessRun(mc, outcomes, summarise(mc, outcomes))
@@ -129,7 +124,7 @@ class RobustnessView:
         figs["scatter"].update_layout(meta=click_meta(SAMPLE_LABEL, "sample"))
         return run, figs
 
-    def _show(self, done: tuple[RobustnessRun, dict[str, Any]]) -> None:
+    def present(self, done: tuple[RobustnessRun, dict[str, Any]]) -> None:
         run, figs = done
         self.panel.progress.visible = False
         rates = " · ".join(
