@@ -312,6 +312,64 @@ def test_bad_input_through_a_real_process(args: list[str]) -> None:
     assert "Traceback" not in proc.stderr
 
 
+AS_LIMIT = 1536 << 20  # 1.5 GB of address space: a grid or result rows of 10^10 runs would fail loudly
+
+
+def _small_address_space() -> None:
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            [
+                "roa",
+                "--controller",
+                "lqr",
+                "--alpha-deg",
+                "-40:40:100000",
+                "--alpha-dot-deg",
+                "-400:400:100000",
+            ],
+            "10^10 cells ≈ ",
+        ),
+        (["robustness", "--samples", "100000000000"], "3×10^11 runs ≈ "),
+        (["qmap", "--x", "0.1:100:100000", "--y", "0.1:100:100000"], "10^10 designs ≈ "),
+        (["robustness", "--samples", "10000000"], "use --dask for more"),  # 3 x 10^7: Dask's reach
+        # 6 x 10^5 runs of 3 x 10^5 samples: within the count, not within the hour
+        (["robustness", "--samples", "200000", "--duration", "30", "--dt", "0.0001"], "of work locally"),
+        (["report", "--samples", "1000000", "-o", "{tmp}/r.html"], "in a report"),
+    ],
+)
+def test_sweeps_too_large_are_refused_before_any_work(args: list[str], message: str, tmp_path: Path) -> None:
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    proc = subprocess.run(
+        [sys.executable, "-m", "rip_dash", *argv],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        preexec_fn=_small_address_space,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == "" and len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith("rip-dash: error: ") and message in proc.stderr
+    assert f"on {os.cpu_count()} cores" in proc.stderr and "at most" in proc.stderr
+    assert not list(tmp_path.iterdir())  # the report wrote nothing
+
+
+def test_sweep_help_documents_the_size_limits(capsys: pytest.CaptureFixture[str]) -> None:
+    for command in ("robustness", "roa", "qmap", "report"):
+        rc, text, _ = run(capsys, command, "--help")
+        out = " ".join(text.split())
+        assert rc == 0
+        assert "at most 10^" in out and "0.42 ms per 5 s run" in out, command
+        if command != "report":
+            assert "with --dask at most 10^9 runs" in out
+
+
 def test_help_and_version(capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, _ = run(capsys, "--help")
     assert rc == 0 and "design" in out and "simulate" in out and "export" in out and "serve" in out

@@ -104,3 +104,55 @@ def test_unreachable_scheduler_one_line_within_10_s(capsys):
     assert time.monotonic() - start < 10.0  # the timeout
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cannot reach the Dask scheduler" in err
+
+
+def test_a_sweep_of_any_length_starts_at_once_with_a_window_of_chunks(cluster, monte_carlo):
+    from rip_dash.sweeps.engine import IN_FLIGHT, iter_sweep
+
+    endless = MonteCarlo(monte_carlo.designs, monte_carlo.spec, ("lqr",), 10**11, 25.0, seed=9)
+    with distributed.Client(cluster) as client:
+        sweep = iter_sweep(endless, dask=client, workers=2, chunk_size=3)
+        held = []
+        for _ in range(6):
+            p = next(sweep)
+            held.append(len(client.futures))  # the chunks submitted and not consumed, and the recipe
+        sweep.close()
+        assert p.total == 10**11 and p.done == 18
+        assert max(held) <= IN_FLIGHT * 2 + 1
+        assert run_sweep(monte_carlo, dask=client, chunk_size=7).equal(run_sweep(monte_carlo))
+
+
+def test_a_streamed_monte_carlo_on_the_cluster_equals_the_local_one(cluster, monte_carlo):
+    from rip_dash.sweeps.engine import stream_sweep
+    from rip_dash.sweeps.robustness import RobustnessStream
+
+    local = RobustnessStream(monte_carlo)
+    stream_sweep(monte_carlo, local.add, chunk_size=4)
+    remote = RobustnessStream(monte_carlo)
+    with distributed.Client(cluster) as client:
+        stream_sweep(monte_carlo, remote.add, dask=client, chunk_size=4)
+    assert remote.chunks == local.chunks == math.ceil(len(monte_carlo) / 4) and remote.most_rows == 4
+    a, b = local.summary(), remote.summary()
+    for name in monte_carlo.controllers:  # counts and histograms do not depend on the order of the chunks
+        for key in ("n", "successes", "settling_time", "peak_voltage"):
+            assert a[name][key] == b[name][key], key
+        assert [w["sample"] for w in a[name]["worst"]] == [w["sample"] for w in b[name]["worst"]]
+        for x, y in zip(a[name]["influence"], b[name]["influence"], strict=True):
+            assert x["parameter"] == y["parameter"]
+            assert x["correlation"] == pytest.approx(y["correlation"], abs=1e-12)
+
+
+def test_cli_streams_a_monte_carlo_beyond_the_local_limit(cluster, capsys, monkeypatch):
+    from rip_dash.sweeps import robustness as robustness_module
+
+    monkeypatch.setattr(robustness_module, "LOCAL_MAX_RUNS", 10)  # so 2 x 8 runs stream
+    argv = ["robustness", "--controllers", "fsf,lqr", "--samples", "8", "--duration", "1", "--json"]
+    assert main([*argv, "--dask", cluster.scheduler_address, "--chunk-size", "3"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["lqr"]["approximate"] is True and data["lqr"]["n"] == 8
+    monkeypatch.undo()
+    assert main(argv) == 0  # within the real limit: every row kept, exact
+    exact = json.loads(capsys.readouterr().out)
+    assert "approximate" not in exact["lqr"]
+    assert [w["sample"] for w in exact["fsf"]["worst"]] == [w["sample"] for w in data["fsf"]["worst"]]
+    assert exact["fsf"]["successes"] == data["fsf"]["successes"]

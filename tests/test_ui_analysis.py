@@ -338,6 +338,48 @@ def test_bad_monte_carlo_inputs_from_the_page_give_a_message(
     _go(go())
 
 
+def test_sweeps_too_large_from_the_page_give_a_message_and_keep_the_state(app: DashApp) -> None:
+    async def go() -> None:
+        c, s = await _tab(app)
+        roa, qmap, job = s.analyses.roa, s.analyses.qmap, s.analyses.job
+        _small_roa(s)
+        roa.run()
+        assert await _until(lambda: roa.result is not None, 120) and s.analyses.wait_idle(30)
+        shown, figure, done = roa.result, roa.plot.figure, job.completed
+        await c.send(gui_update(await c.uuid("α0 grid [°]"), value="-40:40:100000"))
+        assert await _until(lambda: roa.alpha.value == "-40:40:100000", 10)
+        roa.run()
+        assert await _until(lambda: any("at most 101 points" in t for t in c.markdown.values()), 10)
+        assert not job.busy and job.completed == done  # nothing was started
+        assert roa.result is shown and roa.plot.figure == figure  # the maps shown stay
+        assert roa.alpha.value == "-40:40:100000"  # and what was typed
+        # a refused Run does not cancel the sweep in flight (of another tab)
+        _small_roa(s)
+        cancelled = job.cancelled
+        roa.run()
+        await c.send(gui_update(await c.uuid("x grid"), value="0.1:100:100000"))
+        assert await _until(lambda: qmap.x.value == "0.1:100:100000", 10)
+        qmap.run()
+        assert (
+            qmap.panel.message.content.startswith("✖") and "at most 25 points" in qmap.panel.message.content
+        )
+        assert s.analyses.wait_idle(120) and job.cancelled == cancelled and job.completed == done + 1
+        assert roa.result is not shown and qmap.result is None
+        # the runs' estimate: the whole dashboard sweep is held to its limit of work
+        view = s.analyses.robustness
+        await c.send(gui_update(await c.uuid("samples"), value=20_000))
+        assert await _until(lambda: view.samples.value == 20_000, 10)
+        with pytest.MonkeyPatch.context() as mp:  # a machine 100 times slower than this one
+            mp.setattr("rip_dash.sweeps.limits.RUN_SECONDS", 0.042)
+            view.run()
+        text = view.panel.message.content
+        assert text.startswith("✖") and "60,000 runs ≈ " in text and "of work in the dashboard" in text, text
+        assert not job.busy and view.result is None
+        await c.close()
+
+    _go(go())
+
+
 def test_parsers() -> None:
     assert parse_pair("10°, -100°/s", "start", (("°",), ("°/s",))) == (10.0, -100.0)
     assert parse_pair("q11 = 6, q22=1", "w") == (6.0, 1.0)
