@@ -43,6 +43,16 @@ with 1 (the next chunk's records are built while the compiled loop runs); a proc
 and the first task on each worker 0.5 s, measured apart). The numba threads start nothing
 and are the default; Dask is for more cores than one machine has.
 
+How long a sweep may be
+-----------------------
+The chunks are made as they are needed (a lazy range of starts) and at most
+:data:`IN_FLIGHT` per worker are submitted ahead on processes or Dask, so starting a sweep
+costs the same for any length. :func:`run_sweep` keeps every run's outcome (66 bytes a
+run); :func:`stream_sweep` hands each chunk to a reduction and keeps none, which is how
+:mod:`rip_dash.sweeps.robustness`, :mod:`rip_dash.sweeps.roa` and
+:mod:`rip_dash.sweeps.qmap` run sweeps longer than can be held. The sizes each study
+accepts, locally and on Dask, are :mod:`rip_dash.sweeps.limits`'s, checked before any run.
+
 A cluster of several machines (10^6 runs)
 -----------------------------------------
 Install the same rip_dash (and ``dask[distributed]``) on every machine. On one::
