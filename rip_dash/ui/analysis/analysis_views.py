@@ -21,13 +21,14 @@ from typing import Any, TypeVar
 
 import viser
 
+from rip_dash.simulate import SimSpec
 from rip_dash.ui.analysis.analysis_view import AnalysisView
 from rip_dash.ui.analysis.plot_clicks import bridge_html
 from rip_dash.ui.analysis.qmap_view import QMapView
 from rip_dash.ui.analysis.roa_view import RoaView
 from rip_dash.ui.analysis.robustness_view import RobustnessView
 from rip_dash.ui.analysis.sweep_job import SweepJob
-from rip_dash.ui.analysis.sweep_widgets import SessionLink
+from rip_dash.ui.analysis.sweep_widgets import SessionLink, sweep_spec
 from rip_dash.ui.results.results_view import ResultsView
 from rip_dash.ui.web.layout import tab_icon
 
@@ -61,6 +62,7 @@ class AnalysisViews:
         sweep_options: dict[str, Any] | None = None,
     ) -> None:
         self.gui = gui
+        self._link = link
         self.job = SweepJob("rip-dash-analysis", sweep_options)
         self._bridge: Any = None
         self._bridge_lock = threading.Lock()
@@ -95,13 +97,16 @@ class AnalysisViews:
 
         Raises
         ------
-        RobustnessError, RoaError
+        RobustnessError, RoaError, SweepTooLarge
             A size beyond the dashboard's limits, or a grid that does not parse.
         """
+        results = self._link.results()
+        spec = sweep_spec(results) if results is not None else SimSpec()
         mc = self.robustness.inputs()
-        RobustnessView.check_limits(mc["samples"], mc["seed"])
-        alpha, alpha_dot = self.roa.texts()
-        RoaView.grids(alpha, alpha_dot)
+        self.robustness.check(mc, spec)
+        grids = self.roa.inputs()
+        self.roa.check(grids, spec)
+        alpha, alpha_dot = grids["alpha"], grids["alpha_dot"]
         return {
             "samples": mc["samples"],
             "tolerance": mc["tolerance"],
