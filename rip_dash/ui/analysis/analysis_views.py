@@ -17,20 +17,24 @@ tab that never runs an analysis costs a few widgets and no plotly.
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import Any, TypeVar
 
 import viser
 
+from rip_dash.simulate import SimSpec
+from rip_dash.ui.analysis.analysis_view import AnalysisView
 from rip_dash.ui.analysis.plot_clicks import bridge_html
 from rip_dash.ui.analysis.qmap_view import QMapView
 from rip_dash.ui.analysis.roa_view import RoaView
 from rip_dash.ui.analysis.robustness_view import RobustnessView
 from rip_dash.ui.analysis.sweep_job import SweepJob
-from rip_dash.ui.analysis.sweep_widgets import SessionLink
+from rip_dash.ui.analysis.sweep_widgets import SessionLink, sweep_spec
 from rip_dash.ui.results.results_view import ResultsView
 from rip_dash.ui.web.layout import tab_icon
 
 __all__ = ["TABS", "AnalysisViews"]
+
+V = TypeVar("V", bound=AnalysisView[Any, Any])
 
 #: Tab labels of the three views, in order.
 TABS = ("Robustness", "Region of attraction", "Q landscape")
@@ -58,20 +62,22 @@ class AnalysisViews:
         sweep_options: dict[str, Any] | None = None,
     ) -> None:
         self.gui = gui
+        self._link = link
         self.job = SweepJob("rip-dash-analysis", sweep_options)
         self._bridge: Any = None
         self._bridge_lock = threading.Lock()
-        icons = (viser.Icon.SHIELD_CHECK, viser.Icon.TARGET, viser.Icon.GRID_DOTS)
-        views: list[Any] = []
-        for label, icon, cls in zip(TABS, icons, (RobustnessView, RoaView, QMapView), strict=True):
-            tab = results_view.add_tab(label, tab_icon(icon))
-            with tab:
-                view = cls(gui, tab, self.job, link, self._ensure_bridge)
-            results_view.add_view(label, view)
-            views.append(view)
-        self.robustness: RobustnessView = views[0]
-        self.roa: RoaView = views[1]
-        self.qmap: QMapView = views[2]
+        args = (results_view, link)
+        self.robustness = self._add(*args, TABS[0], viser.Icon.SHIELD_CHECK, RobustnessView)
+        self.roa = self._add(*args, TABS[1], viser.Icon.TARGET, RoaView)
+        self.qmap = self._add(*args, TABS[2], viser.Icon.GRID_DOTS, QMapView)
+
+    def _add(self, results_view: ResultsView, link: SessionLink, label: str, icon: Any, cls: type[V]) -> V:
+        """A tab of the results panel and its view, made inside it."""
+        tab = results_view.add_tab(label, tab_icon(icon))
+        with tab:
+            view = cls(self.gui, tab, self.job, link, self._ensure_bridge)
+        results_view.add_view(label, view)
+        return view
 
     def _ensure_bridge(self) -> None:
         """Put the click bridge into the page, once (with the first plot).
@@ -91,13 +97,16 @@ class AnalysisViews:
 
         Raises
         ------
-        RobustnessError, RoaError
+        RobustnessError, RoaError, SweepTooLarge
             A size beyond the dashboard's limits, or a grid that does not parse.
         """
+        results = self._link.results()
+        spec = sweep_spec(results) if results is not None else SimSpec()
         mc = self.robustness.inputs()
-        RobustnessView.check_limits(mc["samples"], mc["seed"])
-        alpha, alpha_dot = self.roa.texts()
-        RoaView.grids(alpha, alpha_dot)
+        self.robustness.check(mc, spec)
+        grids = self.roa.inputs()
+        self.roa.check(grids, spec)
+        alpha, alpha_dot = grids["alpha"], grids["alpha_dot"]
         return {
             "samples": mc["samples"],
             "tolerance": mc["tolerance"],
