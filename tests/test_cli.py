@@ -741,7 +741,7 @@ NEVER_ON_THE_COMMAND_LINE = ("control", "matplotlib", "scipy.signal", "plotly", 
         (["export", "--format", "py"], 0, ()),
         (["simulate", "--controller", "lqr", "--duration", "0.05"], 0, ()),
         (["simulate", "--controller", "pid", "--preset", "paper-pid", "--duration", "0.05", "--json"], 0, ()),
-        (["--help"], 0, ("numba", "scipy", "rip_dash.design.parts")),
+        (["--help"], 0, ("numpy", "numba", "scipy", "rip_dash.design.parts")),
         (["design", "--q", "1,2"], 2, ("numba", "scipy", "rip_dash.design.parts")),
     ],
 )

@@ -43,8 +43,10 @@ REPORT_LIMITS = (
 
 def add_report_command(sub: Any) -> None:
     """Add the ``report`` command to the subparsers ``sub`` of :func:`rip_dash.cli.build_parser`."""
-    from rip_dash.report.build import REPORT_FILENAME
-    from rip_dash.report.build import SweepOptions as d  # its defaults are class attributes: nothing is built
+    from rip_dash.report.options import REPORT_FILENAME
+    from rip_dash.report.options import (
+        SweepOptions as d,  # its defaults are class attributes: nothing is built
+    )
 
     p = sub.add_parser(
         "report",
