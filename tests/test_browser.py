@@ -311,3 +311,49 @@ def test_scientific_notation_in_a_text_box(page: Page, app: DashApp) -> None:
     type_weight(page, "q22 (α)", "1e-3x")
     expect(page.get_by_text("is not a number").first).to_be_visible()
     assert lqr_row(page) == after and session.values()["q22"] == 0.001
+
+
+def _notification(page: Page, title: str):
+    """The page's notification whose title starts with ``title`` (a Playwright locator)."""
+    return page.locator(".mantine-Notification-root").filter(has_text=title)
+
+
+def _file_input(page: Page, button: str):
+    """The hidden ``<input type=file>`` of viser's upload button labelled ``button``."""
+    return page.get_by_role("button", name=button).locator("xpath=../..").locator("input[type=file]")
+
+
+@pytest.mark.parametrize(
+    ("tab", "button", "name", "loaded"),
+    [
+        ("Rig", "Upload a recording (CSV)", "rec.csv", "loaded rec.csv"),
+        ("Export", "Load a saved JSON", "saved.json", "loaded saved.json"),
+    ],
+)
+def test_an_upload_notification_ends(
+    page: Page, tmp_path: Path, tab: str, button: str, name: str, loaded: str
+) -> None:
+    """The page's "Uploading <file>" notification reaches its done state and goes, for each upload button.
+
+    viser's page drives that notification from the upload button's own state; a button removed in
+    the same batch of messages as the upload's last acknowledgement never showed the done state, and
+    its notification kept spinning for as long as the tab lived.
+    """
+    from rip_dash import cli
+
+    path = tmp_path / name
+    if name.endswith(".csv"):
+        assert cli.main(["simulate", "--preset", "paper", "--duration", "2", "--csv", str(path)]) == 0
+    else:
+        path.write_text('{"params": {}, "design": {"q": [6.0, 9.0, 1.0, 0.0]}}')
+    page.get_by_role("tab", name=tab).click()
+    expect(page.get_by_role("button", name=button)).to_be_visible()
+    _file_input(page, button).set_input_files(str(path))
+    expect(page.get_by_text(loaded, exact=False).first).to_be_visible(timeout=30_000)
+    note = _notification(page, f"Uploading {name}")
+    expect(note.filter(has_text="File uploaded successfully.")).to_be_visible(timeout=30_000)
+    expect(note).to_have_count(0, timeout=30_000)  # Mantine closes a done notification by itself
+    # and the button takes the next file: a second upload is loaded and its notification ends too
+    _file_input(page, button).set_input_files(str(path))
+    expect(note.filter(has_text="File uploaded successfully.")).to_be_visible(timeout=30_000)
+    expect(note).to_have_count(0, timeout=30_000)

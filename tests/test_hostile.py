@@ -500,7 +500,8 @@ def test_an_upload_over_1mb_is_refused_by_size_and_not_kept(app: DashApp) -> Non
             ),
             30,
         ), hostile.markdown
-        assert session.export.upload is not old_button  # a fresh, empty button replaced it
+        # a fresh, empty button replaces it (soon: at once, the page's upload notification never ended)
+        assert await hostile.wait_for(lambda: session.export.upload is not old_button, 10)
         assert session.export.upload.value.content == b""
         assert session.setup.preset == "paper" and session.values()["q22"] == 1.0  # nothing loaded
         # a file within the limit still loads, through the new button
@@ -508,7 +509,7 @@ def test_an_upload_over_1mb_is_refused_by_size_and_not_kept(app: DashApp) -> Non
         ok = b'{"params": {}, "design": {"q": [6.0, 9.0, 1.0, 0.0]}}'
         await _upload(hostile, "ok.json", ok)
         assert await hostile.wait_for(lambda: session.values()["q22"] == 9.0, 30), hostile.markdown
-        assert session.export.upload.value.content == b""  # not kept either
+        assert await hostile.wait_for(lambda: session.export.upload.value.content == b"", 10)  # nor kept
         await _works(bystander)
         for c in (bystander, hostile):
             await c.close()

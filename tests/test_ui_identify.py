@@ -488,7 +488,12 @@ def test_a_recording_uploaded_in_the_page_is_overlaid_with_its_rmse(
         found = [s for s in list(app.sessions.values()) if s.rig_view.recording is not None]
         assert len(found) == 1
         rv = found[0].rig_view
-        assert rv.recording.n == read_recording(recording_csv).n and rv.upload.value.content == b""
+        assert rv.recording.n == read_recording(recording_csv).n
+        for _ in range(100):  # the button is replaced by an empty one soon after the upload
+            if rv.upload.value.content == b"":
+                break
+            page.wait_for_timeout(100)
+        assert rv.upload.value.content == b""
         expect(page.get_by_text(f"α = {rv.current.rmse_alpha:.3g} rad", exact=False)).to_be_visible()
     finally:
         page.close()

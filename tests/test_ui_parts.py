@@ -10,6 +10,8 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
+from contextlib import nullcontext
 from types import SimpleNamespace
 
 import pytest
@@ -20,6 +22,7 @@ from rip_dash.ui.panel.controls import CONTROL_BY_NAME
 from rip_dash.ui.panel.numtext import NumberTextError, format_number, is_settled_text, parse_number
 from rip_dash.ui.results.history import GESTURE_GAP, RunHistory
 from rip_dash.ui.results.results_view import SentCache
+from rip_dash.ui.web.upload import UploadSlot
 from rip_dash.ui.web.worker import Worker
 
 # --- the worker ---------------------------------------------------------------------------
@@ -284,3 +287,50 @@ def test_half_typed_text_is_not_rewritten() -> None:
         assert not is_settled_text(text), text
     for text in ("1e-3", "10", "0.5", "1E3", " 2 "):
         assert is_settled_text(text), text
+
+
+# ---------------------------------------------------------------------- the upload slot
+class _FakeButton:
+    def __init__(self, n: int) -> None:
+        self.n, self.removed = n, False
+
+    def remove(self) -> None:
+        self.removed = True
+
+
+def _slot(delay: float) -> tuple[UploadSlot, list[_FakeButton]]:
+    built: list[_FakeButton] = []
+
+    def build() -> _FakeButton:
+        built.append(_FakeButton(len(built)))
+        return built[-1]
+
+    return UploadSlot(nullcontext(), build, delay=delay), built
+
+
+def test_an_upload_slot_keeps_its_button_until_the_delay_then_renews_it_once() -> None:
+    slot, built = _slot(0.2)
+    first = slot.button
+    slot.renew_later()
+    slot.renew_later()  # a second upload meanwhile: the same renewal covers it
+    assert slot.button is first and not first.removed and slot.pending
+    deadline = time.monotonic() + 10
+    while slot.pending and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not slot.pending
+    assert len(built) == 2 and slot.button is built[1] and first.removed and not built[1].removed
+
+
+def test_a_closed_upload_slot_renews_nothing() -> None:
+    slot, built = _slot(0.05)
+    slot.renew_later()
+    slot.close()
+    assert not slot.pending
+    slot.renew()
+    slot.renew_later()
+    assert len(built) == 1 and not built[0].removed and not slot.pending
+
+
+def test_an_upload_slot_refuses_a_negative_delay() -> None:
+    with pytest.raises(RipDashError, match="delay"):
+        _slot(-1.0)

@@ -201,6 +201,7 @@ class Session:
         self.analyses.stop()
         self.view.close()
         self.rig_view.stop()
+        self.export.close()
         self.panel.close()
         self.worker.stop()
         self.player.stop()

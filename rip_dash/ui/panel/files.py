@@ -24,6 +24,7 @@ from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_
 from rip_dash.params import PlantParams
 from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.results.state import Results
+from rip_dash.ui.web.upload import UploadSlot
 
 __all__ = ["EXPORT_LABELS", "EXPORT_WAIT", "MAX_UPLOAD_BYTES", "REPORT_LABEL", "ExportPanel", "Files"]
 
@@ -43,8 +44,9 @@ class ExportPanel:
     """The Export tab's widgets (build it inside the tab); clicks go to ``dispatch(id, event)``.
 
     viser keeps an uploaded file's bytes as the upload button's value until the tab closes,
-    and offers no public way to empty it; :meth:`renew_upload` replaces the button by a new,
-    empty one in the same place (its own folder), so no upload stays in memory.
+    and offers no public way to empty it; the button is replaced by a new, empty one in the
+    same place (its own folder) shortly after each upload (:class:`~rip_dash.ui.web.upload.UploadSlot`:
+    at once, the page's "Uploading" notification would never end), so no upload stays in memory.
 
     Parameters
     ----------
@@ -64,9 +66,7 @@ class ExportPanel:
             REPORT_LABEL: ActionId.EXPORT_REPORT
         }
         self.downloads.on_click(lambda e: dispatch(ids.get(self.downloads.value, ""), e))
-        self._load_folder = gui.add_folder("Load a saved file")
-        with self._load_folder:
-            self.upload = self._add_upload()
+        self._upload = UploadSlot(gui.add_folder("Load a saved file"), self._add_upload)
         self.message = gui.add_markdown("")
 
     def _add_upload(self) -> Any:
@@ -79,12 +79,18 @@ class ExportPanel:
         upload.on_upload(lambda e: self._dispatch(ActionId.UPLOAD, e))
         return upload
 
+    @property
+    def upload(self) -> Any:
+        """The upload button on the page now."""
+        return self._upload.button
+
     def renew_upload(self) -> None:
-        """Replace the upload button by an empty one (dropping the uploaded bytes viser holds)."""
-        old = self.upload
-        with self._load_folder:
-            self.upload = self._add_upload()
-        old.remove()
+        """Replace the upload button by an empty one soon (dropping the uploaded bytes viser holds)."""
+        self._upload.renew_later()
+
+    def close(self) -> None:
+        """The tab has gone: renew the upload button no more."""
+        self._upload.close()
 
 
 class Files:

@@ -17,8 +17,9 @@ the one ``rip-dash identify -o`` writes.
 
 A recording may be up to :data:`MAX_RECORDING_BYTES` (16 MB: a minute at 1 kHz is about 5.5 MB
 as ``simulate --csv`` writes it); larger files are refused before they are decoded. As for the
-Export tab's upload, the button is replaced by an empty one once the file has arrived, so the
-uploaded bytes are dropped once parsed; only the parsed arrays are kept.
+Export tab's upload, the button is replaced by an empty one shortly after the file has arrived
+(:class:`~rip_dash.ui.web.upload.UploadSlot`), so the uploaded bytes are dropped once parsed;
+only the parsed arrays are kept.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from rip_dash.ui.rig import rig_plots
 from rip_dash.ui.rig import rig_texts as tx
 from rip_dash.ui.rig.fit_job import FitJob, FitRun
 from rip_dash.ui.rig.fit_panel import FitPanel
+from rip_dash.ui.web.upload import UploadSlot
 
 __all__ = ["DEFAULT_FIT", "MAX_RECORDING_BYTES", "SHOWN_FIT", "RigView"]
 
@@ -112,9 +114,7 @@ class RigView:
         self._fit_label, self._fit_counts = "", 0
 
         gui.add_markdown(_INTRO)
-        self._upload_folder = gui.add_folder("Recording")
-        with self._upload_folder:
-            self.upload = self._add_upload()
+        self._upload = UploadSlot(gui.add_folder("Recording"), self._add_upload)
         self.message = gui.add_markdown("")  #: one line: the upload loaded, or why not
         self.summary = gui.add_markdown("")  #: the current plant against the recording, with the RMSE
         self.plots: dict[str, Any] = {}
@@ -166,11 +166,13 @@ class RigView:
         self.fit_boxes[name] = self.gui.add_checkbox(label, name in DEFAULT_FIT, hint=what)
 
     def renew_upload(self) -> None:
-        """Replace the upload button by an empty one (dropping the uploaded bytes viser holds)."""
-        old = self.upload
-        with self._upload_folder:
-            self.upload = self._add_upload()
-        old.remove()
+        """Replace the upload button by an empty one soon (dropping the uploaded bytes viser holds)."""
+        self._upload.renew_later()
+
+    @property
+    def upload(self) -> Any:
+        """The upload button on the page now."""
+        return self._upload.button
 
     # ------------------------------------------------------------------ public seams
     @property
@@ -329,6 +331,7 @@ class RigView:
         """The tab has gone: stop the fit in flight; nothing more is done."""
         with self._lock:
             self._closed = True
+        self._upload.close()
         self.fit_panel.stop()  # without the lock: the fit's thread may be waiting for it
 
     # ------------------------------------------------------------------ internals
