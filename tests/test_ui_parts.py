@@ -17,11 +17,15 @@ from types import SimpleNamespace
 import pytest
 
 from rip_dash.errors import RipDashError
+from rip_dash.params import load_preset
 from rip_dash.ui.panel.actions import ActionId, ActionTable
 from rip_dash.ui.panel.controls import CONTROL_BY_NAME
 from rip_dash.ui.panel.numtext import NumberTextError, format_number, is_settled_text, parse_number
+from rip_dash.ui.panel.values import default_values
 from rip_dash.ui.results.history import GESTURE_GAP, RunHistory
+from rip_dash.ui.results.pipeline import Pipeline
 from rip_dash.ui.results.results_view import SentCache
+from rip_dash.ui.web.tabs import NestedTabs, TabSpec
 from rip_dash.ui.web.upload import UploadSlot
 from rip_dash.ui.web.worker import Worker
 
@@ -334,3 +338,131 @@ def test_a_closed_upload_slot_renews_nothing() -> None:
 def test_an_upload_slot_refuses_a_negative_delay() -> None:
     with pytest.raises(RipDashError, match="delay"):
         _slot(-1.0)
+
+
+# ---------------------------------------------------------------------- the recompute pipeline
+class _FakeInputs:
+    def __init__(self) -> None:
+        self._values = default_values(load_preset("paper"))
+
+    def problem(self) -> str | None:
+        return None
+
+    def values(self) -> dict:
+        return dict(self._values)
+
+
+class _FakeView:
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def show_main(self, results, shown, previous, note="") -> None:
+        self.calls.append("main")
+
+    def show_details(self, results) -> None:
+        self.calls.append("details")
+
+    def show_error(self, message: str) -> None:
+        self.calls.append(f"error: {message}")
+
+
+class _FakeFollower:
+    def __init__(self, last: float) -> None:
+        self.last_scene_message = last
+        self.followed: list[dict] = []
+
+    def follow(self, runs: dict) -> None:
+        self.followed.append(runs)
+
+    def set_max_time(self, duration: float) -> None:
+        pass
+
+
+def test_the_pipeline_publishes_urgent_views_then_details_then_the_scene() -> None:
+    view, follower = _FakeView(), _FakeFollower(0.0)
+    pipeline = Pipeline(_FakeInputs(), lambda: (load_preset("paper"), None), view, lambda: follower)
+    try:
+        pipeline.request()
+        assert pipeline.worker.wait_idle(30)
+        assert view.calls == ["main", "details"] and pipeline.error is None
+        assert pipeline.results is not None and set(follower.followed[-1]) == set(pipeline.results.runs)
+    finally:
+        pipeline.stop()
+
+
+def test_a_stopped_pipeline_ends_its_wait_for_a_quiet_scene_and_publishes_nothing() -> None:
+    """The wait for a quiet scene is a wait on the stop event: a sleep would outlive stop()'s join."""
+    view, follower = _FakeView(), _FakeFollower(time.perf_counter() + 1e9)  # the scene never goes quiet
+    computed = threading.Event()
+
+    def compute(*args, **kwargs):
+        computed.set()
+        return SimpleNamespace()
+
+    pipeline = Pipeline(
+        _FakeInputs(),
+        lambda: (load_preset("paper"), None),
+        view,
+        lambda: follower,
+        compute=compute,
+        quiet=1000.0,
+    )
+    pipeline.request()
+    assert computed.wait(30)
+    pipeline.stop()
+    assert not pipeline.worker.alive and view.calls == [] and pipeline.results is None
+
+
+def test_bad_input_reaches_the_status_line_and_keeps_no_results() -> None:
+    view, follower = _FakeView(), _FakeFollower(0.0)
+    inputs = _FakeInputs()
+    inputs._values["duration"] = -1.0
+    pipeline = Pipeline(inputs, lambda: (load_preset("paper"), None), view, lambda: follower)
+    try:
+        pipeline.request()
+        assert pipeline.worker.wait_idle(30)
+        assert pipeline.error is not None and view.calls == [f"error: {pipeline.error}"]
+        assert pipeline.results is None and follower.followed == []
+    finally:
+        pipeline.stop()
+
+
+# ---------------------------------------------------------------------- nested tabs
+class _FakeTabGroup:
+    def __init__(self, log: list[str], prefix: str = "") -> None:
+        self.log, self.prefix = log, prefix
+
+    def add_tab(self, label: str) -> nullcontext:
+        self.log.append(self.prefix + label)
+        return nullcontext(self.prefix + label)
+
+
+class _FakeGui:
+    def __init__(self, log: list[str]) -> None:
+        self.log = log
+
+    def add_tab_group(self) -> _FakeTabGroup:
+        return _FakeTabGroup(self.log, prefix="  ")
+
+
+def test_nested_tabs_are_made_in_layout_order_and_found_by_view_key() -> None:
+    log: list[str] = []
+    layout = (TabSpec("A"), TabSpec("G", (("long view name", "short"), ("b", "b"))), TabSpec("C"))
+    tabs = NestedTabs(_FakeGui(log), _FakeTabGroup(log), layout)
+    assert log == ["A", "G", "  short", "  b", "C"]
+    assert tabs.keys() == ["A", "long view name", "b", "C"]
+    assert tabs.label("long view name") == "short" and "G" not in tabs and "b" in tabs
+    with pytest.raises(RipDashError, match="no tab for the view 'G'"):
+        tabs["G"]
+    with pytest.raises(RipDashError, match="two tabs"):
+        NestedTabs(_FakeGui([]), _FakeTabGroup([]), (TabSpec("A"), TabSpec("G", (("A", "a"),))))
+
+
+def test_the_page_layout_fits_every_results_view_in_four_top_tabs() -> None:
+    from rip_dash.ui.analysis.analysis_views import TABS as ANALYSIS_TABS
+    from rip_dash.ui.page import RESULTS_LAYOUT
+
+    tabs = NestedTabs(_FakeGui([]), _FakeTabGroup([]), RESULTS_LAYOUT)
+    assert [spec.label for spec in RESULTS_LAYOUT] == ["Responses", "Poles", "Rig", "Analysis"]
+    for key in ("Responses", "Poles & analysis", "Table 1", "Rig", *ANALYSIS_TABS):
+        assert key in tabs

@@ -4,14 +4,15 @@ Every assignment to a widget property is a message to the browser, so every
 write goes through one :class:`SentCache`, which sends a value only when it
 differs from the one last sent to that handle. The right-hand panel is a list
 of views, each a tab with a ``show(results)`` method: a new view is one more
-class and one more entry (see :class:`ResultsView`).
+class, one more entry and one more tab in the layout (see :class:`ResultsView`;
+the page's layout, with its tabs grouped, is :data:`rip_dash.ui.page.RESULTS_LAYOUT`).
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -22,11 +23,14 @@ from rip_dash.simulate import SimResult
 from rip_dash.ui.results import plots
 from rip_dash.ui.results.state import Results
 from rip_dash.ui.results.texts import gains_markdown, poles_markdown, status_markdown, table_markdown
-from rip_dash.ui.web.layout import tab_icon
+from rip_dash.ui.web.tabs import NestedTabs, TabSpec
 
-__all__ = ["AnalysisView", "ResponsesView", "ResultsView", "SentCache", "TableView", "View"]
+__all__ = ["DEFAULT_LAYOUT", "AnalysisView", "ResponsesView", "ResultsView", "SentCache", "TableView", "View"]
 
 _MISSING = object()
+
+#: The results panel's tabs when the caller gives none: one tab per view of this module.
+DEFAULT_LAYOUT: tuple[TabSpec, ...] = (TabSpec("Responses"), TabSpec("Poles & analysis"), TabSpec("Table 1"))
 
 
 class SentCache:
@@ -209,6 +213,9 @@ class ResultsView:
         Initial simulated time [s].
     cache : SentCache, optional
         Shared with other writers of the same page.
+    layout : sequence of TabSpec
+        The panel's tabs (:class:`~rip_dash.ui.web.tabs.NestedTabs`); it must hold a tab for
+        "Responses", "Poles & analysis", "Table 1" and every view added later.
 
     Attributes
     ----------
@@ -219,31 +226,41 @@ class ResultsView:
     """
 
     def __init__(
-        self, gui: viser.GuiApi, status_md: Any, duration: float, cache: SentCache | None = None
+        self,
+        gui: viser.GuiApi,
+        status_md: Any,
+        duration: float,
+        cache: SentCache | None = None,
+        layout: Sequence[TabSpec] = DEFAULT_LAYOUT,
     ) -> None:
         self.gui = gui
         self.cache = cache if cache is not None else SentCache()
         self.status_md = status_md
         self.panel = gui.add_panel()
-        self.tabs: dict[str, Any] = {}
+        #: the panel's tabs, laid out from ``layout``: view key -> its tab (``tabs["Rig"]``)
+        self.tabs = NestedTabs(gui, self.panel, layout)
         self.views: dict[str, View] = {}
-        with self._tab("Responses", viser.Icon.CHART_LINE):
+        with self.tabs["Responses"]:
             self.responses = ResponsesView(gui, self.cache, duration)
-        with self._tab("Poles & analysis", viser.Icon.CHART_DOTS):
+        with self.tabs["Poles & analysis"]:
             self.add_view("Poles & analysis", AnalysisView(gui, self.cache))
-        with self._tab("Table 1", viser.Icon.TABLE):
+        with self.tabs["Table 1"]:
             self.add_view("Table 1", TableView(gui, self.cache))
         self.panel.dock_right()
         self.panel.set_width(540)
 
-    def _tab(self, label: str, icon: Any) -> Any:
-        tab = self.panel.add_tab(label, tab_icon(icon))
-        self.tabs[label] = tab
-        return tab
-
     def add_tab(self, label: str, icon: Any = None) -> Any:
-        """A new tab of the results panel (a context manager to build its widgets in)."""
-        return self._tab(label, icon)
+        """The tab of the view ``label`` in the layout (a context manager to build its widgets in).
+
+        ``icon`` is ignored: the layout makes every tab at construction, without icons
+        (:data:`rip_dash.ui.web.layout.TAB_ICONS`).
+
+        Raises
+        ------
+        RipDashError
+            If the layout has no tab for ``label``.
+        """
+        return self.tabs[label]
 
     def add_view(self, label: str, view: View) -> None:
         """Show ``view`` with every result (build it inside ``add_tab(label)``)."""
