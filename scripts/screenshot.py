@@ -11,7 +11,7 @@ animation frames, and saves a screenshot. The panels adapt to the window
 Usage::
 
     python scripts/screenshot.py [--out assets/screenshot.png] [--width 1680] [--height 1000]
-        [--swingup] [--wait 2.5]
+        [--swingup] [--wait 2.5] [--tab Analysis/Attraction] [--expand]
 """
 
 from __future__ import annotations
@@ -39,7 +39,14 @@ def main() -> None:
     )
     parser.add_argument("--width", type=int, default=1680)
     parser.add_argument("--height", type=int, default=1000)
-    parser.add_argument("--tab", default="Responses", help="right-panel tab to show")
+    parser.add_argument(
+        "--tab",
+        default="Responses",
+        help="right-panel tab to show; an inner tab after a slash (e.g. 'Analysis/Attraction')",
+    )
+    parser.add_argument(
+        "--expand", action="store_true", help="open the results panel when it starts minimized (a projector)"
+    )
     parser.add_argument("--wait", type=float, default=2.5, help="seconds of animation before the shot")
     parser.add_argument("--press", help="a button of that tab to press first (e.g. 'Map the regions')")
     parser.add_argument("--swingup", action="store_true", help="show the swing-up scenario")
@@ -66,8 +73,11 @@ def main() -> None:
                 page.get_by_role("option", name="Swing-up: start hanging at rest").click()
                 page.get_by_text("caught at t =").first.wait_for(timeout=30_000)
                 page.get_by_role("tab", name="Design").click()
+            if args.expand and page.get_by_text("Pendulum angle α [°]").first.is_hidden():
+                page.get_by_role("tab", name="Responses", exact=True).click()  # the minimized panel's rail
             if args.tab != "Responses":
-                page.get_by_role("tab", name=args.tab).click()
+                for name in args.tab.split("/"):
+                    page.get_by_role("tab", name=name, exact=True).click()
             if args.press:  # an analysis: wait for its plotly figure
                 page.get_by_role("button", name=args.press).click()
                 page.locator(".js-plotly-plot").first.wait_for(timeout=60_000)

@@ -81,7 +81,8 @@ def _session(app: DashApp):
 def test_a_mouse_click_on_a_roa_cell_sets_the_initial_state(page: Page, app: DashApp) -> None:
     s = _session(app)
     assert s.wait_idle(30)
-    page.get_by_role("tab", name="Region of attraction").click()
+    page.get_by_role("tab", name="Analysis", exact=True).click()
+    page.get_by_role("tab", name="Attraction", exact=True).click()  # the Region of attraction view
     page.get_by_role("button", name="Map the regions").click()
     page.wait_for_function(_HAS_ROA_PLOT_JS, timeout=120_000)
     assert s.analyses.wait_idle(60) and s.analyses.roa.result is not None

@@ -169,3 +169,46 @@ def test_projector_keeps_half_the_width_for_the_3d_view(
         page.wait_for_function(f"(b) => ({_LQR_ROW_JS})() !== b", arg=before, timeout=30_000)
     finally:
         page.close()
+
+
+# the top of each tab button named in the list, in page pixels (null for one not on the page)
+_TAB_TOPS_JS = """(names) => names.map(name => {
+  const tab = [...document.querySelectorAll('[role=tab]')].find(t => t.textContent.trim() === name);
+  if (!tab) return null;
+  const r = tab.getBoundingClientRect();
+  return r.width > 0 ? [Math.round(r.top), Math.round(r.left), Math.round(r.right)] : null;
+})"""
+
+
+def _one_row(page: Page, names: list[str]) -> list[list[int]]:
+    """The tabs ``names`` are all on the page, on one row (one top), left to right."""
+    page.wait_for_function(f"(n) => ({_TAB_TOPS_JS})(n).every(b => b !== null)", arg=names, timeout=30_000)
+    boxes = page.evaluate(_TAB_TOPS_JS, names)
+    tops = {b[0] for b in boxes}
+    assert len(tops) == 1, f"tabs on {len(tops)} rows: {dict(zip(names, boxes, strict=True))}"
+    assert all(a[2] <= b[1] + 1 for a, b in itertools.pairwise(boxes)), boxes  # side by side, in order
+    return boxes
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize(("width", "height"), (*PROJECTORS, (1680, 1000)))  # 1680: the 540 px panel
+def test_the_results_tabs_sit_on_one_row(browser: Browser, app: DashApp, width: int, height: int) -> None:
+    from rip_dash.ui.page import RESULTS_LAYOUT
+
+    page = _open(browser, app, width, height)
+    try:
+        alpha = page.get_by_text("Pendulum angle α [°]")
+        if layout_for(width).right_minimized:  # open the rail, as a user would
+            page.wait_for_function(f"() => ({_VIEW_SHARE_JS})() >= 0.5", timeout=30_000, polling=200)
+            page.get_by_role("tab", name="Responses", exact=True).click()
+        expect(alpha).to_be_visible()
+        top = [spec.label for spec in RESULTS_LAYOUT]
+        boxes = _one_row(page, top)
+        panel_right = page.evaluate("() => window.innerWidth")
+        assert boxes[-1][2] <= panel_right, boxes  # the last tab is on screen, not cut off
+        for spec in RESULTS_LAYOUT:  # and each grouping tab's inner row too
+            if spec.inner:
+                page.get_by_role("tab", name=spec.label, exact=True).click()
+                _one_row(page, [shown for _, shown in spec.inner])
+    finally:
+        page.close()

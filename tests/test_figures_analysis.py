@@ -51,7 +51,7 @@ def test_roa_figure_data_equal_the_maps(maps):
             np.asarray(h.y), m.alpha_dot_deg
         )
         assert h.name == m.controller
-        assert f"{m.area:,.0f} deg·deg/s" in titles[k] and m.controller.upper() in titles[k]
+        assert f"{m.area:,.0f} °²/s" in titles[k] and m.controller.upper() in titles[k]
         # z[row][col] is the start (x[col], y[row]): the cell a click reports
         i, j = 2, 4
         assert h.z[j][i] == int(m.success[i, j])

@@ -57,8 +57,11 @@ def _colour(name: str) -> str:
 
 
 def roa_title(m: RegionMap) -> str:
-    """``'LQR: 85 %<br>54,400 deg·deg/s'``: the fraction of the grid and the basin area [deg·deg/s]."""
-    return f"{m.controller.upper()}: {100 * m.fraction:.0f} %<br>{m.area:,.0f} deg·deg/s"
+    """``'LQR: 85 %<br>54,400 °²/s'``: the fraction of the grid and the basin area [deg·deg/s].
+
+    Two short lines: three maps side by side in a 300 px panel leave each title about 80 px.
+    """
+    return f"{m.controller.upper()}: {100 * m.fraction:.0f} %<br>{m.area:,.0f} °²/s"
 
 
 def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None) -> go.Figure:
