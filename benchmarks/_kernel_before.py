@@ -1,0 +1,370 @@
+"""A copy of rip_dash/kernel.py before issue 14 split its loop into parts (benchmarks only).
+
+``benchmarks/bench_sim.py`` times it against the package's kernel in the same run. Not part of
+the package, and not to be imported by it.
+
+The compiled closed loop: one numba kernel runs the plant, the sensors and the controller.
+
+It integrates the nonlinear plant (:mod:`rip_dash.model`) with classical RK4 under
+sample-and-hold control, exactly as :mod:`rip_dash.simulate` documents the loop; that module
+fills the kernel's record and wraps its output. :mod:`rip_dash.sweeps.kernel` runs the same
+function on many records, so a sweep's run is bitwise the single run.
+
+Control structure (the paper's section III-B)
+---------------------------------------------
+* ``swing`` mode: energy swing-up (Astrom & Furuta, Automatica 36(2), 2000).
+  The pendulum body's own energy, with the arm's motion included,
+  ``E = 1/2 c al'^2 - b cos(al) th' al' + 1/2 m r^2 th'^2 + d (cos al - 1)``
+  (0 upright at rest with the arm still, ``-2 d`` hanging at rest), is pumped
+  towards ``E_r`` by the arm acceleration
+  ``th''* = sat_amax(mu (E_r - E) sign(al' cos al)) - kc th - kd th'``; the last
+  two terms keep the arm near ``theta = 0``. With the pendulum-only energy
+  ``1/2 c al'^2 + d (cos al - 1)`` the moving arm carries part of the energy
+  and the pendulum hovers short of the catch window (docs/model.md §8); the
+  arm terms remove that bias (measured: 40 of 40 swing-ups caught, over both
+  presets, both models, FSF and LQR, five starting states). ``sign(0) = +1``
+  kicks the pendulum off its exact hanging equilibrium. The motor realises
+  ``th''*`` through the inverse of the paper's eq. 22 servo model,
+  ``V = (th''* + b_m th') / a_m``.
+* ``balance`` mode: the chosen stabiliser (FSF, LQR or the discrete PID).
+* the catch controller switches to ``balance`` when ``|alpha| < enter`` (5 deg)
+  and back to ``swing`` (or ``off`` without swing-up) when ``|alpha| > exit``
+  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]``.
+
+The whole loop is one numba-compiled kernel. Its constants travel in one
+structured record, :data:`KERNEL_RECORD`, read by field name and filled by name
+by :func:`rip_dash.simulate.kernel_constants`; controllers and modes are the IntEnums
+:class:`Controller` and :class:`Mode`. Nothing is allocated or looked
+up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
+carried from step to step and to RK4's stages by exact angle-addition with
+Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
+``sin``/``cos`` every 256 samples.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import struct
+from collections.abc import Callable
+from enum import IntEnum
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+from rip_dash.design import MAX_DELAY_SAMPLES
+from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
+
+__all__ = [
+    "CONTROLLERS",
+    "DIVERGENCE_RATE",
+    "KERNEL_RECORD",
+    "MAX_CATCHES",
+    "MODE_BALANCE",
+    "MODE_NAMES",
+    "MODE_OFF",
+    "MODE_SWING",
+    "RESYNC_EVERY",
+    "VELOCITY_FILTER_WC",
+    "Controller",
+    "Mode",
+    "RecordPacker",
+    "Status",
+    "closed_loop",
+    "packer",
+    "wrap",
+]
+
+
+class Controller(IntEnum):
+    """The stabiliser used in balance mode, by the integer the kernel reads."""
+
+    NONE = 0
+    FSF = 1
+    LQR = 2
+    PID = 3
+
+
+class Mode(IntEnum):
+    """What the controller is doing at a sample; the values of :attr:`SimResult.mode`.
+
+    The dashboard colours the rig by these values (``rip_dash.ui.playback.scene.MODE_COLORS``).
+    """
+
+    OFF = 0
+    SWING = 1
+    BALANCE = 2
+
+
+class Status(IntEnum):
+    """How a run ended: the kernel's second return value."""
+
+    OK = 0
+    DIVERGED = 1
+
+
+#: Controller names, lower case, indexed by :class:`Controller`.
+CONTROLLERS: tuple[str, ...] = tuple(c.name.lower() for c in Controller)
+#: Mode names, lower case, indexed by :class:`Mode`.
+MODE_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in Mode)
+MODE_OFF, MODE_SWING, MODE_BALANCE = Mode.OFF, Mode.SWING, Mode.BALANCE
+VELOCITY_FILTER_WC = 2.0 * math.pi * 10.0  # Quanser's high-pass velocity filter [rad/s]
+RESYNC_EVERY = 256  # samples between exact sin/cos of alpha (rotation drift is ~1e-16 a step)
+DIVERGENCE_RATE = 200.0  # |theta_dot| or |alpha_dot| beyond this ends a run [rad/s]; 10x what 10 V can reach
+MAX_CATCHES = 64  # catch times a run records (more catches are counted, not timed)
+
+
+@njit(cache=True)
+def wrap(a):
+    """``a`` wrapped to ``[-pi, pi)`` [rad]."""
+    if -math.pi <= a < math.pi:
+        return a
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+#: The constants of one run, one named field each, as the compiled kernel reads them
+#: (``cs.energy_gain``, never ``sw[0]``). :func:`kernel_constants` fills a record by field
+#: name, so the order of this list is free: reordering it cannot change a run.
+KERNEL_RECORD = np.dtype(
+    [
+        # the run
+        ("n", np.int64),  # samples after the first: the run has n + 1
+        ("dt", np.float64),  # sample period [s]
+        ("substeps", np.int64),  # RK4 steps per sample
+        ("model", np.int64),  # a rip_dash.model.Model
+        ("x0", np.float64, (4,)),  # initial state [rad, rad, rad/s, rad/s]
+        # the plant (rip_dash.model.PlantCoefficients) and amplifier
+        ("a", np.float64),  # [kg m^2]
+        ("b", np.float64),  # [kg m^2]
+        ("c", np.float64),  # [kg m^2]
+        ("d", np.float64),  # [N m]
+        ("K1", np.float64),  # [N m/V]
+        ("p", np.float64),  # [N m s/rad]
+        ("m_r2", np.float64),  # m r^2, the pendulum mass's inertia about the arm axis [kg m^2]
+        ("Vmax", np.float64),  # voltage limit [V]
+        # the stabiliser
+        ("controller", np.int64),  # a Controller
+        ("K", np.float64, (4,)),  # FSF or LQR gain, u = -K x [V/rad, V s/rad]
+        ("pid_Ki", np.float64),  # C1(z) = Ki (z - za)(z - zb) / (z (z - 1)) on alpha
+        ("pid_za_plus_zb", np.float64),
+        ("pid_za_zb", np.float64),
+        ("pid_Ko", np.float64),  # C2(z) = Ko (z - zc) / z on theta
+        ("pid_zc", np.float64),
+        ("pid_every", np.int64),  # samples per PID sample
+        # the swing-up and catch (rip_dash.design.SwingUpDesign)
+        ("swingup", np.bool_),
+        ("energy_gain", np.float64),  # mu [1/(J s^2)]
+        ("energy_target", np.float64),  # E_r [J]
+        ("accel_max", np.float64),  # [rad/s^2]
+        ("centring", np.float64),  # kc [1/s^2]
+        ("centring_damping", np.float64),  # kd [1/s]
+        ("a_m", np.float64),  # servo model, eq. 22 [rad/(s^2 V)]
+        ("b_m", np.float64),  # [1/s]
+        ("catch_enter", np.float64),  # [rad]
+        ("catch_exit", np.float64),  # [rad]
+        # disturbance and sensors
+        ("impulse_sample", np.int64),  # sample of the tap, -1: none
+        ("impulse", np.float64),  # the tap, a step in alpha_dot [rad/s]
+        ("encoder_step", np.float64),  # angle quantum [rad], 0: not quantised
+        # model effects (rip_dash.params.PlantParams), last so the fields above keep their offsets
+        ("Bp", np.float64),  # pendulum-pivot damping [N m s/rad]
+        ("Tc", np.float64),  # arm Coulomb friction with stiction [N m], 0: none (model.stick_slip_step)
+        # the loop as a rig runs it
+        ("fb_every", np.int64),  # samples per FSF/LQR sample (ts_fb / dt)
+        ("K_past", np.float64, (MAX_DELAY_SAMPLES,)),  # gains on the past commanded voltages
+        ("n_past", np.int64),  # how many: u = -K x - K_past[:n] [u(k-n), ..., u(k-1)] (per fb sample)
+        ("delay_steps", np.int64),  # samples from measuring to applying: V applied at k is made at k - this
+    ],
+    align=True,
+)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
+def closed_loop(record, noise, X, U, M, catches, friction):
+    """Integrate the closed loop described by ``record[0]`` (a :data:`KERNEL_RECORD`).
+
+    ``noise`` (n + 1, 2) is added to the measured angles, or (1, 2): none. ``friction``
+    is the record's ``Tc`` [N m] when it is > 0, else ``None``: numba compiles the kernel
+    once per case and prunes the branch not taken, so a frictionless run pays nothing for
+    the stick/slip switch (``rip_dash.model.stick_slip_step``). Writes
+    ``X, U, M`` (n + 1 rows) and ``catches``; returns (samples written, status, catches).
+    """
+    cs = record[0]
+    n, dt, nsub, mid = cs.n, cs.dt, cs.substeps, cs.model
+    pc = PlantCoefficients(a=cs.a, b=cs.b, c=cs.c, d=cs.d, K1=cs.K1, p=cs.p, Bp=cs.Bp)
+    b, c, d, mr2, vmax = cs.b, cs.c, cs.d, cs.m_r2, cs.Vmax
+    ctrl = cs.controller
+    K = cs.K  # u = -K x
+    Ki, s1, p1, Ko, zc, pid_every = (
+        cs.pid_Ki, cs.pid_za_plus_zb, cs.pid_za_zb, cs.pid_Ko, cs.pid_zc, cs.pid_every,
+    )  # fmt: skip
+    swing = cs.swingup
+    mu, Er, amax, kc, kcd = cs.energy_gain, cs.energy_target, cs.accel_max, cs.centring, cs.centring_damping
+    a_m, b_m, cin, cout = cs.a_m, cs.b_m, cs.catch_enter, cs.catch_exit
+    imp_k, imp, qstep = cs.impulse_sample, cs.impulse, cs.encoder_step
+    fb_every, Kpast, npast, delay = cs.fb_every, cs.K_past, cs.n_past, cs.delay_steps
+    # commanded voltages of the last nhist samples, a ring indexed by k % nhist: the delay
+    # line (applied at k: made at k - delay) and the augmented law's past inputs
+    nhist = max(delay, npast * fb_every) + 1
+    hist = np.zeros(nhist)
+    fphase = 0  # samples since the last FSF/LQR sample
+    th, al, thd, ald = cs.x0[0], cs.x0[1], cs.x0[2], cs.x0[3]
+    h = dt / nsub
+    beta = math.exp(-VELOCITY_FILTER_WC * dt)
+    # measurement memory
+    thm_prev, alm_prev = th, al
+    vth, val = thd, ald
+    # PID memory u1_{k-1}, alpha_{k-1}, alpha_{k-2}, theta_{k-1}: zero when the PID starts,
+    # as a discrete transfer function switched on from rest; phase counts samples
+    u1p, a1, a2, t1 = 0.0, 0.0, 0.0, 0.0
+    phase = 0
+    V = 0.0
+    ncatch = 0
+    if ctrl == Controller.NONE:
+        mode = Mode.OFF
+    elif abs(wrap(al)) < cout and not swing:
+        mode = Mode.BALANCE
+    elif abs(wrap(al)) < cin:
+        mode = Mode.BALANCE
+    else:
+        mode = Mode.SWING if swing else Mode.OFF
+    status = Status.OK
+    noisy = noise.shape[0] > 1
+    clean = not noisy and qstep == 0.0  # the controller sees the true state
+    s_al, c_al = math.sin(al), math.cos(al)
+    for k in range(n + 1):
+        if k == imp_k:
+            ald += imp
+        if k % RESYNC_EVERY == 0 or k == imp_k:
+            s_al, c_al = math.sin(al), math.cos(al)  # else carried by `rotate` from the last step
+        # --- measure
+        thm, alm = th, al
+        if noisy:
+            thm += noise[k, 0]
+            alm += noise[k, 1]
+        if qstep > 0.0:
+            thm = qstep * math.floor(thm / qstep + 0.5)
+            alm = qstep * math.floor(alm / qstep + 0.5)
+            if k > 0:
+                vth = beta * vth + (1.0 - beta) * (thm - thm_prev) / dt
+                val = beta * val + (1.0 - beta) * (alm - alm_prev) / dt
+            thm_prev, alm_prev = thm, alm
+        else:
+            vth, val = thd, ald
+        alw = wrap(alm)
+        # --- catch controller
+        if ctrl != Controller.NONE:
+            if mode == Mode.BALANCE:
+                if abs(alw) > cout:
+                    mode = Mode.SWING if swing else Mode.OFF
+            elif abs(alw) < cin:
+                mode = Mode.BALANCE
+                if ncatch < catches.size:
+                    catches[ncatch] = k * dt
+                ncatch += 1
+                u1p, a1, a2, t1 = 0.0, 0.0, 0.0, 0.0
+                phase = 0
+                fphase = 0
+        # --- control law
+        if mode == Mode.BALANCE:
+            if ctrl == Controller.PID:
+                if phase == 0:
+                    u1 = u1p + Ki * (alw - s1 * a1 + p1 * a2)
+                    u2 = Ko * (thm - zc * t1)
+                    u1p, a2, a1, t1 = u1, a1, alw, thm
+                    V = -(u1 + u2)
+                phase += 1
+                if phase == pid_every:
+                    phase = 0
+            else:
+                if fphase == 0:
+                    V = -(K[0] * thm + K[1] * alw + K[2] * vth + K[3] * val)
+                    for j in range(npast):  # oldest first: u(k - npast), ..., u(k - 1) in fb samples
+                        V -= Kpast[j] * hist[(k - (npast - j) * fb_every) % nhist]
+                fphase += 1
+                if fphase == fb_every:
+                    fphase = 0
+        elif mode == Mode.SWING:
+            cal = c_al if clean else math.cos(alw)
+            E = 0.5 * c * val * val - b * cal * vth * val + 0.5 * mr2 * vth * vth + d * (cal - 1.0)
+            sg = 1.0 if val * cal >= 0.0 else -1.0
+            acc = mu * (Er - E) * sg
+            acc = min(max(acc, -amax), amax) - kc * thm - kcd * vth
+            V = (acc + b_m * vth) / a_m
+        else:
+            V = 0.0
+        V = min(max(V, -vmax), vmax)
+        Va = V  # applied
+        if nhist > 1:
+            hist[k % nhist] = V
+            Va = hist[(k - delay) % nhist]  # 0 V (never written) while k < delay
+        X[k, 0], X[k, 1], X[k, 2], X[k, 3] = th, al, thd, ald
+        U[k] = Va
+        M[k] = mode
+        if k == n:
+            break
+        # --- integrate one sample period, the applied Va held (classical RK4; with Tc, Karnopp's stick/slip)
+        for _ in range(nsub):
+            if friction is None:  # numba prunes the other branch: two compiled kernels
+                dth, dal, s_al, c_al, thd, ald = rk4_step(mid, thd, ald, s_al, c_al, pc.K1 * Va, h, pc)
+            else:
+                dth, dal, s_al, c_al, thd, ald = stick_slip_step(
+                    mid, thd, ald, s_al, c_al, Va, h, pc, friction
+                )
+            th += dth
+            al += dal
+        if (
+            not (math.isfinite(thd) and math.isfinite(ald))
+            or abs(thd) > DIVERGENCE_RATE
+            or abs(ald) > DIVERGENCE_RATE
+        ):
+            status = Status.DIVERGED
+            return k + 1, status, ncatch
+    return n + 1, status, ncatch
+
+
+class RecordPacker:
+    """Packs keyword arguments, one per field of ``dtype``, into a one-element record.
+
+    ``pack(**fields)`` takes exactly the field names of ``dtype`` as keyword-only
+    arguments (a missing or unknown one is a ``TypeError``, a bug) and lays the values
+    out at the field offsets with one ``struct`` call. The function is generated from
+    the dtype, as :func:`collections.namedtuple` generates its class: 4 us where filling
+    a numpy record field by field took 40 us and ``np.array([...], dtype)`` 8 to 16 us
+    (this kernel's record, warm; a cold interpreter after a kernel run pays about twice).
+    """
+
+    _CODES: ClassVar[dict[str, tuple[str, int]]] = {"i": ("q", 8), "f": ("d", 8), "b": ("?", 1)}
+
+    def __init__(self, dtype: np.dtype) -> None:
+        names = dtype.names or ()
+        if not all(name.isidentifier() for name in names):
+            raise RuntimeError(f"kernel record fields must be identifiers, got {names}")
+        fmt, pos, args = "=", 0, []
+        for name in names:
+            field, offset = dtype.fields[name][:2]
+            elem, shape = field.subdtype if field.subdtype else (field, ())
+            code, size = self._CODES.get(elem.kind, ("", 0))
+            if elem.itemsize != size:
+                raise RuntimeError(f"kernel record field {name!r} must be int64, float64 or bool")
+            count = math.prod(shape)
+            fmt += "x" * (offset - pos) + code * count
+            args += [f"{name}[{i}]" for i in range(count)] if shape else [name]
+            pos = offset + field.itemsize
+        source = (
+            f"def pack(*, {', '.join(names)}):\n"
+            f"    return frombuffer(bytearray(pack_struct({', '.join(args)})), dtype=dtype)\n"
+        )
+        namespace = {
+            "frombuffer": np.frombuffer,
+            "pack_struct": struct.Struct(fmt + "x" * (dtype.itemsize - pos)).pack,
+            "dtype": dtype,
+        }
+        exec(source, namespace)  # the source holds only the dtype's field names (identifiers)
+        self.pack: Callable[..., np.ndarray] = namespace["pack"]
+
+
+@functools.lru_cache(maxsize=8)
+def packer(dtype: np.dtype) -> RecordPacker:
+    return RecordPacker(dtype)
