@@ -9,6 +9,14 @@ record) and skips the slow baselines.
 The workload is the issue's: one 10 s closed-loop run, energy swing-up from
 hanging at rest plus the LQR stabiliser, controller at 1 kHz, ``paper`` model.
 
+Kernel before and after (issue 14)
+----------------------------------
+``benchmarks/_kernel_before.py`` is the compiled loop as it was before it was split into
+inlined parts (:mod:`rip_dash.kernel`). Both kernels run the same workload on the same
+record (the old one under its old field name ``controller``), interleaved (the order
+alternating each repetition) so drift of the machine load falls on both; the medians and
+their ratio are printed, with the largest difference of the two trajectories.
+
 Baselines
 ---------
 The same hybrid loop, exactly (each must reproduce rip_dash's trajectory):
@@ -47,11 +55,14 @@ import subprocess
 import sys
 import time
 
+import _kernel_before  # benchmarks/ is on the path of a script run from it
 import control as ct
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from rip_dash.angles import wrap
 from rip_dash.design import design_all
+from rip_dash.kernel import MAX_CATCHES, closed_loop
 from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec, kernel_constants, run_kernel, simulate, warm_up
 
@@ -75,7 +86,7 @@ def python_controller(d):
 
     def law(x, balance: bool) -> float:
         th, al, thd, ald = x
-        alw = math.remainder(al, 2 * math.pi)
+        alw = wrap(al)
         if balance:
             V = -(K[0] * th + K[1] * alw + K[2] * thd + K[3] * ald)
         else:
@@ -114,7 +125,7 @@ def hybrid_loop(d, x0, integrate):
     out = np.empty((n + 1, 4))
     for k in range(n + 1):
         out[k] = x
-        alw = abs(math.remainder(x[1], 2 * math.pi))
+        alw = abs(wrap(x[1]))
         balance = alw < (su.catch_exit if balance else su.catch_enter)
         V = law(x, balance)
         if k == n:
@@ -149,7 +160,7 @@ def continuous_rhs(d):
     exit_ = d.swingup.catch_exit
 
     def rhs(t, x):
-        return f(x, law(x, abs(math.remainder(x[1], 2 * math.pi)) < exit_))
+        return f(x, law(x, abs(wrap(x[1])) < exit_))
 
     return rhs
 
@@ -164,6 +175,51 @@ def python_control(d, x0):
     sys_ = ct.nlsys(lambda t, x, u, params: rhs(t, x), None, inputs=0, states=4, outputs=4, name="rip")
     t_eval = np.arange(0, DURATION + DT / 2, DT)
     return ct.input_output_response(sys_, t_eval, 0, x0, solve_ivp_kwargs={"rtol": RTOL, "atol": ATOL}).y
+
+
+def old_record(record: np.ndarray, controller: str) -> np.ndarray:
+    """The record of ``_kernel_before``: the same constants, ``controller`` for ``law``."""
+    old = np.zeros(1, dtype=_kernel_before.KERNEL_RECORD)
+    for name in old.dtype.names:
+        if name != "controller":
+            old[name] = record[name]
+    old["controller"] = _kernel_before.Controller[controller.upper()]
+    return old
+
+
+def kernel_before_after(record: np.ndarray, controller: str, repeat: int) -> dict[str, float]:
+    """Median times [s] of the old and the new kernel on one record, interleaved, and their difference."""
+    n = int(record["n"][0])
+    old = old_record(record, controller)
+    noise = np.zeros((1, 2))
+
+    def buffers():
+        return np.empty((n + 1, 4)), np.empty(n + 1), np.empty(n + 1, dtype=np.int8), np.empty(MAX_CATCHES)
+
+    outs = {}
+    for name, fn, rec in (("before", _kernel_before.closed_loop, old), ("after", closed_loop, record)):
+        X, U, M, C = buffers()
+        m, _, _ = fn(rec, noise, X, U, M, C, None)  # compiles (or loads from numba's cache)
+        outs[name] = (X[:m], U[:m])
+    diff = max(float(np.max(np.abs(outs["before"][i] - outs["after"][i]))) for i in (0, 1))
+    times: dict[str, list[float]] = {"before": [], "after": []}
+    X, U, M, C = buffers()
+    runs = (("before", _kernel_before.closed_loop, old), ("after", closed_loop, record))
+    for i in range(repeat):
+        for name, fn, rec in runs if i % 2 == 0 else runs[::-1]:
+            t0 = time.perf_counter()
+            fn(rec, noise, X, U, M, C, None)
+            times[name].append(time.perf_counter() - t0)
+    before, after = statistics.median(times["before"]), statistics.median(times["after"])
+    return {"before": before, "after": after, "ratio": after / before, "max_diff": diff}
+
+
+def print_before_after(ba: dict[str, float], repeat: int) -> None:
+    print(
+        f"kernel before the split {ba['before'] * 1e3:.3f} ms, after {ba['after'] * 1e3:.3f} ms"
+        f" (after/before {ba['ratio']:.3f}, medians of {repeat} interleaved);"
+        f" trajectories differ by at most {ba['max_diff']:.1e}"
+    )
 
 
 def cli_time(repeat: int) -> float:
@@ -193,10 +249,15 @@ def main() -> None:
     record = kernel_constants(d.params, spec, d)
     t_kernel = timed(lambda: run_kernel(record, spec), args.repeat)  # without building the record
     t_record = timed(lambda: kernel_constants(d.params, spec, d), args.repeat)
+    ba = kernel_before_after(record, spec.controller, args.repeat)
+    split = {"kernel_before_ms": ba["before"] * 1e3, "kernel_after_ms": ba["after"] * 1e3}
+    split |= {"kernel_after_over_before": ba["ratio"], "kernel_before_after_diff": ba["max_diff"]}
     if args.sim_only:
         print(f"simulate(): {t_ours * 1e3:.3f} ms; run_kernel() on a built record: {t_kernel * 1e3:.3f} ms")
         print(f"kernel_constants() alone: {t_record * 1e6:.1f} us (medians of {args.repeat})")
-        print(json.dumps({"sim_ms": t_ours * 1e3, "kernel_ms": t_kernel * 1e3, "record_us": t_record * 1e6}))
+        print_before_after(ba, args.repeat)
+        sims = {"sim_ms": t_ours * 1e3, "kernel_ms": t_kernel * 1e3, "record_us": t_record * 1e6}
+        print(json.dumps(sims | split))
         return
     t_design = timed(lambda: design_all(d.params, d.spec, cache=False), args.repeat)  # afresh, not cached
     t_hybrid = timed(lambda: scipy_hybrid(d, x0), args.baseline_repeat)
@@ -229,6 +290,7 @@ def main() -> None:
         f"\nof which the kernel on a prebuilt record {t_kernel * 1e3:.3f} ms,"
         f" building the record (kernel_constants) {t_record * 1e6:.1f} us"
     )
+    print_before_after(ba, args.repeat)
     print(f"all designs (FSF, LQR, swing-up PD, PID with root locus and Bode): {t_design * 1e3:.2f} ms")
     print(f"`python -m rip_dash design --json`, start to finish: {t_cli:.2f} s")
     print(f"max |angle| difference of the same-loop baselines to rip_dash up to the catch: {agree:.1e} rad")
@@ -246,6 +308,7 @@ def main() -> None:
                 "cli_design_s": t_cli,
                 "hybrid_agreement_rad": agree,
             }
+            | split
         )
     )
 

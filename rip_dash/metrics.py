@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
 from rip_dash.simulate import MODE_BALANCE, SimResult
 
@@ -167,7 +168,7 @@ def table1(result: SimResult) -> Table1:
 
     For a swing-up run the metrics are taken from the first catch on (the
     balance phase), so they compare the stabilisers, as the paper's table does.
-    ``alpha`` is wrapped to (-180, 180] deg.
+    ``alpha`` is wrapped to (-180, 180] deg (:func:`rip_dash.angles.wrap_array`).
     """
     t = result.t
     bal = np.nonzero(result.mode == MODE_BALANCE)[0]
@@ -176,7 +177,7 @@ def table1(result: SimResult) -> Table1:
     if result.spec.swingup:
         start = int(bal[0]) if bal.size else t.size
     seg = slice(start, None)
-    alpha = np.degrees(np.angle(np.exp(1j * result.x[seg, 1])))
+    alpha = np.degrees(wrap_array(result.x[seg, 1]))
     theta = np.degrees(result.x[seg, 0])
     ts = t[seg] - (t[start] if start < t.size else 0.0)
     return Table1(

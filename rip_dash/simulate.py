@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from rip_dash.controllers import NO_CONTROLLER, REGISTRY, ControllerInfo
 from rip_dash.design import MAX_DELAY_SAMPLES, Designs
 from rip_dash.errors import RipDashError
 from rip_dash.kernel import (
@@ -42,7 +43,7 @@ from rip_dash.kernel import (
     MODE_NAMES,
     MODE_OFF,
     MODE_SWING,
-    Controller,
+    Law,
     Mode,
     Status,
     closed_loop,
@@ -59,7 +60,7 @@ __all__ = [
     "MODE_NAMES",
     "MODE_OFF",
     "MODE_SWING",
-    "Controller",
+    "Law",
     "Mode",
     "SimError",
     "SimResult",
@@ -285,12 +286,11 @@ class SimResult:
         if self.balanced:
             when = f", caught at t = {self.catch_times[0]:.3f} s" if self.catch_times else ""
             return f"balanced at the end{when}"
-        if self.spec.controller == "none":
+        if self.spec.controller == NO_CONTROLLER:
             return "open loop (no controller)"
         return "not balanced at the end of the run"
 
 
-_CONTROLLER_BY_NAME: dict[str, Controller] = {c.name.lower(): c for c in Controller}
 _MODEL_BY_NAME: dict[str, Model] = {m.name.lower(): m for m in Model}
 
 
@@ -338,9 +338,10 @@ def kernel_constants(
         FSF/LQR sample period ``ts_fb`` is not a whole multiple of ``spec.dt``, or the delay
         is not a whole number of the controller's samples.
     """
-    controller = _CONTROLLER_BY_NAME[spec.controller]
+    info = REGISTRY.get(spec.controller)  # None: no controller
+    law = Law.OFF if info is None else info.law
     fb_every, K_past, n_past = 1, _NO_PAST, 0
-    if controller is Controller.NONE:
+    if info is None:
         K, pd, su, pid_every = _NO_GAIN, _NO_PID, _NO_SWINGUP, 1  # the controller stays off throughout
     elif designs is None:
         raise SimError(
@@ -350,16 +351,19 @@ def kernel_constants(
     else:
         if designs.params is not params and designs.params != params:
             raise SimError("the designs were made for another plant than the one simulated")
+        if spec.swingup and not info.catches:
+            raise SimError(f"controller {spec.controller!r} cannot catch after a swing-up")
         pd, su, pid_every = designs.pid, designs.swingup, 1
-        if controller is Controller.PID:
+        if law is Law.PID:
+            pd = getattr(designs, info.design)
             ratio = pd.ts / spec.dt
             pid_every = int(round(ratio))
             if pid_every < 1 or abs(ratio - pid_every) > 1e-6:
                 raise SimError(
                     f"the PID sample time {pd.ts:g} s must be a whole multiple of dt = {spec.dt:g} s"
                 )
-        if controller is Controller.FSF or controller is Controller.LQR:
-            K, fb_every, K_past, n_past = _state_feedback(designs, spec, controller)
+        if law is Law.STATE_FEEDBACK:
+            K, fb_every, K_past, n_past = _state_feedback(designs, spec, info)
         else:
             K = _NO_GAIN  # the PID's gains are its own fields
             _check_delay(spec, pd.ts, "the PID sample time ts")
@@ -377,7 +381,7 @@ def kernel_constants(
         p=params.p,
         m_r2=params.m * params.r**2,
         Vmax=params.Vmax,
-        controller=controller,
+        law=law,
         K=K,
         pid_Ki=pd.Ki,
         pid_za_plus_zb=pd.za + pd.zb,
@@ -407,7 +411,7 @@ def kernel_constants(
     )
 
 
-def _state_feedback(designs: Designs, spec: SimSpec, controller: Controller) -> tuple[Any, int, Any, int]:
+def _state_feedback(designs: Designs, spec: SimSpec, info: ControllerInfo) -> tuple[Any, int, Any, int]:
     """FSF/LQR gain on the state, samples per FSF/LQR sample, gains on past voltages, their number."""
     ts = designs.spec.ts_fb
     ratio = ts / spec.dt
@@ -418,10 +422,12 @@ def _state_feedback(designs: Designs, spec: SimSpec, controller: Controller) -> 
         )
     _check_delay(spec, ts, "the FSF/LQR sample period ts_fb")
     if not spec.discrete:
-        return (designs.fsf.K if controller is Controller.FSF else designs.lqr.K), every, _NO_PAST, 0
+        return getattr(designs, info.design).K, every, _NO_PAST, 0
     if designs.discrete is None:
         raise SimError("discrete gains asked for, but the designs have none: use design_all")
-    sf = designs.discrete.fsf if controller is Controller.FSF else designs.discrete.lqr
+    if info.discrete is None:
+        raise SimError(f"controller {spec.controller!r} has no discrete design")
+    sf = getattr(designs.discrete, info.discrete)
     n_past = sf.K.size - 4
     past = tuple(sf.K[4:]) + (0.0,) * (MAX_DELAY_SAMPLES - n_past)
     return sf.K[:4], every, past, n_past

@@ -20,7 +20,11 @@ SCENARIOS: dict[str, tuple[str, dict, dict]] = {
     "fsf_balance": ("paper", {"controller": "fsf", "duration": 2.0}, {}),
     "lqr_balance_full": ("paper", {"controller": "lqr", "model": "full", "duration": 2.0}, {}),
     "pid_balance": ("paper", {"controller": "pid", "duration": 2.0}, {}),
-    "lqr_swingup": ("paper", {"controller": "lqr", "swingup": True, "x0": (0.0, math.pi, 0.0, 0.0), "duration": 8.0}, {}),
+    "lqr_swingup": (
+        "paper",
+        {"controller": "lqr", "swingup": True, "x0": (0.0, math.pi, 0.0, 0.0), "duration": 8.0},
+        {},
+    ),
     "fsf_swingup_qube": (
         "qube-servo-2",
         {"controller": "fsf", "swingup": True, "x0": (0.0, math.pi, 0.0, 0.0), "duration": 8.0},
@@ -28,8 +32,14 @@ SCENARIOS: dict[str, tuple[str, dict, dict]] = {
     ),
     "pid_swingup_impulse": (
         "paper",
-        {"controller": "pid", "swingup": True, "x0": (0.0, 3.0, 0.0, 0.0), "duration": 6.0,
-         "impulse_time": 4.0, "impulse": 4.0},
+        {
+            "controller": "pid",
+            "swingup": True,
+            "x0": (0.0, 3.0, 0.0, 0.0),
+            "duration": 6.0,
+            "impulse_time": 4.0,
+            "impulse": 4.0,
+        },
         {},
     ),
     "lqr_quantised_noisy": (
@@ -37,11 +47,23 @@ SCENARIOS: dict[str, tuple[str, dict, dict]] = {
         {"controller": "lqr", "quantize": True, "noise_std": 0.002, "seed": 3, "duration": 2.0},
         {},
     ),
-    "fsf_discrete_delay": ("paper", {"controller": "fsf", "discrete": True, "delay": 0.002, "duration": 2.0}, {}),
+    "fsf_discrete_delay": (
+        "paper",
+        {"controller": "fsf", "discrete": True, "delay": 0.002, "duration": 2.0},
+        {},
+    ),
     "lqr_delay_continuous": ("paper", {"controller": "lqr", "delay": 0.003, "duration": 2.0}, {}),
-    "lqr_friction_substeps": ("paper", {"controller": "lqr", "substeps": 3, "duration": 2.0}, {"Tc": 0.002, "Bp": 1e-5}),
+    "lqr_friction_substeps": (
+        "paper",
+        {"controller": "lqr", "substeps": 3, "duration": 2.0},
+        {"Tc": 0.002, "Bp": 1e-5},
+    ),
     "none_plant": ("paper", {"controller": "none", "x0": (0.1, 0.3, 0.0, 1.0), "duration": 2.0}, {}),
-    "none_friction": ("paper", {"controller": "none", "x0": (0.0, 0.5, 2.0, 0.0), "duration": 2.0}, {"Tc": 0.01}),
+    "none_friction": (
+        "paper",
+        {"controller": "none", "x0": (0.0, 0.5, 2.0, 0.0), "duration": 2.0},
+        {"Tc": 0.01},
+    ),
 }
 
 

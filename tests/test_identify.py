@@ -188,7 +188,7 @@ def test_recovers_parameters_for_each_secret_and_excitation(name: str, kind: str
 
 
 def test_wrapped_alpha_fits_like_continuous_alpha() -> None:
-    """A recording whose alpha is wrapped to [-pi, pi) (jumping at hanging) gives the same fit."""
+    """A recording whose alpha is wrapped to (-pi, pi] (jumping at hanging) gives the same fit."""
     base, secret, _ = _secret("rotpen-srv02")
     t = _time(5.0)
     rec = recording(secret, excitation("prbs", t), t, noise=2e-4)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 
+import kernel_reference
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
+from rip_dash.controllers import REGISTRY
 from rip_dash.design import DesignError, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.model import MODELS, Model, energy, linearize, rhs
@@ -20,7 +22,7 @@ from rip_dash.simulate import (
     MODE_NAMES,
     MODE_OFF,
     MODE_SWING,
-    Controller,
+    Law,
     Mode,
     SimError,
     SimSpec,
@@ -315,13 +317,14 @@ def test_the_kernel_record_is_filled_by_name(designs):
         assert r[name] == getattr(su, name), name
     # the swing-up constants are distinct numbers, so the check above sees any swap among them
     assert len({getattr(su, n) for n in ("energy_gain", "energy_target", "accel_max", "a_m", "b_m")}) == 5
-    assert r["controller"] == Controller.LQR and r["model"] == Model.FULL and bool(r["swingup"])
+    assert r["law"] == Law.STATE_FEEDBACK and r["model"] == Model.FULL and bool(r["swingup"])
     np.testing.assert_array_equal(r["K"], designs.lqr.K)
     np.testing.assert_array_equal(r["x0"], spec.x0)
     assert r["Vmax"] == designs.params.Vmax and r["K1"] == designs.params.K1 and r["p"] == designs.params.p
     assert r["impulse_sample"] == 1500 and r["impulse"] == 0.7 and r["encoder_step"] == 2 * math.pi / 4096
     assert r["n"] == 5000 and r["dt"] == spec.dt
     pid = kernel_constants(designs.params, spec.replace(controller="pid"), designs)[0]
+    assert pid["law"] == Law.PID
     assert pid["pid_every"] == 10 and pid["pid_Ki"] == designs.pid.Ki
     assert pid["pid_za_zb"] == designs.pid.za * designs.pid.zb
     assert np.all(pid["K"] == 0.0)  # the PID does not use a state-feedback gain
@@ -381,7 +384,12 @@ def test_mode_values_are_the_enum_the_dashboard_colours_by(designs):
     assert np.all(off.mode == Mode.OFF)
     for name in ("fsf", "lqr", "pid", "none"):
         rec = kernel_constants(designs.params, SimSpec(controller=name), designs)
-        assert Controller(int(rec["controller"][0])).name.lower() == name
+        law = Law.OFF if name == "none" else REGISTRY[name].law
+        assert int(rec["law"][0]) == law
+    assert [
+        Law(int(kernel_constants(designs.params, SimSpec(controller=n), designs)["law"][0])).name
+        for n in ("fsf", "lqr", "pid")
+    ] == ["STATE_FEEDBACK", "STATE_FEEDBACK", "PID"]
 
 
 # --- the plant alone ---------------------------------------------------------------------------
@@ -531,3 +539,17 @@ def test_bad_delay_and_counts_raise_one_line(changes, match):
     with pytest.raises(SimError, match=match) as info:
         SimSpec().replace(**changes)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("name", list(kernel_reference.SCENARIOS))
+def test_runs_match_the_stored_reference_trajectories(name):
+    """Each scenario's run equals the stored one (tests/kernel_reference.py) to 1e-12: the
+    kernel's parts, its sensors, laws, catch logic and integrators, compute what they did."""
+    ref = np.load(kernel_reference.PATH)
+    r = kernel_reference.run(name)
+    assert r.t.size == int(ref[f"{name}.n"])
+    k = kernel_reference.kept(r.t.size)
+    np.testing.assert_allclose(r.x[k], ref[f"{name}.x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.u[k], ref[f"{name}.u"], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(r.mode[k], ref[f"{name}.mode"])
+    np.testing.assert_allclose(r.catch_times, ref[f"{name}.catches"], rtol=0, atol=1e-12)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
+from rip_dash.controllers import STABILISERS
 from rip_dash.design import DesignSpec, default_design
 from rip_dash.errors import RipDashError
 from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
@@ -223,11 +224,18 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _or(names: Sequence[str]) -> str:
+    """``'fsf, lqr or pid'``."""
+    return ", ".join(names[:-1]) + f" or {names[-1]}" if len(names) > 1 else "".join(names)
+
+
 def add_sim_options(p: argparse.ArgumentParser, title: str, omit: Sequence[str] = ()) -> None:
     """The simulation options; ``omit`` may leave out ``--controller`` and ``--seed``."""
     g = p.add_argument_group(title)
     if "--controller" not in omit:
-        add_option(g, "--controller", metavar="NAME", help="stabiliser: none, fsf, lqr or pid (default lqr)")
+        add_option(
+            g, "--controller", metavar="NAME", help=f"stabiliser: none, {_or(STABILISERS)} (default lqr)"
+        )
     add_option(
         g, "--swingup", action=argparse.BooleanOptionalAction, default=None, help="energy swing-up and catch"
     )

@@ -23,6 +23,7 @@ from rip_dash.cli.output import (
     fmt_value,
     print_json,
 )
+from rip_dash.controllers import STABILISERS
 from rip_dash.design import design_all
 
 if TYPE_CHECKING:
@@ -73,8 +74,8 @@ def add_sweep_commands(sub: Any) -> None:
         g,
         "--controllers",
         metavar="NAMES",
-        default="fsf,lqr,pid",
-        help="comma-separated (default fsf,lqr,pid)",
+        default=",".join(STABILISERS),
+        help=f"comma-separated (default {','.join(STABILISERS)})",
     )
     add_option(g, "--samples", metavar="N", type=integer, default=500, help="perturbed plants (default 500)")
     add_option(
@@ -93,7 +94,13 @@ def add_sweep_commands(sub: Any) -> None:
     p = sub.add_parser("roa", allow_abbrev=False, help="region of attraction of one stabiliser")
     add_design_options(p)
     g = p.add_argument_group("grid (theta = 0 at the start)")
-    add_option(g, "--controller", metavar="NAME", required=True, help="fsf, lqr or pid")
+    add_option(
+        g,
+        "--controller",
+        metavar="NAME",
+        required=True,
+        help=", ".join(STABILISERS[:-1]) + f" or {STABILISERS[-1]}",
+    )
     add_option(
         g, "--alpha-deg", metavar="LO:HI:N", default="-40:40:21", help="alpha0 axis [deg] (default -40:40:21)"
     )

@@ -57,7 +57,7 @@ SELFTEST_TOL = 1e-4
 STATE = ["theta", "alpha", "theta_dot", "alpha_dot"]
 STATE_UNITS = ["rad", "rad", "rad/s", "rad/s"]
 SIGNS = (
-    "u = -K x [V], saturated at +-Vmax; alpha = 0 upright, +-pi hanging (wrap alpha to [-pi, pi)); "
+    "u = -K x [V], saturated at +-Vmax; alpha = 0 upright, +-pi hanging (wrap alpha to (-pi, pi])); "
     "positive V accelerates the arm towards +theta and, at upright, alpha towards + as well "
     "(B[2], B[3] > 0): alpha > 0 is the pendulum's top leaning towards -theta, behind an arm "
     "turning towards +theta. Check both signs on the rig before closing the loop."

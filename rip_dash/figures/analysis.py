@@ -26,6 +26,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from rip_dash.controllers import COLOURS, LABELS
 from rip_dash.sweeps.engine import Outcomes
 from rip_dash.sweeps.qmap import QMap
 from rip_dash.sweeps.roa import RegionMap
@@ -41,7 +42,7 @@ __all__ = [
 
 OK_COLOUR = "#2ca02c"
 FAIL_COLOUR = "#d62728"
-CONTROLLER_COLOURS = {"fsf": "#1f77b4", "lqr": "#ff7f0e", "pid": "#9467bd"}
+NO_COLOUR = "#e8e8e8"  # a start not caught, in a region-of-attraction map
 METRIC_LABELS = {
     "settling_time": "alpha settling time [s]",
     "peak_voltage": "peak |V| [V]",
@@ -53,12 +54,18 @@ _FONT = {"size": 11}
 
 
 def _colour(name: str) -> str:
-    return CONTROLLER_COLOURS.get(name, "#7f7f7f")
+    """The controller's colour in every figure (:data:`rip_dash.controllers.COLOURS`)."""
+    return COLOURS.get(name, "#7f7f7f")
+
+
+def _label(name: str) -> str:
+    """The controller's name in legends and titles (:data:`rip_dash.controllers.LABELS`)."""
+    return LABELS.get(name, name.upper())
 
 
 def roa_title(m: RegionMap) -> str:
     """``'LQR: 85 %<br>54,400 deg·deg/s'``: the fraction of the grid and the basin area [deg·deg/s]."""
-    return f"{m.controller.upper()}: {100 * m.fraction:.0f} %<br>{m.area:,.0f} deg·deg/s"
+    return f"{_label(m.controller)}: {100 * m.fraction:.0f} %<br>{m.area:,.0f} deg·deg/s"
 
 
 def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None) -> go.Figure:
@@ -90,6 +97,7 @@ def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None)
     )
     for k, m in enumerate(maps, start=1):
         ok = m.success.T
+        caught = _colour(m.controller)  # the caught starts, in the controller's colour
         settle = m.settling_time.T
         text = np.where(
             ok, np.char.add("caught, settles in ", np.char.mod("%.2f s", np.nan_to_num(settle))), "not caught"
@@ -101,12 +109,12 @@ def roa_figure(maps: Sequence[RegionMap], x0: tuple[float, float] | None = None)
                 z=ok.astype(int),
                 zmin=0,
                 zmax=1,
-                colorscale=[[0.0, "#e8e8e8"], [0.5, "#e8e8e8"], [0.5, OK_COLOUR], [1.0, OK_COLOUR]],
+                colorscale=[[0.0, NO_COLOUR], [0.5, NO_COLOUR], [0.5, caught], [1.0, caught]],
                 showscale=False,
                 text=text,
                 name=m.controller,
                 hovertemplate="alpha0 %{x:.1f}°<br>alpha_dot0 %{y:.1f}°/s<br>%{text}<extra>"
-                + m.controller.upper()
+                + _label(m.controller)
                 + "</extra>",
             ),
             row=1,
@@ -195,16 +203,22 @@ def robustness_figures(
         failures, each marker's ``customdata = [sample]`` and each trace's ``meta`` its
         controller's name.
     """
-    nc = len(mc.controllers)
     if len(outcomes) != len(mc):
         raise ValueError(f"outcomes hold {len(outcomes)} runs, the recipe {len(mc)}")
-    names = list(mc.controllers)
-    figs: dict[str, go.Figure] = {}
+    return {
+        "success": _success_figure(mc, summary),
+        "histograms": _histograms_figure(mc, outcomes),
+        "scatter": _scatter_figure(mc, outcomes, summary),
+    }
 
+
+def _success_figure(mc: MonteCarlo, summary: dict[str, dict[str, Any]]) -> go.Figure:
+    """A bar per controller, its success rate."""
+    names = list(mc.controllers)
     rates = [summary[c]["success_rate"] for c in names]
-    figs["success"] = go.Figure(
+    fig = go.Figure(
         go.Bar(
-            x=[c.upper() for c in names],
+            x=[_label(c) for c in names],
             y=rates,
             marker_color=[_colour(c) for c in names],
             text=[f"{summary[c]['successes']} / {summary[c]['n']}" for c in names],
@@ -212,13 +226,19 @@ def robustness_figures(
             hovertemplate="%{x}: %{y:.1%} caught<extra></extra>",
         )
     )
-    figs["success"].update_layout(
+    fig.update_layout(
         title=f"Success rate, {mc.samples} plants within ±{mc.tolerance:g} %",
         yaxis={"range": [0, 1], "tickformat": ".0%", "title": "success rate"},
         margin=_MARGIN,
         font=_FONT,
     )
+    return fig
 
+
+def _histograms_figure(mc: MonteCarlo, outcomes: Outcomes) -> go.Figure:
+    """Alpha's settling time over the successes and the peak ``|V|`` over all, per controller."""
+    names = list(mc.controllers)
+    nc = len(names)
     hist = make_subplots(rows=1, cols=2, subplot_titles=["alpha settling time [s]", "peak |V| [V]"])
     for c, name in enumerate(names):
         idx = np.arange(c, len(outcomes), nc)
@@ -229,7 +249,7 @@ def robustness_figures(
             hist.add_trace(
                 go.Histogram(
                     x=x,
-                    name=name.upper(),
+                    name=_label(name),
                     legendgroup=name,
                     showlegend=col == 1,
                     marker_color=_colour(name),
@@ -240,8 +260,13 @@ def robustness_figures(
             )
     hist.update_layout(barmode="overlay", title="Metrics over the samples", margin=_MARGIN, font=_FONT)
     hist.update_yaxes(title_text="samples", row=1, col=1)
-    figs["histograms"] = hist
+    return hist
 
+
+def _scatter_figure(mc: MonteCarlo, outcomes: Outcomes, summary: dict[str, dict[str, Any]]) -> go.Figure:
+    """Success and failure against the two most influential parameters, a subplot per controller."""
+    names = list(mc.controllers)
+    nc = len(names)
     params = influential_parameters(summary, 2)
     vary = list(mc.vary or ())
     dev = mc.deviations()
@@ -253,7 +278,7 @@ def robustness_figures(
     scatter = make_subplots(
         rows=1,
         cols=nc,
-        subplot_titles=[f"{c.upper()}: {100 * summary[c]['success_rate']:.0f} %" for c in names],
+        subplot_titles=[f"{_label(c)}: {100 * summary[c]['success_rate']:.0f} %" for c in names],
         shared_yaxes=True,
         horizontal_spacing=0.04,
     )
@@ -274,7 +299,7 @@ def robustness_figures(
                     legendgroup=label,
                     showlegend=c == 1,
                     marker={"color": colour, "symbol": symbol, "size": 6},
-                    hovertemplate=f"{name.upper()} sample #%{{customdata[0]}}: {label}<br>"
+                    hovertemplate=f"{_label(name)} sample #%{{customdata[0]}}: {label}<br>"
                     f"{xlabel} %{{x:+.1f}}<br>{ylabel} %{{y:+.1f}}<extra></extra>",
                 ),
                 row=1,
@@ -283,8 +308,7 @@ def robustness_figures(
         scatter.update_xaxes(title_text=xlabel, row=1, col=c)
     scatter.update_yaxes(title_text=ylabel, row=1, col=1)
     scatter.update_layout(title="Success against the most influential parameters", margin=_MARGIN, font=_FONT)
-    figs["scatter"] = scatter
-    return figs
+    return scatter
 
 
 def qmap_figure(qmap: QMap, current: tuple[float, float] | None = None) -> go.Figure:

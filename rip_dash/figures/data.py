@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rip_dash.controllers import COLOURS, LABELS, REGISTRY, STATE_FEEDBACK
 from rip_dash.design import Designs
 
 if TYPE_CHECKING:  # the simulator loads numba: not needed to read a result
@@ -21,11 +22,8 @@ if TYPE_CHECKING:  # the simulator loads numba: not needed to read a result
 
 __all__ = ["COLORS", "LABELS", "bode_data", "locus_data", "s_plane_data", "signal_of"]
 
-#: Names of the stabilisers in legends and tables, in the order they are shown.
-LABELS: dict[str, str] = {"fsf": "FSF", "lqr": "LQR", "pid": "PID"}
-
-#: Line colours per controller.
-COLORS: dict[str, str] = {"fsf": "#2563eb", "lqr": "#dc2626", "pid": "#16a34a"}
+#: Line and marker colours per controller: the registry's (:data:`rip_dash.controllers.COLOURS`).
+COLORS: dict[str, str] = COLOURS
 
 
 def signal_of(run: SimResult, key: str) -> np.ndarray:
@@ -69,8 +67,12 @@ def _finite_pairs(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def s_plane_data(designs: Designs) -> tuple[tuple[np.ndarray, ...], tuple[float, float]]:
-    """Closed-loop poles of FSF and LQR in the s-plane, and a symmetric axis range."""
-    groups = [_finite_pairs(designs.fsf.poles), _finite_pairs(designs.lqr.poles)]
+    """Closed-loop poles of the state-feedback stabilisers in the s-plane, and a symmetric axis range.
+
+    One y array per :data:`rip_dash.controllers.STATE_FEEDBACK` controller (FSF, LQR), in
+    that order, then the imaginary axis.
+    """
+    groups = [_finite_pairs(getattr(designs, REGISTRY[k].design).poles) for k in STATE_FEEDBACK]
     extent = max([1.0] + [float(np.max(np.abs(np.concatenate(g)))) for g in groups if g[0].size])
     extent = 1.15 * extent
     # the imaginary axis, drawn as a short vertical line at x = 0

@@ -15,6 +15,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from rip_dash.controllers import STATE_FEEDBACK
 from rip_dash.design import Designs
 from rip_dash.figures.data import COLORS, LABELS, bode_data, locus_data, s_plane_data, signal_of
 from rip_dash.simulate import SimResult
@@ -84,9 +85,10 @@ def responses_figure(runs: Mapping[str, SimResult]) -> go.Figure:
 
 def poles_figure(designs: Designs) -> go.Figure:
     """The closed-loop poles of the FSF and the LQR in the s-plane, with the jω axis."""
-    (x, fsf, lqr, axis), (lo, hi) = s_plane_data(designs)
+    (x, *poles, axis), (lo, hi) = s_plane_data(designs)
     fig = go.Figure()
-    for key, y, size in (("fsf", fsf, 11), ("lqr", lqr, 8)):
+    for i, (key, y) in enumerate(zip(STATE_FEEDBACK, poles, strict=True)):
+        size = max(11 - 3 * i, 5)  # each smaller than the one before, so coinciding poles all show
         px, py = _finite(x, y)
         fig.add_trace(
             go.Scatter(

@@ -12,7 +12,7 @@ field but ``g`` and ``Vmax``) that minimise
 where ``theta_sim, alpha_sim`` is an **open-loop replay**: the nonlinear model
 (``paper`` or ``full``, docs/model.md §2-3.1) driven by the recorded voltage, held
 between samples (zero-order hold, as the simulator applies it), from the initial state
-``x0``. The alpha residual is wrapped to ``[-pi, pi)``, so a recording whose alpha is
+``x0``. The alpha residual is wrapped to ``(-pi, pi]``, so a recording whose alpha is
 wrapped (jumping between ``-pi`` and ``pi`` around hanging) fits as well as a continuous
 one. Both angles are weighted alike (the same encoder resolution on both axes).
 

@@ -13,6 +13,7 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import least_squares
 
+from rip_dash.angles import wrap_array
 from rip_dash.identify.replay import (
     IdentifyError,
     Steps,
@@ -22,7 +23,6 @@ from rip_dash.identify.replay import (
     run_segments,
     sample_steps,
     segment_starts,
-    wrap_angle,
 )
 from rip_dash.identify.result import (
     X0_NAMES,
@@ -128,7 +128,7 @@ class _Problem:
         except ParamError:  # a trial that is no plant (lp > L while fitting both)
             r = np.full(2 * self.recording.n, _BAD_RESIDUAL)
         else:
-            r = np.concatenate([X[:, 0] - self.recording.theta, wrap_angle(X[:, 1] - self.recording.alpha)])
+            r = np.concatenate([X[:, 0] - self.recording.theta, wrap_array(X[:, 1] - self.recording.alpha)])
         self._last = (z.copy(), r)
         return r
 
@@ -258,6 +258,19 @@ def identify(
     """
     names = check_fit_names(fit)
     base = PlantParams() if base is None else base
+    mid = _check_inputs(recording, base, model, max_step, max_iterations)
+    steps = sample_steps(recording, max_step)
+    horizon = default_horizon(base, recording) if horizon is None else horizon
+    starts = segment_starts(recording, horizon)
+    prob = _Problem(recording, base, names, mid, steps, starts, bool(fit_x0), progress, cancel)
+    sol = _solve(prob, max_iterations)
+    return _identification(prob, sol, model, float(horizon))
+
+
+def _check_inputs(
+    recording: Recording, base: PlantParams, model: str, max_step: float, max_iterations: int
+) -> int:
+    """:func:`identify`'s arguments checked; the model's id."""
     if not isinstance(base, PlantParams):
         raise IdentifyError(f"base must be a PlantParams, got {type(base).__name__}")
     if not isinstance(recording, Recording):
@@ -265,11 +278,12 @@ def identify(
     mid = check_model_and_step(model, max_step)
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
         raise IdentifyError(f"max_iterations must be a whole number >= 1, got {max_iterations!r}")
-    steps = sample_steps(recording, max_step)
-    horizon = default_horizon(base, recording) if horizon is None else horizon
-    starts = segment_starts(recording, horizon)
-    prob = _Problem(recording, base, names, mid, steps, starts, bool(fit_x0), progress, cancel)
-    sol = least_squares(
+    return mid
+
+
+def _solve(prob: _Problem, max_iterations: int) -> Any:
+    """SciPy's trust-region least squares on the problem, from its start (the optimiser's result)."""
+    return least_squares(
         prob.residuals,
         prob.start(),
         jac=prob.jacobian,
@@ -282,6 +296,11 @@ def identify(
         max_nfev=max_iterations,
         tr_solver="lsmr" if prob.sparse else "exact",
     )
+
+
+def _identification(prob: _Problem, sol: Any, model: str, horizon: float) -> Identification:
+    """The fit's result: the parameters, their standard deviations and 95 % intervals, the fit's quality."""
+    names, recording = prob.names, prob.recording
     z = sol.x
     r = prob.residuals(z)
     J = prob.jacobian(z)
@@ -300,13 +319,13 @@ def identify(
     warnings = _warnings(names, null, sol, rmse_theta, rmse_alpha, prob, z)
     return Identification(
         names=names,
-        base=base,
+        base=prob.base,
         params=params,
         std=std,
         ci95=ci,
         x0=tuple(float(v) for v in prob.X0(z)[0]),
-        horizon=float(horizon),
-        segments=int(starts.size),
+        horizon=horizon,
+        segments=int(prob.starts.size),
         x0_fitted=prob.fit_x0,
         rmse_theta=rmse_theta,
         rmse_alpha=rmse_alpha,

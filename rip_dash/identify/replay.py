@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
 from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY
 from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id, rk4_step, stick_slip_step
@@ -31,7 +32,6 @@ __all__ = [
     "run_segments",
     "sample_steps",
     "segment_starts",
-    "wrap_angle",
 ]
 
 
@@ -158,7 +158,7 @@ def default_horizon(params: PlantParams, recording: Recording) -> float:
     (``|alpha| < pi/2``); then ``3 / lambda``, with ``lambda`` [1/s] the unstable open-loop
     pole of the linearisation at upright: an error grows at most e^3 = 20 times in a segment.
     """
-    if not np.any(np.abs(wrap_angle(np.asarray(recording.alpha))) < np.pi / 2):
+    if not np.any(np.abs(wrap_array(np.asarray(recording.alpha))) < np.pi / 2):
         return math.inf
     A, _ = linearize(params)
     lam = float(np.max(np.linalg.eigvals(A).real))
@@ -228,20 +228,16 @@ def replay(
     return run_segments(params, mid, X0, starts, sample_steps(recording, max_step), np.asarray(recording.u))
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def rmse(recording: Recording, X: np.ndarray) -> tuple[float, float]:
     """RMSE ``(theta, alpha)`` [rad] of replayed states ``X`` (N, 4) against the recording.
 
-    The alpha error is wrapped to ``[-pi, pi)`` (module docstring).
+    The alpha error is wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap_array`).
     """
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[0] != recording.n or X.shape[1] < 2:
         raise IdentifyError(f"X must have shape ({recording.n}, 4), got {X.shape}")
     e_th = X[:, 0] - recording.theta
-    e_al = wrap_angle(X[:, 1] - recording.alpha)
+    e_al = wrap_array(X[:, 1] - recording.alpha)
     return float(np.sqrt(np.mean(e_th**2))), float(np.sqrt(np.mean(e_al**2)))
 
 

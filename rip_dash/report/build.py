@@ -40,11 +40,11 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
 from rip_dash import __version__
+from rip_dash.controllers import STABILISERS
 from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.export import export_text
 from rip_dash.export.payload import clean as jsonable
-from rip_dash.figures.data import LABELS
 from rip_dash.params import PlantParams
 from rip_dash.report import html as rh
 
@@ -56,7 +56,7 @@ __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", 
 
 REPORT_FILENAME = "rip_dash_report.html"
 INPUTS_FILENAME = "rip_report_inputs.json"
-STABILISERS = tuple(LABELS)  # each one simulated, swept and tabled, in this order
+# each stabiliser of rip_dash.controllers.REGISTRY is simulated, swept and tabled, in its order
 
 
 class ReportError(RipDashError):

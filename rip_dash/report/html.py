@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rip_dash.controllers import LABELS, REGISTRY, STATE_FEEDBACK
 from rip_dash.design import Designs
 from rip_dash.display import fixed, pole_list
-from rip_dash.figures.data import LABELS
 from rip_dash.params import PARAM_INFO, PlantParams
 
 if TYPE_CHECKING:
@@ -147,12 +147,16 @@ def _gain_rows(designs: Designs) -> tuple[list[str], list[list[str]]]:
     header = ["design", "K_θ", "K_α", "K_θ̇", "K_α̇", *[f"K_u[k−{extra - i}]" for i in range(extra)]]
     header.append("closed-loop poles")
     rows = []
-    for name, sf, where in (("FSF", designs.fsf, "s"), ("LQR", designs.lqr, "s")):
+    for key in STATE_FEEDBACK:
+        sf = getattr(designs, REGISTRY[key].design)
         rows.append(
-            [name, *[fixed(k, 4) for k in sf.K], *[""] * extra, f"{pole_list(sf.poles)} (in {where})"]
+            [LABELS[key], *[fixed(k, 4) for k in sf.K], *[""] * extra, f"{pole_list(sf.poles)} (in s)"]
         )
     if dd is not None:
-        for name, sf in (("FSF", dd.fsf), ("LQR", dd.lqr)):
+        for key in STATE_FEEDBACK:
+            if REGISTRY[key].discrete is None:
+                continue
+            name, sf = LABELS[key], getattr(dd, REGISTRY[key].discrete)
             rho = float(np.max(np.abs(sf.poles)))
             label = f"{name} discrete, T = {dd.ts * 1e3:g} ms"
             rows.append(

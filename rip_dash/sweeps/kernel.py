@@ -19,6 +19,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from rip_dash.angles import wrap_deg
 from rip_dash.kernel import MAX_CATCHES, MODE_BALANCE, closed_loop
 from rip_dash.metrics import SETTLING_BAND, TAIL_FRACTION
 
@@ -30,17 +31,6 @@ SUCCESS_ALPHA_DOT_DEG = 10.0  # |alpha_dot| at the end below this [deg/s]
 
 _F_COLS = 8  # final state (4), peak |V|, settling time, catch time, spare
 _I_COLS = 3  # samples written, status (0 ok, 1 diverged), success
-
-
-@njit(cache=True)
-def _wrap_deg(a):
-    """``a`` [rad] wrapped to (-180, 180] deg."""
-    if -math.pi < a <= math.pi:
-        return a * (180.0 / math.pi)
-    w = a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))  # [-pi, pi)
-    if w == -math.pi:
-        w = math.pi
-    return w * (180.0 / math.pi)
 
 
 @njit(cache=True)
@@ -58,7 +48,7 @@ def _settling(X, M, m, dt, swingup, band, tail):
         return math.nan
     y = np.empty(n)  # alpha wrapped, in degrees, from the start of the response
     for k in range(n):
-        y[k] = _wrap_deg(X[start + k, 1])
+        y[k] = wrap_deg(X[start + k, 1])
     n_tail = max(1, int(math.ceil(tail * n)))
     y_ss = 0.0
     for k in range(n - n_tail, n):
@@ -116,7 +106,7 @@ def _one(records, j, noise, noisy, F, I, alpha_tol, rate_tol, band, tail):
     ok = dv == 0 and m == n + 1
     al, ald = X[m - 1, 1], X[m - 1, 3]
     ok = ok and math.isfinite(al) and math.isfinite(ald)
-    ok = ok and abs(_wrap_deg(al)) < alpha_tol and abs(ald) * (180.0 / math.pi) < rate_tol
+    ok = ok and abs(wrap_deg(al)) < alpha_tol and abs(ald) * (180.0 / math.pi) < rate_tol
     I[j, 0] = m
     I[j, 1] = dv
     I[j, 2] = 1 if ok else 0

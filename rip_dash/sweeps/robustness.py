@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from rip_dash.controllers import STABILISERS as REGISTERED_STABILISERS
 from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams
@@ -47,7 +48,7 @@ __all__ = [
     "variable_parameters",
 ]
 
-STABILISERS = ("fsf", "lqr", "pid")
+STABILISERS = REGISTERED_STABILISERS  # every registered stabiliser (rip_dash.controllers)
 NOT_VARIED = ("g",)  # gravity is known
 
 

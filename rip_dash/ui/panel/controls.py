@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Literal
 
+from rip_dash.controllers import LABELS
 from rip_dash.design import MAX_DELAY_SAMPLES, DesignSpec
 from rip_dash.simulate import SimSpec
 
@@ -33,8 +34,8 @@ __all__ = [
     "Control",
 ]
 
-#: The stabilisers compared, in display order, with their display names.
-CONTROLLERS: dict[str, str] = {"fsf": "FSF", "lqr": "LQR", "pid": "PID"}
+#: The stabilisers compared, in display order, with their display names (the registry's).
+CONTROLLERS: dict[str, str] = dict(LABELS)
 
 #: Scenario names shown in the page.
 SCENARIOS: dict[str, str] = {

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from rip_dash.controllers import STATE_FEEDBACK
 from rip_dash.figures.data import COLORS, bode_data, locus_data, s_plane_data, signal_of
 from rip_dash.simulate import SimResult
 from rip_dash.ui.panel.controls import CONTROLLERS
@@ -219,8 +220,7 @@ def s_plane_series() -> tuple[dict[str, Any], ...]:
     """Series of the s-plane pole map."""
     return (
         {"label": "Re s"},
-        _points("FSF", COLORS["fsf"], 10),
-        _points("LQR", COLORS["lqr"], 8),
+        *(_points(CONTROLLERS[k], COLORS[k], max(10 - 2 * i, 4)) for i, k in enumerate(STATE_FEEDBACK)),
         _line("jω axis", "rgba(120,120,120,0.6)"),
     )
 

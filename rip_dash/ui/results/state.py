@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from rip_dash.controllers import REGISTRY, Law
 from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.metrics import Table1, table1
 from rip_dash.params import PlantParams
@@ -106,7 +107,10 @@ class _RunCache:
     @staticmethod
     def key(designs: Designs, sim: SimSpec) -> tuple[Any, ...]:
         pid, su = designs.pid, designs.swingup
-        gains = {"fsf": designs.fsf.K, "lqr": designs.lqr.K}.get(sim.controller)
+        info = REGISTRY.get(sim.controller)
+        gains = (
+            getattr(designs, info.design).K if info is not None and info.law is Law.STATE_FEEDBACK else None
+        )
         return (
             designs.params,
             sim,

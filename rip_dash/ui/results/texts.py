@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rip_dash.controllers import REGISTRY, STATE_FEEDBACK
 from rip_dash.design import Designs
 from rip_dash.display import fixed as _fmt
 from rip_dash.display import format_complex
@@ -43,11 +44,11 @@ def gains_markdown(designs: Designs, discrete: bool = False) -> str:
         _row(["", "K_θ", "K_α", "K_θ̇", "K_α̇", *past]),
         _row(["---"] * (5 + extra)),
     ]
-    for key in ("fsf", "lqr"):
-        K = getattr(designs, key).K
+    for key in STATE_FEEDBACK:
+        K = getattr(designs, REGISTRY[key].design).K
         lines.append(_row([f"**{CONTROLLERS[key]}**", *(f"{k:.4f}" for k in K), *(["—"] * extra)]))
-        if dd is not None:
-            Kd = getattr(dd, key).K
+        if dd is not None and REGISTRY[key].discrete is not None:
+            Kd = getattr(dd, REGISTRY[key].discrete).K
             lines.append(_row([f"{CONTROLLERS[key]} (z)", *(f"{k:.4f}" for k in Kd)]))
     if dd is not None:
         law = "u[k] = −K [x[k], u[k−d] … u[k−1]]" if extra else "u[k] = −K x[k]"
@@ -77,15 +78,11 @@ def poles_markdown(designs: Designs) -> str:
     stable = {"stable": "stable", "marginal": "marginally stable: a pole on |z| = 1"}.get(
         stability, "**unstable**"
     )
-    return "\n".join(
-        [
-            "**Closed-loop poles**",
-            "",
-            f"- FSF (s): {_pole_list(designs.fsf.poles)}",
-            f"- LQR (s): {_pole_list(designs.lqr.poles)}",
-            f"- PID (z): {_pole_list(pid.closed_loop_poles)}  (max |z| = {radius:.4f}, {stable})",
-        ]
-    )
+    lines = ["**Closed-loop poles**", ""]
+    for key in STATE_FEEDBACK:
+        lines.append(f"- {CONTROLLERS[key]} (s): {_pole_list(getattr(designs, REGISTRY[key].design).poles)}")
+    lines.append(f"- PID (z): {_pole_list(pid.closed_loop_poles)}  (max |z| = {radius:.4f}, {stable})")
+    return "\n".join(lines)
 
 
 def table_markdown(tables: Mapping[str, Table1]) -> str:

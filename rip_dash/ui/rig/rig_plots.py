@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from rip_dash.angles import wrap_array
 from rip_dash.recording import Recording
 from rip_dash.ui.results.plots import nice_range
 
@@ -54,18 +55,13 @@ def overlay_data(
         unwrapped = np.unwrap(np.asarray(recording.alpha))
         measured = unwrapped[::k] - 2.0 * math.pi * round(unwrapped[-1] / (2.0 * math.pi))
         curves = [
-            None if X is None else measured + _wrap(np.asarray(X)[::k, 1] - measured)
+            None if X is None else measured + wrap_array(np.asarray(X)[::k, 1] - measured)
             for X in (current, fitted)
         ]
     out = [t, np.degrees(measured)]
     for y in curves:
         out.append(np.full(t.shape, np.nan) if y is None else np.degrees(y))
     return tuple(out)
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Angles [rad] wrapped to [-pi, pi)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def overlay_scales(data: tuple[np.ndarray, ...]) -> dict[str, Any]:
