@@ -33,7 +33,10 @@ def wrap(a: float) -> float:
     """
     if -math.pi < a <= math.pi:
         return a
-    return a + TURN * math.floor((math.pi - a) / TURN)
+    # 0 - ((-a) - 2 pi n) is a + 2 pi n to the bit (and +0, not -0, at a whole turn); written
+    # so, LLVM keeps the multiply and the subtraction apart, where it fuses a + 2 pi n into one
+    # FMA, which numpy's version cannot match
+    return 0.0 - (-a - TURN * math.floor((math.pi - a) / TURN))
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -57,5 +60,5 @@ def wrap_array(a: np.ndarray | float) -> np.ndarray:
     """
     a = np.asarray(a, dtype=float)
     with np.errstate(invalid="ignore"):
-        w = a + TURN * np.floor((math.pi - a) / TURN)
+        w = 0.0 - (-a - TURN * np.floor((math.pi - a) / TURN))  # as wrap(), to the bit
         return np.where((a > -math.pi) & (a <= math.pi), a, w)

@@ -400,7 +400,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
                 V, u1p, a1, a2, t1, phase = pid_law(
                     V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every
                 )
-            else:
+            else:  # Law.STATE_FEEDBACK
                 V, fphase = state_feedback_law(
                     V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase
                 )

@@ -94,7 +94,9 @@ class SimSpec:
     Parameters
     ----------
     controller : {'none', 'fsf', 'lqr', 'pid'}
-        Stabiliser used in balance mode.
+        Stabiliser used in balance mode: ``'none'`` or an id of
+        :data:`rip_dash.controllers.REGISTRY` (whose entry says which design it reads and
+        which law the kernel runs).
     swingup : bool
         Use the energy swing-up and catch controller.
     model : {'paper', 'full'}

@@ -136,3 +136,64 @@ def test_qmap_figure_log_axes_and_values():
     assert tuple(fig.data[1].x) == (6.0,) and tuple(fig.data[1].y) == (1.0,)
     assert "settling time" in fig.data[0].colorbar.title.text
     assert len(qmap_figure(qm).data) == 1
+
+
+# --- one colour per controller in every figure -------------------------------------------------
+
+
+def _hex(colour: str) -> str:
+    return colour.lower()
+
+
+def test_every_figure_builder_colours_a_controller_with_the_registry_colour(designs, maps, run):
+    """The plotly analysis figures, the report's design figures and the dashboard's uPlot series
+    draw each controller's traces (lines, bars, histograms, heat maps, pole markers) in
+    rip_dash.controllers.COLOURS, so FSF, LQR and PID look the same everywhere."""
+    from rip_dash.controllers import COLOURS, LABELS, REGISTRY, STATE_FEEDBACK
+    from rip_dash.figures.design import locus_figure, poles_figure, responses_figure
+    from rip_dash.simulate import simulate
+    from rip_dash.ui.results import plots
+
+    assert len(set(COLOURS.values())) == len(COLOURS)  # each controller its own colour
+    seen: dict[str, set[str]] = {k: set() for k in REGISTRY}
+
+    def saw(key: str, colour: str) -> None:
+        assert _hex(colour) == _hex(COLOURS[key]), (key, colour)
+        seen[key].add(colour)
+
+    # region-of-attraction maps: the caught starts of each map in its controller's colour
+    for h, m in zip([t for t in roa_figure(maps).data if t.type == "heatmap"], maps, strict=True):
+        saw(m.controller, h.colorscale[-1][1])
+    # robustness: the bars and the histograms
+    figs = robustness_figures(run.mc, run.outcomes, run.summary)
+    bar = figs["success"].data[0]
+    for label, colour in zip(bar.x, bar.marker.color, strict=True):
+        saw(next(k for k, v in LABELS.items() if v == label), colour)
+    for h in figs["histograms"].data:
+        saw(h.legendgroup, h.marker.color)
+    # the report's responses and pole map
+    runs = {k: simulate(designs, SPEC.replace(controller=k, duration=0.2)) for k in REGISTRY}
+    for t in responses_figure(runs).data:
+        saw(t.legendgroup, t.line.color)
+    by_label = {v: k for k, v in LABELS.items()}
+    poles = [t for t in poles_figure(designs).data if t.name in by_label]
+    assert [by_label[t.name] for t in poles] == list(STATE_FEEDBACK)
+    for t in poles:
+        saw(by_label[t.name], t.marker.color)
+    pid_markers = [t for t in locus_figure(designs).data if t.name.startswith("inner loop")]
+    assert len(pid_markers) == 1
+    saw("pid", pid_markers[0].marker.color)
+    # the dashboard's uPlot series: responses and s-plane markers
+    for s in plots.time_series("alpha")[1:]:
+        key = by_label[s["label"].removesuffix(" (previous)")]
+        if s["label"].endswith("(previous)"):
+            rgb = ",".join(str(int(COLOURS[key][i : i + 2], 16)) for i in (1, 3, 5))
+            assert s["stroke"].startswith(f"rgba({rgb},")  # the registry colour, faded
+        else:
+            saw(key, s["stroke"])
+    sp = [s for s in plots.s_plane_series() if s.get("label") in by_label]
+    assert [by_label[s["label"]] for s in sp] == list(STATE_FEEDBACK)
+    for s in sp:
+        saw(by_label[s["label"]], s["points"]["stroke"])
+    saw("pid", next(s for s in plots.locus_series() if s["label"] == "inner loop at Ki")["points"]["stroke"])
+    assert all(seen.values()), seen  # every controller was drawn somewhere

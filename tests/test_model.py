@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from rip_dash.angles import wrap, wrap_array, wrap_deg
 from rip_dash.model import MODELS, energy, linearize, rhs
 from rip_dash.params import PlantParams, load_preset
 
@@ -179,3 +180,33 @@ def test_pivot_damping_only_ever_removes_energy(model, paper):
     dissipated = np.trapezoid(params.Bp * X[:, 3] ** 2, t)
     assert lost > 0.05
     assert lost == pytest.approx(dissipated, rel=1e-5)  # trapezoid on 2001 points
+
+
+# --- angle wrapping (rip_dash.angles) ----------------------------------------------------------
+
+
+def test_wrap_is_into_minus_pi_exclusive_pi_inclusive():
+    assert wrap(math.pi) == math.pi and wrap(-math.pi) == math.pi
+    assert wrap(3 * math.pi) == pytest.approx(math.pi, abs=1e-15) and wrap(3 * math.pi) > 0
+    assert wrap(-3 * math.pi) == pytest.approx(math.pi, abs=1e-15) and wrap(-3 * math.pi) > 0
+    assert wrap(2 * math.pi) == 0.0 and wrap(0.0) == 0.0
+    assert wrap(7.0) == pytest.approx(7.0 - 2 * math.pi, abs=1e-15)
+    assert wrap(-7.0) == pytest.approx(-7.0 + 2 * math.pi, abs=1e-15)
+    assert wrap_deg(-math.pi) == 180.0 and wrap_deg(math.radians(190.0)) == pytest.approx(-170.0)
+    np.testing.assert_array_equal(wrap_array([math.pi, -math.pi, 0.0]), [math.pi, math.pi, 0.0])
+    assert np.isnan(wrap_array(np.nan)) and np.isnan(wrap(math.nan))
+
+
+def test_wrap_leaves_angles_in_range_alone_and_numpy_equals_numba_to_the_bit():
+    rng = np.random.default_rng(0)
+    inside = rng.uniform(-math.pi, math.pi, 2000)
+    assert np.array_equal(wrap_array(inside), inside)  # unchanged, bit for bit
+    a = np.concatenate(
+        [rng.uniform(-60.0, 60.0, 5000), rng.uniform(-1e4, 1e4, 5000), np.arange(-9, 10) * math.pi]
+    )
+    w = wrap_array(a)
+    assert np.array_equal(w.view(np.int64), np.array([wrap(x) for x in a]).view(np.int64))
+    turns = (a - w) / (2 * math.pi)
+    np.testing.assert_allclose(turns, np.round(turns), atol=1e-11)  # a whole number of turns off
+    assert np.all(w > -math.pi - 1e-12) and np.all(w <= math.pi + 1e-12)
+    assert np.all(w[np.abs(w) < 3.1] > -math.pi)

@@ -15,6 +15,11 @@ Data layout (what the tests check, and what a click on a figure gives back)
 * :func:`robustness_figures`: every sample's marker in the scatter has
   ``customdata = [sample]``, and its trace ``meta = controller``.
 * :func:`qmap_figure`: ``x, y`` are the two weights' grids, ``z = values.T``.
+
+Colours: a controller's traces (its success bar, its histograms, the caught starts of its
+region map) are drawn in its colour of :data:`rip_dash.controllers.COLOURS`, as in the
+dashboard and the report; the robustness scatter's markers stand for success and failure and
+are drawn in :data:`OK_COLOUR` and :data:`FAIL_COLOUR`.
 """
 
 from __future__ import annotations
