@@ -194,7 +194,9 @@ def test_wrap_is_into_minus_pi_exclusive_pi_inclusive():
     assert wrap(-7.0) == pytest.approx(-7.0 + 2 * math.pi, abs=1e-15)
     assert wrap_deg(-math.pi) == 180.0 and wrap_deg(math.radians(190.0)) == pytest.approx(-170.0)
     np.testing.assert_array_equal(wrap_array([math.pi, -math.pi, 0.0]), [math.pi, math.pi, 0.0])
-    assert np.isnan(wrap_array(np.nan)) and np.isnan(wrap(math.nan))
+    assert np.isnan(wrap_array(np.nan)) and np.isnan(wrap(math.nan)) and wrap_array(7.0).shape == ()
+    np.testing.assert_array_equal(wrap_array([[7.0, -7.0], [math.inf, -math.inf]])[1], [math.inf, -math.inf])
+    np.testing.assert_array_equal(wrap_array(np.arange(10.0)[::3]), [wrap(x) for x in (0.0, 3.0, 6.0, 9.0)])
 
 
 def test_wrap_leaves_angles_in_range_alone_and_numpy_equals_numba_to_the_bit():
