@@ -14,8 +14,8 @@ from numba import njit
 
 from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
-from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY
-from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id, rk4_step, stick_slip_step
+from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY, integrate
+from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id
 from rip_dash.params import PlantParams
 from rip_dash.recording import Recording
 
@@ -49,8 +49,9 @@ def _replay_kernel(mid, pc, friction, X0, starts, h, nsub, u, X):
 
     The samples are split into segments beginning at the sample indices ``starts``; segment
     ``j`` starts from the state ``X0[j]``. Interval ``k`` (sample k to k + 1) takes ``nsub[k]``
-    RK4 steps of ``h[k]`` [s] with ``u[k]`` [V] held; ``friction`` is ``Tc`` [N m] (Karnopp's
-    step) or ``None`` (numba prunes the branch, as in the simulator's kernel). A state past
+    RK4 steps of ``h[k]`` [s] with ``u[k]`` [V] held, the simulator's own sample period
+    (:func:`rip_dash.kernel.integrate`); ``friction`` is ``Tc`` [N m] (Karnopp's step) or
+    ``None`` (numba prunes the branch, as in the simulator's kernel). A state past
     ``DIVERGENCE_RATE`` or not finite ends its segment; the rest of the segment repeats the
     last good state (a large but finite misfit for the optimiser).
     """
@@ -65,17 +66,9 @@ def _replay_kernel(mid, pc, friction, X0, starts, h, nsub, u, X):
         for k in range(k0, k1 - 1):
             if (k - k0) % RESYNC_EVERY == 0:
                 s_al, c_al = math.sin(al), math.cos(al)
-            V = u[k]
-            hk = h[k]
-            for _ in range(nsub[k]):
-                if friction is None:
-                    dth, dal, s_al, c_al, thd, ald = rk4_step(mid, thd, ald, s_al, c_al, pc.K1 * V, hk, pc)
-                else:
-                    dth, dal, s_al, c_al, thd, ald = stick_slip_step(
-                        mid, thd, ald, s_al, c_al, V, hk, pc, friction
-                    )
-                th += dth
-                al += dal
+            th, al, thd, ald, s_al, c_al = integrate(
+                mid, th, al, thd, ald, s_al, c_al, u[k], h[k], nsub[k], pc, friction
+            )
             if (
                 not (math.isfinite(th) and math.isfinite(al) and math.isfinite(thd) and math.isfinite(ald))
                 or abs(thd) > DIVERGENCE_RATE
