@@ -163,7 +163,7 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
 
 def _check_sizes(args: argparse.Namespace, sim: Any) -> None:
     """Refuse report sweeps beyond :data:`REPORT_MAX_RUNS` before any grid is made or run started."""
-    from rip_dash.report.build import STABILISERS
+    from rip_dash.controllers import STABILISERS
     from rip_dash.sweeps.limits import check_sweep
     from rip_dash.sweeps.roa import parse_grid
 

@@ -12,9 +12,10 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
-from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY
-from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id, rk4_step, stick_slip_step
+from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY, integrate
+from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id
 from rip_dash.params import PlantParams
 from rip_dash.recording import Recording
 
@@ -31,7 +32,6 @@ __all__ = [
     "run_segments",
     "sample_steps",
     "segment_starts",
-    "wrap_angle",
 ]
 
 
@@ -49,8 +49,9 @@ def _replay_kernel(mid, pc, friction, X0, starts, h, nsub, u, X):
 
     The samples are split into segments beginning at the sample indices ``starts``; segment
     ``j`` starts from the state ``X0[j]``. Interval ``k`` (sample k to k + 1) takes ``nsub[k]``
-    RK4 steps of ``h[k]`` [s] with ``u[k]`` [V] held; ``friction`` is ``Tc`` [N m] (Karnopp's
-    step) or ``None`` (numba prunes the branch, as in the simulator's kernel). A state past
+    RK4 steps of ``h[k]`` [s] with ``u[k]`` [V] held, the simulator's own sample period
+    (:func:`rip_dash.kernel.integrate`); ``friction`` is ``Tc`` [N m] (Karnopp's step) or
+    ``None`` (numba prunes the branch, as in the simulator's kernel). A state past
     ``DIVERGENCE_RATE`` or not finite ends its segment; the rest of the segment repeats the
     last good state (a large but finite misfit for the optimiser).
     """
@@ -65,17 +66,9 @@ def _replay_kernel(mid, pc, friction, X0, starts, h, nsub, u, X):
         for k in range(k0, k1 - 1):
             if (k - k0) % RESYNC_EVERY == 0:
                 s_al, c_al = math.sin(al), math.cos(al)
-            V = u[k]
-            hk = h[k]
-            for _ in range(nsub[k]):
-                if friction is None:
-                    dth, dal, s_al, c_al, thd, ald = rk4_step(mid, thd, ald, s_al, c_al, pc.K1 * V, hk, pc)
-                else:
-                    dth, dal, s_al, c_al, thd, ald = stick_slip_step(
-                        mid, thd, ald, s_al, c_al, V, hk, pc, friction
-                    )
-                th += dth
-                al += dal
+            th, al, thd, ald, s_al, c_al = integrate(
+                mid, th, al, thd, ald, s_al, c_al, u[k], h[k], nsub[k], pc, friction
+            )
             if (
                 not (math.isfinite(th) and math.isfinite(al) and math.isfinite(thd) and math.isfinite(ald))
                 or abs(thd) > DIVERGENCE_RATE
@@ -158,7 +151,7 @@ def default_horizon(params: PlantParams, recording: Recording) -> float:
     (``|alpha| < pi/2``); then ``3 / lambda``, with ``lambda`` [1/s] the unstable open-loop
     pole of the linearisation at upright: an error grows at most e^3 = 20 times in a segment.
     """
-    if not np.any(np.abs(wrap_angle(np.asarray(recording.alpha))) < np.pi / 2):
+    if not np.any(np.abs(wrap_array(np.asarray(recording.alpha))) < np.pi / 2):
         return math.inf
     A, _ = linearize(params)
     lam = float(np.max(np.linalg.eigvals(A).real))
@@ -228,20 +221,16 @@ def replay(
     return run_segments(params, mid, X0, starts, sample_steps(recording, max_step), np.asarray(recording.u))
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def rmse(recording: Recording, X: np.ndarray) -> tuple[float, float]:
     """RMSE ``(theta, alpha)`` [rad] of replayed states ``X`` (N, 4) against the recording.
 
-    The alpha error is wrapped to ``[-pi, pi)`` (module docstring).
+    The alpha error is wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap_array`).
     """
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[0] != recording.n or X.shape[1] < 2:
         raise IdentifyError(f"X must have shape ({recording.n}, 4), got {X.shape}")
     e_th = X[:, 0] - recording.theta
-    e_al = wrap_angle(X[:, 1] - recording.alpha)
+    e_al = wrap_array(X[:, 1] - recording.alpha)
     return float(np.sqrt(np.mean(e_th**2))), float(np.sqrt(np.mean(e_al**2)))
 
 

@@ -39,11 +39,11 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
 from rip_dash import __version__
+from rip_dash.controllers import STABILISERS
 from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.export import export_text
 from rip_dash.export.payload import clean as jsonable
-from rip_dash.figures.data import LABELS
 from rip_dash.params import PlantParams
 from rip_dash.report import html as rh
 from rip_dash.report.options import INPUTS_FILENAME, REPORT_FILENAME, ReportError, SweepOptions
@@ -53,7 +53,7 @@ if TYPE_CHECKING:  # imported when a report is built: the simulator loads numba,
 
 __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", "build_report"]
 
-STABILISERS = tuple(LABELS)  # each one simulated, swept and tabled, in this order
+# each stabiliser of rip_dash.controllers.REGISTRY is simulated, swept and tabled, in its order
 
 
 # --- the numbers -------------------------------------------------------------------------
