@@ -44,13 +44,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from rip_dash.errors import RipDashError
+from rip_dash.kernel_record import MODELS, Model  # re-exported: the ids live with the kernel's contract
 from rip_dash.linearization import linearize  # re-exported; it lives apart because it needs no numba
 from rip_dash.params import PlantParams
 
@@ -73,17 +73,6 @@ __all__ = [
 #: LLVM fast-math flags for the compiled kernels: reassociation and contraction
 #: (FMA), but not "no NaN / no Inf", so a diverging run is still detected.
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
-
-
-class Model(IntEnum):
-    """The nonlinear models, by the integer id the compiled kernels use."""
-
-    PAPER = 0
-    FULL = 1
-
-
-#: Model names, lower case, indexed by :class:`Model`.
-MODELS: tuple[str, ...] = tuple(m.name.lower() for m in Model)
 
 
 class PlantCoefficients(NamedTuple):

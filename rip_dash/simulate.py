@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from rip_dash.controllers import NO_CONTROLLER, REGISTRY, ControllerInfo
+from rip_dash.controllers import NO_CONTROLLER, REGISTRY, ControllerInfo, Law
 from rip_dash.design import MAX_DELAY_SAMPLES, Designs
 from rip_dash.errors import RipDashError
-from rip_dash.kernel import (
+from rip_dash.kernel_record import (
     CONTROLLERS,
     DIVERGENCE_RATE,
     KERNEL_RECORD,
@@ -43,13 +43,12 @@ from rip_dash.kernel import (
     MODE_NAMES,
     MODE_OFF,
     MODE_SWING,
-    Law,
+    MODELS,
     Mode,
+    Model,
     Status,
-    closed_loop,
     packer,
 )
-from rip_dash.model import MODELS, Model
 from rip_dash.params import PlantParams
 
 __all__ = [
@@ -467,6 +466,8 @@ def run_kernel(record: np.ndarray, spec: SimSpec) -> SimResult:
     M = np.empty(n + 1, dtype=np.int8)
     catches = np.empty(MAX_CATCHES)
     Tc = float(record["Tc"][0])
+    from rip_dash.kernel import closed_loop  # numba, loaded by the first run, not by a scenario's checks
+
     m, status, ncatch = closed_loop(record, noise, X, U, M, catches, Tc if Tc > 0.0 else None)
     return SimResult(
         t=np.arange(m) * dt,

@@ -17,6 +17,7 @@ from typing import Any
 
 import viser
 
+from rip_dash.controllers import LABELS
 from rip_dash.errors import RipDashError
 from rip_dash.simulate import SimSpec
 from rip_dash.sweeps.concat import Concat
@@ -155,7 +156,7 @@ class RoaView(AnalysisView[Concat, RoaResult]):
         # the tab's text says what the maps are: their room goes to the maps
         fig.update_layout(meta=click_meta(START_LABEL, "xy"), title=None, margin={"t": 45, "l": 50, "r": 10})
         self.panel.progress.visible = False
-        areas = " · ".join(f"{m.controller.upper()} {100 * m.fraction:.0f} %" for m in result.maps)
+        areas = " · ".join(f"{LABELS[m.controller]} {100 * m.fraction:.0f} %" for m in result.maps)
         self.panel.say(f"✔ caught from {areas} of the grid. Click a cell to start the scenario there.")
         with self._lock:  # last: a click sees the maps once their message is out (it writes its own)
             self.result, self._figure = result, fig

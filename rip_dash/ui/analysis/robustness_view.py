@@ -128,7 +128,7 @@ class RobustnessView(AnalysisView[MonteCarlo, tuple[RobustnessRun, dict[str, Any
         run, figs = done
         self.panel.progress.visible = False
         rates = " · ".join(
-            f"{c.upper()} {100 * run.summary[c]['success_rate']:.1f} %" for c in run.mc.controllers
+            f"{CONTROLLERS[c]} {100 * run.summary[c]['success_rate']:.1f} %" for c in run.mc.controllers
         )
         self.panel.say(
             f"✔ caught on {rates} of {run.mc.samples:,} plants within ±{run.mc.tolerance:g} %. "
@@ -171,10 +171,10 @@ class RobustnessView(AnalysisView[MonteCarlo, tuple[RobustnessRun, dict[str, Any
         top = sorted(dev, key=lambda k: -abs(dev[k]))[:3]
         plant = ", ".join(f"{k} {dev[k]:+.0f} %" for k in top)
         self.panel.say(
-            f"▶ {name.upper()} sample #{sample} ({'caught' if ok else 'not caught'}) on the rig; "
+            f"▶ {CONTROLLERS[name]} sample #{sample} ({'caught' if ok else 'not caught'}) on the rig; "
             f"its largest deviations: {plant}. The next change shows the nominal runs again."
         )
-        return f"{name.upper()} #{sample}"
+        return f"{CONTROLLERS[name]} #{sample}"
 
     def close(self) -> None:
         self.sample.close()

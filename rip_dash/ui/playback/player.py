@@ -46,6 +46,10 @@ PLAYBACK_BUTTONS: dict[str, str] = {
 _PLAY_LABEL = "Play"
 
 
+#: The controller whose run the rig plays until another is chosen.
+ANIMATED = "lqr"
+
+
 class PlaybackPanel:
     """The widgets of the Playback folder (build it inside the folder).
 
@@ -67,7 +71,10 @@ class PlaybackPanel:
         self.time_slider = gui.add_slider("t [s]", 0.0, float(duration), 0.01, 0.0)
         self.speed = gui.add_slider("speed ×", 0.1, 2.0, 0.05, 1.0, hint="Playback speed (1 = real time).")
         self.animate = gui.add_dropdown(
-            "animate", tuple(CONTROLLERS.values()), initial_value="LQR", hint="Which run the 3D rig plays."
+            "animate",
+            tuple(CONTROLLERS.values()),
+            initial_value=CONTROLLERS[ANIMATED],
+            hint="Which run the 3D rig plays.",
         )
         self.trail = gui.add_checkbox("tip trail", True)
         self.loop = gui.add_checkbox(
@@ -84,7 +91,7 @@ class PlaybackPanel:
     @property
     def animated_key(self) -> str:
         """Key of the controller chosen in ``animate`` (``"lqr"`` ...)."""
-        return next((k for k, v in CONTROLLERS.items() if v == self.animate.value), "lqr")
+        return next((k for k, v in CONTROLLERS.items() if v == self.animate.value), ANIMATED)
 
 
 class Player:
