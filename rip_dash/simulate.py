@@ -159,35 +159,13 @@ class SimSpec:
             raise SimError(f"unknown controller {self.controller!r}; choose one of: {', '.join(CONTROLLERS)}")
         if self.model not in MODELS:
             raise SimError(f"unknown model {self.model!r}; choose one of: {', '.join(MODELS)}")
-        try:
-            x0 = tuple(float(v) for v in self.x0)
-        except (TypeError, ValueError):
-            raise SimError(f"x0 must be 4 numbers, got {self.x0!r}") from None
-        if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
-            raise SimError(
-                f"x0 must be 4 finite numbers [theta, alpha, theta_dot, alpha_dot], got {self.x0!r}"
-            )
-        if max(abs(x0[0]), abs(x0[1])) > MAX_START_ANGLE or max(abs(x0[2]), abs(x0[3])) > DIVERGENCE_RATE:
-            raise SimError(
-                f"x0 must have angles within +-{MAX_START_ANGLE:g} rad and rates within "
-                f"+-{DIVERGENCE_RATE:g} rad/s, got {self.x0!r}"
-            )
-        object.__setattr__(self, "x0", x0)
+        object.__setattr__(self, "x0", self._checked_x0())
         for name in ("duration", "dt", "impulse", "noise_std"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise SimError(f"{name} must be a finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
-        if not self.duration > 0:
-            raise SimError(f"duration must be > 0 s, got {self.duration:g}")
-        if not 1e-5 <= self.dt <= 0.1:
-            raise SimError(f"dt must be in [1e-5, 0.1] s, got {self.dt:g}")
-        samples = self.duration / self.dt  # may be inf (1e308 / 1e-5): compared before round()
-        if samples > 2 * MAX_SAMPLES or round(samples) > MAX_SAMPLES:
-            raise SimError(
-                f"duration / dt = {self.duration:g} s / {self.dt:g} s = {samples:.3g} samples is over the "
-                f"limit of {MAX_SAMPLES:.0e} samples (about 0.5 GB); shorten the duration or raise dt"
-            )
+        self._check_time()
         if (
             isinstance(self.substeps, bool)
             or not isinstance(self.substeps, int)
@@ -208,6 +186,36 @@ class SimSpec:
                 raise SimError(f"impulse_time must be within [0, duration] s, got {t!r}")
             object.__setattr__(self, "impulse_time", float(t))
         self._check_loop_options()
+
+    def _checked_x0(self) -> tuple[float, ...]:
+        """``x0`` as 4 finite floats within the start limits."""
+        try:
+            x0 = tuple(float(v) for v in self.x0)
+        except (TypeError, ValueError):
+            raise SimError(f"x0 must be 4 numbers, got {self.x0!r}") from None
+        if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
+            raise SimError(
+                f"x0 must be 4 finite numbers [theta, alpha, theta_dot, alpha_dot], got {self.x0!r}"
+            )
+        if max(abs(x0[0]), abs(x0[1])) > MAX_START_ANGLE or max(abs(x0[2]), abs(x0[3])) > DIVERGENCE_RATE:
+            raise SimError(
+                f"x0 must have angles within +-{MAX_START_ANGLE:g} rad and rates within "
+                f"+-{DIVERGENCE_RATE:g} rad/s, got {self.x0!r}"
+            )
+        return x0
+
+    def _check_time(self) -> None:
+        """The duration, the sample period and the samples they make."""
+        if not self.duration > 0:
+            raise SimError(f"duration must be > 0 s, got {self.duration:g}")
+        if not 1e-5 <= self.dt <= 0.1:
+            raise SimError(f"dt must be in [1e-5, 0.1] s, got {self.dt:g}")
+        samples = self.duration / self.dt  # may be inf (1e308 / 1e-5): compared before round()
+        if samples > 2 * MAX_SAMPLES or round(samples) > MAX_SAMPLES:
+            raise SimError(
+                f"duration / dt = {self.duration:g} s / {self.dt:g} s = {samples:.3g} samples is over the "
+                f"limit of {MAX_SAMPLES:.0e} samples (about 0.5 GB); shorten the duration or raise dt"
+            )
 
     def _check_loop_options(self) -> None:
         """The delay, the encoder counts and the choice of gains."""

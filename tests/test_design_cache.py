@@ -10,6 +10,7 @@ import dataclasses
 import math
 import random
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -31,42 +32,44 @@ def random_value(name: str, rng: random.Random, spec: DesignSpec) -> Any:
             return value
 
 
-def _draw(name: str, rng: random.Random, spec: DesignSpec) -> Any:
+def _poles(rng: random.Random) -> tuple[complex, ...] | None:
+    if rng.random() < 0.2:
+        return None
     u = rng.uniform
-    if name == "omega0":
-        return u(3.0, 30.0)
-    if name == "poles":
-        if rng.random() < 0.2:
-            return None
-        re, im = u(-12.0, -3.0), u(0.5, 6.0)
-        return (complex(u(-20.0, -8.0)), complex(u(-8.0, -2.0)), complex(re, im), complex(re, -im))
-    if name == "q":
-        return (u(0.5, 20.0), u(0.1, 10.0), u(0.0, 5.0), rng.choice([0.0, u(0.0, 2.0)]))
-    if name == "R":
-        return u(0.2, 5.0)
-    if name == "pid_inner":
-        return (u(50.0, 110.0), u(0.7, 0.9), u(0.8, 0.95))
-    if name == "pid_outer":
-        return (u(-25.0, -5.0), u(0.85, 0.98))
-    if name == "ts":
-        return u(0.004, 0.02)
-    if name == "zeta":
-        return u(0.4, 0.95)
-    if name == "tp":
-        return u(0.05, 0.3)
-    if name in ("energy_gain", "accel_max", "centring", "centring_damping"):
-        return u(1.0, 120.0)
-    if name == "energy_target":
-        return u(0.0, 0.5)
-    if name == "catch_enter_deg":
-        return u(1.0, spec.catch_exit_deg)
-    if name == "catch_exit_deg":
-        return u(spec.catch_enter_deg, 60.0)
-    if name == "ts_fb":
-        return u(2e-4, 5e-3)
-    if name == "delay_samples":
-        return rng.randint(0, 4)
-    raise AssertionError(f"no generator for DesignSpec field {name!r}: add one")
+    re, im = u(-12.0, -3.0), u(0.5, 6.0)
+    return (complex(u(-20.0, -8.0)), complex(u(-8.0, -2.0)), complex(re, im), complex(re, -im))
+
+
+#: A random value of each DesignSpec field, from the generator and the spec drawn so far.
+_DRAWS: dict[str, Callable[[random.Random, DesignSpec], Any]] = {
+    "omega0": lambda r, s: r.uniform(3.0, 30.0),
+    "poles": lambda r, s: _poles(r),
+    "q": lambda r, s: (
+        r.uniform(0.5, 20.0),
+        r.uniform(0.1, 10.0),
+        r.uniform(0.0, 5.0),
+        r.choice([0.0, r.uniform(0.0, 2.0)]),
+    ),
+    "R": lambda r, s: r.uniform(0.2, 5.0),
+    "pid_inner": lambda r, s: (r.uniform(50.0, 110.0), r.uniform(0.7, 0.9), r.uniform(0.8, 0.95)),
+    "pid_outer": lambda r, s: (r.uniform(-25.0, -5.0), r.uniform(0.85, 0.98)),
+    "ts": lambda r, s: r.uniform(0.004, 0.02),
+    "zeta": lambda r, s: r.uniform(0.4, 0.95),
+    "tp": lambda r, s: r.uniform(0.05, 0.3),
+    **dict.fromkeys(
+        ("energy_gain", "accel_max", "centring", "centring_damping"), lambda r, s: r.uniform(1.0, 120.0)
+    ),
+    "energy_target": lambda r, s: r.uniform(0.0, 0.5),
+    "catch_enter_deg": lambda r, s: r.uniform(1.0, s.catch_exit_deg),
+    "catch_exit_deg": lambda r, s: r.uniform(s.catch_enter_deg, 60.0),
+    "ts_fb": lambda r, s: r.uniform(2e-4, 5e-3),
+    "delay_samples": lambda r, s: r.randint(0, 4),
+}
+
+
+def _draw(name: str, rng: random.Random, spec: DesignSpec) -> Any:
+    assert name in _DRAWS, f"no generator for DesignSpec field {name!r}: add one"
+    return _DRAWS[name](rng, spec)
 
 
 def random_spec(rng: random.Random, base: DesignSpec, names: tuple[str, ...]) -> DesignSpec:
