@@ -118,6 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"initial preset: {', '.join(PRESETS)} (default paper)",
     )
     p.add_argument("--shared", action="store_true", help="one shared set of controls for every browser tab")
+    add_option(
+        p,
+        "--workers",
+        type=integer,
+        default=None,
+        help="worker processes, each serving some of the tabs (default: the number of cores)",
+    )
     p.set_defaults(func=cmd_serve)
     add_sweep_commands(sub)
     add_report_command(sub)

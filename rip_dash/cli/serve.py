@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 from typing import TYPE_CHECKING
 
@@ -35,14 +36,29 @@ def _check_host(host: str) -> None:
 def cmd_serve(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port must be in [0, 65535], got {args.port}")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {workers}")
     _check_host(args.host)
     load_preset(args.preset)  # fail here, in one line, on an unknown preset
     try:
         from rip_dash.ui import serve  # viser: only for the dashboard
+        from rip_dash.ui.web.pool import serve_workers
     except ImportError as exc:
         raise UsageError(f"the dashboard is not available: {exc}") from None
     try:
-        serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared)
+        if workers == 1 or args.shared:  # one process: viser serves the public port itself
+            serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared)
+        else:
+            _log_to_stderr()
+            serve_workers(host=args.host, port=args.port, preset=args.preset, workers=workers)
     except KeyboardInterrupt:
         pass
     return 0
+
+
+def _log_to_stderr() -> None:
+    import logging
+
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

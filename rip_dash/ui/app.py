@@ -23,6 +23,7 @@ from rip_dash.simulate import warm_up
 from rip_dash.ui import netlog
 from rip_dash.ui.layout import adapt_to_viewport
 from rip_dash.ui.session import Session
+from rip_dash.ui.web.restart import watch_restart
 
 __all__ = ["DashApp", "serve"]
 
@@ -126,6 +127,7 @@ class DashApp:
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        watch_restart(client)  # issue 14: tell a reconnecting tab its session is gone (own thread)
         if self.shared:
             return
         session = Session(
