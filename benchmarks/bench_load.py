@@ -150,8 +150,13 @@ class ViserClient:
     closed: bool = False
     close_code: int | None = None
     on_gains: Callable[[Received], None] | None = None
+    storage: dict[str, str] = field(default_factory=dict)  # the browser's localStorage
+    answer_storage: bool = True  # answer localStorage reads, as a browser does
+    headers: dict[str, str] = field(default_factory=dict)  # e.g. a Cookie, as a browser sends it
+    storage_sets: int = 0  # localStorage writes received on this connection
     ws: Any = None
     _reader: asyncio.Task | None = None
+    _replies: set[asyncio.Future] = field(default_factory=set)
 
     async def connect(self, timeout: float = 30.0) -> ViserClient:
         import viser
@@ -162,6 +167,7 @@ class ViserClient:
             max_size=None,
             compression=None,
             open_timeout=timeout,
+            additional_headers=self.headers or None,
         )
         self._reader = asyncio.ensure_future(self._read())
         await self.ws.send(encode(CAMERA))  # viser counts a client as connected at its first camera
@@ -183,6 +189,14 @@ class ViserClient:
 
     def _handle(self, m: dict[str, Any], server_ts: float, now: float) -> None:
         kind = m.get("type")
+        if kind == "LocalStorageSetItemMessage":
+            self.storage[m["key"]] = m["value"]
+            self.storage_sets += 1
+        elif kind == "LocalStorageGetItemRequestMessage" and self.answer_storage:
+            reply = {"type": "LocalStorageGetItemResponseMessage", "request_uuid": m["request_uuid"]}
+            reply.update(value=self.storage.get(m["key"]), error=None)
+            self._replies.add(task := asyncio.ensure_future(self.ws.send(encode(reply))))
+            task.add_done_callback(self._replies.discard)
         props = m.get("props")
         if isinstance(props, dict):  # a GUI-create message
             label = props.get("label")
@@ -280,10 +294,14 @@ class ServerProcess:
         stats_period: float = 1.0,
         log: Path | None = None,
         prototypes: list[str] | None = None,
+        workers: int | None = None,
     ) -> None:
         cmd = [sys.executable, str(Path(__file__).resolve()), "--serve", "--stats-period", str(stats_period)]
         if shared:
             cmd.append("--shared")
+        if workers is not None:  # the front and N worker processes (rip-dash serve --workers N)
+            cmd += ["--workers", str(workers)]
+        self.workers = workers
         if prototypes:
             cmd += ["--prototype", ",".join(prototypes)]
         self.log_path = log
@@ -295,12 +313,12 @@ class ServerProcess:
         self.latest: dict[str, Any] = {}
         self.history: list[tuple[float, dict[str, Any]]] = []
         line = ""
-        while not line.startswith("READY"):  # viser prints a banner first
+        while not line.startswith(("READY", "rip-dash: open")):  # viser prints a banner first
             line = self.proc.stdout.readline()
             if not line:
                 self.proc.kill()
                 raise RuntimeError("the server did not start (see its log)")
-        self.port = int(line.split()[1])
+        self.port = int(line.split()[1] if line.startswith("READY") else line.split()[2].rsplit(":", 1)[1])
         self.url = f"http://127.0.0.1:{self.port}"
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -313,13 +331,18 @@ class ServerProcess:
                 self.history.append((time.monotonic(), data))
 
     def usage(self) -> tuple[float, int, int]:
-        """(CPU time [s], RSS [bytes], threads) of the server now; the CPU time includes
+        """(CPU time [s], RSS [bytes], threads) of the server now; CPU time and RSS include
         its live child processes (worker processes, if it has any)."""
         cpu, rss, threads = _proc_stat(self.pid)
         for child in _children(self.pid):
             with contextlib.suppress(OSError):
-                cpu += _proc_stat(child)[0]
+                c_cpu, c_rss, _ = _proc_stat(child)
+                cpu, rss = cpu + c_cpu, rss + c_rss
         return cpu, rss, threads
+
+    def own_cpu(self) -> float:
+        """CPU time of the server's own process [s] (with workers: the front's)."""
+        return _proc_stat(self.pid)[0]
 
     def stop(self) -> None:
         self.proc.terminate()
@@ -329,6 +352,49 @@ class ServerProcess:
             self.proc.kill()
         if self._log is not subprocess.DEVNULL:
             self._log.close()
+
+
+class ServeCommand:
+    """``rip-dash serve ARGS`` as a user runs it (``python -m rip_dash serve``), in its own process.
+
+    :attr:`url` is read from the line it prints; :meth:`stop` sends SIGTERM (as a service
+    manager does) and waits.
+    """
+
+    def __init__(self, *args: str, log: Path | None = None) -> None:
+        self._log = open(log, "w") if log is not None else subprocess.DEVNULL
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "rip_dash", "serve", *args],
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+            cwd=str(ROOT),
+        )
+        self.pid = self.proc.pid
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.startswith("rip-dash: open "):
+                self.url = line.split()[2]
+                break
+        else:
+            raise RuntimeError(f"rip-dash serve {' '.join(args)} did not start (exit {self.proc.wait()})")
+        threading.Thread(target=lambda: [None for _ in self.proc.stdout], daemon=True).start()
+
+    def children(self) -> list[int]:
+        """Process ids of its child processes (its workers)."""
+        return _children(self.pid)
+
+    def stop(self, timeout: float = 30.0) -> int:
+        """SIGTERM, wait (SIGKILL after ``timeout``); the exit code."""
+        self.proc.terminate()
+        try:
+            code = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            code = self.proc.wait()
+        if self._log is not subprocess.DEVNULL:
+            self._log.close()
+        return code
 
 
 def _apply_prototypes(names: list[str]) -> None:
@@ -350,6 +416,16 @@ def _apply_prototypes(names: list[str]) -> None:
 
         cached = functools.lru_cache(maxsize=None)(gui_handles.svg_from_icon)
         gui_api.svg_from_icon = gui_handles.svg_from_icon = cached
+
+
+def _serve_workers_child(workers: int, shared: bool) -> None:
+    """``rip-dash serve --workers N`` on a free port (the front, always, also for N = 1)."""
+    import logging
+
+    from rip_dash.ui.web.pool import serve_workers
+
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    serve_workers(port=0, workers=workers, shared=shared)
 
 
 def _serve_child(shared: bool, stats_period: float, prototypes: list[str] | None = None) -> None:
@@ -451,6 +527,55 @@ def _resolve(changes: list[Change], rec: Received, value: float) -> None:
             ch.client_latency = rec.recv_ts - ch.sent
 
 
+async def open_tabs(url: str, clients: int, timeout: float = 120.0) -> tuple[list[ViserClient], list[float]]:
+    """Open ``clients`` tabs at once; each tab's time from its connect to its first results [s]."""
+    conns = [ViserClient(url) for _ in range(clients)]
+
+    async def one(c: ViserClient) -> float:
+        t0 = time.perf_counter()
+        await c.connect(timeout=timeout)
+        if not await c.ready(timeout):
+            raise RuntimeError("a client never got its widgets and first results")
+        return time.perf_counter() - t0
+
+    first = await asyncio.gather(*(one(c) for c in conns))
+    return conns, list(first)
+
+
+async def run_capacity(
+    url: str, clients: int, duration: float, values_per_client: int = 150
+) -> dict[str, Any]:
+    """Saturation: each of ``clients`` tabs sends its next q22 as soon as the results of its
+    last one arrive, for ``duration`` s; returns the changes per second completed."""
+    expected = [
+        {v: t for t, v in expected_gains(client_values(c, values_per_client)).items()} for c in range(clients)
+    ]
+    conns, _ = await open_tabs(url, clients)
+    await asyncio.sleep(2.0)  # let the tabs' own first work settle
+    done = [0] * clients
+    latencies: list[float] = []
+    stop_at = time.perf_counter() + duration
+
+    async def drive(k: int) -> None:
+        values = client_values(k, values_per_client)
+        i = 0
+        while time.perf_counter() < stop_at:
+            v = values[i % len(values)]
+            i += 1
+            sent = await conns[k].set_value(Q22_LABEL, str(v))
+            want = expected[k][v]
+            if not await conns[k].wait_for(lambda want=want: conns[k].gains[-1].text == want, 30.0):
+                raise RuntimeError(f"client {k}: no results for q22 = {v}")
+            latencies.append(conns[k].gains[-1].recv_ts - sent)
+            done[k] += 1
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(drive(k) for k in range(clients)))
+    wall = time.perf_counter() - t0
+    await asyncio.gather(*(c.close() for c in conns))
+    return {"clients": clients, "changes": sum(done), "per_s": sum(done) / wall, "latency": latencies}
+
+
 async def run_load(
     url: str,
     clients: int,
@@ -460,6 +585,7 @@ async def run_load(
     settle: float = 10.0,
     values_per_client: int | None = None,
     usage: Callable[[], tuple[float, int, int]] | None = None,
+    own_cpu: Callable[[], float] | None = None,
 ) -> dict[str, Any]:
     """Connect ``clients``, change q22 at ``rate`` per client for ``duration`` s; see the module doc."""
     senders = 1 if shared else clients
@@ -474,11 +600,7 @@ async def run_load(
     from rip_dash.ui.values import default_values
 
     initial = set(expected_gains([float(default_values()["q22"])]))
-    conns = [ViserClient(url) for _ in range(clients)]
-    await asyncio.gather(*(c.connect() for c in conns))
-    ok = await asyncio.gather(*(c.ready() for c in conns))
-    if not all(ok):
-        raise RuntimeError(f"{ok.count(False)} clients never got their widgets and first results")
+    conns, first = await open_tabs(url, clients)
     start_counts = [len(c.gains) for c in conns]
     changes: list[list[Change]] = [[] for _ in range(clients)]  # per receiving client
     crosstalk: list[str] = []
@@ -515,6 +637,7 @@ async def run_load(
             await asyncio.sleep(max(0.0, t0 + (i + 1) * period - time.perf_counter()))
 
     use0 = usage() if usage is not None else (0.0, 0, 0)
+    own0 = own_cpu() if own_cpu is not None else 0.0
     wall0 = time.perf_counter()
     await asyncio.gather(*(drive(k) for k in range(senders)))
     wall = time.perf_counter() - wall0
@@ -529,6 +652,7 @@ async def run_load(
     )
     await asyncio.sleep(0.5)  # anything still in flight would show up as a changed last text
     use1 = usage() if usage is not None else (0.0, 0, 0)
+    own1 = own_cpu() if own_cpu is not None else 0.0
     lost = [k for k, c in enumerate(conns) if not c.gains or c.gains[-1].text != expected_final[finals[k]]]
     closed = [k for k, c in enumerate(conns) if c.closed]
     received = sum(len(c.gains) - s for c, s in zip(conns, start_counts, strict=True))
@@ -538,6 +662,7 @@ async def run_load(
     return {
         "clients": clients,
         "shared": shared,
+        "first_results": first,
         "rate": rate,
         "duration": wall,
         "changes_sent": senders * n_changes,
@@ -552,6 +677,7 @@ async def run_load(
         "closed": closed,
         "bytes_in_per_client_per_s": bytes_in / clients / wall,
         "server_cpu_s": use1[0] - use0[0],
+        "own_cpu_s": own1 - own0,  # the server's own process: with workers, the front
         "cpu_share": (use1[0] - use0[0]) / (time.perf_counter() - wall0),
         "rss_start_mb": use0[1] / 2**20,
         "rss_end_mb": use1[1] / 2**20,
@@ -576,9 +702,12 @@ def run_once(
     profile: Path | None = None,
     log: Path | None = None,
     prototypes: list[str] | None = None,
+    workers: int | None = None,
+    capacity: float = 0.0,
+    capacity_clients: int = 30,
 ) -> dict[str, Any]:
     """Start a server process, run the load against it, return figures (see the module doc)."""
-    server = ServerProcess(shared=shared, log=log, prototypes=prototypes)
+    server = ServerProcess(shared=shared, log=log, prototypes=prototypes, workers=workers)
     spy = None
     try:
         time.sleep(1.0)
@@ -592,9 +721,18 @@ def run_once(
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
             )
-        res = asyncio.run(run_load(server.url, clients, rate, duration, shared=shared, usage=server.usage))
+        res = asyncio.run(
+            run_load(
+                server.url, clients, rate, duration, shared=shared, usage=server.usage, own_cpu=server.own_cpu
+            )
+        )
         time.sleep(1.0)
         cpu1, rss1, thr1 = server.usage()
+        res["load_average"] = os.getloadavg()
+        if capacity > 0:
+            time.sleep(2.0)
+            res["capacity"] = asyncio.run(run_capacity(server.url, capacity_clients, capacity))
+            res["capacity"]["load_average"] = os.getloadavg()
     finally:
         if spy is not None:
             spy.send_signal(2)  # SIGINT: py-spy writes what it has
@@ -604,6 +742,8 @@ def run_once(
     res.update(
         cpu_ms_per_change=1e3 * res["server_cpu_s"] / res["changes_sent"],
         cpu_ms_per_result=1e3 * res["server_cpu_s"] / max(1, res["gains_updates_received"]),
+        own_cpu_ms_per_change=1e3 * res["own_cpu_s"] / res["changes_sent"],
+        workers=workers,
         connect_cpu_s=cpu1 - cpu0 - res["server_cpu_s"],
         rss_before_mb=rss0 / 2**20,
         rss_after_mb=rss1 / 2**20,
@@ -627,6 +767,17 @@ def main(argv: list[str] | None = None) -> int:
         default="",
         help="measurement-only server patches: icons, switch",
     )
+    ap.add_argument(
+        "--workers", type=int, help="serve through the front with N worker processes (default: one DashApp)"
+    )
+    ap.add_argument(
+        *("--capacity", "--capacity-seconds"),
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="then S seconds of saturation (see run_capacity)",
+    )
+    ap.add_argument("--capacity-clients", type=int, default=30, help="tabs sending as fast as results come")
     ap.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--stats-period", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -635,17 +786,29 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"bench_load: error: unknown --prototype {', '.join(unknown)} (icons, switch)", file=sys.stderr)
         return 2
+    if args.serve and args.workers is not None:
+        _serve_workers_child(args.workers, args.shared)
+        return 0
     if args.serve:
         _serve_child(args.shared, args.stats_period, prototypes)
         return 0
     res = run_once(
-        args.clients, args.rate, args.duration, args.shared, args.profile, args.server_log, prototypes
+        *(args.clients, args.rate, args.duration, args.shared, args.profile, args.server_log, prototypes),
+        workers=args.workers,
+        capacity=args.capacity,
+        capacity_clients=args.capacity_clients,
     )
-    srv, cli = summary(res["server_latency"]), summary(res["client_latency"])
+    srv, cli, first = (summary(res[k]) for k in ("server_latency", "client_latency", "first_results"))
     print(
         f"clients={res['clients']}{' shared' if res['shared'] else ''} rate={res['rate']}/s "
         f"{'prototypes=' + ','.join(prototypes) + ' ' if prototypes else ''}"
+        f"{'workers=' + str(args.workers) + ' (front) ' if args.workers else 'one process (no front) '}"
         f"changes={res['changes_sent']} over {res['duration']:.1f} s"
+        f"  load average {' '.join(f'{x:.2f}' for x in res['load_average'])}"
+    )
+    print(
+        f"  tabs opened at once: first results median {first['median']:.0f} ms  p95 {first['p95']:.0f} ms"
+        f"  max {first['max']:.0f} ms"
     )
     print(
         f"  server latency  median {srv['median']:.0f} ms  p95 {srv['p95']:.0f} ms  max {srv['max']:.0f} ms"
@@ -663,6 +826,15 @@ def main(argv: list[str] | None = None) -> int:
         f"  in {res['bytes_in_per_client_per_s'] / 1e3:.0f} kB/s/client"
         f"  connect+close CPU {1e3 * res['connect_cpu_s'] / res['clients']:.0f} ms/tab"
     )
+    if args.workers:
+        print(f"  front CPU {res['own_cpu_ms_per_change']:.2f} ms/change (the parent process alone)")
+    if "capacity" in res:
+        cap, lat = res["capacity"], summary(res["capacity"]["latency"])
+        print(
+            f"  capacity: {cap['per_s']:.1f} changes/s with {cap['clients']} tabs sending as fast as results"
+            f" come (latency median {lat['median']:.0f} ms, p95 {lat['p95']:.0f} ms)"
+            f"  load average {' '.join(f'{x:.2f}' for x in cap['load_average'])}"
+        )
     ok = not res["lost"] and not res["crosstalk_count"] and not res["closed"]
     print(
         f"  nothing lost: {'yes' if ok else 'NO'} (lost {res['lost']}, cross-talk {res['crosstalk_count']},"

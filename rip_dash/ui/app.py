@@ -23,6 +23,7 @@ from rip_dash.simulate import warm_up
 from rip_dash.ui import netlog
 from rip_dash.ui.layout import adapt_to_viewport
 from rip_dash.ui.session import Session
+from rip_dash.ui.web import casts
 from rip_dash.ui.web.restart import watch_restart
 
 __all__ = ["DashApp", "serve"]
@@ -72,6 +73,7 @@ class DashApp:
             )
         t0 = time.perf_counter()
         netlog.install()  # a port probe logs one line, not a traceback
+        casts.install()  # issue 14: viser's prop casts without rebuilding type hints per call
         warm_up()
         server = viser.ViserServer(host=self.host, port=self.requested_port, label="rip-dash", verbose=False)
         self.server = server

@@ -33,7 +33,7 @@ MAX_HEAD = 64 * 1024
 HEAD_TIMEOUT = 30.0
 
 
-@dataclass
+@dataclass(eq=False)  # each backend is itself: compared and hashed by identity
 class Backend:
     """One dashboard process behind the front.
 

@@ -1,0 +1,63 @@
+"""viser's cast of assigned array props, without rebuilding its type hints on every call.
+
+viser 1.1.1 casts every value assigned to a handle's props in
+``AssignablePropsBase._cast_value_recursive``; for each array it builds the aliases
+``npt.NDArray[np.float16]``, ``[np.float32]`` and ``[np.float64]`` anew to compare the hint
+with (about 40 µs each), so one assignment of a 7-series uPlot ``data`` tuple costs about
+1 ms, three times per change (the response plots). :func:`install` replaces the method with
+the same comparisons against aliases built once: the same results, the same casts. It
+changes nothing unless viser is the version it was written for.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import viser
+from viser import _assignable_props_api as props_api
+
+__all__ = ["VISER_CAST", "cast_value_recursive", "install"]
+
+log = logging.getLogger("rip_dash.ui")
+
+_F16 = npt.NDArray[np.float16]
+_F32 = npt.NDArray[np.float32]
+_F64 = npt.NDArray[np.float64]
+_U8 = npt.NDArray[np.uint8]
+VISER_CAST = props_api.AssignablePropsBase._cast_value_recursive
+
+
+def cast_value_recursive(self: Any, hint: Any, value: Any, prop_name: str) -> Any:
+    """viser 1.1.1's ``_cast_value_recursive``, comparing against prebuilt aliases."""
+    if hint == _F16:
+        return np.asarray(value).astype(np.float16)
+    elif hint == _F32:
+        return np.asarray(value).astype(np.float32)
+    elif hint == _F64:
+        return np.asarray(value).astype(np.float64)
+    elif hint == _U8 and "color" in prop_name:
+        return props_api.colors_to_uint8(value)
+    if isinstance(value, np.ndarray):
+        return value
+    args = getattr(hint, "__args__", None)
+    if (
+        isinstance(value, tuple)
+        and getattr(hint, "__origin__", None) is tuple
+        and args is not None
+        and len(args) == 2
+        and args[1] is ...
+    ):
+        return tuple(self._cast_value_recursive(args[0], item, prop_name) for item in value)
+    return value
+
+
+def install() -> bool:
+    """Use the prebuilt aliases in viser's cast; True if installed (viser 1.1.1 only)."""
+    if viser.__version__ != "1.1.1" or not hasattr(props_api, "colors_to_uint8"):
+        log.info("viser %s: its prop casts are left as they are", viser.__version__)
+        return False
+    props_api.AssignablePropsBase._cast_value_recursive = cast_value_recursive  # type: ignore[method-assign]
+    return True
