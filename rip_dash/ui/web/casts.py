@@ -1,25 +1,33 @@
-"""viser's cast of assigned array props, without rebuilding its type hints on every call.
+"""viser's cast of assigned props, without rebuilding its type hints on every call.
 
 viser 1.1.1 casts every value assigned to a handle's props in
 ``AssignablePropsBase._cast_value_recursive``; for each array it builds the aliases
 ``npt.NDArray[np.float16]``, ``[np.float32]`` and ``[np.float64]`` anew to compare the hint
 with (about 40 µs each), so one assignment of a 7-series uPlot ``data`` tuple costs about
 1 ms, three times per change (the response plots). :func:`install` replaces the method with
-the same comparisons against aliases built once: the same results, the same casts. It
-changes nothing unless viser is the version it was written for.
+the same comparisons against aliases built once: the same results, the same casts.
+
+The hints themselves (``AssignablePropsBase._prop_hints``) are ``get_type_hints`` of the
+props class, evaluated once per HANDLE on its first assignment: a new tab's few hundred
+widgets spent about 12 % of the tab's connect CPU there (py-spy), under one lock shared by
+every thread. :func:`install` evaluates them once per props class.
+
+It changes nothing unless viser is the version it was written for.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
-from typing import Any
+import threading
+from typing import Any, get_type_hints
 
 import numpy as np
 import numpy.typing as npt
 import viser
 from viser import _assignable_props_api as props_api
 
-__all__ = ["VISER_CAST", "cast_value_recursive", "install"]
+__all__ = ["VISER_CAST", "cast_value_recursive", "install", "prop_hints"]
 
 log = logging.getLogger("rip_dash.ui")
 
@@ -54,10 +62,30 @@ def cast_value_recursive(self: Any, hint: Any, value: Any, prop_name: str) -> An
     return value
 
 
+_HINTS: dict[type, dict[str, Any]] = {}
+_HINTS_LOCK = threading.Lock()
+
+
+def prop_hints(self: Any) -> dict[str, Any]:
+    """``get_type_hints`` of a handle's props class, evaluated once per class (read-only)."""
+    kind = type(self._impl.props)
+    hints = _HINTS.get(kind)
+    if hints is None:
+        hints = get_type_hints(kind)
+        with _HINTS_LOCK:
+            hints = _HINTS.setdefault(kind, hints)
+    return hints
+
+
 def install() -> bool:
     """Use the prebuilt aliases in viser's cast; True if installed (viser 1.1.1 only)."""
     if viser.__version__ != "1.1.1" or not hasattr(props_api, "colors_to_uint8"):
         log.info("viser %s: its prop casts are left as they are", viser.__version__)
         return False
-    props_api.AssignablePropsBase._cast_value_recursive = cast_value_recursive  # type: ignore[method-assign]
+    base = props_api.AssignablePropsBase
+    base._cast_value_recursive = cast_value_recursive  # type: ignore[method-assign]
+    if isinstance(base.__dict__.get("_prop_hints"), functools.cached_property):
+        hints = functools.cached_property(prop_hints)
+        hints.__set_name__(base, "_prop_hints")
+        base._prop_hints = hints  # type: ignore[assignment]
     return True
