@@ -36,9 +36,25 @@ What is measured, per change
 ``--shared``: the server runs one shared session; viewer 0 changes ``q22`` and the latency
 of every viewer to the new gains text is recorded (target p95 <= 300 ms with 30 viewers).
 
+Phases (issue 14)
+----------------
+1. **Tabs opened at once**: all N clients connect together; each tab's time from its
+   connect to its first gains text (p50/p95/max).
+2. **Changes**: each client changes q22 ``--rate`` times a second for ``--duration`` s
+   (the figures above).
+3. **Capacity** (``--capacity S``): ``--capacity-clients`` tabs each send the next value as
+   soon as the results of the last one arrive, for S seconds; the changes per second the
+   server completes.
+
+``--workers N`` runs ``rip-dash serve --workers N`` (the front of
+:mod:`rip_dash.ui.web.front` and N worker processes; also with N = 1) instead of one
+:class:`~rip_dash.ui.DashApp`; CPU and RSS then sum the front and its workers, and the
+front's own CPU per change is printed.
+
 Usage::
 
     python benchmarks/bench_load.py --clients 30 [--rate 2] [--duration 60] [--shared]
+        [--workers N] [--capacity S] [--capacity-clients 30]
         [--json out.json] [--profile out.txt]   # --profile: py-spy samples of the server
 
 Target (issue 7): with 30 clients changing q22 twice a second, p95 <= 250 ms.
@@ -339,6 +355,10 @@ class ServerProcess:
                 c_cpu, c_rss, _ = _proc_stat(child)
                 cpu, rss = cpu + c_cpu, rss + c_rss
         return cpu, rss, threads
+
+    def children(self) -> list[int]:
+        """Process ids of the server's child processes (with workers: the workers)."""
+        return _children(self.pid)
 
     def own_cpu(self) -> float:
         """CPU time of the server's own process [s] (with workers: the front's)."""

@@ -78,6 +78,20 @@ def test_ten_tabs_get_their_own_results_and_nothing_is_lost() -> None:
 
 
 @pytest.mark.slow
+def test_ten_tabs_through_the_front_and_two_workers_get_their_own_results() -> None:
+    server = ServerProcess(workers=2)
+    try:
+        assert len(server.children()) == 2  # the front's two worker processes
+        res = asyncio.run(run_load(server.url, clients=10, rate=2.0, duration=10.0))
+    finally:
+        server.stop()
+    assert res["lost"] == [] and res["settled"], res["lost"]
+    assert res["crosstalk_count"] == 0, res["crosstalk"]
+    assert res["closed"] == [] and res["unresolved"] == 0
+    assert len(res["first_results"]) == 10 and res["changes_sent"] == 200
+
+
+@pytest.mark.slow
 def test_shared_session_one_change_reaches_30_viewers_quickly() -> None:
     server = ServerProcess(shared=True)
     try:
