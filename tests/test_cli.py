@@ -629,12 +629,17 @@ def test_serve_calls_the_dashboard(
     fake.serve = lambda **kw: calls.append(kw)  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "rip_dash.ui", fake)
     assert run(capsys, "serve")[0] == 0
-    assert calls[-1] == {"host": "127.0.0.1", "port": 8080, "preset": "paper", "shared": False}
+    cores = os.cpu_count() or 1  # --workers: one process per core by default
+    assert calls[-1] == {"host": "127.0.0.1", "port": 8080, "preset": "paper", "shared": False} | {
+        "workers": cores
+    }
     assert (
         run(capsys, "serve", "--host", "0.0.0.0", "--port", "9001", "--preset", "paper-pid", "--shared")[0]
         == 0
     )
-    assert calls[-1] == {"host": "0.0.0.0", "port": 9001, "preset": "paper-pid", "shared": True}
+    assert calls[-1] == {"host": "0.0.0.0", "port": 9001, "preset": "paper-pid", "shared": True} | {
+        "workers": cores
+    }
 
 
 def test_run_dash_script_is_serve(
@@ -648,7 +653,9 @@ def test_run_dash_script_is_serve(
     ns: dict[str, Any] = {"__name__": "run_dash"}
     exec(compile((REPO / "run_dash.py").read_text(), "run_dash.py", "exec"), ns)
     assert ns["main"]() == 0
-    assert calls == [{"host": "127.0.0.1", "port": 8123, "preset": "paper", "shared": False}]
+    cores = os.cpu_count() or 1
+    expected = {"host": "127.0.0.1", "port": 8123, "preset": "paper", "shared": False, "workers": cores}
+    assert calls == [expected]
     proc = subprocess.run(
         [sys.executable, str(REPO / "run_dash.py"), "--preset", "nope"],
         capture_output=True,

@@ -43,22 +43,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     load_preset(args.preset)  # fail here, in one line, on an unknown preset
     try:
         from rip_dash.ui import serve  # viser: only for the dashboard
-        from rip_dash.ui.web.pool import serve_workers
     except ImportError as exc:
         raise UsageError(f"the dashboard is not available: {exc}") from None
     try:
-        if workers == 1 or args.shared:  # one process: viser serves the public port itself
-            serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared)
-        else:
-            _log_to_stderr()
-            serve_workers(host=args.host, port=args.port, preset=args.preset, workers=workers)
+        serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared, workers=workers)
     except KeyboardInterrupt:
         pass
     return 0
-
-
-def _log_to_stderr() -> None:
-    import logging
-
-    if not logging.getLogger().handlers:
-        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

@@ -148,16 +148,26 @@ class DashApp:
         log.info("client %d disconnected", client.client_id)
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False) -> None:
+def serve(
+    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 1
+) -> None:
     """Run the dashboard until interrupted (what ``rip-dash serve`` calls).
 
     Parameters
     ----------
     host, port, preset, shared
         See :class:`DashApp`.
+    workers : int
+        Worker processes; above 1 (and not ``shared``), a front on ``host:port`` spreads
+        the tabs over them (:mod:`rip_dash.ui.web.pool`). With 1, this process serves.
     """
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if workers > 1 and not shared:  # issue 14: the front and its worker processes
+        from rip_dash.ui.web.pool import serve_workers
+
+        serve_workers(host=host, port=port, preset=preset, workers=workers)
+        return
     if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
         signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
