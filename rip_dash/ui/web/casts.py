@@ -12,6 +12,10 @@ props class, evaluated once per HANDLE on its first assignment: a new tab's few 
 widgets spent about 12 % of the tab's connect CPU there (py-spy), under one lock shared by
 every thread. :func:`install` evaluates them once per props class.
 
+:func:`warm_icons` reads the dashboard's icons into viser's icon cache at start: otherwise
+the first tabs opened together each open viser's 1.9 MB icon zip (the cache fills only when
+a first read has finished), which was 15 % of the CPU of 20 tabs opened at once.
+
 It changes nothing unless viser is the version it was written for.
 """
 
@@ -26,8 +30,12 @@ import numpy as np
 import numpy.typing as npt
 import viser
 from viser import _assignable_props_api as props_api
+from viser import _icons
 
-__all__ = ["VISER_CAST", "cast_value_recursive", "install", "prop_hints"]
+__all__ = ["VISER_CAST", "cast_value_recursive", "install", "prop_hints", "warm_icons"]
+
+#: The icons the dashboard's widgets use (rip_dash.ui.panel, rip_dash.ui.files).
+ICONS = (viser.Icon.REFRESH, viser.Icon.UPLOAD)
 
 log = logging.getLogger("rip_dash.ui")
 
@@ -77,6 +85,12 @@ def prop_hints(self: Any) -> dict[str, Any]:
     return hints
 
 
+def warm_icons(icons: tuple[str, ...] = ICONS) -> None:
+    """Read ``icons`` into viser's icon cache now (once, before any tab connects)."""
+    for icon in icons:
+        _icons.svg_from_icon(icon)
+
+
 def install() -> bool:
     """Use the prebuilt aliases in viser's cast; True if installed (viser 1.1.1 only)."""
     if viser.__version__ != "1.1.1" or not hasattr(props_api, "colors_to_uint8"):
@@ -88,4 +102,5 @@ def install() -> bool:
         hints = functools.cached_property(prop_hints)
         hints.__set_name__(base, "_prop_hints")
         base._prop_hints = hints  # type: ignore[assignment]
+    warm_icons()
     return True
