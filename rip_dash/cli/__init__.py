@@ -122,6 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
         p,
         "--workers",
         type=integer,
+        metavar="N",
         default=None,
         help="worker processes, each serving some of the tabs (default: the number of cores)",
     )

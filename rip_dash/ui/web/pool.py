@@ -181,6 +181,12 @@ def serve_workers(
     workers : int
         Worker processes (at least 1).
     """
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        log.warning(
+            "binding %s: the dashboard is reachable from other machines on this network, "
+            "without authentication",
+            host,
+        )
     pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared)
     backends = pool.start()
     try:
