@@ -422,12 +422,18 @@ def _apply_prototypes(names: list[str]) -> None:
 
     ``icons``: cache viser's icon lookup (it re-opens a 1.9 MB zip per icon);
     ``switch``: ``sys.setswitchinterval(0.5 ms)`` (default 5 ms), so the event loop's
-    thread waits less for the GIL behind the session workers. None of these is in the
+    thread waits less for the GIL behind the session workers; ``stock``: viser's own prop
+    casts, type hints and icon reads (:mod:`rip_dash.ui.web.casts` not installed), the
+    baseline of those cuts. None of these is in the
     package. (Earlier prototypes, now adopted or measured and rejected as the README
     says: computing in worker processes, a PID cache, skipping the detail views.)
     """
     import functools
 
+    if "stock" in names:  # the baseline of rip_dash.ui.web.casts
+        from rip_dash.ui.web import casts
+
+        casts.install = lambda: False
     if "switch" in names:  # hand the GIL over every 0.5 ms instead of 5 ms
         sys.setswitchinterval(0.0005)
     if "icons" in names:
@@ -785,7 +791,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--prototype",
         default="",
-        help="measurement-only server patches: icons, switch",
+        help="measurement-only server patches: icons, switch, stock",
     )
     ap.add_argument(
         "--workers", type=int, help="serve through the front with N worker processes (default: one DashApp)"
@@ -802,9 +808,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stats-period", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     prototypes = [p for p in args.prototype.split(",") if p]
-    unknown = sorted(set(prototypes) - {"icons", "switch"})
+    unknown = sorted(set(prototypes) - {"icons", "switch", "stock"})
     if unknown:
-        print(f"bench_load: error: unknown --prototype {', '.join(unknown)} (icons, switch)", file=sys.stderr)
+        known = "icons, switch, stock"
+        print(f"bench_load: error: unknown --prototype {', '.join(unknown)} ({known})", file=sys.stderr)
         return 2
     if args.serve and args.workers is not None:
         _serve_workers_child(args.workers, args.shared)
