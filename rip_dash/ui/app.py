@@ -142,9 +142,11 @@ class DashApp:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            session = self.sessions.pop(client.client_id, None)
+            session = self.sessions.get(client.client_id)
         if session is not None:
-            session.stop()
+            session.stop()  # before it leaves the registry: a session listed there is not stopped
+        with self._lock:
+            self.sessions.pop(client.client_id, None)
         log.info("client %d disconnected", client.client_id)
 
 
