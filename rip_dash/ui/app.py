@@ -144,7 +144,7 @@ class DashApp:
         with self._lock:
             session = self.sessions.get(client.client_id)
         if session is not None:
-            session.stop()  # before it leaves the registry: a session listed there is not stopped
+            session.stop()  # then it leaves the registry: one no longer listed has stopped
         with self._lock:
             self.sessions.pop(client.client_id, None)
         log.info("client %d disconnected", client.client_id)
