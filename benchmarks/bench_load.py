@@ -74,6 +74,16 @@ adds the shared run cache (rip_dash.ui.state) and the faster GLB trail:
     30  before  36 ms    2434 ms 6543 ms ~15 ms      278 -> 331 MB   (repeat)
     30  after   776 ms   3024 ms 4870 ms 15.4 ms     258 -> 301 MB   (repeat, 2748 of 3600)
     30  shared  25 ms    73 ms   177 ms  1.1 ms/viewer              (one change to 30 viewers)
+
+Measured 2026-12-21 (issue 14) on the same machine, other engineers' jobs running (1-minute
+load average in brackets); "w2" is ``--workers 2`` (the front and two workers), "one" the
+single process that ``--workers 1`` runs:
+
+    N   server  first results p95   changes median / p95      capacity (30 tabs, closed loop)
+    30  w2      1.56-2.43 s (5-9)   8-21 / 19-321 ms (5-9)    w2 131.8 vs w1 81.9 /s (4-6): 1.61x
+    30  one     2.29-6.80 s (3-14)  9-2070 / 200-3133 ms      w2 164.8 vs w1 75.0 /s (3-4): 2.20x
+    60  w2      3.67 s (7)          471 / 1053 ms (7)         front: 0.16-0.52 ms CPU a change
+    60  one     5.89 s (6)          1073 / 1615 ms (6)        (2-4 % of the workers' CPU)
 """
 
 from __future__ import annotations
@@ -743,6 +753,7 @@ def run_once(
                 [
                     *("py-spy", "record", "-p", str(server.pid), "-f", "raw", "-o", str(profile)),
                     *("-r", "200", "--gil", "--nonblocking", "-d", str(int(duration + 15))),
+                    *(("--subprocesses",) if workers is not None else ()),  # the front and its workers
                 ],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
