@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 from typing import TYPE_CHECKING
 
@@ -35,6 +36,9 @@ def _check_host(host: str) -> None:
 def cmd_serve(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port must be in [0, 65535], got {args.port}")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {workers}")
     _check_host(args.host)
     load_preset(args.preset)  # fail here, in one line, on an unknown preset
     try:
@@ -42,7 +46,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise UsageError(f"the dashboard is not available: {exc}") from None
     try:
-        serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared)
+        serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared, workers=workers)
     except KeyboardInterrupt:
         pass
     return 0

@@ -21,8 +21,9 @@ import viser
 from rip_dash.params import load_preset
 from rip_dash.simulate import warm_up
 from rip_dash.ui.session import Session
-from rip_dash.ui.web import netlog
+from rip_dash.ui.web import casts, netlog
 from rip_dash.ui.web.layout import adapt_to_viewport
+from rip_dash.ui.web.restart import watch_restart
 
 __all__ = ["DashApp", "serve"]
 
@@ -71,6 +72,7 @@ class DashApp:
             )
         t0 = time.perf_counter()
         netlog.install()  # a port probe logs one line, not a traceback
+        casts.install()  # issue 14: viser's prop casts without rebuilding type hints per call
         warm_up()
         server = viser.ViserServer(host=self.host, port=self.requested_port, label="rip-dash", verbose=False)
         self.server = server
@@ -126,6 +128,7 @@ class DashApp:
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        watch_restart(client)  # issue 14: tell a reconnecting tab its session is gone (own thread)
         if self.shared:
             return
         session = Session(
@@ -138,22 +141,34 @@ class DashApp:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            session = self.sessions.pop(client.client_id, None)
+            session = self.sessions.get(client.client_id)
         if session is not None:
-            session.stop()
+            session.stop()  # then it leaves the registry: one no longer listed has stopped
+        with self._lock:
+            self.sessions.pop(client.client_id, None)
         log.info("client %d disconnected", client.client_id)
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False) -> None:
+def serve(
+    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 1
+) -> None:
     """Run the dashboard until interrupted (what ``rip-dash serve`` calls).
 
     Parameters
     ----------
     host, port, preset, shared
         See :class:`DashApp`.
+    workers : int
+        Worker processes; above 1 (and not ``shared``), a front on ``host:port`` spreads
+        the tabs over them (:mod:`rip_dash.ui.web.pool`). With 1, this process serves.
     """
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if workers > 1 and not shared:  # issue 14: the front and its worker processes
+        from rip_dash.ui.web.pool import serve_workers
+
+        serve_workers(host=host, port=port, preset=preset, workers=workers)
+        return
     if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
         signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
