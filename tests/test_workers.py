@@ -77,6 +77,16 @@ def test_the_front_and_the_pool_never_import_viser() -> None:
         assert "rip_dash.ui.app" not in imported and "rip_dash.ui.session" not in imported
 
 
+def test_the_front_process_loads_no_viser() -> None:
+    """What ``rip-dash serve --workers 2`` imports before it becomes the front: no viser, no numba."""
+    code = (
+        "import sys; import rip_dash.cli.serve, rip_dash.ui, rip_dash.ui.launch, rip_dash.ui.web.pool; "
+        "print([m for m in ('viser', 'numba', 'rip_dash.ui.app') if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 def test_workers_must_be_at_least_one() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "rip_dash", "serve", "--workers", "0", "--port", "0"],

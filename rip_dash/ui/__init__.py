@@ -6,6 +6,7 @@ without blocking. See :mod:`rip_dash.ui.app`.
 Each folder is a room of the page:
 
 * :mod:`~rip_dash.ui.app`: the viser server, one session per tab or one shared;
+* :mod:`~rip_dash.ui.launch`: ``rip-dash serve``'s loop, one process or a front and its workers;
 * :mod:`~rip_dash.ui.session`: one session, the composition of the rooms below;
 * :mod:`~rip_dash.ui.page`: the page's layout: the panels and the results panel's tabs;
 * :mod:`rip_dash.ui.panel`: the left panel: the controls and their values (no viser),
@@ -21,6 +22,22 @@ Each folder is a room of the page:
   upload buttons, network logs, the latest-wins recompute thread.
 """
 
-from rip_dash.ui.app import DashApp, serve
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from rip_dash.ui.launch import serve
+
+if TYPE_CHECKING:
+    from rip_dash.ui.app import DashApp
 
 __all__ = ["DashApp", "serve"]
+
+
+def __getattr__(name: str) -> Any:
+    """``DashApp`` on first use: importing it loads viser, which the front process never needs."""
+    if name == "DashApp":
+        from rip_dash.ui.app import DashApp
+
+        return DashApp
+    raise AttributeError(f"module 'rip_dash.ui' has no attribute {name!r}")

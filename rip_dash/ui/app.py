@@ -1,7 +1,7 @@
 """The viser server of the dashboard: one session per browser tab, or one shared.
 
-:func:`serve` is what ``rip-dash serve`` calls; :class:`DashApp` is the same
-server without blocking, for tests and scripts::
+:class:`DashApp` starts it without blocking, for tests and scripts (``rip-dash serve``
+runs it through :func:`rip_dash.ui.launch.serve`)::
 
     app = DashApp(port=0).start()
     print(app.url)
@@ -12,7 +12,6 @@ server without blocking, for tests and scripts::
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 
@@ -25,7 +24,7 @@ from rip_dash.ui.web import casts, netlog
 from rip_dash.ui.web.layout import adapt_to_viewport
 from rip_dash.ui.web.restart import watch_restart
 
-__all__ = ["DashApp", "serve"]
+__all__ = ["DashApp"]
 
 log = logging.getLogger("rip_dash.ui")
 
@@ -147,42 +146,3 @@ class DashApp:
         with self._lock:
             self.sessions.pop(client.client_id, None)
         log.info("client %d disconnected", client.client_id)
-
-
-def serve(
-    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 1
-) -> None:
-    """Run the dashboard until interrupted (what ``rip-dash serve`` calls).
-
-    Parameters
-    ----------
-    host, port, preset, shared
-        See :class:`DashApp`.
-    workers : int
-        Worker processes; above 1 (and not ``shared``), a front on ``host:port`` spreads
-        the tabs over them (:mod:`rip_dash.ui.web.pool`). With 1, this process serves.
-    """
-    if not logging.getLogger().handlers:
-        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    if workers > 1 and not shared:  # issue 14: the front and its worker processes
-        from rip_dash.ui.web.pool import serve_workers
-
-        serve_workers(host=host, port=port, preset=preset, workers=workers)
-        return
-    if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
-        signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
-    print(
-        f"rip-dash: open {app.url} in a browser ({'one shared session' if shared else 'one session per tab'})"
-    )
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
-
-
-def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
