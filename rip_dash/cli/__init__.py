@@ -20,6 +20,10 @@ Commands
 ``report``
     One self-contained HTML report of the designs, runs and sweeps, with the inputs that
     reproduce it (:mod:`rip_dash.report.build`).
+``compare``
+    The LQR for several Q (and R) side by side (:mod:`~rip_dash.cli.compare`).
+``lab``
+    Guided labs: ``list``, ``check`` and ``grade`` (:mod:`~rip_dash.cli.lab`, :mod:`rip_dash.lab`).
 ``serve``
     The browser dashboard (:mod:`rip_dash.ui`, imported only here).
 
@@ -47,8 +51,10 @@ import os
 import sys
 
 from rip_dash import __version__
+from rip_dash.cli.compare import add_compare_command
 from rip_dash.cli.design import cmd_design, cmd_export
 from rip_dash.cli.identify import add_identify_command
+from rip_dash.cli.lab import add_lab_command
 from rip_dash.cli.options import (
     Parser,
     UsageError,
@@ -128,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_serve)
     add_sweep_commands(sub)
     add_report_command(sub)
+    add_compare_command(sub)
+    add_lab_command(sub)
     return parser
 
 
@@ -164,8 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         args.argv = tuple(argv)  # the command line, which the report shows
         if args.command is None:
             raise UsageError(
-                "choose a command: design, simulate, export, identify, robustness, roa, qmap, report or "
-                "serve (see rip-dash --help)"
+                "choose a command: design, simulate, export, identify, robustness, roa, qmap, report, "
+                "compare, lab or serve (see rip-dash --help)"
             )
         return int(args.func(args))
     except SystemExit as exc:  # --help and --version

@@ -1,0 +1,251 @@
+"""The results table an answer expression reads: one step's designs, runs and Table 1 metrics.
+
+A step's inputs are a preset and its ``set`` (:func:`step_specs`); :func:`results_table`
+computes them with the dashboard's own engine calls, the ones of
+``rip_dash.ui.results.state.compute`` (which cannot be imported here: it loads viser):
+:func:`rip_dash.design.design_all` once, then :func:`rip_dash.simulate.simulate` of the
+scenario with each stabiliser (``sim.replace(controller=key)``) and
+:func:`rip_dash.metrics.table1` of each run. The table is nested mappings of floats and
+tuples (complex numbers for poles); ``docs/labs.md`` lists every name with its unit.
+
+Sweeps (robustness, region of attraction) are not yet supported: a step's ``sweep`` key is
+refused by :func:`rip_dash.lab.model.load_lab`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from rip_dash.controllers import STABILISERS
+from rip_dash.design import DesignSpec, default_design
+from rip_dash.errors import RipDashError
+from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
+
+__all__ = [
+    "ALIASES",
+    "DESIGN_NAMES",
+    "EXTRA_NAMES",
+    "SIM_NAMES",
+    "LabInputError",
+    "metric_row",
+    "results_table",
+    "set_names",
+    "step_specs",
+]
+
+
+class LabInputError(RipDashError):
+    """A step's ``set`` that does not make valid engine inputs."""
+
+
+#: Design inputs (the JSON export's ``design`` section, DesignSpec's fields).
+DESIGN_NAMES: tuple[str, ...] = tuple(DesignSpec.__dataclass_fields__)
+#: Scenario inputs (the JSON export's ``sim`` section, SimSpec's fields; ``substeps`` left out).
+SIM_NAMES: tuple[str, ...] = (
+    "controller",
+    "swingup",
+    "model",
+    "x0",
+    "duration",
+    "dt",
+    "impulse_time",
+    "impulse",
+    "quantize",
+    "noise_std",
+    "seed",
+    "delay",
+    "counts",
+    "discrete",
+)
+#: Command-line option names that differ from the export's: ``--r`` is the LQR's R, ``--noise``.
+ALIASES: dict[str, str] = {"r": "R", "noise": "noise_std"}
+#: The lab's own names: a preset per step, the plant parameters (a table, like the export's
+#: ``params`` section), the dashboard's scenario choice and the initial pendulum angle.
+EXTRA_NAMES: tuple[str, ...] = ("preset", "params", "scenario", "alpha0_deg")
+
+
+def set_names() -> tuple[str, ...]:
+    """Every name a step's ``set`` accepts."""
+    return DESIGN_NAMES + SIM_NAMES + tuple(ALIASES) + EXTRA_NAMES
+
+
+def _canonical(settings: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in settings.items():
+        name = ALIASES.get(key, key)
+        if name in out:
+            raise LabInputError(f"set gives {name!r} twice (as {key!r} too)")
+        out[name] = value
+    return out
+
+
+def _seq(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+def step_specs(preset: str, settings: Mapping[str, Any]) -> tuple[str, PlantParams, DesignSpec, Any]:
+    """The preset, plant, design and scenario of a step: ``preset`` changed by ``settings``.
+
+    Unset design inputs are :func:`~rip_dash.design.default_design` of the plant, the
+    scenario is the default one with the preset's encoder counts (as ``rip-dash simulate``).
+
+    Raises
+    ------
+    LabInputError
+        An unknown name or a value the engine refuses.
+    """
+    from rip_dash.simulate import SimSpec  # numba kernel: only when a step is computed
+
+    s = _canonical(settings)
+    unknown = sorted(set(s) - set(set_names()))
+    if unknown:
+        raise LabInputError(f"unknown set name {unknown[0]!r}")
+    preset = s.pop("preset", preset)
+    if preset not in PRESETS:
+        raise LabInputError(f"unknown preset {preset!r}; the presets: {', '.join(PRESETS)}")
+    try:
+        params = load_preset(preset)
+        plant = s.pop("params", {})
+        if not isinstance(plant, Mapping) or not set(plant) <= set(PARAM_INFO):
+            raise LabInputError(f"params must be a table of plant parameters: {', '.join(PARAM_INFO)}")
+        if plant:
+            params = params.replace(**dict(plant))
+        design = default_design(load_preset(preset))
+        design_changes = {k: _seq(v) for k, v in s.items() if k in DESIGN_NAMES}
+        if design_changes.get("poles") is not None:
+            design_changes["poles"] = tuple(
+                complex(*p) if isinstance(p, tuple) else p for p in design_changes["poles"]
+            )
+        design = design.replace(**design_changes) if design_changes else design
+        sim_changes = {k: _seq(v) for k, v in s.items() if k in SIM_NAMES}
+        scenario = s.get("scenario")
+        if scenario is not None:
+            if scenario not in ("balance", "swingup"):
+                raise LabInputError(f"scenario must be 'balance' or 'swingup', got {scenario!r}")
+            sim_changes["swingup"] = scenario == "swingup"
+        sim = SimSpec(counts=preset_info(preset).encoder_counts)
+        if "alpha0_deg" in s:
+            x0 = list(sim_changes.get("x0", sim.x0))
+            x0[1] = math.radians(float(s["alpha0_deg"]))
+            sim_changes["x0"] = tuple(x0)
+        sim = sim.replace(**sim_changes) if sim_changes else sim
+    except LabInputError:
+        raise
+    except (RipDashError, TypeError, ValueError) as exc:
+        raise LabInputError(" ".join(str(exc).split())) from None
+    return preset, params, design, sim
+
+
+def _num(x: Any) -> Any:
+    c = complex(x)
+    return c.real if c.imag == 0.0 else c
+
+
+def _vec(a: Any) -> tuple[Any, ...]:
+    import numpy as np
+
+    return tuple(_num(v) for v in np.asarray(a).ravel())
+
+
+def _mat(a: Any) -> tuple[tuple[Any, ...], ...]:
+    import numpy as np
+
+    return tuple(_vec(row) for row in np.atleast_2d(np.asarray(a)))
+
+
+def _gains(sf: Any) -> dict[str, Any]:
+    return {"K": _vec(sf.K), "poles": _vec(sf.poles)}
+
+
+def _design_tables(designs: Any) -> dict[str, Any]:
+    import numpy as np
+
+    from rip_dash.design import sorted_eigvals
+
+    ol = sorted_eigvals(designs.A)
+    pid, su, disc = designs.pid, designs.swingup, designs.discrete
+    table: dict[str, Any] = {
+        "plant": {
+            "A": _mat(designs.A),
+            "B": _vec(designs.B),
+            "open_loop_poles": _vec(ol),
+            "unstable_pole": float(np.max(np.real(ol))),
+            "params": {k: float(v) for k, v in designs.params.to_dict().items() if v is not None},
+        },
+        "fsf": {**_gains(designs.fsf), "omega0": float(designs.spec.omega0)},
+        "lqr": {**_gains(designs.lqr), "q": _vec(designs.spec.q), "R": float(designs.spec.R)},
+        "pid": {
+            **{k: float(getattr(pid, k)) for k in ("ts", "Ki", "za", "zb", "Ko", "zc")},
+            **{
+                k: float(getattr(pid, k))
+                for k in ("gain_margin_db", "phase_margin_deg", "w_gain_cross", "w_phase_cross")
+            },
+            "closed_loop_poles": _vec(pid.closed_loop_poles),
+            "inner_poles": _vec(pid.inner_poles),
+            "spectral_radius": float(np.max(np.abs(pid.closed_loop_poles))),
+            "stable": 1.0 if pid.stable else 0.0,
+        },
+        "swingup": {
+            **{k: float(getattr(su, k)) for k in ("Kp", "Kd", "wn", "energy_gain", "energy_target")},
+            "poles": _vec(su.poles),
+        },
+    }
+    if disc is not None:
+        table["discrete"] = {
+            "ts": float(disc.ts),
+            "delay": float(disc.delay),
+            "fsf": _gains(disc.fsf),
+            "lqr": _gains(disc.lqr),
+        }
+    return table
+
+
+def metric_row(table: Any, run: Any) -> dict[str, Any]:
+    """A run's Table 1 as flat names: ``alpha_settling`` [s], ``alpha_overshoot`` [%], ...,
+    ``peak_V`` [V], ``catch_time`` [s] and ``balanced`` (1 or 0)."""
+    row: dict[str, Any] = {}
+    for signal in ("alpha", "theta"):
+        m = getattr(table, signal)
+        row[f"{signal}_rise"] = float(m.rise_time)
+        row[f"{signal}_settling"] = float(m.settling_time)
+        row[f"{signal}_overshoot"] = float(m.overshoot)
+        row[f"{signal}_ss_error"] = float(m.ss_error)
+        row[f"{signal}_peak"] = float(m.peak)
+    row["peak_V"] = float(table.peak_voltage)
+    row["catch_time"] = float(table.catch_time)
+    row["balanced"] = 1.0 if run.balanced and run.status == "ok" else 0.0
+    return row
+
+
+def results_table(params: PlantParams, design: DesignSpec, sim: Any) -> dict[str, Any]:
+    """The table of one step: ``plant``, ``fsf``, ``lqr``, ``pid``, ``swingup``, ``discrete``,
+    ``metrics.<controller>`` (each stabiliser that could be simulated) and ``problems``.
+
+    Raises
+    ------
+    LabInputError
+        If the design fails.
+    """
+    from rip_dash.design import design_all
+    from rip_dash.metrics import table1
+    from rip_dash.simulate import SimError, simulate
+
+    try:
+        designs = design_all(params, design)
+    except RipDashError as exc:
+        raise LabInputError(f"design failed: {' '.join(str(exc).split())}") from None
+    table = _design_tables(designs)
+    metrics: dict[str, Any] = {}
+    problems: dict[str, str] = {}
+    for key in STABILISERS:
+        try:
+            run = simulate(designs, sim.replace(controller=key))
+        except SimError as exc:
+            problems[key] = f"not simulated, {' '.join(str(exc).split())}"
+            continue
+        metrics[key] = metric_row(table1(run), run)
+    table["metrics"] = metrics
+    table["problems"] = problems
+    return table
