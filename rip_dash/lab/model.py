@@ -154,7 +154,12 @@ class _Lines:
 
 def _tolerance(value: Any) -> tuple[float, bool]:
     if isinstance(value, str) and value.strip().endswith("%"):
-        x = float(value.strip()[:-1])
+        try:
+            x = float(value.strip()[:-1])
+        except ValueError:
+            raise ValueError(
+                f"tolerance must be a number or a percentage such as '1%', got {value!r}"
+            ) from None
         if not (math.isfinite(x) and 0 <= x <= 100):
             raise ValueError("a relative tolerance must be from 0% to 100%")
         return x / 100.0, True
@@ -207,14 +212,17 @@ class _Checker:
         if not isinstance(steps_data, list) or not steps_data:
             self.err(1, "the lab has no steps: add at least one [[step]]")
             steps_data = []
-        steps = [self.step(k, s) for k, s in enumerate(steps_data) if isinstance(s, dict)]
+        steps = [self.step(k, s) for k, s in enumerate(steps_data)]
         if self.issues:
             return None
         questions = {q.id: (k, q) for k, s in enumerate(steps) for q in s.questions}  # type: ignore[union-attr]
         return Lab(title, str(preset), tuple(steps), reveal, source, questions)  # type: ignore[arg-type]
 
-    def step(self, k: int, data: dict[str, Any]) -> Step | None:
+    def step(self, k: int, data: Any) -> Step | None:
         line = self.lines.step(k)
+        if not isinstance(data, dict):
+            self.err(line, f"step {k + 1}: a step must be a table [[step]]")
+            return None
         for key in sorted(set(data) - _STEP_KEYS):
             self.err(self.lines.key(line, key), f"step {k + 1}: unknown field {key!r}")
         if "sweep" in data:
@@ -382,13 +390,14 @@ def parse_lab(text: str, file: str = "<lab>") -> Lab:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        raise LabError([Issue(file, int(m.group(1)) if m else 1, f"TOML syntax: {exc}")]) from None
+        line = int(m.group(1)) if m else max(1, len(text.splitlines()))  # "at end of document"
+        raise LabError([Issue(file, line, f"TOML syntax: {exc}")]) from None
     except RecursionError:
         raise LabError([Issue(file, 1, "TOML nested too deeply")]) from None
     checker = _Checker(file, text)
     lab = checker.lab(data, file)
     if lab is None:
-        raise LabError(checker.issues)
+        raise LabError(sorted(checker.issues, key=lambda i: i.line))
     return lab
 
 
