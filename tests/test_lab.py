@@ -193,7 +193,7 @@ title = "S1"
 set = { q = [6, 1, 1, 0], bogus = 3 }
 show = "Nowhere"
 lock = ["q", "zz"]
-sweep = "robustness"
+sweep = { kind = "robustness", samples = 9999 }
 
 [[step.question]]
 id = "a"
@@ -249,7 +249,7 @@ def test_every_error_is_reported_with_its_line() -> None:
         (7, "unknown set name 'bogus'"),
         (8, "unknown tab 'Nowhere'"),
         (9, "unknown lock name 'zz'"),
-        (10, "sweeps are not yet supported"),
+        (10, "sweep samples must be a whole number from 1 to 200"),
         (16, "bad answer expression: a call to __import__ is not allowed"),
         (17, "tolerance must be a number or a percentage"),
         (20, "duplicate question id 'a' (first on line 13)"),
@@ -635,3 +635,77 @@ def test_compare_r_per_q_and_bad_counts() -> None:
     assert proc.returncode == 2 and "--q" in proc.stderr
     proc = run_cli("compare", "--q", "1,2")
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+
+
+# --- sweeps ------------------------------------------------------------------------------
+
+SWEEP_LAB = """title = "Sweeps"
+
+[[step]]
+title = "ROA"
+set = { duration = 3 }
+sweep = { kind = "roa", controller = "lqr", alpha_deg = "-40:40:7", alpha_dot_deg = "-300:300:7" }
+show = "Region of attraction"
+
+[[step.question]]
+id = "area"
+ask = "basin area [deg^2/s]?"
+answer = "roa.area"
+
+[[step]]
+title = "Robustness"
+set = { duration = 3 }
+sweep = { kind = "robustness", samples = 12, tolerance = 20, controllers = ["fsf", "lqr"] }
+show = "Robustness"
+
+[[step.question]]
+id = "rate"
+ask = "LQR success rate?"
+answer = "robustness.lqr.success_rate"
+tolerance = 0.001
+"""
+
+
+@pytest.mark.parametrize(
+    ("sweep", "says"),
+    [
+        ('"roa"', "sweep must be a table"),
+        ('{ kind = "qmap" }', "sweep kind must be 'robustness' or 'roa'"),
+        ('{ kind = "roa", size = 3 }', "unknown roa sweep key 'size'"),
+        ('{ kind = "roa", alpha_deg = "-40:40:100" }', "more than 600"),
+        ('{ kind = "roa", alpha_deg = "40:-40:5" }', "finite LO < HI"),
+        ('{ kind = "roa", alpha_deg = "a:b" }', "must be a grid"),
+        ('{ kind = "roa", controller = "none" }', "sweep controller must be one of"),
+        ('{ kind = "robustness", tolerance = 100 }', "tolerance must be a percentage"),
+        ('{ kind = "robustness", controllers = ["xx"] }', "controllers must be a list"),
+        ('{ kind = "robustness", samples = 0 }', "samples must be a whole number"),
+    ],
+)
+def test_bad_sweeps_are_refused_with_their_line(sweep: str, says: str) -> None:
+    text = SWEEP_LAB.replace(
+        '{ kind = "roa", controller = "lqr", alpha_deg = "-40:40:7", alpha_dot_deg = "-300:300:7" }', sweep
+    )
+    with pytest.raises(LabError) as info:
+        parse_lab(text, "s.toml")
+    assert [(i.line, says in i.message) for i in info.value.issues] == [(6, True)], info.value.issues
+
+
+def test_sweep_answers_come_from_the_sweep_engine() -> None:
+    from rip_dash.design import default_design, design_all
+    from rip_dash.params import load_preset
+    from rip_dash.simulate import SimSpec
+    from rip_dash.sweeps.roa import region_of_attraction
+    from rip_dash.sweeps.robustness import robustness
+
+    lab = parse_lab(SWEEP_LAB, "s.toml")
+    e = expected_answers(lab)
+    params = load_preset("paper")
+    designs = design_all(params, default_design(params))
+    spec = SimSpec(duration=3.0)
+    region = region_of_attraction(
+        designs, "lqr", np.linspace(-40, 40, 7), np.linspace(-300, 300, 7), spec=spec
+    )
+    assert e["area"] == pytest.approx(region.area) and 0 < e["area"] < 80 * 600
+    summary = robustness(designs, spec, ("fsf", "lqr"), samples=12, tolerance=20.0, seed=0)
+    assert e["rate"] == summary["lqr"]["success_rate"]
+    assert grade(lab, {"area": e["area"] * 1.005, "rate": e["rate"]}).score == 2

@@ -73,7 +73,7 @@ def step_tables(lab: Lab) -> list[dict[str, Any]]:
     for k, step in enumerate(lab.steps):
         try:
             _, params, design, sim = step_specs(lab.preset, step.settings)
-            tables.append(results_table(params, design, sim))
+            tables.append(results_table(params, design, sim, step.sweep))
         except LabInputError as exc:
             issues.append(Issue(lab.source, step.line, f"step {k + 1}: {exc}"))
             tables.append({})

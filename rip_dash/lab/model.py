@@ -16,7 +16,7 @@ from typing import Any
 
 from rip_dash.errors import RipDashError
 from rip_dash.lab.expr import Compiled, ExprError, compile_expr
-from rip_dash.lab.results import ALIASES, set_names
+from rip_dash.lab.results import ALIASES, LabInputError, check_sweep, set_names
 from rip_dash.params import PRESETS
 
 __all__ = [
@@ -102,6 +102,7 @@ class Step:
     lock: tuple[str, ...]
     questions: tuple[Question, ...]
     line: int
+    sweep: dict[str, Any] | None = None  # checked by rip_dash.lab.results.check_sweep
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,8 +226,12 @@ class _Checker:
             return None
         for key in sorted(set(data) - _STEP_KEYS):
             self.err(self.lines.key(line, key), f"step {k + 1}: unknown field {key!r}")
+        sweep = None
         if "sweep" in data:
-            self.err(self.lines.key(line, "sweep"), f"step {k + 1}: sweeps are not yet supported in labs")
+            try:
+                sweep = check_sweep(data["sweep"])
+            except LabInputError as exc:
+                self.err(self.lines.key(line, "sweep"), f"step {k + 1}: {exc}")
         title = self.text_field(data, "title", line, True)
         text = self.text_field(data, "text", line, False)
         settings = data.get("set", {})
@@ -261,7 +266,7 @@ class _Checker:
             qs = []
         questions = [self.question(k, j, q, line) for j, q in enumerate(qs)]
         lock_t = tuple(ALIASES.get(n, n) for n in lock)
-        return Step(title, text, dict(settings), show, lock_t, tuple(q for q in questions if q), line)
+        return Step(title, text, dict(settings), show, lock_t, tuple(q for q in questions if q), line, sweep)
 
     def question(self, k: int, j: int, data: Any, step_line: int) -> Question | None:
         line = self.lines.question(step_line, j)

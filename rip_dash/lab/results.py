@@ -8,8 +8,10 @@ scenario with each stabiliser (``sim.replace(controller=key)``) and
 :func:`rip_dash.metrics.table1` of each run. The table is nested mappings of floats and
 tuples (complex numbers for poles); ``docs/labs.md`` lists every name with its unit.
 
-Sweeps (robustness, region of attraction) are not yet supported: a step's ``sweep`` key is
-refused by :func:`rip_dash.lab.model.load_lab`.
+A step's ``sweep`` (:func:`check_sweep`) adds the sweep's results, computed with the
+dashboard's sweep engine (:func:`rip_dash.sweeps.robustness.robustness`,
+:func:`rip_dash.sweeps.roa.region_of_attraction`, on the local backend): ``robustness.<controller>``
+or ``roa``. A lab's sweeps are kept small (:data:`MAX_SWEEP_RUNS` runs) so a lab check stays quick.
 """
 
 from __future__ import annotations
@@ -27,8 +29,10 @@ __all__ = [
     "ALIASES",
     "DESIGN_NAMES",
     "EXTRA_NAMES",
+    "MAX_SWEEP_RUNS",
     "SIM_NAMES",
     "LabInputError",
+    "check_sweep",
     "metric_row",
     "results_table",
     "set_names",
@@ -64,6 +68,135 @@ ALIASES: dict[str, str] = {"r": "R", "noise": "noise_std"}
 #: The lab's own names: a preset per step, the plant parameters (a table, like the export's
 #: ``params`` section), the dashboard's scenario choice and the initial pendulum angle.
 EXTRA_NAMES: tuple[str, ...] = ("preset", "params", "scenario", "alpha0_deg")
+
+
+#: Largest sweep a lab step may ask for [runs].
+MAX_SWEEP_RUNS = 600
+_SWEEP_KEYS = {
+    "robustness": {"kind", "samples", "tolerance", "seed", "controllers"},
+    "roa": {"kind", "controller", "alpha_deg", "alpha_dot_deg", "theta_dot_deg"},
+}
+
+
+def _whole(value: Any, name: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise LabInputError(f"sweep {name} must be a whole number from {lo} to {hi}, got {value!r}")
+    return value
+
+
+def _grid(value: Any, name: str) -> tuple[float, float, int]:
+    parts = str(value).split(":") if isinstance(value, str) else []
+    try:
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except (IndexError, ValueError):
+        raise LabInputError(
+            f"sweep {name} must be a grid 'LO:HI:N', e.g. '-30:30:9', got {value!r}"
+        ) from None
+    if len(parts) != 3 or not (math.isfinite(lo) and math.isfinite(hi) and hi > lo and 2 <= n <= 100):
+        raise LabInputError(f"sweep {name}: 'LO:HI:N' with finite LO < HI and N from 2 to 100, got {value!r}")
+    return lo, hi, n
+
+
+def check_sweep(sweep: Any) -> dict[str, Any]:
+    """A step's ``sweep`` table, checked and with its defaults.
+
+    ``{kind = "robustness", samples = 40, tolerance = 20, seed = 0, controllers = [...]}``
+    (tolerance in %, every stabiliser by default) or ``{kind = "roa", controller = "lqr",
+    alpha_deg = "-40:40:9", alpha_dot_deg = "-400:400:9", theta_dot_deg = 0}`` (the grids
+    in deg and deg/s).
+
+    Raises
+    ------
+    LabInputError
+        Not a table, an unknown kind or key, a bad value or more than :data:`MAX_SWEEP_RUNS` runs.
+    """
+    if not isinstance(sweep, Mapping):
+        raise LabInputError('sweep must be a table such as { kind = "robustness", samples = 40 }')
+    kind = sweep.get("kind")
+    if kind not in _SWEEP_KEYS:
+        raise LabInputError(f"sweep kind must be 'robustness' or 'roa', got {kind!r}")
+    unknown = sorted(set(sweep) - _SWEEP_KEYS[kind])
+    if unknown:
+        raise LabInputError(
+            f"unknown {kind} sweep key {unknown[0]!r}; the keys: {', '.join(sorted(_SWEEP_KEYS[kind]))}"
+        )
+    if kind == "robustness":
+        ctls = sweep.get("controllers", list(STABILISERS))
+        if not isinstance(ctls, list) or not ctls or not set(ctls) <= set(STABILISERS):
+            raise LabInputError(f"sweep controllers must be a list of {', '.join(STABILISERS)}")
+        samples = _whole(sweep.get("samples", 40), "samples", 1, MAX_SWEEP_RUNS // len(ctls))
+        tol = sweep.get("tolerance", 20)
+        if isinstance(tol, bool) or not isinstance(tol, int | float) or not 0 <= tol < 100:
+            raise LabInputError(f"sweep tolerance must be a percentage from 0 to 99, got {tol!r}")
+        seed = _whole(sweep.get("seed", 0), "seed", 0, 2**31 - 1)
+        return {
+            "kind": kind,
+            "samples": samples,
+            "tolerance": float(tol),
+            "seed": seed,
+            "controllers": tuple(ctls),
+        }
+    controller = sweep.get("controller", "lqr")
+    if controller not in STABILISERS:
+        raise LabInputError(f"sweep controller must be one of {', '.join(STABILISERS)}, got {controller!r}")
+    alpha = _grid(sweep.get("alpha_deg", "-40:40:9"), "alpha_deg")
+    alpha_dot = _grid(sweep.get("alpha_dot_deg", "-400:400:9"), "alpha_dot_deg")
+    if alpha[2] * alpha_dot[2] > MAX_SWEEP_RUNS:
+        raise LabInputError(f"the sweep has {alpha[2] * alpha_dot[2]} cells, more than {MAX_SWEEP_RUNS}")
+    theta_dot = sweep.get("theta_dot_deg", 0.0)
+    if isinstance(theta_dot, bool) or not isinstance(theta_dot, int | float) or not math.isfinite(theta_dot):
+        raise LabInputError(f"sweep theta_dot_deg must be a number, got {theta_dot!r}")
+    return {
+        "kind": kind,
+        "controller": controller,
+        "alpha_deg": alpha,
+        "alpha_dot_deg": alpha_dot,
+        "theta_dot_deg": float(theta_dot),
+    }
+
+
+def _sweep_table(designs: Any, sim: Any, sweep: Mapping[str, Any]) -> dict[str, Any]:
+    import numpy as np
+
+    if sweep["kind"] == "robustness":
+        from rip_dash.sweeps.robustness import robustness
+
+        summary = robustness(
+            designs,
+            sim,
+            sweep["controllers"],
+            samples=sweep["samples"],
+            tolerance=sweep["tolerance"],
+            seed=sweep["seed"],
+        )
+        return {
+            "robustness": {
+                name: {
+                    "success_rate": float(r["success_rate"]),
+                    "successes": float(r["successes"]),
+                    "n": float(r["n"]),
+                    "settling_median": _none_nan(r["settling_time"]["median"]),
+                    "peak_V_median": _none_nan(r["peak_voltage"]["median"]),
+                }
+                for name, r in summary.items()
+            }
+        }
+    from rip_dash.sweeps.roa import region_of_attraction
+
+    (a0, a1, na), (d0, d1, nd) = sweep["alpha_deg"], sweep["alpha_dot_deg"]
+    region = region_of_attraction(
+        designs,
+        sweep["controller"],
+        np.linspace(a0, a1, na),
+        np.linspace(d0, d1, nd),
+        theta_dot_deg=sweep["theta_dot_deg"],
+        spec=sim,
+    )
+    return {"roa": {"area": float(region.area), "fraction": float(region.fraction), "cells": float(na * nd)}}
+
+
+def _none_nan(x: Any) -> float:
+    return math.nan if x is None else float(x)
 
 
 def set_names() -> tuple[str, ...]:
@@ -219,9 +352,12 @@ def metric_row(table: Any, run: Any) -> dict[str, Any]:
     return row
 
 
-def results_table(params: PlantParams, design: DesignSpec, sim: Any) -> dict[str, Any]:
+def results_table(
+    params: PlantParams, design: DesignSpec, sim: Any, sweep: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """The table of one step: ``plant``, ``fsf``, ``lqr``, ``pid``, ``swingup``, ``discrete``,
-    ``metrics.<controller>`` (each stabiliser that could be simulated) and ``problems``.
+    ``metrics.<controller>`` (each stabiliser that could be simulated), ``problems``, and with
+    a ``sweep`` (checked by :func:`check_sweep`) ``robustness`` or ``roa``.
 
     Raises
     ------
@@ -248,4 +384,9 @@ def results_table(params: PlantParams, design: DesignSpec, sim: Any) -> dict[str
         metrics[key] = metric_row(table1(run), run)
     table["metrics"] = metrics
     table["problems"] = problems
+    if sweep is not None:
+        try:
+            table.update(_sweep_table(designs, sim, sweep))
+        except RipDashError as exc:
+            raise LabInputError(f"sweep failed: {' '.join(str(exc).split())}") from None
     return table
