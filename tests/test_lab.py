@@ -709,3 +709,44 @@ def test_sweep_answers_come_from_the_sweep_engine() -> None:
     summary = robustness(designs, spec, ("fsf", "lqr"), samples=12, tolerance=20.0, seed=0)
     assert e["rate"] == summary["lqr"]["success_rate"]
     assert grade(lab, {"area": e["area"] * 1.005, "rate": e["rate"]}).score == 2
+
+
+# --- docs/labs.md ------------------------------------------------------------------------
+
+
+def _docs() -> str:
+    return (ROOT / "docs" / "labs.md").read_text(encoding="utf-8")
+
+
+def test_the_docs_example_passes_check_and_its_answers_score_full_marks(tmp_path: Path) -> None:
+    text = _docs()
+    start = text.index("```toml", text.index("## A complete example")) + len("```toml\n")
+    lab = parse_lab(text[start : text.index("```", start)], "example.toml")
+    answers = json.loads(text[text.index("`ANSWERS.json` for it: `") + 24 :].split("`")[0])
+    assert set(answers) == set(lab.questions)
+    assert grade(lab, answers).score == len(answers)
+
+
+def test_the_docs_name_every_entry_of_the_results_table(paper) -> None:
+    lab, _ = paper
+    docs = _docs()
+    tables = step_tables(lab)
+    leaves: set[str] = set()
+
+    def walk(prefix: str, node: object) -> None:
+        if isinstance(node, dict) and node:
+            for key, value in node.items():
+                walk(f"{prefix}.{key}" if prefix else key, value)
+        else:
+            leaves.add(prefix)
+
+    for table in tables:
+        walk("", {k: v for k, v in table.items() if k != "problems"})
+    for leaf in sorted(leaves):
+        parts = leaf.split(".")
+        if parts[0] == "metrics":
+            assert f"metrics.<c>.{parts[2]}" in docs or f".{parts[2]}`" in docs, leaf
+        elif parts[:2] == ["plant", "params"]:
+            assert f"`{parts[2]}` [" in docs, leaf
+        else:
+            assert f"`{leaf}`" in docs or f"`{leaf}," in docs or f", `{leaf}`" in docs, leaf
