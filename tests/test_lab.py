@@ -307,6 +307,41 @@ def test_hostile_files_get_a_clear_message(tmp_path: Path) -> None:
         parse_lab("#" * (MAX_BYTES + 1))
 
 
+@pytest.mark.parametrize(
+    ("compare", "line", "says"),
+    [
+        ("compare = 3", 4, "'compare' must be a list of tables"),
+        ("compare = []", 4, "'compare' must be a list of tables"),
+        ("compare = [{ q = [1, 1, 1, 1] }, { zz = 1 }]", 4, "unknown compare name 'zz'"),
+        ("compare = [" + ", ".join(["{ R = 1 }"] * 9) + "]", 4, "compare has 9 designs, more than 8"),
+    ],
+)
+def test_bad_compare_lists(compare: str, line: int, says: str) -> None:
+    text = f'title = "x"\n[[step]]\ntitle = "s"\n{compare}\n'
+    with pytest.raises(LabError) as info:
+        parse_lab(text, "c.toml")
+    assert [(i.line, says in i.message) for i in info.value.issues] == [(line, True)], info.value.issues
+
+
+def test_compared_designs_are_each_a_results_table() -> None:
+    text = GOOD.replace(
+        'show = "Responses"', 'show = "Responses"\ncompare = [{ R = 4 }, { q = [1, 1, 1, 1] }]'
+    ).replace('"lqr.K[1]"', '"compare[0].lqr.K[1] - compare[1].lqr.K[1]"')
+    lab = parse_lab(text, "c.toml")
+    e = expected_answers(lab)
+    assert e["k"] == pytest.approx(
+        _lqr_gain((6, 1, 1, 0), 4.0)[1] - _lqr_gain((1, 1, 1, 1), 1.0)[1], rel=1e-8
+    )
+    with pytest.raises(LabError, match="out of range"):
+        expected_answers(parse_lab(text.replace("compare[1]", "compare[2]"), "c.toml"))
+
+
+def test_more_than_50_steps_are_refused() -> None:
+    text = 'title = "x"\n' + '[[step]]\ntitle = "s"\n' * 51
+    with pytest.raises(LabError, match="51 steps, more than 50"):
+        parse_lab(text, "many.toml")
+
+
 def test_the_step_inputs_take_the_export_and_cli_names() -> None:
     preset, params, design, sim = step_specs(
         "paper", {"q": [5, 20, 1, 0], "r": 2, "duration": 3, "noise": 0.001, "alpha0_deg": 10, "omega0": 12}
@@ -475,6 +510,12 @@ def test_the_shipped_run_answers_against_direct_runs(paper) -> None:
     peaks = [runs[c].peak_voltage for c in ("fsf", "lqr", "pid")]
     assert e["least_voltage"] == ["FSF", "LQR", "PID"][int(np.argmin(peaks))]
     assert e["pid_peak_V"] == pytest.approx(peaks[2], abs=1e-12)
+    qs = ((6, 1, 1, 0), (1, 1, 1, 1), (6, 10, 1, 0), (5, 20, 1, 0))  # the comparison step
+    lqr = [table1(simulate(design_all(params, default_design(params).replace(q=q)), SimSpec())) for q in qs]
+    names = ["Q1", "Q2", "Q3", "Q4"]
+    assert e["least_alpha_overshoot"] == names[int(np.argmin([m.alpha.overshoot for m in lqr]))]
+    assert e["slowest_theta"] == names[int(np.argmax([m.theta.settling_time for m in lqr]))]
+    assert e["largest_k_alpha"] == names[int(np.argmax([_lqr_gain(q)[1] for q in qs]))]
 
 
 def test_the_shipped_pid_margins_against_python_control(paper) -> None:
@@ -511,7 +552,7 @@ def test_lab_list_and_check() -> None:
     assert proc.returncode == 0 and proc.stdout.split()[0] == "paper" and "30 minutes" in proc.stdout
     proc = run_cli("lab", "check", "paper")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert proc.stdout.startswith("paper: ok, 8 steps")
+    assert proc.stdout.startswith("paper: ok, 9 steps")
 
 
 def test_lab_check_prints_file_line_per_error(tmp_path: Path) -> None:

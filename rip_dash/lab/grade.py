@@ -21,7 +21,7 @@ from typing import Any
 from rip_dash.errors import RipDashError
 from rip_dash.lab.expr import EvalError
 from rip_dash.lab.model import Issue, Lab, LabError, Question
-from rip_dash.lab.results import LabInputError, results_table, step_specs
+from rip_dash.lab.results import ALIASES, LabInputError, results_table, step_specs
 
 __all__ = ["MAX_ANSWER", "Graded", "Row", "expected_answers", "grade", "step_tables"]
 
@@ -73,13 +73,26 @@ def step_tables(lab: Lab) -> list[dict[str, Any]]:
     for k, step in enumerate(lab.steps):
         try:
             _, params, design, sim = step_specs(lab.preset, step.settings)
-            tables.append(results_table(params, design, sim, step.sweep))
+            table = results_table(params, design, sim, step.sweep)
+            if step.compare:
+                table["compare"] = tuple(
+                    results_table(*step_specs(lab.preset, _merged(step.settings, entry))[1:])
+                    for entry in step.compare
+                )
+            tables.append(table)
         except LabInputError as exc:
             issues.append(Issue(lab.source, step.line, f"step {k + 1}: {exc}"))
             tables.append({})
     if issues:
         raise LabError(issues)
     return tables
+
+
+def _merged(settings: Mapping[str, Any], entry: Mapping[str, Any]) -> dict[str, Any]:
+    """A compared design's inputs: ``entry`` over the step's ``settings`` (``r`` and ``R`` alike)."""
+    out = {ALIASES.get(k, k): v for k, v in settings.items()}
+    out.update({ALIASES.get(k, k): v for k, v in entry.items()})
+    return out
 
 
 def _expected(q: Question, table: Mapping[str, Any]) -> Any:

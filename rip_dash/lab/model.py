@@ -23,6 +23,9 @@ __all__ = [
     "KINDS",
     "LABS_DIR",
     "MAX_BYTES",
+    "MAX_COMPARE",
+    "MAX_QUESTIONS",
+    "MAX_STEPS",
     "TABS",
     "Issue",
     "Lab",
@@ -39,6 +42,10 @@ __all__ = [
 LABS_DIR = Path(__file__).resolve().parent.parent / "data" / "labs"
 #: Largest lab file read [bytes].
 MAX_BYTES = 1_000_000
+#: Most steps in a lab, questions in a step, and designs compared in a step.
+MAX_STEPS = 50
+MAX_QUESTIONS = 50
+MAX_COMPARE = 8
 KINDS = ("number", "choice", "text")
 #: The results views a step may ``show`` (the keys of rip_dash.ui.page.RESULTS_LAYOUT's views).
 TABS = (
@@ -51,7 +58,7 @@ TABS = (
     "Q landscape",
 )
 _LAB_KEYS = {"title", "preset", "step", "reveal", "description"}
-_STEP_KEYS = {"title", "text", "set", "show", "lock", "question", "sweep"}
+_STEP_KEYS = {"title", "text", "set", "show", "lock", "question", "sweep", "compare"}
 _QUESTION_KEYS = {"id", "ask", "kind", "answer", "tolerance", "options"}
 _ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -103,6 +110,7 @@ class Step:
     questions: tuple[Question, ...]
     line: int
     sweep: dict[str, Any] | None = None  # checked by rip_dash.lab.results.check_sweep
+    compare: tuple[dict[str, Any], ...] = ()  # designs compared: set names over the step's set
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,6 +221,11 @@ class _Checker:
         if not isinstance(steps_data, list) or not steps_data:
             self.err(1, "the lab has no steps: add at least one [[step]]")
             steps_data = []
+        if len(steps_data) > MAX_STEPS:
+            self.err(
+                self.lines.step(MAX_STEPS), f"the lab has {len(steps_data)} steps, more than {MAX_STEPS}"
+            )
+            steps_data = steps_data[:MAX_STEPS]
         steps = [self.step(k, s) for k, s in enumerate(steps_data)]
         if self.issues:
             return None
@@ -247,6 +260,7 @@ class _Checker:
             self.err(
                 self.lines.word(set_line, "preset"), f"step {k + 1}: unknown preset {settings['preset']!r}"
             )
+        compare = self.compare(k, data.get("compare"), line, names)
         show = data.get("show")
         if show is not None and show not in TABS:
             self.err(
@@ -264,9 +278,32 @@ class _Checker:
         if not isinstance(qs, list):
             self.err(line, f"step {k + 1}: 'question' must be an array of tables [[step.question]]")
             qs = []
+        if len(qs) > MAX_QUESTIONS:
+            self.err(line, f"step {k + 1}: {len(qs)} questions, more than {MAX_QUESTIONS}")
+            qs = qs[:MAX_QUESTIONS]
         questions = [self.question(k, j, q, line) for j, q in enumerate(qs)]
         lock_t = tuple(ALIASES.get(n, n) for n in lock)
-        return Step(title, text, dict(settings), show, lock_t, tuple(q for q in questions if q), line, sweep)
+        return Step(
+            title, text, dict(settings), show, lock_t, tuple(q for q in questions if q), line, sweep, compare
+        )
+
+    def compare(self, k: int, value: Any, line: int, names: set[str]) -> tuple[dict[str, Any], ...]:
+        """The designs a step compares: tables of ``set`` names, each applied over the step's ``set``."""
+        if value is None:
+            return ()
+        cline = self.lines.key(line, "compare")
+        if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
+            self.err(
+                cline, f"step {k + 1}: 'compare' must be a list of tables, e.g. [{{ q = [6, 1, 1, 0] }}]"
+            )
+            return ()
+        if len(value) > MAX_COMPARE:
+            self.err(cline, f"step {k + 1}: compare has {len(value)} designs, more than {MAX_COMPARE}")
+        for entry in value:
+            for key in entry:
+                if key not in names:
+                    self.err(self.lines.word(cline, key), f"step {k + 1}: unknown compare name {key!r}")
+        return tuple(dict(v) for v in value[:MAX_COMPARE])
 
     def question(self, k: int, j: int, data: Any, step_line: int) -> Question | None:
         line = self.lines.question(step_line, j)
