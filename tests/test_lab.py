@@ -571,6 +571,14 @@ def test_lab_check_prints_file_line_per_error(tmp_path: Path) -> None:
     assert proc.returncode == 2 and proc.stdout.startswith(f"{path}:14: step 1, question 'k': no name 'Kx'")
     proc = run_cli("lab", "check", str(tmp_path / "none.toml"))
     assert proc.returncode == 2 and "none.toml:1: cannot read the file" in proc.stdout
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"title = 'x'\n" + b"#" * (10 * 1024 * 1024))
+    proc = run_cli("lab", "check", str(big))
+    assert (
+        proc.returncode == 2
+        and proc.stdout
+        == f"{big}:1: the file is {big.stat().st_size} bytes, larger than 1000000: not a lab\n"
+    )
 
 
 def test_lab_grade(tmp_path: Path, paper) -> None:

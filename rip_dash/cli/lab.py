@@ -40,12 +40,12 @@ def _no_subcommand(args: argparse.Namespace) -> int:
 
 
 def cmd_lab_list(args: argparse.Namespace) -> int:
-    from rip_dash.lab.model import find_lab, parse_lab, shipped_labs
+    from rip_dash.lab.model import LabError, load_lab, shipped_labs
 
     for name in shipped_labs():
         try:
-            title = parse_lab(find_lab(name).read_text(encoding="utf-8"), name).title
-        except Exception:  # a broken shipped lab is still listed
+            title = load_lab(name).title
+        except LabError:  # a broken shipped lab is still listed
             title = "(does not pass lab check)"
         print(f"{name:16} {title}")
     return 0
