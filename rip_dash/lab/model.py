@@ -467,13 +467,13 @@ def load_lab(name_or_path: str) -> Lab:
     file = str(name_or_path)
     try:
         size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise LabError([Issue(file, 1, f"the file is {size} bytes, larger than {MAX_BYTES}: not a lab")])
-        raw = path.read_bytes()
+        raw = b"" if size > MAX_BYTES else path.read_bytes()
     except OSError as exc:
         raise LabError([Issue(file, 1, f"cannot read the file: {exc.strerror or exc}")]) from None
     except ValueError as exc:  # a NUL in the path
         raise LabError([Issue(file, 1, f"cannot read the file: {exc}")]) from None
+    if size > MAX_BYTES:
+        raise LabError([Issue(file, 1, f"the file is {size} bytes, larger than {MAX_BYTES}: not a lab")])
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
