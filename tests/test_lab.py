@@ -520,7 +520,8 @@ def test_the_shipped_run_answers_against_direct_runs(paper) -> None:
 
 def test_the_shipped_pid_margins_against_python_control(paper) -> None:
     """Gain and phase margin of L = C2 G_theta / (1 + C1 G_alpha) on the paper-pid plant."""
-    control = pytest.importorskip("control")
+    import control  # a dependency of rip_dash: installed wherever the tests run
+
     from rip_dash.linearization import linearize
     from rip_dash.params import load_preset
 
