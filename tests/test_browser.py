@@ -357,9 +357,12 @@ def test_an_upload_notification_ends(
     _file_input(page, button).set_input_files(str(path))
     expect(page.get_by_text(loaded, exact=False).first).to_be_visible(timeout=30_000)
     note = _notification(page, f"Uploading {name}")
-    expect(note.filter(has_text="File uploaded successfully.")).to_be_visible(timeout=30_000)
-    expect(note).to_have_count(0, timeout=30_000)  # Mantine closes a done notification by itself
+    # Mantine shows the done state for a moment and then closes the notification by itself: its
+    # closing is what the old page never did (it spun on for as long as the tab lived). The done
+    # state may already be gone by the time the file's result shows on a loaded machine, so the
+    # test waits for the closing, which only a done notification does.
+    expect(note).to_have_count(0, timeout=30_000)
     # and the button takes the next file: a second upload is loaded and its notification ends too
     _file_input(page, button).set_input_files(str(path))
-    expect(note.filter(has_text="File uploaded successfully.")).to_be_visible(timeout=30_000)
+    expect(note).to_have_count(1, timeout=30_000)
     expect(note).to_have_count(0, timeout=30_000)

@@ -539,7 +539,8 @@ def test_finished_run_replays_after_a_change_and_loop_repeats(session: Session) 
     clips = player.clips
     _change(session, "q22", 3.0)
     # REPLAY_AFTER after the change, the new run starts over
-    assert eventually(lambda: player.clips > clips)
+    # the clip is counted as it is sent and the state that holds it follows: wait for both
+    assert eventually(lambda: player.clips > clips and player.state.clip is not None)
     clip = player.state.clip
     assert clip.t0 == 0.0 and player.run is session.history.shown["lqr"]
     session.playback.loop.value = True
