@@ -18,8 +18,9 @@ import time
 from pathlib import Path
 
 import pytest
+from tabs import change_and_check, open_tabs
 
-from benchmarks.bench_load import Q22_LABEL, ServeCommand, ViserClient, expected_gains
+from benchmarks.bench_load import ServeCommand, ViserClient
 from rip_dash.ui.web import restart
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,32 +105,6 @@ def _notice(c: ViserClient) -> bool:
     return any(restart.NOTICE in m for m in c.markdown.values())
 
 
-async def _open(
-    url: str, cookies: list[str], storages: list[dict[str, str]] | None = None
-) -> list[ViserClient]:
-    conns = [
-        ViserClient(url, headers={"Cookie": ck}, storage=dict(storages[k]) if storages else {})
-        for k, ck in enumerate(cookies)
-    ]
-    await asyncio.gather(*(c.connect() for c in conns))
-    assert all(await asyncio.gather(*(c.ready() for c in conns)))
-    assert all(await asyncio.gather(*(c.wait_for(lambda c=c: c.storage_sets > 0) for c in conns)))
-    return conns
-
-
-async def _check_gains(conns: list[ViserClient], values: list[float]) -> None:
-    texts = {v: t for t, v in expected_gains(values).items()}
-    for c, v in zip(conns, values, strict=True):
-        await c.set_value(Q22_LABEL, str(v))
-    ok = await asyncio.gather(
-        *(
-            c.wait_for(lambda c=c, v=v: c.gains[-1].text == texts[v], 30.0)
-            for c, v in zip(conns, values, strict=True)
-        )
-    )
-    assert all(ok)
-
-
 def test_ten_browsers_through_nginx_stay_on_their_backend_and_survive_one_stopping(tmp_path: Path) -> None:
     ports = [_free_port(), _free_port()]
     serves = [
@@ -142,16 +117,16 @@ def test_ten_browsers_through_nginx_stay_on_their_backend_and_survive_one_stoppi
 
         async def scenario() -> None:
             cookies = [nginx.cookie() for _ in range(10)]
-            conns = await _open(nginx.url, cookies)
+            conns = await open_tabs(nginx.url, cookies=cookies)
             owners = [_backend(c) for c in conns]
             while len(set(owners)) < 2:  # ten random cookies all on one backend (p = 2 ** -9): one more
                 cookies.append(nginx.cookie())
-                conns += await _open(nginx.url, cookies[-1:])
+                conns += await open_tabs(nginx.url, cookies=cookies[-1:])
                 owners.append(_backend(conns[-1]))
             assert not any(_notice(c) for c in conns)
-            await _check_gains(conns, [2.0 + 15 * k for k in range(len(conns))])
+            await change_and_check(conns, [2.0 + 15 * k for k in range(len(conns))])
             # sticky: a second tab of the same browser lands on the same backend
-            second = await _open(nginx.url, cookies[:4], [c.storage for c in conns[:4]])
+            second = await open_tabs(nginx.url, cookies=cookies[:4], storages=[c.storage for c in conns[:4]])
             assert [_backend(c) for c in second] == owners[:4]
             assert not any(_notice(c) for c in second)  # a live session of this boot: no notice
             await asyncio.gather(*(c.close() for c in second))
@@ -164,13 +139,15 @@ def test_ten_browsers_through_nginx_stay_on_their_backend_and_survive_one_stoppi
                 await asyncio.gather(*(conns[k].wait_for(lambda k=k: conns[k].closed, 20.0) for k in lost))
             )
             assert not any(conns[k].closed for k in kept)
-            await _check_gains([conns[k] for k in kept], [3.0 + 15 * k for k in kept])  # the others go on
+            await change_and_check([conns[k] for k in kept], [3.0 + 15 * k for k in kept])  # the others go on
             # the lost tabs reconnect (same cookie, same localStorage): the other backend, with the notice
-            again = await _open(nginx.url, [cookies[k] for k in lost], [conns[k].storage for k in lost])
+            again = await open_tabs(
+                nginx.url, cookies=[cookies[k] for k in lost], storages=[conns[k].storage for k in lost]
+            )
             assert {_backend(c) for c in again} == {owners[kept[0]]}
             assert all(await asyncio.gather(*(c.wait_for(lambda c=c: _notice(c), 20.0) for c in again)))
             assert not any(_notice(conns[k]) for k in kept)
-            await _check_gains(again, [4.0 + 15 * k for k in lost])
+            await change_and_check(again, [4.0 + 15 * k for k in lost])
             await asyncio.gather(*(c.close() for c in conns + again))
 
         asyncio.run(scenario())

@@ -17,8 +17,9 @@ import time
 from pathlib import Path
 
 import pytest
+from tabs import change_and_check, open_tabs
 
-from benchmarks.bench_load import Q22_LABEL, ServeCommand, ViserClient, expected_gains
+from benchmarks.bench_load import ServeCommand, ViserClient
 from rip_dash.ui.web import restart
 from rip_dash.ui.web.front import Backend, Front, is_websocket, parse_head
 
@@ -98,28 +99,6 @@ def test_workers_must_be_at_least_one() -> None:
 
 
 # --------------------------------------------------------------------------- processes
-async def _tabs(url: str, n: int) -> list[ViserClient]:
-    conns = [ViserClient(url) for _ in range(n)]
-    await asyncio.gather(*(c.connect() for c in conns))
-    assert all(await asyncio.gather(*(c.ready() for c in conns)))
-    assert all(await asyncio.gather(*(c.wait_for(lambda c=c: c.storage_sets > 0) for c in conns)))
-    return conns
-
-
-async def _change_and_check(conns: list[ViserClient], values: list[float]) -> None:
-    """Each tab sends its own q22; each must show the gains of a fresh design of its own value."""
-    texts = {v: t for t, v in expected_gains(values).items()}
-    for c, v in zip(conns, values, strict=True):
-        await c.set_value(Q22_LABEL, str(v))
-    ok = await asyncio.gather(
-        *(
-            c.wait_for(lambda c=c, v=v: c.gains[-1].text == texts[v], 30.0)
-            for c, v in zip(conns, values, strict=True)
-        )
-    )
-    assert all(ok), [c.gains[-1].text[:60] for c in conns]
-
-
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -144,17 +123,17 @@ def test_tabs_spread_over_two_workers_and_a_dead_worker_loses_only_its_own(tmp_p
         assert len(workers) == 2
 
         async def scenario() -> None:
-            conns = await _tabs(serve.url, 6)
+            conns = await open_tabs(serve.url, 6)
             pids = [int(c.storage[restart.KEY].rpartition(":")[2]) for c in conns]
             assert sorted(pids.count(w) for w in workers) == [3, 3], pids  # spread by load
             assert not any(restart.NOTICE in m for c in conns for m in c.markdown.values())
-            await _change_and_check(conns, [2.0 + 15 * k for k in range(6)])
+            await change_and_check(conns, [2.0 + 15 * k for k in range(6)])
             victim = workers[0]
             os.kill(victim, signal.SIGKILL)  # a worker crashes
             lost = [c for c, p in zip(conns, pids, strict=True) if p == victim]
             kept = [c for c, p in zip(conns, pids, strict=True) if p != victim]
             assert all(await asyncio.gather(*(c.wait_for(lambda c=c: c.closed, 20.0) for c in lost)))
-            await _change_and_check(kept, [3.0 + 15 * k for k in range(3)])  # the others go on
+            await change_and_check(kept, [3.0 + 15 * k for k in range(3)])  # the others go on
             # the lost tabs reconnect, as the browser does, with their localStorage
             again = [ViserClient(serve.url, storage=dict(c.storage)) for c in lost]
             await asyncio.gather(*(c.connect() for c in again))
@@ -162,7 +141,7 @@ def test_tabs_spread_over_two_workers_and_a_dead_worker_loses_only_its_own(tmp_p
             notice = lambda c: any(restart.NOTICE in m for m in c.markdown.values())  # noqa: E731
             assert all(await asyncio.gather(*(c.wait_for(lambda c=c: notice(c), 20.0) for c in again)))
             assert not any(notice(c) for c in kept)
-            await _change_and_check(again, [4.0 + 15 * k for k in range(3)])
+            await change_and_check(again, [4.0 + 15 * k for k in range(3)])
             await asyncio.gather(*(c.close() for c in conns + again))
 
         asyncio.run(scenario())
