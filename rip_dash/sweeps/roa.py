@@ -159,14 +159,19 @@ class RegionMap:
 
     @classmethod
     def from_outcomes(cls, recipe: RegionRecipe, outcomes: Outcomes) -> RegionMap:
+        return cls.from_cells(recipe, outcomes.success, outcomes.settling_time)
+
+    @classmethod
+    def from_cells(cls, recipe: RegionRecipe, success: np.ndarray, settling_time: np.ndarray) -> RegionMap:
+        """The map of ``recipe`` from its cells' success and settling time, in run order."""
         shape = (len(recipe.alpha_deg), len(recipe.alpha_dot_deg))
         return cls(
             controller=recipe.spec.controller,
             alpha_deg=np.asarray(recipe.alpha_deg, dtype=float),
             alpha_dot_deg=np.asarray(recipe.alpha_dot_deg, dtype=float),
             theta_dot_deg=recipe.theta_dot_deg,
-            success=outcomes.success.reshape(shape),
-            settling_time=outcomes.settling_time.reshape(shape),
+            success=success.reshape(shape),
+            settling_time=settling_time.reshape(shape),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -203,16 +208,7 @@ class RegionFill:
         self.filled += chunk.stop - chunk.start
 
     def map(self) -> RegionMap:
-        r = self.recipe
-        shape = (len(r.alpha_deg), len(r.alpha_dot_deg))
-        return RegionMap(
-            controller=r.spec.controller,
-            alpha_deg=np.asarray(r.alpha_deg, dtype=float),
-            alpha_dot_deg=np.asarray(r.alpha_dot_deg, dtype=float),
-            theta_dot_deg=r.theta_dot_deg,
-            success=self.success.reshape(shape),
-            settling_time=self.settling_time.reshape(shape),
-        )
+        return RegionMap.from_cells(self.recipe, self.success, self.settling_time)
 
 
 def check_region(cells: float, spec: SimSpec, sweep: dict[str, Any], maps: int = 1) -> None:
