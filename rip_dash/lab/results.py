@@ -1,11 +1,9 @@
 """The results table an answer expression reads: one step's designs, runs and Table 1 metrics.
 
 A step's inputs are a preset and its ``set`` (:func:`step_specs`); :func:`results_table`
-computes them with the dashboard's own engine calls, the ones of
-``rip_dash.ui.results.state.compute`` (which cannot be imported here: it loads viser):
-:func:`rip_dash.design.design_all` once, then :func:`rip_dash.simulate.simulate` of the
-scenario with each stabiliser (``sim.replace(controller=key)``) and
-:func:`rip_dash.metrics.table1` of each run. The table is nested mappings of floats and
+computes them with the dashboard's own engine call, :func:`rip_dash.evaluation.compute`
+(every design, each stabiliser's run of the scenario and its Table 1, through the run
+cache the dashboard's sessions share). The table is nested mappings of floats and
 tuples (complex numbers for poles); ``docs/labs.md`` lists every name with its unit.
 
 A step's ``sweep`` (:func:`check_sweep`) adds the sweep's results, computed with the
@@ -364,24 +362,16 @@ def results_table(
     LabInputError
         If the design fails.
     """
-    from rip_dash.design import design_all
-    from rip_dash.metrics import table1
-    from rip_dash.simulate import SimError, simulate
+    from rip_dash.evaluation import compute  # numba kernel: only when a step is computed
 
     try:
-        designs = design_all(params, design)
+        results = compute(params, design, sim)
     except RipDashError as exc:
         raise LabInputError(f"design failed: {' '.join(str(exc).split())}") from None
+    designs = results.designs
     table = _design_tables(designs)
-    metrics: dict[str, Any] = {}
-    problems: dict[str, str] = {}
-    for key in STABILISERS:
-        try:
-            run = simulate(designs, sim.replace(controller=key))
-        except SimError as exc:
-            problems[key] = f"not simulated, {' '.join(str(exc).split())}"
-            continue
-        metrics[key] = metric_row(table1(run), run)
+    metrics = {key: metric_row(results.tables[key], run) for key, run in results.runs.items()}
+    problems = {key: results.problems[key] for key in STABILISERS if key not in results.runs}
     table["metrics"] = metrics
     table["problems"] = problems
     if sweep is not None:
