@@ -59,6 +59,7 @@ from rip_dash.cli.options import (
     Parser,
     UsageError,
     add_design_options,
+    add_estimator_options,
     add_option,
     add_sim_options,
     glue_negative_values,
@@ -93,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("design", allow_abbrev=False, help="compute FSF, LQR, swing-up and PID designs")
     add_design_options(p)
+    add_estimator_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     p.set_defaults(func=cmd_design)
 

@@ -11,6 +11,7 @@ from rip_dash import __version__
 from rip_dash.cli.options import (
     Inputs,
     UsageError,
+    estimator_spec,
     read_inputs,
     sim_spec,
 )
@@ -20,9 +21,10 @@ from rip_dash.cli.output import (
     fmt_vec,
 )
 from rip_dash.design import design_all
+from rip_dash.params import DEFAULT_ENCODER_COUNTS, PRESETS, preset_info
 
 if TYPE_CHECKING:
-    from rip_dash.design import Designs
+    from rip_dash.design import Designs, Estimator, EstimatorSpec
 
 __all__ = ["cmd_design", "cmd_export"]
 
@@ -75,15 +77,66 @@ def _discrete_summary(d: Designs) -> list[str]:
     return lines
 
 
+def _estimators(inp: Inputs, d: Designs, spec: EstimatorSpec) -> tuple[int, float, dict[str, Estimator]]:
+    """The estimator for each state-feedback design at ``ts_fb``, with the encoder counts and noise used.
+
+    The counts are the scenario's (a ``--params`` export) or the preset's; the noise is the
+    scenario's (0 without one). The estimator of a discrete design is the same (it reads the
+    continuous closed-loop poles: :func:`rip_dash.design.compensator.compensator`).
+    """
+    from rip_dash.controllers import REGISTRY, STATE_FEEDBACK
+    from rip_dash.design import estimator
+
+    if inp.sim is not None:
+        counts, noise = inp.sim.counts, inp.sim.noise_std
+    else:
+        counts = preset_info(inp.preset).encoder_counts if inp.preset in PRESETS else DEFAULT_ENCODER_COUNTS
+        noise = 0.0
+    ests = {}
+    for name in STATE_FEEDBACK:
+        poles = getattr(d, REGISTRY[name].design).poles
+        ests[name] = estimator(spec, d.A, d.B, d.spec.ts_fb, poles, counts=counts, noise_std=noise)
+    return counts, noise, ests
+
+
+def _estimator_summary(spec: EstimatorSpec, counts: int, noise: float, ests: dict[str, Estimator]) -> str:
+    first = next(iter(ests.values()))
+    lines = [
+        f"estimator {spec.name!r} at ts_fb = {first.ts:g} s ({counts} counts/rev, noise {noise:g} rad)",
+    ]
+    if first.R is not None:
+        lines.append(f"  Q = {first.Q:g} V^2 (input disturbance), R = {first.R[0, 0]:.4g} I rad^2 per angle")
+    for name, est in ests.items():
+        lines.append(f"  {name.upper():5}poles (z) = {fmt_poles(est.poles) or 'none: the exact state'}")
+    return "\n".join(lines) + "\n"
+
+
 def cmd_design(args: argparse.Namespace) -> int:
     inp = read_inputs(args)
+    spec = estimator_spec(args)
     designs = design_all(inp.params, inp.design)
+    est = None if spec is None else _estimators(inp, designs, spec)
     if args.json:
         from rip_dash.export import export_text
 
-        sys.stdout.write(export_text("json", designs, inp.sim, inp.preset))
+        text = export_text("json", designs, inp.sim, inp.preset)
+        if est is not None:
+            import json
+
+            counts, noise, ests = est
+            data = json.loads(text)
+            data["estimator"] = {
+                "name": spec.name,
+                "counts": counts,
+                "noise_std": noise,
+                **{name: e.to_dict() for name, e in ests.items()},
+            }
+            text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+        sys.stdout.write(text)
     else:
         sys.stdout.write(_design_summary(inp, designs))
+        if est is not None:
+            sys.stdout.write(_estimator_summary(spec, *est))
     return 0
 
 

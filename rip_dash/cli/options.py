@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 from rip_dash.controllers import STABILISERS
 from rip_dash.design import DesignSpec, default_design
+from rip_dash.design.estimator_spec import ESTIMATORS, EstimatorSpec
 from rip_dash.errors import RipDashError
 from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
 
@@ -24,15 +25,18 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DESIGN_FIELDS",
+    "ESTIMATOR_FIELDS",
     "SIM_FIELDS",
     "VALUE_OPTIONS",
     "Inputs",
     "Parser",
     "UsageError",
     "add_design_options",
+    "add_estimator_options",
     "add_option",
     "add_sim_options",
     "complex_number",
+    "estimator_spec",
     "glue_negative_values",
     "integer",
     "key_value",
@@ -222,6 +226,75 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
         type=integer,
         help="samples of delay the discrete designs are augmented for (0 to 4; default 0)",
     )
+
+
+def add_estimator_options(p: argparse.ArgumentParser) -> None:
+    """The estimator of the FSF/LQR state from the measured angles (``--estimator`` and its inputs)."""
+    e = EstimatorSpec()  # the defaults shown in --help
+    g = p.add_argument_group("estimator of the state from the measured angles (FSF/LQR)")
+    add_option(
+        g,
+        "--estimator",
+        metavar="NAME",
+        help=f"{_or(ESTIMATORS)}: the exact state (simulation only), the filtered derivative, "
+        "a Luenberger observer or the steady-state Kalman filter",
+    )
+    add_option(
+        g,
+        "--filter-hz",
+        dest="filter_hz",
+        metavar="F",
+        type=number,
+        help=f"derivative: filter cutoff [Hz] (default {e.filter_hz:g})",
+    )
+    add_option(
+        g,
+        "--observer-speed",
+        dest="observer_speed",
+        metavar="S",
+        type=number,
+        help=f"observer: poles S times faster than the closed loop's (default {e.observer_speed:g})",
+    )
+    add_option(
+        g,
+        "--process-noise",
+        dest="process_noise",
+        metavar="V2",
+        type=number,
+        help=f"kalman: variance of the input disturbance [V^2] (default {e.process_noise:g})",
+    )
+
+
+#: argparse dest of each estimator option -> EstimatorSpec field (``--estimator`` is ``name``).
+ESTIMATOR_FIELDS = {
+    "estimator": "name",
+    "filter_hz": "filter_hz",
+    "observer_speed": "observer_speed",
+    "process_noise": "process_noise",
+}
+
+
+def estimator_spec(args: argparse.Namespace) -> EstimatorSpec | None:
+    """The ``--estimator`` options as an :class:`EstimatorSpec`; None when none was asked for.
+
+    Raises
+    ------
+    UsageError
+        An estimator input (``--filter-hz`` ...) without ``--estimator``.
+    EstimatorError
+        An unknown name or an input out of range.
+    """
+    changes = {
+        fld: getattr(args, dest)
+        for dest, fld in ESTIMATOR_FIELDS.items()
+        if getattr(args, dest, None) is not None
+    }
+    if "name" not in changes:
+        if changes:
+            flag = "--" + next(iter(changes)).replace("_", "-")
+            raise UsageError(f"{flag} needs --estimator NAME ({', '.join(ESTIMATORS)})")
+        return None
+    return EstimatorSpec(**changes)
 
 
 def _or(names: Sequence[str]) -> str:

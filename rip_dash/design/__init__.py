@@ -17,6 +17,10 @@ theta_dot, alpha_dot]`` and reports its closed-loop poles. The package is split 
 * :mod:`~rip_dash.design.pid` -- :func:`pid_cascade`, the discrete two-degree-of-freedom
   PID cascade of section C at sample time ``ts``, with the inner loop's root locus and
   the outer loop's frequency response;
+* :mod:`~rip_dash.design.estimators` -- :func:`estimator`: the state from the measured
+  angles (filtered derivative, Luenberger observer, steady-state Kalman filter), chosen by
+  :class:`EstimatorSpec`; :mod:`~rip_dash.design.compensator` -- :func:`compensator`, every
+  stabiliser as one discrete compensator from the angles to the voltage (:class:`Compensator`);
 * :mod:`~rip_dash.design.parts` and :mod:`~rip_dash.design.cache` -- the parts of
   :func:`design_all`, each cached on exactly its inputs in an LRU shared by every caller;
 * here, :func:`design_all`: every design for one plant and one spec.
@@ -47,7 +51,10 @@ from rip_dash.design.spec import MAX_DELAY_SAMPLES, DesignError, DesignSpec, def
 from rip_dash.params import PlantParams
 
 if TYPE_CHECKING:
+    from rip_dash.design.compensator import Compensator, compensator
     from rip_dash.design.discrete import c2d_delay, c2d_zoh, dare, dfsf, discrete_designs, dlqr
+    from rip_dash.design.estimator_spec import ESTIMATORS, CompensatorError, EstimatorError, EstimatorSpec
+    from rip_dash.design.estimators import Estimator, estimator
     from rip_dash.design.pid import dominant_pole_z, pid_cascade
     from rip_dash.design.results import Designs, DiscreteDesigns, PIDDesign, StateFeedback, SwingUpDesign
     from rip_dash.design.statefbk import (
@@ -64,12 +71,18 @@ if TYPE_CHECKING:
     from rip_dash.design.swingup import swingup_pd
 
 __all__ = [
+    "ESTIMATORS",
     "ITAE_TABLE",
     "MAX_DELAY_SAMPLES",
+    "Compensator",
+    "CompensatorError",
     "DesignError",
     "DesignSpec",
     "Designs",
     "DiscreteDesigns",
+    "Estimator",
+    "EstimatorError",
+    "EstimatorSpec",
     "PIDDesign",
     "StateFeedback",
     "SwingUpDesign",
@@ -78,6 +91,7 @@ __all__ = [
     "c2d_delay",
     "c2d_zoh",
     "care",
+    "compensator",
     "controllable",
     "dare",
     "default_design",
@@ -86,6 +100,7 @@ __all__ = [
     "discrete_designs",
     "dlqr",
     "dominant_pole_z",
+    "estimator",
     "fsf",
     "itae_poles",
     "lqr",
@@ -104,6 +119,9 @@ _LAZY = {
         "statefbk",
     ),
     "sorted_eigvals": "statefbk",
+    **dict.fromkeys(("ESTIMATORS", "CompensatorError", "EstimatorError", "EstimatorSpec"), "estimator_spec"),
+    **dict.fromkeys(("Estimator", "estimator"), "estimators"),
+    **dict.fromkeys(("Compensator", "compensator"), "compensator"),
     "swingup_pd": "swingup",
 }
 

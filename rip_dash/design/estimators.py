@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -120,6 +121,26 @@ class Estimator:
     Ce: np.ndarray | None = None
     Dy: np.ndarray | None = None
     states: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: name, ``ts``, the inputs, ``L``, ``M``, poles (``[re, im]`` pairs in z),
+        the covariances ``Q``, ``R``, ``P`` (None where the estimator has none)."""
+
+        def matrix(a: np.ndarray | None) -> list[list[float]] | None:
+            return None if a is None else [[float(v) for v in row] for row in a]
+
+        return {
+            "name": self.name,
+            "ts": self.ts,
+            **self.spec.to_dict(),
+            "L": matrix(self.L),
+            "M": matrix(self.M),
+            "poles_z": [[float(p.real), float(p.imag)] for p in self.poles],
+            "Q": self.Q,
+            "R": matrix(self.R),
+            "P": matrix(self.P),
+            "states": list(self.states),
+        }
 
     def initial_state(self, y0: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         """The ``e[0]`` whose estimate at the first sample, with ``y[0] = y0``, is ``x0``.
