@@ -22,7 +22,8 @@ chosen by :class:`~rip_dash.design.estimator_spec.EstimatorSpec` ``.name``:
   ``w[k]`` of variance ``Q = process_noise`` [V^2] (``x[k+1] = Phi x + Gamma (u + w)``) and
   measurement noise ``R = r I``, ``r = quantum^2 / 12 + noise^2`` [rad^2] per angle
   (``quantum = 2 pi / counts``, the uniform quantisation error's variance, plus the
-  simulation's white noise). ``P`` solves the filter's DARE; ``L`` and ``P`` are
+  simulation's white noise). ``P`` solves the filter's DARE (:func:`dare_doubling`, numpy
+  only); ``L`` and ``P`` are
   ``control.dlqe(Phi, Gamma, C, Q, R)``'s (the tests check it).
 * ``'true'`` -- no estimator: the exact state, which only a simulation has. Its
   :class:`Estimator` has no realisation (:func:`rip_dash.design.compensator.compensator`
@@ -38,8 +39,8 @@ predictor form would add one sample of delay on the measurement path, a phase la
 same ``L`` (the predictor gain, as ``control.dlqe`` and ``place`` define it); ``M`` is the
 gain on the innovation.
 
-Only numpy at import; the ZOH model (scipy.linalg's matrix exponential) and the DARE are
-loaded by the designs that need them.
+Only numpy at import; the ZOH model (:func:`~rip_dash.design.discrete.c2d_zoh`, whose module
+imports scipy.linalg today) is loaded by the model-based designs that need it.
 """
 
 from __future__ import annotations
@@ -51,7 +52,6 @@ from typing import Any
 import numpy as np
 
 from rip_dash.design.estimator_spec import ESTIMATORS, EstimatorError, EstimatorSpec
-from rip_dash.design.spec import DesignError
 
 __all__ = [
     "ESTIMATORS",
@@ -60,6 +60,7 @@ __all__ = [
     "EstimatorError",
     "EstimatorSpec",
     "check_nyquist",
+    "dare_doubling",
     "estimator",
     "measurement_variance",
     "observable",
@@ -491,10 +492,53 @@ def _current_form(
     )
 
 
+def dare_doubling(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, maxit: int = 64) -> np.ndarray:
+    """Stabilising ``X`` of ``X = A^T X A - A^T X B (R + B^T X B)^-1 B^T X A + Q``, numpy only.
+
+    The structure-preserving doubling algorithm (Chu, Fan & Lin, *A structure-preserving
+    doubling algorithm for continuous-time algebraic Riccati equations*, Linear Algebra Appl.
+    396, 2005; its discrete form): with ``A_0 = A``, ``G_0 = B R^-1 B^T``, ``H_0 = Q`` and
+    ``W = I + G_k H_k``::
+
+        A_{k+1} = A_k W^-1 A_k,  G_{k+1} = G_k + A_k W^-1 G_k A_k^T,  H_{k+1} = H_k + A_k^T H_k W^-1 A_k
+
+    ``H_k`` converges quadratically to ``X`` (the error falls like ``rho^(2^k)``, ``rho`` the
+    closed loop's spectral radius: 12 iterations at 1 ms, 16 at ``rho = 0.9996``). ``W`` is
+    never singular (``G, H >= 0``). Here for the filter's DARE, whose pencil is badly scaled
+    (``R`` is ``1e-7 rad^2`` for a 2048-count encoder): the QZ solver
+    (:func:`rip_dash.design.discrete.dare`) fails on it, and this agrees with
+    ``control.dlqe`` (scipy's balanced solver) to 1e-9 relative over the grid of
+    ``tests/test_estimators.py``.
+
+    Raises
+    ------
+    EstimatorError
+        If it has not converged after ``maxit`` doublings (no stabilising solution).
+    """
+    n = A.shape[0]
+    eye = np.eye(n)
+    Ak, G, H = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
+    for _ in range(maxit):
+        W = eye + G @ H
+        WA, WG = np.linalg.solve(W, Ak), np.linalg.solve(W, G)
+        H_next = H + Ak.T @ H @ WA
+        G = G + Ak @ WG @ Ak.T
+        Ak = Ak @ WA
+        G = 0.5 * (G + G.T)
+        H_next = 0.5 * (H_next + H_next.T)
+        if not np.all(np.isfinite(H_next)):
+            break
+        if np.max(np.abs(H_next - H)) <= 1e-14 * np.max(np.abs(H_next)):
+            return H_next
+        H = H_next
+    raise EstimatorError(
+        "kalman: the filter Riccati equation has no stabilising solution "
+        "(a mode the disturbance reaches is not seen by the angles)"
+    )
+
+
 def _kalman(spec: EstimatorSpec, ts: float, Phi: np.ndarray, Gamma: np.ndarray, r: float) -> Estimator:
     """The steady-state Kalman filter: the filter DARE, dual of the LQR's (module docstring)."""
-    from rip_dash.design.discrete import dare
-
     if r <= 0:
         raise EstimatorError(
             "kalman needs measurement noise: quantised angles (counts) or a noise std > 0, "
@@ -503,15 +547,8 @@ def _kalman(spec: EstimatorSpec, ts: float, Phi: np.ndarray, Gamma: np.ndarray, 
     C = C_ANGLES
     q = spec.process_noise
     R = r * np.eye(2)
-    try:
-        P = dare(Phi.T, C.T, q * (Gamma @ Gamma.T), R)
-    except DesignError:
-        raise EstimatorError(
-            "kalman: the filter Riccati equation has no stabilising solution "
-            "(a mode the disturbance reaches is not seen by the angles)"
-        ) from None
-    S = C @ P @ C.T + R
-    L = Phi @ P @ C.T @ np.linalg.inv(S)
+    P = dare_doubling(Phi.T, C.T, q * (Gamma @ Gamma.T), R)
+    L = Phi @ P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
     if not (np.all(np.isfinite(L)) and np.max(np.abs(np.linalg.eigvals(Phi - L @ C))) < 1.0):
         raise EstimatorError("kalman: the filter Riccati equation has no stabilising solution")
     return _current_form(spec, ts, Phi, Gamma, L, Q=q, R=R, P=P)
