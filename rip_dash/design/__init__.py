@@ -19,8 +19,9 @@ theta_dot, alpha_dot]`` and reports its closed-loop poles. The package is split 
   the outer loop's frequency response;
 * :mod:`~rip_dash.design.estimators` -- :func:`estimator`: the state from the measured
   angles (filtered derivative, Luenberger observer, steady-state Kalman filter), chosen by
-  :class:`EstimatorSpec`; :mod:`~rip_dash.design.compensator` -- :func:`compensator`, every
-  stabiliser as one discrete compensator from the angles to the voltage (:class:`Compensator`);
+  :class:`EstimatorSpec`; :mod:`~rip_dash.design.compensator` -- its
+  :func:`~rip_dash.design.compensator.compensator`, every stabiliser as one discrete
+  compensator from the angles to the voltage (:class:`Compensator`);
 * :mod:`~rip_dash.design.parts` and :mod:`~rip_dash.design.cache` -- the parts of
   :func:`design_all`, each cached on exactly its inputs in an LRU shared by every caller;
 * here, :func:`design_all`: every design for one plant and one spec.
@@ -51,7 +52,7 @@ from rip_dash.design.spec import MAX_DELAY_SAMPLES, DesignError, DesignSpec, def
 from rip_dash.params import PlantParams
 
 if TYPE_CHECKING:
-    from rip_dash.design.compensator import Compensator, compensator
+    from rip_dash.design.compensator import Compensator
     from rip_dash.design.discrete import c2d_delay, c2d_zoh, dare, dfsf, discrete_designs, dlqr
     from rip_dash.design.estimator_spec import ESTIMATORS, CompensatorError, EstimatorError, EstimatorSpec
     from rip_dash.design.estimators import Estimator, estimator
@@ -91,7 +92,6 @@ __all__ = [
     "c2d_delay",
     "c2d_zoh",
     "care",
-    "compensator",
     "controllable",
     "dare",
     "default_design",
@@ -121,7 +121,8 @@ _LAZY = {
     "sorted_eigvals": "statefbk",
     **dict.fromkeys(("ESTIMATORS", "CompensatorError", "EstimatorError", "EstimatorSpec"), "estimator_spec"),
     **dict.fromkeys(("Estimator", "estimator"), "estimators"),
-    **dict.fromkeys(("Compensator", "compensator"), "compensator"),
+    # not the function compensator(): rip_dash.design.compensator is its module's name
+    "Compensator": "compensator",
     "swingup_pd": "swingup",
 }
 
