@@ -13,6 +13,7 @@ import sys
 import control as ct
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
 from rip_dash.cli import main
 from rip_dash.design import (
@@ -24,7 +25,8 @@ from rip_dash.design import (
     design_all,
     estimator,
 )
-from rip_dash.design.estimators import C_ANGLES, measurement_variance, observer_poles
+from rip_dash.design.compensator import closed_loop_poles_s
+from rip_dash.design.estimators import C_ANGLES, measurement_variance, observer_poles, place_observer
 from rip_dash.kernel import measure
 from rip_dash.kernel_record import VELOCITY_FILTER_WC
 from rip_dash.params import load_preset
@@ -33,6 +35,13 @@ from rip_dash.params import load_preset
 @pytest.fixture(scope="module", params=["paper", "qube-servo-2"])
 def rig(request: pytest.FixtureRequest) -> Designs:
     return design_all(load_preset(request.param))
+
+
+def _match(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance between two pole sets, paired optimally."""
+    cost = np.abs(np.asarray(a)[:, None] - np.asarray(b)[None, :])
+    i, j = linear_sum_assignment(cost)
+    return float(np.max(cost[i, j]))
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -96,6 +105,21 @@ def test_observer_poles_are_the_closed_loops_speed_times_faster(rig, ts, speed, 
     # Phi - L C are as accurate as the gain (measured at most 3.2e-13); 1e-9 leaves 3000x
     np.testing.assert_allclose(got, est.poles, atol=1e-9)
     assert np.all(np.isreal(est.L))
+
+
+@pytest.mark.parametrize(
+    "poles_s",
+    [(-5, -5, -5, -5), (-3 + 4j, -3 - 4j, -3 + 4j, -3 - 4j), (-20, -20, -2 + 1j, -2 - 1j), (-5, -6, -7, -8)],
+)
+def test_observer_places_repeated_and_real_poles(designs, poles_s):
+    ts = 0.001
+    Phi, _ = c2d_zoh(designs.A, designs.B, ts)
+    want = np.exp(2.0 * np.array(poles_s) * ts)
+    L = place_observer(Phi, C_ANGLES, want)
+    got = np.linalg.eigvals(Phi - L @ C_ANGLES)
+    # a double eigenvalue moves by sqrt(eps |Phi|) ~ 1e-8 under rounding; 1e-6 leaves 100x
+    assert _match(got, want) < 1e-6
+    assert np.all(np.isreal(L))
 
 
 def test_the_observer_estimate_converges_to_the_linear_plants_state(designs):
@@ -205,7 +229,7 @@ def test_design_json_has_the_estimator_section(capsys, name):
     assert sec["name"] == name and sec["counts"] == 2048 and sec["noise_std"] == 0.0
     d = design_all(load_preset("qube-servo-2"))
     for ctl in ("fsf", "lqr"):
-        ref = estimator(EstimatorSpec(name), d.A, d.B, d.spec.ts_fb, getattr(d, ctl).poles, counts=2048)
+        ref = estimator(EstimatorSpec(name), d.A, d.B, d.spec.ts_fb, closed_loop_poles_s(d, ctl), counts=2048)
         got = sec[ctl]
         poles = np.array(got["poles_z"], dtype=float).reshape(-1, 2)
         np.testing.assert_allclose(poles[:, 0] + 1j * poles[:, 1], ref.poles, rtol=1e-12)
@@ -225,7 +249,7 @@ def test_design_estimator_options_reach_the_design(capsys):
     sec = json.loads(out)["estimator"]
     assert sec["lqr"]["observer_speed"] == 2.5
     d = design_all(load_preset("paper"))
-    want = np.sort_complex(np.exp(2.5 * d.lqr.poles * d.spec.ts_fb))
+    want = np.sort_complex(np.exp(2.5 * d.lqr.poles * d.spec.ts_fb))  # the LQR's closed-loop poles
     poles = np.array(sec["lqr"]["poles_z"])
     np.testing.assert_allclose(poles[:, 0] + 1j * poles[:, 1], want, rtol=1e-12)
     rc, out, _ = _design(capsys, "--estimator", "derivative", "--filter-hz", "5")

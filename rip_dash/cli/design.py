@@ -84,8 +84,9 @@ def _estimators(inp: Inputs, d: Designs, spec: EstimatorSpec) -> tuple[int, floa
     scenario's (0 without one). The estimator of a discrete design is the same (it reads the
     continuous closed-loop poles: :func:`rip_dash.design.compensator.compensator`).
     """
-    from rip_dash.controllers import REGISTRY, STATE_FEEDBACK
+    from rip_dash.controllers import STATE_FEEDBACK
     from rip_dash.design import estimator
+    from rip_dash.design.compensator import closed_loop_poles_s
 
     if inp.sim is not None:
         counts, noise = inp.sim.counts, inp.sim.noise_std
@@ -94,7 +95,7 @@ def _estimators(inp: Inputs, d: Designs, spec: EstimatorSpec) -> tuple[int, floa
         noise = 0.0
     ests = {}
     for name in STATE_FEEDBACK:
-        poles = getattr(d, REGISTRY[name].design).poles
+        poles = closed_loop_poles_s(d, name)
         ests[name] = estimator(spec, d.A, d.B, d.spec.ts_fb, poles, counts=counts, noise_std=noise)
     return counts, noise, ests
 

@@ -52,6 +52,16 @@ saturated one, or the swing-up's) updates ``x_c[k+1] = Ac x_c + Bc y + Ec (v - u
 plant, as the kernel's voltage ring holds the saturated voltage. The PID's ``Ec`` is 0: the
 kernel's PID keeps its unsaturated ``u1`` (no anti-windup).
 
+Against the kernel today
+------------------------
+The PID compensator is the kernel's ``pid_law`` at ``pid.ts`` (its memory zeroed at each
+catch). The ``'derivative'`` compensator at ``ts`` is the kernel's quantised loop when
+``ts_fb`` equals the simulation's ``dt`` (the default, 1 ms): the kernel filters the angles
+every ``dt`` and evaluates the law every ``ts_fb``, and starts its filter at the initial
+state's true rates (:meth:`Compensator.initial_state` with ``x0``). With ``ts_fb > dt`` the
+compensator filters at ``ts_fb``: the same filter, sampled more slowly.
+``tests/test_compensator.py`` checks both against recorded runs.
+
 The ``'true'`` estimator
 ------------------------
 ``u = -K x`` on the exact state is not a compensator from the angles: only a simulation has
@@ -72,7 +82,14 @@ from rip_dash.design.estimator_spec import CompensatorError, EstimatorSpec
 from rip_dash.design.estimators import Estimator, estimator
 from rip_dash.design.results import Designs, PIDDesign
 
-__all__ = ["Compensator", "CompensatorError", "compensator", "pid_compensator", "state_feedback_compensator"]
+__all__ = [
+    "Compensator",
+    "CompensatorError",
+    "closed_loop_poles_s",
+    "compensator",
+    "pid_compensator",
+    "state_feedback_compensator",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,9 +214,24 @@ class Compensator:
         return U
 
 
-def _estimator_poles_s(designs: Designs, design: str) -> np.ndarray:
-    """The continuous closed-loop poles of a state-feedback design [1/s]."""
-    return np.asarray(getattr(designs, design).poles, dtype=complex)
+def closed_loop_poles_s(designs: Designs, controller: str) -> np.ndarray:
+    """The continuous closed-loop poles a state-feedback controller's estimator serves [1/s].
+
+    The FSF's requested poles (the ITAE or the user's: its discrete design maps the same
+    ones by ``exp(s ts)``), the LQR's closed-loop poles. The discrete design of either reads
+    the same poles, so its estimator is the continuous design's.
+
+    Raises
+    ------
+    CompensatorError
+        For a controller that is not state feedback.
+    """
+    info = REGISTRY.get(controller)
+    if info is None or info.law is not Law.STATE_FEEDBACK:
+        raise CompensatorError(f"{controller!r} is not a state-feedback controller")
+    sf = getattr(designs, info.design)
+    poles = sf.requested if sf.requested is not None else sf.poles
+    return np.asarray(poles, dtype=complex)
 
 
 def state_feedback_compensator(
@@ -383,7 +415,7 @@ def compensator(
         designs.A,
         designs.B,
         ts,
-        _estimator_poles_s(designs, info.design),
+        closed_loop_poles_s(designs, controller),
         counts=counts,
         noise_std=noise_std,
     )
