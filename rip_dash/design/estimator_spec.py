@@ -51,10 +51,16 @@ class EstimatorSpec:
         kernel's ``VELOCITY_FILTER_WC``). Read by ``'derivative'`` only.
     observer_speed : float
         How many times faster than the closed-loop poles the observer's are, > 0:
-        ``z_obs = exp(speed s_cl ts)``. Read by ``'observer'`` only.
+        ``z_obs = exp(speed s_cl ts)``. Read by ``'observer'`` only. Default 2: on the
+        linear ZOH plant with quantised angles under the LQR (qube-servo-2 at 5 ms with a
+        sample of delay, and paper at 1 ms, 20 s each), speed 2 gave the alpha jitter of
+        speed 4 or less with 4 to 9 times less voltage RMS (0.059 against 0.263 V on
+        qube-servo-2): a faster observer passes more of the quantisation to the motor.
     process_noise : float
         Variance of the input disturbance the Kalman filter assumes, per sample [V^2],
-        > 0 (it must reach the arm's integrator mode). Read by ``'kalman'`` only.
+        > 0 (it must reach the arm's integrator mode). Read by ``'kalman'`` only. Default
+        0.01 V^2 (0.1 V RMS); on the runs above it gave 0.053 V RMS against the filtered
+        derivative's 0.242 V, at 0.070 against 0.061 deg of alpha jitter.
 
     Raises
     ------
@@ -64,7 +70,7 @@ class EstimatorSpec:
 
     name: str = "kalman"
     filter_hz: float = 10.0
-    observer_speed: float = 4.0
+    observer_speed: float = 2.0
     process_noise: float = 0.01
 
     def __post_init__(self) -> None:
