@@ -46,31 +46,39 @@ def _closed_loop(c: Compensator, A: np.ndarray, B: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("controller", ["fsf", "lqr"])
 @pytest.mark.parametrize("name", ["observer", "kalman"])
 def test_separation_principle(name, controller, discrete, delay):
-    """Closed-loop eigenvalues = the controller's poles, the estimator's, and the delay lines' zeros."""
+    """Closed-loop eigenvalues = the controller's poles, the estimator's, and the delay lines' zeros.
+
+    The continuous gain, held, is given the same delay as the discrete one: the compensator
+    carries the voltages on their way so that its estimator hears the one applied now.
+    """
     d = design_all(load_preset("qube-servo-2"), DesignSpec(ts_fb=0.005, delay_samples=delay))
-    c = compensator(d, controller, EstimatorSpec(name), discrete=discrete, counts=2048)
-    assert c.ts == 0.005 and c.estimator == name and c.delay == (delay if discrete else 0)
+    c = compensator(d, controller, EstimatorSpec(name), discrete=discrete, delay=delay, counts=2048)
+    assert c.ts == 0.005 and c.estimator == name and c.delay == delay and c.K.size == 4 + delay
     if discrete:
         ctrl = getattr(d.discrete, controller).poles
     else:
-        Phi, Gamma = c2d_zoh(d.A, d.B, c.ts)
-        ctrl = np.linalg.eigvals(Phi - Gamma @ c.K[None, :])
+        assert np.all(c.K[4:] == 0.0)
+        Ad, Bd = c2d_delay(d.A, d.B, c.ts, delay)
+        ctrl = np.linalg.eigvals(Ad - Bd @ c.K[None, :])
     # the plant's delay line and the compensator's copy of it differ by a shift register: c.delay zeros
     want = np.concatenate([ctrl, c.design.poles, np.zeros(c.delay)])
     got = np.linalg.eigvals(_closed_loop(c, d.A, d.B))
     assert got.size == want.size == 8 + 2 * c.delay
-    # simple eigenvalues: measured at most 8.3e-13. With two samples of delay the discrete FSF's
-    # deadbeat poles and the two delay lines put four eigenvalues at z = 0 in Jordan blocks,
-    # which rounding moves by (eps |A|)^(1/4) in theory, 3e-7 measured
+    # simple eigenvalues: measured at most 8.3e-13. With two samples of delay the delay lines
+    # (and the discrete FSF's deadbeat poles) put three or four eigenvalues at z = 0 in Jordan
+    # blocks, which rounding moves by (eps |A|)^(1/4) in theory, 3e-7 measured
     tol = 1e-9 if c.delay < 2 else 1e-5
     assert _match(got, want) < tol
-    assert np.max(np.abs(got)) < 1.0
+    if discrete or delay == 0:
+        assert np.max(np.abs(got)) < 1.0
 
 
 def test_the_paper_preset_lqr_with_each_estimator_is_stable_on_the_linear_plant(designs):
     for name in ("derivative", "observer", "kalman"):
         c = compensator(designs, "lqr", EstimatorSpec(name), counts=4096)
         assert c.n_states == 4 and c.states[1].startswith("alpha")
+        assert not c.Ac.flags.writeable  # immutable, as the frozen record
+        assert (c.design.L is None) == (name == "derivative")
         assert np.max(np.abs(np.linalg.eigvals(_closed_loop(c, designs.A, designs.B)))) < 1.0
 
 
@@ -79,6 +87,10 @@ def test_true_and_missing_estimators_and_unknown_controllers_are_refused(designs
         compensator(designs, "lqr", EstimatorSpec("true"))
     with pytest.raises(CompensatorError, match="needs an estimator"):
         compensator(designs, "fsf")
+    with pytest.raises(CompensatorError, match="made for 0 sample"):
+        compensator(designs, "lqr", EstimatorSpec("kalman"), discrete=True, delay=1, counts=4096)
+    with pytest.raises(CompensatorError, match="delay must be a whole number"):
+        compensator(designs, "lqr", EstimatorSpec("kalman"), delay=9, counts=4096)
     with pytest.raises(CompensatorError, match="unknown controller 'lqg'"):
         compensator(designs, "lqg", EstimatorSpec("kalman"))
     pid = compensator(designs, "pid", EstimatorSpec("true"))  # the PID needs no estimator

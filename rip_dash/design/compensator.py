@@ -29,12 +29,14 @@ State feedback with an estimator (``e`` the estimator's states, :class:`Estimato
 
     x_c = [e_0, e_1, e_2, e_3, u[k-d], ..., u[k-1]]
 
-the estimator's four states, then for a discrete design with ``d = delay`` samples of delay
-the ``d`` voltages commanded and not yet applied, oldest first (those of
-:class:`~rip_dash.design.results.DiscreteDesigns`; none for the continuous gains). The
-estimate is ``x_hat[k] = Cx x_c[k] + Dx y[k]`` and the law ``u[k] = -K[:4] x_hat[k] -
-K[4:] [u[k-d], ..., u[k-1]]``. The estimator is driven by the voltage reaching the plant at
-``k``: ``u[k-d]`` (the oldest delay state), or ``u[k]`` itself without delay.
+the estimator's four states, then, for ``d = delay`` samples (of ``ts``) from measuring to
+applying, the ``d`` voltages commanded and not yet applied, oldest first: those of
+:class:`~rip_dash.design.results.DiscreteDesigns` for a discrete design (``d`` its
+``delay``); for the continuous gain ``d`` is the ``delay`` asked of :func:`compensator`
+(default 0) and its gains on them are 0. The estimate is ``x_hat[k] = Cx x_c[k] + Dx y[k]``
+and the law ``u[k] = -K[:4] x_hat[k] - K[4:] [u[k-d], ..., u[k-1]]``. The estimator is
+driven by the voltage reaching the plant at ``k``: ``u[k-d]`` (the oldest delay state), or
+``u[k]`` itself without delay. At most ``4 + MAX_DELAY_SAMPLES`` = 8 states.
 
 PID (``Law.PID``)::
 
@@ -48,8 +50,9 @@ Saturation and other laws
 ``Ec`` is the column through which ``x_c`` hears its own output: ``Ac = A0 + Ec Cc`` and
 ``Bc = B0 + Ec Dc``. A loop that applies another voltage ``v`` than the linear ``u`` (the
 saturated one, or the swing-up's) updates ``x_c[k+1] = Ac x_c + Bc y + Ec (v - u)``
-(:meth:`Compensator.step`), so the estimator and the delay states hold what reached the
-plant, as the kernel's voltage ring holds the saturated voltage. The PID's ``Ec`` is 0: the
+(:meth:`Compensator.step`), so the delay states hold the voltages really sent and the
+estimator hears the one reaching the plant, as the kernel's voltage ring holds the saturated
+voltage. The PID's ``Ec`` is 0: the
 kernel's PID keeps its unsaturated ``u1`` (no anti-windup).
 
 Against the kernel today
@@ -81,6 +84,7 @@ from rip_dash.controllers import REGISTRY, Law
 from rip_dash.design.estimator_spec import CompensatorError, EstimatorSpec
 from rip_dash.design.estimators import Estimator, estimator
 from rip_dash.design.results import Designs, PIDDesign
+from rip_dash.design.spec import MAX_DELAY_SAMPLES
 
 __all__ = [
     "Compensator",
@@ -144,6 +148,21 @@ class Compensator:
     states: tuple[str, ...]
     K: np.ndarray | None
     design: Estimator | PIDDesign
+
+    def __post_init__(self) -> None:
+        for value in (
+            self.Ac,
+            self.Bc,
+            self.Cc,
+            self.Dc,
+            self.Ec,
+            self.Cx,
+            self.Dx,
+            self.alpha_shift,
+            self.K,
+        ):
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False  # immutable, as the frozen record holding it
 
     @property
     def n_states(self) -> int:
@@ -355,6 +374,7 @@ def compensator(
     estimator_spec: EstimatorSpec | None = None,
     *,
     discrete: bool = False,
+    delay: int | None = None,
     counts: int | None = None,
     noise_std: float = 0.0,
 ) -> Compensator:
@@ -372,6 +392,12 @@ def compensator(
     discrete : bool
         State feedback: the discrete design at ``ts_fb`` with its delay states (as
         ``SimSpec.discrete``), else the continuous gain held at ``ts_fb``.
+    delay : int, optional
+        State feedback: samples of ``ts_fb`` from measuring to applying, which the
+        compensator's delay states carry so that its estimator is driven by the voltage
+        reaching the plant now. None: the discrete design's ``delay`` (``discrete``) or 0.
+        The continuous gain ignores the delay states (zero gains on them); the discrete
+        gain is made for its design's delay, and another is refused.
     counts : int, optional
         Encoder counts per revolution (the Kalman filter's quantisation noise); None: not
         quantised.
@@ -407,9 +433,20 @@ def compensator(
     if discrete:
         if designs.discrete is None or info.discrete is None:
             raise CompensatorError(f"controller {controller!r} has no discrete design here: use design_all")
-        K, delay = getattr(designs.discrete, info.discrete).K, designs.discrete.delay
+        K, made_for = getattr(designs.discrete, info.discrete).K, designs.discrete.delay
+        if delay is not None and delay != made_for:
+            raise CompensatorError(
+                f"the discrete {controller} gain is made for {made_for} sample(s) of delay, not {delay}: "
+                "redesign with that delay_samples"
+            )
+        delay = made_for
     else:
-        K, delay = getattr(designs, info.design).K, 0
+        delay = 0 if delay is None else delay
+        if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY_SAMPLES:
+            raise CompensatorError(
+                f"delay must be a whole number of samples in [0, {MAX_DELAY_SAMPLES}], got {delay!r}"
+            )
+        K = np.concatenate([getattr(designs, info.design).K, np.zeros(delay)])
     est = estimator(
         estimator_spec,
         designs.A,

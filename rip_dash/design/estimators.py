@@ -123,6 +123,12 @@ class Estimator:
     Dy: np.ndarray | None = None
     states: tuple[str, ...] = ()
 
+    def __post_init__(self) -> None:
+        for name in ("poles", "L", "M", "R", "P", "Ae", "By", "Bu", "Ce", "Dy"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False  # immutable, as the frozen record holding it
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: name, ``ts``, the inputs, ``L``, ``M``, poles (``[re, im]`` pairs in z),
         the covariances ``Q``, ``R``, ``P`` (None where the estimator has none)."""
