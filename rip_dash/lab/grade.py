@@ -21,9 +21,17 @@ from typing import Any
 from rip_dash.errors import RipDashError
 from rip_dash.lab.expr import EvalError
 from rip_dash.lab.model import Issue, Lab, LabError, Question
-from rip_dash.lab.results import ALIASES, LabInputError, results_table, step_specs
+from rip_dash.lab.results import (
+    ALIASES,
+    IDENTIFIED,
+    LabInputError,
+    identification,
+    results_table,
+    step_specs,
+)
+from rip_dash.params import PlantParams
 
-__all__ = ["MAX_ANSWER", "Graded", "Row", "expected_answers", "grade", "step_tables"]
+__all__ = ["MAX_ANSWER", "Graded", "Row", "expected_answers", "grade", "step_inputs", "step_tables"]
 
 MAX_ANSWER = 10_000  # characters of a given answer kept
 
@@ -70,13 +78,19 @@ def step_tables(lab: Lab) -> list[dict[str, Any]]:
     """
     tables: list[dict[str, Any]] = []
     issues: list[Issue] = []
+    fit: Any = None  # the last identify step's Identification
     for k, step in enumerate(lab.steps):
         try:
-            _, params, design, sim = step_specs(lab.preset, step.settings)
-            table = results_table(params, design, sim, step.sweep)
+            if step.identify is not None:
+                fit = _identify(lab, step)
+            plant = None if fit is None else fit.params
+            _, params, design, sim = step_specs(lab.preset, step.settings, identified=plant)
+            table = results_table(params, design, sim, step.sweep, fit if step.identify else None)
             if step.compare:
                 table["compare"] = tuple(
-                    results_table(*step_specs(lab.preset, _merged(step.settings, entry))[1:])
+                    results_table(
+                        *step_specs(lab.preset, _merged(step.settings, entry), identified=plant)[1:]
+                    )
                     for entry in step.compare
                 )
             tables.append(table)
@@ -86,6 +100,35 @@ def step_tables(lab: Lab) -> list[dict[str, Any]]:
     if issues:
         raise LabError(issues)
     return tables
+
+
+def _identify(lab: Lab, step: Any) -> Any:
+    """The identification of a step's ``identify``, from the step's plant (``identified`` not
+    yet known there: an identify step's fit starts from its preset and ``params`` table)."""
+    settings = {k: v for k, v in step.settings.items() if not (k == "params" and v == IDENTIFIED)}
+    _, base, _, _ = step_specs(lab.preset, settings)
+    return identification(step.identify, base)
+
+
+def step_inputs(lab: Lab, k: int) -> tuple[str, PlantParams, Any, Any]:
+    """The preset, plant, design and scenario step ``k`` (0-based) applies, as
+    :func:`rip_dash.lab.results.step_specs` gives them, with ``params = "identified"``
+    resolved to the plant of the last identify step at or before ``k`` (fitted once per
+    process: :func:`rip_dash.lab.results.identification` keeps it).
+
+    Raises
+    ------
+    LabInputError
+        ``k`` out of range, or a step the engine refuses.
+    """
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(lab.steps):
+        raise LabInputError(f"step index {k!r} out of range 0..{len(lab.steps) - 1}")
+    plant = None
+    for step in reversed(lab.steps[: k + 1]):
+        if step.identify is not None:
+            plant = _identify(lab, step).params
+            break
+    return step_specs(lab.preset, lab.steps[k].settings, identified=plant)
 
 
 def _merged(settings: Mapping[str, Any], entry: Mapping[str, Any]) -> dict[str, Any]:

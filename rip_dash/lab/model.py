@@ -16,7 +16,7 @@ from typing import Any
 
 from rip_dash.errors import RipDashError
 from rip_dash.lab.expr import Compiled, ExprError, compile_expr
-from rip_dash.lab.results import ALIASES, LabInputError, check_sweep, set_names
+from rip_dash.lab.results import ALIASES, IDENTIFIED, LabInputError, check_identify, check_sweep, set_names
 from rip_dash.params import PRESETS
 
 __all__ = [
@@ -58,7 +58,7 @@ TABS = (
     "Q landscape",
 )
 _LAB_KEYS = {"title", "preset", "step", "reveal", "description"}
-_STEP_KEYS = {"title", "text", "set", "show", "lock", "question", "sweep", "compare"}
+_STEP_KEYS = {"title", "text", "set", "show", "lock", "question", "sweep", "compare", "identify"}
 _QUESTION_KEYS = {"id", "ask", "kind", "answer", "tolerance", "options"}
 _ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -111,6 +111,7 @@ class Step:
     line: int
     sweep: dict[str, Any] | None = None  # checked by rip_dash.lab.results.check_sweep
     compare: tuple[dict[str, Any], ...] = ()  # designs compared: set names over the step's set
+    identify: dict[str, Any] | None = None  # checked by rip_dash.lab.results.check_identify
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,8 +181,10 @@ def _tolerance(value: Any) -> tuple[float, bool]:
 
 
 class _Checker:
-    def __init__(self, file: str, text: str) -> None:
+    def __init__(self, file: str, text: str, folder: Path) -> None:
         self.file = file
+        self.folder = folder
+        self.identified_from: int | None = None  # the first step with an identify table
         self.lines = _Lines(text)
         self.issues: list[Issue] = []
         self.ids: dict[str, int] = {}
@@ -245,6 +248,7 @@ class _Checker:
                 sweep = check_sweep(data["sweep"])
             except LabInputError as exc:
                 self.err(self.lines.key(line, "sweep"), f"step {k + 1}: {exc}")
+        identify = self.identify(k, data, line)
         title = self.text_field(data, "title", line, True)
         text = self.text_field(data, "text", line, False)
         settings = data.get("set", {})
@@ -261,6 +265,7 @@ class _Checker:
                 self.lines.word(set_line, "preset"), f"step {k + 1}: unknown preset {settings['preset']!r}"
             )
         compare = self.compare(k, data.get("compare"), line, names)
+        self.identified_use(k, (settings, *compare), set_line)
         show = data.get("show")
         if show is not None and show not in TABS:
             self.err(
@@ -284,8 +289,38 @@ class _Checker:
         questions = [self.question(k, j, q, line) for j, q in enumerate(qs)]
         lock_t = tuple(ALIASES.get(n, n) for n in lock)
         return Step(
-            title, text, dict(settings), show, lock_t, tuple(q for q in questions if q), line, sweep, compare
+            title,
+            text,
+            dict(settings),
+            show,
+            lock_t,
+            tuple(q for q in questions if q),
+            line,
+            sweep,
+            compare,
+            identify,
         )
+
+    def identify(self, k: int, data: dict[str, Any], line: int) -> dict[str, Any] | None:
+        """A step's ``identify`` table, checked (None without one)."""
+        if "identify" not in data:
+            return None
+        if self.identified_from is None:
+            self.identified_from = k
+        try:
+            return check_identify(data["identify"], self.folder)
+        except LabInputError as exc:
+            self.err(self.lines.key(line, "identify"), f"step {k + 1}: {exc}")
+        return None
+
+    def identified_use(self, k: int, tables: tuple[dict[str, Any], ...], set_line: int) -> None:
+        """``params = "identified"`` only at or after a step that identifies."""
+        before = self.identified_from is not None and self.identified_from <= k
+        if not before and any(t.get("params") == IDENTIFIED for t in tables):
+            self.err(
+                self.lines.word(set_line, "params"),
+                f'step {k + 1}: params = "identified" needs an identify step at or before this one',
+            )
 
     def compare(self, k: int, value: Any, line: int, names: set[str]) -> tuple[dict[str, Any], ...]:
         """The designs a step compares: tables of ``set`` names, each applied over the step's ``set``."""
@@ -418,8 +453,12 @@ def _argext_count(answer: Any) -> int | None:
     return None
 
 
-def parse_lab(text: str, file: str = "<lab>") -> Lab:
+def parse_lab(text: str, file: str = "<lab>", folder: str | Path | None = None) -> Lab:
     """Check a lab's TOML text.
+
+    ``folder`` is where a step's ``identify`` recording is looked up: the lab file's folder
+    (:func:`load_lab` passes it); None, e.g. for an uploaded lab, the shipped labs' folder
+    :data:`LABS_DIR`, so an uploaded lab can use a shipped recording but no other file.
 
     Raises
     ------
@@ -436,7 +475,7 @@ def parse_lab(text: str, file: str = "<lab>") -> Lab:
         raise LabError([Issue(file, line, f"TOML syntax: {exc}")]) from None
     except RecursionError:
         raise LabError([Issue(file, 1, "TOML nested too deeply")]) from None
-    checker = _Checker(file, text)
+    checker = _Checker(file, text, LABS_DIR if folder is None else Path(folder))
     lab = checker.lab(data, file)
     if lab is None:
         raise LabError(sorted(checker.issues, key=lambda i: i.line))
@@ -478,4 +517,4 @@ def load_lab(name_or_path: str) -> Lab:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise LabError([Issue(file, 1, "not a UTF-8 text file")]) from None
-    return parse_lab(text, file)
+    return parse_lab(text, file, path.resolve().parent)

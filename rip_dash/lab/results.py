@@ -14,8 +14,11 @@ or ``roa``. A lab's sweeps are kept small (:data:`MAX_SWEEP_RUNS` runs) so a lab
 
 from __future__ import annotations
 
+import functools
 import math
+import re
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from rip_dash.controllers import STABILISERS
@@ -27,10 +30,15 @@ __all__ = [
     "ALIASES",
     "DESIGN_NAMES",
     "EXTRA_NAMES",
+    "IDENTIFIED",
+    "IDENTIFY_FIT",
     "MAX_SWEEP_RUNS",
     "SIM_NAMES",
     "LabInputError",
+    "check_identify",
     "check_sweep",
+    "identification",
+    "identify_table",
     "metric_row",
     "results_table",
     "set_names",
@@ -68,11 +76,18 @@ ALIASES: dict[str, str] = {"r": "R", "noise": "noise_std"}
 EXTRA_NAMES: tuple[str, ...] = ("preset", "params", "scenario", "alpha0_deg")
 
 
+#: ``params = "identified"`` in a step's ``set``: the plant its lab's identify step fitted.
+IDENTIFIED = "identified"
+#: The parameters an identify step fits unless it says (``rip-dash identify --fit``).
+IDENTIFY_FIT: tuple[str, ...] = ("Jeq", "eta", "Beq", "Bp")
+_IDENTIFY_KEYS = {"recording", "fit", "model"}
+_RECORDING_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}\.csv$")
+
 #: Largest sweep a lab step may ask for [runs].
 MAX_SWEEP_RUNS = 600
 _SWEEP_KEYS = {
     "robustness": {"kind", "samples", "tolerance", "seed", "controllers"},
-    "roa": {"kind", "controller", "alpha_deg", "alpha_dot_deg", "theta_dot_deg"},
+    "roa": {"kind", "controller", "controllers", "alpha_deg", "alpha_dot_deg", "theta_dot_deg"},
 }
 
 
@@ -93,6 +108,22 @@ def _grid(value: Any, name: str) -> tuple[float, float, int]:
     if len(parts) != 3 or not (math.isfinite(lo) and math.isfinite(hi) and hi > lo and 2 <= n <= 100):
         raise LabInputError(f"sweep {name}: 'LO:HI:N' with finite LO < HI and N from 2 to 100, got {value!r}")
     return lo, hi, n
+
+
+def _roa_controllers(sweep: Mapping[str, Any]) -> tuple[str, ...]:
+    """A roa sweep's ``controllers`` list (empty: the one ``controller``), checked."""
+    if "controllers" in sweep:
+        if "controller" in sweep:
+            raise LabInputError("a roa sweep takes 'controller' (one map) or 'controllers', not both")
+        ctls = sweep["controllers"]
+        ok = isinstance(ctls, list) and ctls and set(ctls) <= set(STABILISERS)
+        if not ok or len(set(ctls)) < len(ctls):
+            raise LabInputError(f"sweep controllers must be a list of distinct {', '.join(STABILISERS)}")
+        return tuple(ctls)
+    controller = sweep.get("controller", "lqr")
+    if controller not in STABILISERS:
+        raise LabInputError(f"sweep controller must be one of {', '.join(STABILISERS)}, got {controller!r}")
+    return ()
 
 
 def check_sweep(sweep: Any) -> dict[str, Any]:
@@ -134,19 +165,19 @@ def check_sweep(sweep: Any) -> dict[str, Any]:
             "seed": seed,
             "controllers": tuple(ctls),
         }
-    controller = sweep.get("controller", "lqr")
-    if controller not in STABILISERS:
-        raise LabInputError(f"sweep controller must be one of {', '.join(STABILISERS)}, got {controller!r}")
+    controllers = _roa_controllers(sweep)
     alpha = _grid(sweep.get("alpha_deg", "-40:40:9"), "alpha_deg")
     alpha_dot = _grid(sweep.get("alpha_dot_deg", "-400:400:9"), "alpha_dot_deg")
-    if alpha[2] * alpha_dot[2] > MAX_SWEEP_RUNS:
-        raise LabInputError(f"the sweep has {alpha[2] * alpha_dot[2]} cells, more than {MAX_SWEEP_RUNS}")
+    runs = alpha[2] * alpha_dot[2] * max(len(controllers), 1)
+    if runs > MAX_SWEEP_RUNS:
+        raise LabInputError(f"the sweep has {runs} runs (cells x controllers), more than {MAX_SWEEP_RUNS}")
     theta_dot = sweep.get("theta_dot_deg", 0.0)
     if isinstance(theta_dot, bool) or not isinstance(theta_dot, int | float) or not math.isfinite(theta_dot):
         raise LabInputError(f"sweep theta_dot_deg must be a number, got {theta_dot!r}")
     return {
         "kind": kind,
-        "controller": controller,
+        "controller": sweep.get("controller", "lqr") if not controllers else None,
+        "controllers": controllers,
         "alpha_deg": alpha,
         "alpha_dot_deg": alpha_dot,
         "theta_dot_deg": float(theta_dot),
@@ -182,15 +213,119 @@ def _sweep_table(designs: Any, sim: Any, sweep: Mapping[str, Any]) -> dict[str, 
     from rip_dash.sweeps.roa import region_of_attraction
 
     (a0, a1, na), (d0, d1, nd) = sweep["alpha_deg"], sweep["alpha_dot_deg"]
-    region = region_of_attraction(
-        designs,
-        sweep["controller"],
-        np.linspace(a0, a1, na),
-        np.linspace(d0, d1, nd),
-        theta_dot_deg=sweep["theta_dot_deg"],
-        spec=sim,
-    )
-    return {"roa": {"area": float(region.area), "fraction": float(region.fraction), "cells": float(na * nd)}}
+
+    def one(controller: str) -> dict[str, float]:
+        region = region_of_attraction(
+            designs,
+            controller,
+            np.linspace(a0, a1, na),
+            np.linspace(d0, d1, nd),
+            theta_dot_deg=sweep["theta_dot_deg"],
+            spec=sim,
+        )
+        return {"area": float(region.area), "fraction": float(region.fraction), "cells": float(na * nd)}
+
+    if sweep.get("controllers"):
+        return {"roa": {c: one(c) for c in sweep["controllers"]}}
+    return {"roa": one(sweep["controller"])}
+
+
+def check_identify(value: Any, folder: Path) -> dict[str, Any]:
+    """A step's ``identify`` table, checked: ``{recording = "rig.csv", fit = [...], model = "paper"}``.
+
+    ``recording`` is a file name (letters, digits, ``_ . -``, ending ``.csv``; no folder)
+    looked up in ``folder``, the lab file's own; ``fit`` the parameters fitted (a list or a
+    comma-separated string, default :data:`IDENTIFY_FIT`), ``model`` the model replayed.
+
+    Returns
+    -------
+    dict
+        ``recording`` (the file's path), ``fit`` (tuple of names) and ``model``.
+
+    Raises
+    ------
+    LabInputError
+        Not a table, an unknown key, a bad name, a file that is not there.
+    """
+    if not isinstance(value, Mapping):
+        raise LabInputError('identify must be a table such as { recording = "your-rig.csv" }')
+    unknown = sorted(set(value) - _IDENTIFY_KEYS)
+    if unknown:
+        keys = ", ".join(sorted(_IDENTIFY_KEYS))
+        raise LabInputError(f"unknown identify key {unknown[0]!r}; the keys: {keys}")
+    name = value.get("recording")
+    if not isinstance(name, str) or not _RECORDING_NAME.match(name):
+        raise LabInputError(
+            f"identify recording must be the name of a .csv file next to the lab (no folder), got {name!r}"
+        )
+    path = Path(folder) / name
+    if not path.is_file():
+        raise LabInputError(f"identify recording {name!r} is not next to the lab (in {folder})")
+    fit = value.get("fit", list(IDENTIFY_FIT))
+    if isinstance(fit, list) and not all(isinstance(n, str) for n in fit):
+        raise LabInputError('identify fit must be a list of parameter names, e.g. ["Jeq", "eta"]')
+    from rip_dash.identify.result import check_fit_names  # numba: only when a lab has an identify step
+
+    try:
+        names = check_fit_names(fit if isinstance(fit, str | list) else [fit])
+    except RipDashError as exc:
+        raise LabInputError(f"identify fit: {exc}") from None
+    model = value.get("model", "paper")
+    if model not in ("paper", "full"):
+        raise LabInputError(f"identify model must be 'paper' or 'full', got {model!r}")
+    return {"recording": path, "fit": names, "model": model}
+
+
+@functools.lru_cache(maxsize=8)
+def _fit(path: str, stamp: tuple[int, int], fit: tuple[str, ...], model: str, base: PlantParams) -> Any:
+    from rip_dash.identify import identify
+    from rip_dash.recording import read_recording
+
+    return identify(read_recording(path), fit, base, model=model)
+
+
+def identification(spec: Mapping[str, Any], base: PlantParams) -> Any:
+    """The :class:`rip_dash.identify.Identification` of a checked identify step (:func:`check_identify`)
+    from the plant ``base``, as ``rip-dash identify RECORDING --fit ...`` computes it.
+
+    Kept for the process (the last 8, keyed by the file's path, size and modification time),
+    so a lab's later steps and the dashboard do not fit again.
+
+    Raises
+    ------
+    LabInputError
+        The recording cannot be read or fitted.
+    """
+    path = Path(spec["recording"])
+    try:
+        st = path.stat()
+        return _fit(str(path), (st.st_mtime_ns, st.st_size), tuple(spec["fit"]), spec["model"], base)
+    except OSError as exc:
+        raise LabInputError(f"identify: cannot read {path.name!r}: {exc.strerror or exc}") from None
+    except RipDashError as exc:
+        raise LabInputError(f"identify failed: {' '.join(str(exc).split())}") from None
+
+
+def identify_table(fit: Any) -> dict[str, Any]:
+    """The ``identify`` names of a step's results table (docs/labs.md): the fitted plant's
+    ``params``, each fitted parameter's ``base``, ``std`` and ``ci95``, and the ``fit``'s quality."""
+    from rip_dash.identify.result import param_value
+
+    return {
+        "params": {k: float(v) for k, v in fit.params.to_dict().items() if v is not None},
+        "base": {n: float(param_value(fit.base, n)) for n in fit.names},
+        "std": {n: float(fit.std[n]) for n in fit.names},
+        "ci95": {n: (float(fit.ci95[n][0]), float(fit.ci95[n][1])) for n in fit.names},
+        "fit": {
+            "rmse_theta": float(fit.rmse_theta),
+            "rmse_alpha": float(fit.rmse_alpha),
+            "iterations": float(fit.iterations),
+            "segments": float(fit.segments),
+            "samples": float(fit.samples),
+            "duration": float(fit.duration),
+            "warnings": float(len(fit.warnings)),
+        },
+    }
 
 
 def _none_nan(x: Any) -> float:
@@ -216,11 +351,15 @@ def _seq(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
 
 
-def step_specs(preset: str, settings: Mapping[str, Any]) -> tuple[str, PlantParams, DesignSpec, Any]:
+def step_specs(
+    preset: str, settings: Mapping[str, Any], *, identified: PlantParams | None = None
+) -> tuple[str, PlantParams, DesignSpec, Any]:
     """The preset, plant, design and scenario of a step: ``preset`` changed by ``settings``.
 
     Unset design inputs are :func:`~rip_dash.design.default_design` of the plant, the
     scenario is the default one with the preset's encoder counts (as ``rip-dash simulate``).
+    ``params = "identified"`` in ``settings`` makes ``identified`` the plant (the lab's
+    identify step's fit: :func:`rip_dash.lab.grade.step_inputs` finds it).
 
     Raises
     ------
@@ -239,8 +378,14 @@ def step_specs(preset: str, settings: Mapping[str, Any]) -> tuple[str, PlantPara
     try:
         params = load_preset(preset)
         plant = s.pop("params", {})
+        if plant == IDENTIFIED:
+            if identified is None:
+                raise LabInputError('params = "identified" needs an identify step at or before this step')
+            params, plant = identified, {}
         if not isinstance(plant, Mapping) or not set(plant) <= set(PARAM_INFO):
-            raise LabInputError(f"params must be a table of plant parameters: {', '.join(PARAM_INFO)}")
+            raise LabInputError(
+                f'params must be "identified" or a table of plant parameters: {", ".join(PARAM_INFO)}'
+            )
         if plant:
             params = params.replace(**dict(plant))
         design = default_design(load_preset(preset))
@@ -321,6 +466,9 @@ def _design_tables(designs: Any) -> dict[str, Any]:
         "swingup": {
             **{k: float(getattr(su, k)) for k in ("Kp", "Kd", "wn", "energy_gain", "energy_target")},
             "poles": _vec(su.poles),
+            "catch_enter_deg": float(designs.spec.catch_enter_deg),
+            "catch_exit_deg": float(designs.spec.catch_exit_deg),
+            "accel_max": float(designs.spec.accel_max),
         },
     }
     if disc is not None:
@@ -351,11 +499,16 @@ def metric_row(table: Any, run: Any) -> dict[str, Any]:
 
 
 def results_table(
-    params: PlantParams, design: DesignSpec, sim: Any, sweep: Mapping[str, Any] | None = None
+    params: PlantParams,
+    design: DesignSpec,
+    sim: Any,
+    sweep: Mapping[str, Any] | None = None,
+    identified: Any = None,
 ) -> dict[str, Any]:
     """The table of one step: ``plant``, ``fsf``, ``lqr``, ``pid``, ``swingup``, ``discrete``,
-    ``metrics.<controller>`` (each stabiliser that could be simulated), ``problems``, and with
-    a ``sweep`` (checked by :func:`check_sweep`) ``robustness`` or ``roa``.
+    ``metrics.<controller>`` (each stabiliser that could be simulated), ``problems``, with
+    a ``sweep`` (checked by :func:`check_sweep`) ``robustness`` or ``roa``, and with an
+    :func:`identification` ``identified`` its :func:`identify_table` as ``identify``.
 
     Raises
     ------
@@ -374,6 +527,8 @@ def results_table(
     problems = {key: results.problems[key] for key in STABILISERS if key not in results.runs}
     table["metrics"] = metrics
     table["problems"] = problems
+    if identified is not None:
+        table["identify"] = identify_table(identified)
     if sweep is not None:
         try:
             table.update(_sweep_table(designs, sim, sweep))
