@@ -17,7 +17,7 @@ import scipy.linalg
 from rip_dash.lab.expr import EvalError, ExprError, compile_expr
 from rip_dash.lab.grade import expected_answers, grade, step_tables
 from rip_dash.lab.model import MAX_BYTES, LabError, load_lab, parse_lab, shipped_labs
-from rip_dash.lab.results import step_specs
+from rip_dash.lab.results import LabInputError, step_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 TABLE = {
@@ -777,8 +777,9 @@ def test_the_docs_example_passes_check_and_its_answers_score_full_marks(tmp_path
     assert grade(lab, answers).score == len(answers)
 
 
-def test_the_docs_name_every_entry_of_the_results_table(paper) -> None:
-    lab, _ = paper
+@pytest.mark.parametrize("name", ["paper", "swing-up", "your-rig"])
+def test_the_docs_name_every_entry_of_the_results_table(name: str) -> None:
+    lab = load_lab(name)
     docs = _docs()
     tables = step_tables(lab)
     leaves: set[str] = set()
@@ -796,7 +797,271 @@ def test_the_docs_name_every_entry_of_the_results_table(paper) -> None:
         parts = leaf.split(".")
         if parts[0] == "metrics":
             assert f"metrics.<c>.{parts[2]}" in docs or f".{parts[2]}`" in docs, leaf
-        elif parts[:2] == ["plant", "params"]:
+        elif parts[:2] in (["plant", "params"], ["identify", "params"]):
             assert f"`{parts[2]}` [" in docs, leaf
+            assert f"`{parts[0]}.params.<name>`" in docs, leaf
+        elif parts[0] == "identify" and parts[1] in ("base", "std", "ci95"):
+            assert f"`identify.{parts[1]}.<name>`" in docs, leaf
+        elif parts[0] == "roa" and len(parts) == 3:
+            assert f"`roa.<c>.{parts[2]}`" in docs, leaf
+        elif parts[0] == "robustness":
+            assert f"`robustness.<c>.{parts[2]}`" in docs or f", `.{parts[2]}`" in docs, leaf
         else:
             assert f"`{leaf}`" in docs or f"`{leaf}," in docs or f", `{leaf}`" in docs, leaf
+
+
+# --- the swing-up and your-rig labs ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    """The swing-up and your-rig labs, their step tables and expected answers (computed once)."""
+    out = {}
+    for name in ("swing-up", "your-rig"):
+        lab = load_lab(name)
+        tables = step_tables(lab)
+        out[name] = (lab, tables, expected_answers(lab, tables))
+    return out
+
+
+def _wrong(expected: dict) -> dict:
+    """An answer sheet wrong everywhere: numbers 1.5x + 1 off, other text for choices and text."""
+    return {qid: ("nope" if isinstance(v, str) else v * 1.5 + 1) for qid, v in expected.items()}
+
+
+@pytest.mark.parametrize("name", ["swing-up", "your-rig"])
+def test_the_new_labs_have_every_kind_of_question_and_score_full_marks(shipped, name: str) -> None:
+    lab, _, expected = shipped[name]
+    kinds = {q.kind for _, q in lab.questions.values()}
+    assert kinds == {"number", "choice", "text"}
+    assert len(lab.questions) >= 15 and all(step.text.strip() for step in lab.steps)
+    assert grade(lab, expected).score == len(expected)
+    assert grade(lab, _wrong(expected)).score == 0
+    # a number read off the page to 3 significant digits is accepted
+    read = {
+        qid: (float(f"{v:.3g}") if lab.questions[qid][1].kind == "number" else v)
+        for qid, v in expected.items()
+    }
+    assert grade(lab, read).score == len(expected), [r for r in grade(lab, read).rows if not r.correct]
+
+
+@pytest.mark.parametrize("name", ["swing-up", "your-rig"])
+def test_lab_check_and_grade_on_the_command_line(tmp_path: Path, shipped, name: str) -> None:
+    lab, _, expected = shipped[name]
+    proc = run_cli("lab", "check", name)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.startswith(f"{name}: ok, {len(lab.steps)} steps, {len(expected)} questions")
+    right, wrong = tmp_path / "right.json", tmp_path / "wrong.json"
+    right.write_text(json.dumps(expected), encoding="utf-8")
+    half = dict(expected)
+    for qid in list(expected)[::2]:
+        half[qid] = _wrong(expected)[qid]
+    wrong.write_text(json.dumps(half), encoding="utf-8")
+    proc = run_cli("lab", "grade", name, "--answers", str(right), "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["score"] == out["of"] == len(expected)
+    proc = run_cli("lab", "grade", name, "--answers", str(wrong), "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["score"] == len(expected) - len(list(expected)[::2])
+    assert {r["id"] for r in out["rows"] if not r["correct"]} == set(list(expected)[::2])
+
+
+def test_the_swing_up_answers_against_direct_runs(shipped) -> None:
+    from rip_dash.design import default_design, design_all
+    from rip_dash.params import load_preset
+    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.sweeps.roa import region_of_attraction
+
+    _, _, e = shipped["swing-up"]
+    params = load_preset("paper")
+    spec = default_design(params)
+    assert e["energy_gain"] == spec.energy_gain and e["energy_target"] == spec.energy_target
+    assert e["energy_to_add"] == pytest.approx(params.m * params.g * params.L, rel=1e-12)
+    assert (e["catch_enter"], e["catch_exit"]) == (spec.catch_enter_deg, spec.catch_exit_deg)
+    hanging = SimSpec(swingup=True, x0=(0.0, math.pi, 0.0, 0.0), duration=10.0)
+
+    def catch(**design) -> float:
+        res = simulate(design_all(params, spec.replace(**design)), hanging)
+        return res.catch_times[0] if res.catch_times else math.nan
+
+    assert e["catch_time"] == pytest.approx(catch(), abs=1e-9)
+    gains = [catch(energy_gain=g) for g in (80, 100, 150)]
+    assert e["catch_time_gain_80"] == pytest.approx(gains[0], abs=1e-9)
+    assert e["fastest_gain"] == ["80", "100", "150"][int(np.argmin(gains))]
+    windows = [catch(catch_enter_deg=w) for w in (2, 5, 10, 20)]
+    assert e["earliest_window"] == ["2°", "5°", "10°", "20°"][int(np.argmin(windows))]
+    assert e["catch_time_window_20"] == pytest.approx(windows[3], abs=1e-9)
+    designs = design_all(params, spec)
+    tap = SimSpec(x0=(0.0, 0.0, 0.0, 0.0), duration=5.0, impulse_time=1.0, impulse=3.0)
+    runs = {c: simulate(designs, tap.replace(controller=c)) for c in ("fsf", "lqr", "pid")}
+    assert (
+        e["tap_falls"]
+        == ["FSF", "LQR", "PID"][[runs[c].balanced for c in ("fsf", "lqr", "pid")].index(False)]
+    )
+    assert e["tap_lqr_peak"] == pytest.approx(np.degrees(np.max(np.abs(runs["lqr"].x[:, 1]))), rel=1e-6)
+    grid = (np.linspace(-40, 40, 9), np.linspace(-400, 400, 9))
+    area = {
+        c: region_of_attraction(designs, c, *grid, spec=SimSpec(duration=3.0)) for c in ("fsf", "lqr", "pid")
+    }
+    assert e["basin_lqr"] == pytest.approx(area["lqr"].fraction) and e["basin_pid"] == area["pid"].fraction
+    assert e["largest_basin"] == ["FSF", "LQR", "PID"][int(np.argmax([area[c].area for c in area]))]
+
+
+def test_the_shipped_recording_is_a_fresh_regeneration() -> None:
+    """scripts/make_your_rig.py writes data/labs/your-rig.csv from the simulator, deterministically."""
+    from rip_dash.lab.your_rig import COUNTS, RIG_CSV, make_recording
+    from rip_dash.recording import parse_recording, read_recording
+
+    fresh = make_recording()
+    shipped = RIG_CSV.read_text(encoding="utf-8")
+    if fresh != shipped:  # another machine's last bits: within one encoder count, the voltages to 1e-6 V
+        a, b = parse_recording(fresh, "fresh"), read_recording(RIG_CSV)
+        assert a.n == b.n and np.array_equal(a.t, b.t)
+        q = 2 * math.pi / COUNTS
+        for col in ("theta", "alpha"):
+            diff = np.abs(getattr(a, col) - getattr(b, col))
+            assert np.max(diff) <= q * 1.0001 and np.mean(diff > 0) < 0.01, col
+        assert np.max(np.abs(a.u - b.u)) < 1e-6
+    rec = read_recording(RIG_CSV)
+    assert rec.n == 6001 and rec.dt == pytest.approx(1e-3)
+    q = 2 * math.pi / COUNTS
+    assert np.allclose(rec.alpha / q, np.round(rec.alpha / q), atol=1e-6)  # quantised
+    upright = np.abs(np.angle(np.exp(1j * rec.alpha)))  # |alpha| wrapped to [0, pi]
+    assert upright[0] > 3.0 and np.all(upright[-1000:] < 0.1)  # hanging at the start, balanced at the end
+
+
+def test_the_your_rig_identification_recovers_the_documented_parameters(shipped) -> None:
+    from rip_dash.lab.your_rig import RIG_PARAMS
+
+    lab, tables, e = shipped["your-rig"]
+    fitted = tables[0]["identify"]["params"]
+    err = {k: fitted[k] / v - 1.0 for k, v in RIG_PARAMS.items()}
+    # the identification issue's bounds: Jeq, eta, Beq within 2 %, Bp within 10 % (measured: < 0.05 %)
+    assert abs(err["Jeq"]) < 0.02 and abs(err["eta"]) < 0.02 and abs(err["Beq"]) < 0.02, err
+    assert abs(err["Bp"]) < 0.10, err
+    for k in RIG_PARAMS:
+        lo, hi = tables[0]["identify"]["ci95"][k]
+        assert lo < fitted[k] < hi and tables[0]["identify"]["std"][k] > 0
+    assert tables[0]["identify"]["fit"]["warnings"] == 0 and tables[0]["identify"]["fit"]["segments"] > 1
+    assert e["rig_Jeq"] == fitted["Jeq"] and e["rig_most_changed"] == "Beq"
+    # the student's text does not give them; the teacher's docs do
+    text = lab.source and (ROOT / "rip_dash" / "data" / "labs" / "your-rig.toml").read_text(encoding="utf-8")
+    docs = _docs()
+    section = docs[docs.index("## The your-rig lab's documented parameters") :]
+    section = section[: section.index("\n## ")]
+    for k, v in RIG_PARAMS.items():
+        assert f"| `{k}` | {v:g}" in section, k
+        assert f"{v:g}" not in text, k
+
+
+def test_the_redesign_uses_the_identified_plant(shipped) -> None:
+    from rip_dash.design import default_design, design_all
+    from rip_dash.lab.grade import step_inputs
+    from rip_dash.params import load_preset
+
+    lab, tables, e = shipped["your-rig"]
+    fitted = tables[0]["identify"]["params"]
+    assert tables[0]["plant"]["params"]["Jeq"] == load_preset("rotpen-srv02").Jeq  # the data sheet's
+    for k in (1, 2, 3):
+        assert tables[k]["plant"]["params"] == fitted
+    _, plant, _, _ = step_inputs(lab, 1)
+    assert plant.to_dict() == {
+        **load_preset("rotpen-srv02").to_dict(),
+        **{k: fitted[k] for k in lab.steps[0].identify["fit"]},
+    }
+    direct = design_all(plant, default_design(load_preset("rotpen-srv02")).replace(q=(6, 1, 1, 0), R=1.0))
+    assert e["rig_lqr_k_alpha"] == pytest.approx(direct.lqr.K[1], rel=1e-12)
+    assert e["export_k_alpha_dot"] == pytest.approx(direct.lqr.K[3], rel=1e-12)
+    assert e["rig_unstable_pole"] == pytest.approx(max(np.linalg.eigvals(direct.A).real), rel=1e-9)
+    with pytest.raises(LabInputError, match="out of range"):
+        step_inputs(lab, 4)
+    with pytest.raises(LabInputError, match="needs an identify step"):
+        step_specs("paper", {"params": "identified"})
+
+
+RIG_LAB = """title = "Rig"
+preset = "rotpen-srv02"
+
+[[step]]
+title = "Identify"
+identify = { recording = "your-rig.csv", fit = "Jeq,eta" }
+
+[[step.question]]
+id = "j"
+ask = "Jeq?"
+answer = "identify.params.Jeq"
+
+[[step]]
+title = "Redesign"
+set = { params = "identified" }
+
+[[step.question]]
+id = "k"
+ask = "K?"
+answer = "lqr.K[1]"
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "line", "says"),
+    [
+        ('recording = "your-rig.csv"', 'recording = "nope.csv"', 6, "'nope.csv' is not next to the lab"),
+        ('recording = "your-rig.csv"', 'recording = "../labs/your-rig.csv"', 6, "no folder"),
+        ('recording = "your-rig.csv"', 'recording = "/etc/passwd"', 6, "no folder"),
+        ('fit = "Jeq,eta"', 'fit = "Jeq,g"', 6, "gravity is known"),
+        ('fit = "Jeq,eta"', 'fitt = "Jeq"', 6, "unknown identify key 'fitt'"),
+        ('fit = "Jeq,eta"', 'model = "odd"', 6, "model must be 'paper' or 'full'"),
+        (
+            'identify = { recording = "your-rig.csv", fit = "Jeq,eta" }',
+            'identify = "x.csv"',
+            6,
+            "must be a table",
+        ),
+        ('identify = { recording = "your-rig.csv", fit = "Jeq,eta" }', "", 15, "needs an identify step"),
+    ],
+)
+def test_bad_identify_steps_are_refused_with_their_line(old: str, new: str, line: int, says: str) -> None:
+    with pytest.raises(LabError) as info:
+        parse_lab(RIG_LAB.replace(old, new), "rig.toml")
+    assert [(i.line, says in i.message) for i in info.value.issues] == [(line, True)], info.value.issues
+
+
+def test_an_identify_recording_is_looked_up_next_to_the_lab(tmp_path: Path) -> None:
+    """A lab file finds its own recording; a lab from text (an upload) only the shipped ones."""
+    from rip_dash.lab.your_rig import RIG_CSV
+
+    (tmp_path / "mine.csv").write_bytes(RIG_CSV.read_bytes())
+    path = tmp_path / "mine.toml"
+    path.write_text(RIG_LAB.replace("your-rig.csv", "mine.csv"), encoding="utf-8")
+    lab = load_lab(str(path))
+    assert lab.steps[0].identify["recording"] == tmp_path / "mine.csv"
+    assert lab.steps[0].identify["fit"] == ("Jeq", "eta")
+    with pytest.raises(LabError, match=r"'mine\.csv' is not next to the lab"):
+        parse_lab(RIG_LAB.replace("your-rig.csv", "mine.csv"), "upload.toml")
+    from rip_dash.lab.your_rig import RIG_PARAMS
+
+    e = expected_answers(parse_lab(RIG_LAB.replace(', fit = "Jeq,eta"', ""), "upload.toml"))
+    assert e["j"] == pytest.approx(RIG_PARAMS["Jeq"], rel=0.02)  # the shipped recording, all four fitted
+
+
+ROA3 = '{ kind = "roa", controllers = ["fsf", "lqr", "pid"]'
+
+
+@pytest.mark.parametrize(
+    ("sweep", "says"),
+    [
+        ('{ kind = "roa", controller = "lqr", controllers = ["lqr"] }', "not both"),
+        ('{ kind = "roa", controllers = ["lqr", "lqr"] }', "distinct"),
+        ('{ kind = "roa", controllers = [] }', "distinct"),
+        (ROA3 + ', alpha_deg = "-4:4:15", alpha_dot_deg = "-1:1:15" }', "675 runs"),
+    ],
+)  # fmt: skip
+def test_bad_roa_controllers_are_refused(sweep: str, says: str) -> None:
+    text = SWEEP_LAB.replace(
+        '{ kind = "roa", controller = "lqr", alpha_deg = "-40:40:7", alpha_dot_deg = "-300:300:7" }', sweep
+    )
+    with pytest.raises(LabError) as info:
+        parse_lab(text, "s.toml")
+    assert [(i.line, says in i.message) for i in info.value.issues] == [(6, True)], info.value.issues
