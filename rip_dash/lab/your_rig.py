@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from rip_dash.params import PlantParams, load_preset
+
 __all__ = [
     "COUNTS",
     "DURATION",
@@ -46,10 +48,8 @@ _LOG_SEED = 3  # the noise on the recorded angles
 RIG_CSV = Path(__file__).resolve().parent.parent / "data" / "labs" / "your-rig.csv"
 
 
-def rig_params():  # -> PlantParams
+def rig_params() -> PlantParams:
     """The rig's plant: :data:`RIG_BASE` with :data:`RIG_PARAMS`."""
-    from rip_dash.params import load_preset
-
     return load_preset(RIG_BASE).replace(**RIG_PARAMS)
 
 
