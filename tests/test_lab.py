@@ -551,6 +551,7 @@ def test_the_shipped_pid_margins_against_python_control(paper) -> None:
 def test_lab_list_and_check() -> None:
     proc = run_cli("lab", "list")
     assert proc.returncode == 0 and proc.stdout.split()[0] == "paper" and "30 minutes" in proc.stdout
+    assert [line.split()[0] for line in proc.stdout.splitlines()] == ["paper", "swing-up", "your-rig"]
     proc = run_cli("lab", "check", "paper")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.startswith("paper: ok, 9 steps")
