@@ -52,7 +52,7 @@ import sys
 
 from rip_dash import __version__
 from rip_dash.cli.compare import add_compare_command
-from rip_dash.cli.design import cmd_design, cmd_export
+from rip_dash.cli.design import add_firmware_options, cmd_design, cmd_export
 from rip_dash.cli.identify import add_identify_command
 from rip_dash.cli.lab import add_lab_command
 from rip_dash.cli.options import (
@@ -111,9 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--format",
         required=True,
         metavar="FMT",
-        help="json, m (MATLAB/Octave), h (C header) or py (Python)",
+        help="json, m (MATLAB/Octave), h (C header), py (Python); c (C99 controller) or arduino (sketch) "
+        "write a folder -o DIR",
     )
-    add_option(p, "-o", "--output", metavar="PATH", help="output file (default: stdout)")
+    add_option(
+        p, "-o", "--output", metavar="PATH", help="output file (default: stdout); a folder for c, arduino"
+    )
+    add_firmware_options(p)
     add_design_options(p)
     add_sim_options(p, "simulation inputs recorded in the export")
     p.set_defaults(func=cmd_export)

@@ -11,6 +11,7 @@ from rip_dash import __version__
 from rip_dash.cli.options import (
     Inputs,
     UsageError,
+    number,
     read_inputs,
     sim_spec,
 )
@@ -24,7 +25,18 @@ from rip_dash.design import design_all
 if TYPE_CHECKING:
     from rip_dash.design import Designs
 
-__all__ = ["cmd_design", "cmd_export"]
+__all__ = ["add_firmware_options", "cmd_design", "cmd_export"]
+
+
+def add_firmware_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``export --format c|arduino`` (the controller is ``--controller``)."""
+    g = p.add_argument_group("firmware (--format c or arduino)")
+    g.add_argument("--float32", action="store_true", help="single-precision arithmetic (arduino: always)")
+    g.add_argument(
+        "--theta-limit-deg", type=number, default=90.0, metavar="DEG",
+        help="arm-angle limit: beyond it 0 V and FAULT until rip_init (default 90)",
+    )  # fmt: skip
+    g.add_argument("--force", action="store_true", help="export a controller the scenario does not balance")
 
 
 def _design_summary(inp: Inputs, d: Designs) -> str:
@@ -87,9 +99,29 @@ def cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_firmware(args: argparse.Namespace) -> int:
+    from rip_dash.firmware.files import write_firmware
+
+    if args.output is None or args.output == "-":
+        raise UsageError(f"--format {args.format} writes a folder: give it with -o DIR")
+    inp = read_inputs(args)
+    sim = sim_spec(args, inp.sim, inp.preset)
+    designs = design_all(inp.params, inp.design)
+    written = write_firmware(
+        args.format, designs, sim, Path(args.output), controller=sim.controller, preset=inp.preset,
+        f32=args.float32, theta_limit_deg=args.theta_limit_deg, force=args.force,
+    )  # fmt: skip
+    for path in written:
+        print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     from rip_dash.export import default_filename, export_text
+    from rip_dash.firmware.files import FIRMWARE_FORMATS
 
+    if args.format in FIRMWARE_FORMATS:
+        return _export_firmware(args)
     filename = default_filename(args.format)  # checks the format first
     inp = read_inputs(args)
     sim = sim_spec(args, inp.sim, inp.preset)  # the export records the model and simulation inputs
