@@ -157,7 +157,7 @@ def sketch_ino(spec: FirmwareSpec, name: str, supply_volts: float | None = None)
     if 16e6 / prescale * spec.ts < 100:
         raise FirmwareError(f"the sample period {spec.ts:g} s is too short for an Uno")
     text = _TEMPLATE
-    for key, value in {"__NAME__": name, "__CTRL__": spec.name, "__SUPPLY__": f"{supply:.6g}f",
+    for key, value in {"__NAME__": name, "__CTRL__": spec.name, "__SUPPLY__": f"{float(supply)!r}f",
                        "__PRESCALE__": str(prescale), "__CS_BITS__": cs}.items():  # fmt: skip
         text = text.replace(key, value)
     return text

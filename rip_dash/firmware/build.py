@@ -226,7 +226,10 @@ def compile_arduino_sketch(sketch: Path, work: Path) -> dict[str, int]:
         if src.name in ("main.cpp",):
             continue
         cc = tool("avr-g++") if src.suffix == ".cpp" else tool("avr-gcc")
-        extra = ["-std=gnu++11", "-fno-exceptions", "-fno-threadsafe-statics"] if src.suffix == ".cpp" else []
+        # Debian 12's avr-gcc 5.4 defines DECIMAL_DIG for C99 only; the 1.8 core's WString.cpp
+        # reads it in C++11 (the Arduino IDE's own avr-gcc 7 defines it there too)
+        cxx = ["-std=gnu++11", "-fno-exceptions", "-fno-threadsafe-statics", "-DDECIMAL_DIG=__DECIMAL_DIG__"]
+        extra = cxx if src.suffix == ".cpp" else []
         extra += ["-x", "assembler-with-cpp"] if src.suffix == ".S" else []
         obj = work / f"core_{src.name}.o"
         _run([cc, *common, *extra, "-c", "-o", str(obj), str(src)])
