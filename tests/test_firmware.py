@@ -134,6 +134,10 @@ def test_export_cli_writes_c_and_refuses_bad_input(tmp_path: Path) -> None:
         (["--format", "c", "-o", "/proc/no/such/dir"], "cannot write"),
         (["--format", "c", "--controller", "lqr", "--x0", "0,1.2,0,0", "-o", str(tmp_path / "y")], "--force"),
         (["--format", "arduino", "-o", str(tmp_path / "bad-name")], "sketch folder"),
+        (
+            ["--format", "c", "--swingup", "--x0", "0,3.14159,0,0", "--quantize", "-o", str(tmp_path / "z")],
+            "beyond --theta-limit-deg 90",
+        ),  # the paper's swing-up turns the arm to 114 deg
     ]:
         bad = subprocess.run([*env_cmd, *args], capture_output=True, text=True)
         assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, (
@@ -166,10 +170,11 @@ def test_sil_plant_is_the_kernels_plant(designs: Designs) -> None:
 def test_sil_swingup_and_catch_matches_simulate(designs: Designs, tmp_path: Path, controller: str) -> None:
     """The C controller (float64) in the loop against ``rip-dash simulate`` of the same law.
 
-    The voltages agree to a few units in the last place (the compensator's sum order is not
-    the kernel's fastmath one); between count changes the controller sees no difference, so the
-    unstable upright pendulum grows it at its open-loop rate: measured 1e-12 rad at 1 s and
-    1e-9 rad near 2 s of the 10 s run, a few counts at the end. The modes, the catch sample and
+    The plant is the kernel's, bit for bit (the replay test), but the voltages agree only to a few
+    units in the last place (the compensator's sum order is not the kernel's fastmath one, with
+    its FMAs). Between count changes the controller sees no difference, so the unstable upright
+    pendulum grows it at its open-loop rate: measured 6e-15 rad at 2 s, 7e-11 rad at 5 s, a few
+    counts (3e-3 rad) at 10 s (benchmarks/bench_firmware.py). The modes, the catch sample and
     the balanced ending are the same; the C and the Python reference agree bit for bit.
     """
     sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=10.0)
@@ -177,7 +182,7 @@ def test_sil_swingup_and_catch_matches_simulate(designs: Designs, tmp_path: Path
     assert run.balanced and run.catch_times
     np.testing.assert_array_equal(sil.mode, run.mode)  # same catch sample, same modes throughout
     err = np.abs(sil.x[:, :2] - run.x[:, :2]).max(axis=1)
-    assert err[: int(0.5 / sim.dt)].max() < 1e-10
+    assert err[: int(2.0 / sim.dt)].max() < 1e-12
     assert err.max() < 0.05
     ref = Reference(spec)
     sil_ref = run_sil(ref.step, lambda: ref.mode, designs, sim, spec.ts)
@@ -192,12 +197,12 @@ def test_sil_balance_float32_and_delay_and_pid(
     _, sil32, _ = _sil_pair(designs, sim, tmp_path / "b", f32=True)
     assert np.all(sil32.mode == MODE_BALANCE) and np.all(sil64.mode == MODE_BALANCE)
     assert np.abs(sil32.x[-2000:, 1]).max() < math.radians(1.0)  # float32 balances as well
-    assert np.abs(sil64.x[:500, :2] - run.x[:500, :2]).max() < 1e-10
+    assert np.abs(sil64.x[:1000, :2] - run.x[:1000, :2]).max() < 1e-11  # measured 7e-14
     # the PID cascade at its own period (10 ms on 1 ms samples)
     simp = SimSpec(controller="pid", quantize=True, x0=FIVE_DEG, duration=10.0)
     _, silp, runp = _sil_pair(designs_pid, simp, tmp_path / "p")
     assert runp.balanced and np.all(silp.mode == MODE_BALANCE)
-    assert np.abs(silp.x[:500, :2] - runp.x[:500, :2]).max() < 1e-10
+    assert np.abs(silp.x[:1000, :2] - runp.x[:1000, :2]).max() < 1e-10  # measured 4e-13
     # the delay-augmented discrete LQR (its past voltages are compensator states fed by Ec)
     qube = load_preset("qube-servo-2")
     dq = design_all(qube, designs.spec.replace(delay_samples=1))

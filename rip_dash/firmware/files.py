@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.arduino import sketch_ino, sketch_name
 from rip_dash.firmware.emit_c import c_files
@@ -70,7 +72,8 @@ def write_firmware(
     theta_limit_deg : float
         Arm-angle limit [deg].
     force : bool
-        Export even when the scenario's simulation does not end balanced.
+        Export even when the scenario's simulation does not end balanced, or turns the arm
+        beyond the limit (where the firmware would fault).
 
     Returns
     -------
@@ -94,6 +97,12 @@ def write_firmware(
         if not run.balanced:
             raise FirmwareError(
                 f"{controller} does not balance in this scenario ({run.message}); --force exports it anyway"
+            )
+        reach = float(np.degrees(np.abs(run.x[:, 0]).max()))
+        if reach > theta_limit_deg:
+            raise FirmwareError(
+                f"the simulated run turns the arm to {reach:.0f} deg, beyond --theta-limit-deg "
+                f"{theta_limit_deg:g}: the firmware would fault; raise the limit or --force"
             )
     files = firmware_files(fmt, spec, sim, preset, f32=f32, name=name)
     written = []
