@@ -91,8 +91,53 @@ def _lit(v: float, f32: bool) -> str:
 
 def _sum(terms: list[tuple[float, str]], f32: bool) -> str:
     """``c0 * v0 + c1 * v1 + ...`` over the nonzero coefficients, left to right; ``0`` if none."""
-    parts = [f"{_lit(c, f32)} * {v}" for c, v in terms if c != 0.0]
-    return " + ".join(parts) if parts else _lit(0.0, f32)
+    out = ""
+    for c, v in terms:  # a - b * x is a + (-b) * x to the last bit: negation is exact
+        if c == 0.0:
+            continue
+        if not out:
+            out = f"{_lit(c, f32)} * {v}"
+        else:
+            out += f" {'-' if c < 0 else '+'} {_lit(abs(c), f32)} * {v}"
+    return out or _lit(0.0, f32)
+
+
+#: The swing-up constants as the header defines them: (field, macro, unit, meaning).
+SWING_MACROS = (
+    ("c", "RIP_SW_C", "kg m^2", "c = Jp + m lp^2, the pendulum's inertia about its pivot"),
+    ("b", "RIP_SW_B", "kg m^2", "b = m lp r, the arm-pendulum coupling"),
+    ("mr2", "RIP_SW_MR2", "kg m^2", "m r^2"),
+    ("d", "RIP_SW_D", "N m", "d = m g lp"),
+    ("mu", "RIP_SW_MU", "rad/(s^2 J)", "energy gain"),
+    ("Er", "RIP_SW_ER", "J", "energy target (0: upright at rest)"),
+    ("amax", "RIP_SW_AMAX", "rad/s^2", "arm acceleration limit"),
+    ("kc", "RIP_SW_KC", "1/s^2", "arm centring on theta"),
+    ("kd", "RIP_SW_KD", "1/s", "arm centring on theta_dot"),
+    ("a_m", "RIP_SW_AM", "rad/(s^2 V)", "servo model theta'' = a_m V - b_m theta'"),
+    ("b_m", "RIP_SW_BM", "1/s", "servo model's damping"),
+)
+
+
+def _swing_defines(spec: FirmwareSpec, f32: bool) -> list[str]:
+    su = spec.swingup
+    if su is None:
+        return []
+    out = [
+        "/* The energy swing-up (E = 1/2 c al'^2 - b cos(al) th' al' + 1/2 m r^2 th'^2 + d (cos al - 1)) */"
+    ]
+    for fld, macro, unit, what in SWING_MACROS:
+        out.append(f"#define {macro} ({_lit(getattr(su, fld), f32)}) /* [{unit}] {what} */")
+    return out
+
+
+def _matrix_comment(spec: FirmwareSpec) -> list[str]:
+    """The compensator's matrices, row by row, as a comment (the code has them written out)."""
+    out = ["/* The compensator (rows: the states x_c in the header's order; y = [theta, alpha] [rad]):"]
+    for name, m in (("Ac", spec.Ac), ("Bc", spec.Bc), ("Ec", spec.Ec[:, None]), ("Cc", spec.Cc),
+                    ("Dc", spec.Dc), ("Ce", spec.Ce), ("De", spec.De)):  # fmt: skip
+        for i, row in enumerate(m):
+            out.append(f" * {name if i == 0 else '':2} [" + ", ".join(f"{v: .10g}" for v in row) + "]")
+    return [*out, " */"]
 
 
 def _row(coef: np.ndarray, names: list[str]) -> list[tuple[float, str]]:
@@ -152,6 +197,7 @@ def _header(spec: FirmwareSpec, f32: bool, provenance: list[str]) -> str:
         "#define RIP_MODE_BALANCE 2",
         "#define RIP_MODE_FAULT 3",
         f"#define RIP_SELFTEST_N {SELFTEST_N} /* samples of the self-test sequence */",
+        *_swing_defines(spec, f32),
         "",
         "#ifdef __cplusplus",
         'extern "C" {',
@@ -203,23 +249,22 @@ def _swing_code(spec: FirmwareSpec, f32: bool) -> list[str]:
     su = spec.swingup
     if su is None:
         return ["    us = 0;"]
-    L = lambda v: _lit(v, f32)  # noqa: E731
     xs = [f"c->x[{j}]" for j in range(spec.nc)]
     out = []
     for i, name in enumerate(("th", "al", "vth", "val")):
         terms = _row(spec.Ce[i], xs) + _row(spec.De[i], ["y0", "y1"])
         out.append(f"    xh_{name} = {_sum(terms, f32)};")
     cos = _math(f32)["cos"]
+    h, one = _lit(0.5, f32), _lit(1.0, f32)
     out += [
         f"    cal = {cos}(xh_al);",
-        f"    e = {L(0.5)} * {L(su.c)} * xh_val * xh_val - {L(su.b)} * cal * xh_vth * xh_val"
-        f" + {L(0.5)} * {L(su.mr2)} * xh_vth * xh_vth + {L(su.d)} * (cal - {L(1.0)}); /* [J] */",
-        f"    acc = {L(su.mu)} * ({L(su.Er)} - e) * (xh_val * cal >= 0 ? {L(1.0)} : {L(-1.0)});"
-        " /* [rad/s^2] */",
-        f"    if (acc < {L(-su.amax)}) acc = {L(-su.amax)};",
-        f"    if (acc > {L(su.amax)}) acc = {L(su.amax)};",
-        f"    acc = acc - {L(su.kc)} * xh_th - {L(su.kd)} * xh_vth;",
-        f"    us = (acc + {L(su.b_m)} * xh_vth) / {L(su.a_m)}; /* servo model inverted [V] */",
+        f"    e = {h} * RIP_SW_C * xh_val * xh_val - RIP_SW_B * cal * xh_vth * xh_val"
+        f" + {h} * RIP_SW_MR2 * xh_vth * xh_vth + RIP_SW_D * (cal - {one}); /* [J] */",
+        f"    acc = RIP_SW_MU * (RIP_SW_ER - e) * (xh_val * cal >= 0 ? {one} : -{one}); /* [rad/s^2] */",
+        "    if (acc < -RIP_SW_AMAX) acc = -RIP_SW_AMAX;",
+        "    if (acc > RIP_SW_AMAX) acc = RIP_SW_AMAX;",
+        "    acc = acc - RIP_SW_KC * xh_th - RIP_SW_KD * xh_vth;",
+        "    us = (acc + RIP_SW_BM * xh_vth) / RIP_SW_AM; /* the servo model inverted [V] */",
     ]
     return out
 
@@ -381,6 +426,7 @@ def c_files(spec: FirmwareSpec, *, f32: bool = False, provenance: list[str] | No
         "",
         "int rip_mode(const rip_controller_t *c) { return c->mode; }",
         "",
+        *_matrix_comment(spec),
         *_step_code(spec, f32),
         "",
         "float rip_step(rip_controller_t *c, int32_t theta_counts, int32_t alpha_counts)",
