@@ -88,7 +88,8 @@ def test_host_build_matches_reference_on_random_sequences(
     else:  # float32: agree while both follow the same modes; the sign law may flip at rounding
         same = m == m_ref
         assert same.mean() > 0.95
-        assert np.median(np.abs(u - u_ref)[same]) < 1e-5
+        assert np.median(np.abs(u - u_ref)[same]) < 1e-5  # measured 1.5e-6 V
+        assert np.abs(u - u_ref)[same].max() < 1e-3  # measured 3.4e-4 V
 
 
 @pytest.mark.parametrize("f32", [False, True], ids=["float64", "float32"])

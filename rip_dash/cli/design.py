@@ -100,7 +100,7 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 
 def _export_firmware(args: argparse.Namespace) -> int:
-    from rip_dash.firmware.files import write_firmware
+    from rip_dash.export import write_firmware
 
     if args.output is None or args.output == "-":
         raise UsageError(f"--format {args.format} writes a folder: give it with -o DIR")
@@ -117,8 +117,7 @@ def _export_firmware(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from rip_dash.export import default_filename, export_text
-    from rip_dash.firmware.files import FIRMWARE_FORMATS
+    from rip_dash.export import FIRMWARE_FORMATS, default_filename, export_text
 
     if args.format in FIRMWARE_FORMATS:
         return _export_firmware(args)

@@ -31,6 +31,11 @@ Four formats, each self-describing (units and provenance in comments):
     and sets ``HAVE_CONTROL = False``, so the file stays usable in a bare
     Python (a microcontroller build script, say).
 
+Two more formats write a folder, not a text (:func:`write_firmware`, from
+:mod:`rip_dash.firmware`): ``c``, the complete controller as C99 (``rip_controller.h`` and
+``.c``: counts to radians, the estimator and compensator, swing-up, catch, saturation, the arm
+limit and a self-test), and ``arduino``, an Uno sketch around it.
+
 State ``x = [theta, alpha, theta_dot, alpha_dot]`` [rad, rad, rad/s, rad/s],
 control law ``u = -K x`` [V] throughout.
 
@@ -73,12 +78,14 @@ from rip_dash.export.payload import (
     payload,
 )
 from rip_dash.export.python_module import export_py
+from rip_dash.firmware.files import FIRMWARE_FORMATS, write_firmware
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
     from rip_dash.simulate import SimSpec
 
 __all__ = [
     "EXPORT_FORMATS",
+    "FIRMWARE_FORMATS",
     "SELFTEST_TOL",
     "SELFTEST_U_PAST",
     "SELFTEST_X",
@@ -87,6 +94,7 @@ __all__ = [
     "default_filename",
     "export_text",
     "load_json",
+    "write_firmware",
 ]
 
 
