@@ -280,3 +280,18 @@ def test_selftest_catches_wiring_mistakes(swing_spec: FirmwareSpec, tmp_path: Pa
     (src / "rip_controller.c").write_text(c)
     host = HostController(build_host(src, tmp_path / "lib.so"), True)
     assert host.selftest() != 0
+
+
+def test_pid_swingup_firmware_estimates_rates_and_catches(designs: Designs, tmp_path: Path) -> None:
+    """The PID at 10 ms with swing-up carries the filtered derivative for the energy law, not reset at a
+    catch; the kernel runs that filter and the swing-up every 1 ms, the firmware every 10 ms, so the runs
+    differ, but both catch near 3.95 s and balance."""
+    sim = SimSpec(controller="pid", quantize=True, swingup=True, x0=HANGING, duration=10.0)
+    spec = firmware_spec(designs, sim, "pid", theta_limit_deg=3600.0)
+    assert spec.nc == 8 and spec.reset == (False,) * 4 + (True,) * 4
+    assert any("every dt = 0.001 s" in n for n in spec.notes)
+    host = _host(spec, tmp_path, False)
+    sil = run_sil(host.step, lambda: host.mode, designs, sim, spec.ts)
+    run = simulate(designs, sim)
+    assert run.balanced and sil.mode[-1] == MODE_BALANCE
+    assert abs(np.argmax(sil.mode == MODE_BALANCE) * sim.dt - run.catch_times[0]) < 0.05

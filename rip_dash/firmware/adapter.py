@@ -75,13 +75,36 @@ def _pid(r: np.void) -> dict[str, Any]:
     Ac[2, 1] = 1.0
     Bc = np.array([[0.0, Ki], [0.0, 1.0], [0.0, 0.0], [1.0, 0.0]])
     De = np.zeros((4, 2))
-    De[0, 0] = De[1, 1] = 1.0  # no rates: the PID cannot swing up
+    De[0, 0] = De[1, 1] = 1.0  # no rates (see _with_rates for a swing-up)
     return dict(
         Ac=Ac, Bc=Bc, Cc=np.array([[-1.0, Ki * s1, -Ki * p1, Ko * zc]]), Dc=np.array([[-Ko, -Ki]]),
         Ec=np.zeros(4), Ce=np.zeros((4, 4)), De=De, x0_gain=np.zeros((4, 2)), wrap_gain=np.zeros(4),
         reset=(True,) * 4,
         state_names=("u1[k-1] [V]", "alpha[k-1] [rad]", "alpha[k-2] [rad]", "theta[k-1] [rad]"),
     )  # fmt: skip
+
+
+def _with_rates(law: dict[str, Any], ts: float) -> dict[str, Any]:
+    """``law`` (a PID) with the filtered derivative's four states in front, for the swing-up's estimate.
+
+    The derivative's states are not reset at a catch and do not enter the law (``Cc`` zero on them).
+    """
+    rates = _derivative_sf(np.zeros(4), np.zeros(0), ts)
+    n1, n2 = 4, law["Ac"].shape[0]
+    out = {
+        "Ac": np.block([[rates["Ac"], np.zeros((n1, n2))], [np.zeros((n2, n1)), law["Ac"]]]),
+        "Bc": np.vstack([rates["Bc"], law["Bc"]]),
+        "Cc": np.hstack([np.zeros((1, n1)), law["Cc"]]),
+        "Dc": law["Dc"],
+        "Ec": np.concatenate([rates["Ec"], law["Ec"]]),
+        "Ce": np.hstack([rates["Ce"], np.zeros((4, n2))]),
+        "De": rates["De"],
+        "x0_gain": np.vstack([rates["x0_gain"], law["x0_gain"]]),
+        "wrap_gain": np.concatenate([rates["wrap_gain"], law["wrap_gain"]]),
+        "reset": rates["reset"] + law["reset"],
+        "state_names": rates["state_names"] + law["state_names"],
+    }
+    return out
 
 
 def compensator_from_record(record: np.ndarray, ts: float) -> dict[str, Any]:
@@ -92,8 +115,8 @@ def compensator_from_record(record: np.ndarray, ts: float) -> dict[str, Any]:
     ``Compensator`` (estimators ``derivative``, ``observer``, ``kalman``; module docstring).
     """
     r = record[0]
-    if int(r["law"]) == Law.PID:
-        return _pid(r)
+    if int(r["law"]) == Law.PID:  # with swing-up, the energy law needs the rates: the kernel's filter
+        return _with_rates(_pid(r), ts) if bool(r["swingup"]) else _pid(r)
     n_past = int(r["n_past"])
     K = np.array(r["K"], dtype=float)
     return _derivative_sf(K, np.array(r["K_past"][:n_past], dtype=float), ts)
@@ -145,6 +168,11 @@ def firmware_spec(
     law = f" ({how}), on the filtered-derivative estimator (cutoff {hz:g} Hz)"
     law = law if info.law is Law.STATE_FEEDBACK else " discrete PID cascade"
     notes = [f"Design: {info.label}{law} at ts = {ts:g} s."]
+    if abs(ts - sim.dt) > 1e-12 * ts:  # today's kernel is multi-rate; the firmware is not
+        notes.append(
+            f"The simulation ran the velocity filter, the catch and the swing-up every dt = {sim.dt:g} s "
+            f"and this law every {ts:g} s; here all of it runs every {ts:g} s."
+        )
     return FirmwareSpec(
         name=controller,
         ts=ts,
