@@ -17,7 +17,14 @@ from rip_dash.cli.options import (
     sim_spec,
 )
 
-__all__ = ["add_compare_command", "cmd_compare"]
+__all__ = [
+    "add_compare_command",
+    "add_weight_options",
+    "cmd_compare",
+    "compare_designs",
+    "compare_rows",
+    "stored_designs",
+]
 
 
 def add_compare_command(sub: Any) -> None:
@@ -31,14 +38,23 @@ def add_compare_command(sub: Any) -> None:
         "and simulate it: gains, closed-loop poles and Table 1 metrics of each, in argument order.",
     )
     add_design_options(p)
+    add_weight_options(p, "an LQR Q diagonal; repeat for each design compared", required=True)
+    add_sim_options(p, "simulation (the LQR run of each design)", omit=("--controller",))
+    p.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
+    p.set_defaults(func=cmd_compare)
+
+
+def add_weight_options(p: argparse.ArgumentParser, q_help: str, *, required: bool = False) -> None:
+    """The repeatable ``--q`` and ``--r`` of ``compare`` and ``report`` (parser built with
+    ``conflict_handler="resolve"``, replacing the design options' single ones)."""
     add_option(
         p,
         "--q",
         metavar="Q11,Q22,Q33,Q44",
         action="append",
-        required=True,
+        required=required,
         type=numbers(4, "(Q11,Q22,Q33,Q44)"),
-        help="an LQR Q diagonal; repeat for each design compared",
+        help=q_help,
     )
     add_option(
         p,
@@ -49,9 +65,6 @@ def add_compare_command(sub: Any) -> None:
         type=number,
         help="LQR input weight R > 0: one for all, or one per --q (default 1)",
     )
-    add_sim_options(p, "simulation (the LQR run of each design)", omit=("--controller",))
-    p.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
-    p.set_defaults(func=cmd_compare)
 
 
 def _weights(args: argparse.Namespace) -> list[tuple[tuple[float, ...], float | None]]:
@@ -64,32 +77,50 @@ def _weights(args: argparse.Namespace) -> list[tuple[tuple[float, ...], float | 
 
 
 def compare_rows(args: argparse.Namespace) -> list[dict[str, Any]]:
-    """One row per ``--q``: ``q``, ``r``, ``K``, ``poles`` and the LQR run's ``metrics``."""
-    pairs = _weights(args)
-    args.q, args.R = None, None  # the base inputs; each row sets its own
-    inp = read_inputs(args)
-    spec = sim_spec(args, inp.sim, inp.preset).replace(controller="lqr")
-    from rip_dash.design import design_all
-    from rip_dash.lab.results import metric_row
-    from rip_dash.metrics import table1
-    from rip_dash.simulate import simulate
+    """One row per ``--q``: ``q``, ``r``, ``K``, ``poles`` and the LQR run's ``metrics``.
 
-    rows = []
-    for q, r in pairs:
+    Each ``--q`` is a :class:`rip_dash.stored.StoredDesign` (at most
+    :data:`rip_dash.stored.MAX_STORED`), evaluated by :func:`rip_dash.stored.compare`.
+    """
+    return [
+        {
+            "q": list(row.stored.design.q),
+            "r": row.stored.design.R,
+            "K": list(row.gains["lqr"]),
+            "poles": [[p.real, p.imag] for p in row.poles["lqr"]],
+            "metrics": row.metrics["lqr"],
+            "status": row.results.runs["lqr"].status,
+        }
+        for row in compare_designs(args)
+    ]
+
+
+def stored_designs(args: argparse.Namespace) -> tuple[Any, list[Any]]:
+    """The base inputs (:func:`~rip_dash.cli.options.read_inputs`, the first ``--q`` and ``--r``
+    as the design) and one :class:`rip_dash.stored.StoredDesign` per ``--q``, in argument order."""
+    from rip_dash.stored import MAX_NAME, MAX_STORED, StoredDesign
+
+    pairs = _weights(args)
+    if len(pairs) > MAX_STORED:
+        raise UsageError(f"at most {MAX_STORED} --q can be compared, got {len(pairs)}")
+    args.q, args.R = None, None  # the base inputs; each design sets its own
+    inp = read_inputs(args)
+    spec = sim_spec(args, inp.sim, inp.preset)
+    stored = []
+    for i, (q, r) in enumerate(pairs, 1):
         design = inp.design.replace(q=q, **({} if r is None else {"R": r}))
-        designs = design_all(inp.params, design)
-        run = simulate(designs, spec)
-        rows.append(
-            {
-                "q": list(q),
-                "r": design.R,
-                "K": designs.lqr.K,
-                "poles": [[p.real, p.imag] for p in map(complex, designs.lqr.poles)],
-                "metrics": metric_row(table1(run), run),
-                "status": run.status,
-            }
-        )
-    return rows
+        name = f"#{i} Q=diag({','.join(f'{x:g}' for x in q)}) R={design.R:g}"
+        stored.append(StoredDesign(name[:MAX_NAME], design, spec, inp.params, inp.preset))
+    args.q, args.R = pairs[0][0], pairs[0][1]
+    return inp, stored
+
+
+def compare_designs(args: argparse.Namespace) -> list[Any]:
+    """:func:`rip_dash.stored.compare` of :func:`stored_designs` (the LQR run of each)."""
+    from rip_dash.stored import compare
+
+    _, stored = stored_designs(args)
+    return compare(stored, controllers=("lqr",))
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rip_dash.cli.compare import add_weight_options, stored_designs
 from rip_dash.cli.options import (
     UsageError,
     add_design_options,
@@ -51,6 +52,7 @@ def add_report_command(sub: Any) -> None:
     p = sub.add_parser(
         "report",
         allow_abbrev=False,
+        conflict_handler="resolve",  # --q and --r repeat here, as in compare, replacing the design options'
         help="one self-contained HTML report: plant, gains, poles, responses, Table 1, locus, Bode, "
         "robustness, region of attraction and the inputs that reproduce it",
     )
@@ -63,6 +65,11 @@ def add_report_command(sub: Any) -> None:
         help=f"HTML file (default {REPORT_FILENAME})",
     )
     add_design_options(p)
+    add_weight_options(
+        p,
+        "the design's Q diagonal; repeated: the report compares the LQR of each "
+        "(gains, poles, Table 1, responses) and shows the first",
+    )
     add_sim_options(
         p, "the scenario every controller runs (and the Monte Carlo's)", omit=("--controller", "--seed")
     )
@@ -145,13 +152,26 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
     sweeps: SweepOptions | bool = False
     if not args.no_sweeps:
         sweeps = SweepOptions(args.samples, args.tolerance, args.mc_seed, args.alpha_deg, args.alpha_dot_deg)
+    stored: list[Any] = []
+    if args.q is not None and len(args.q) > 1:  # several --q: the comparison (stored_designs keeps the 1st)
+        _, stored = stored_designs(args)
+    else:
+        args.q = None if args.q is None else args.q[0]
+        args.R = None if args.R is None else _one_r(args.R)
     inp = read_inputs(args)
     sim = sim_spec(args, inp.sim, inp.preset)
     if not args.no_sweeps:
         _check_sizes(args, sim)
     command = shlex.join(["rip-dash", *getattr(args, "argv", ("report",))])
     text = build_report(
-        inp.params, inp.design, sim, sweeps=sweeps, preset=inp.preset, command=command, engine=engine
+        inp.params,
+        inp.design,
+        sim,
+        sweeps=sweeps,
+        preset=inp.preset,
+        command=command,
+        engine=engine,
+        stored=stored,
     )
     try:
         target.write_text(text, encoding="utf-8")
@@ -159,6 +179,12 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
         raise UsageError(f"cannot write {str(target)!r}: {getattr(exc, 'strerror', None) or exc}") from None
     print(f"wrote {target} ({len(text.encode('utf-8')) / 1e6:.1f} MB)", file=sys.stderr)
     return 0
+
+
+def _one_r(rs: list[float]) -> float:
+    if len(rs) != 1:
+        raise UsageError(f"give one --r for the one --q, got {len(rs)}")
+    return rs[0]
 
 
 def _check_sizes(args: argparse.Namespace, sim: Any) -> None:

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from rip_dash.design import Designs
@@ -70,9 +71,11 @@ from rip_dash.export.payload import (
     SELFTEST_X,
     ExportError,
     check_format,
+    clean,
     payload,
 )
 from rip_dash.export.python_module import export_py
+from rip_dash.stored import StoredDesign, stored_to_list
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
     from rip_dash.simulate import SimSpec
@@ -111,7 +114,13 @@ def _compact_json(data: Any) -> str:
     )
 
 
-def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: str = "paper") -> str:
+def export_text(
+    fmt: str,
+    designs: Designs,
+    sim: SimSpec | None = None,
+    preset: str = "paper",
+    stored: Sequence[StoredDesign] = (),
+) -> str:
     """The chosen gains and their design inputs as the text of one file.
 
     Parameters
@@ -125,6 +134,9 @@ def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: 
         (``null``/empty when there are none, as for ``rip-dash design``).
     preset : str
         Name of the preset the parameters came from.
+    stored : sequence of StoredDesign
+        Stored designs (:mod:`rip_dash.stored`): the JSON's ``stored`` list (left out when
+        empty; the other formats carry the current gains only).
 
     Returns
     -------
@@ -138,6 +150,8 @@ def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: 
     """
     check_format(fmt)
     p = payload(designs, sim, preset)
+    if stored:
+        p["stored"] = clean(stored_to_list(stored))
     if fmt == "json":
         return _compact_json(p) + "\n"
     return {"m": export_m, "h": export_h, "py": export_py}[fmt](p)

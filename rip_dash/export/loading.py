@@ -11,6 +11,7 @@ from rip_dash.export.payload import (
     ExportError,
 )
 from rip_dash.params import ParamError, PlantParams
+from rip_dash.stored import StoredDesign, StoredDesignError, stored_from_list
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
     from rip_dash.simulate import SimSpec
@@ -32,12 +33,15 @@ class LoadedState:
         Design inputs.
     sim : SimSpec
         Simulation inputs (defaults, with the file's model, when it had none).
+    stored : tuple of StoredDesign
+        The file's stored designs (:mod:`rip_dash.stored`; none in a file without a ``stored`` list).
     """
 
     preset: str
     params: PlantParams
     design: DesignSpec
     sim: SimSpec
+    stored: tuple[StoredDesign, ...] = ()
 
 
 def _one_line(exc: BaseException) -> str:
@@ -100,4 +104,8 @@ def load_json(text: str) -> LoadedState:
     seed = getattr(sim, "seed", 0)  # SimSpec leaves the noise seed unchecked; numpy would fail later
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ExportError(f"invalid simulation inputs: seed must be a whole number >= 0, got {seed!r}")
-    return LoadedState(preset=preset, params=params, design=design, sim=sim)
+    try:
+        stored = stored_from_list(data.get("stored"))
+    except StoredDesignError as exc:
+        raise ExportError(f"invalid stored designs: {_one_line(exc)}") from None
+    return LoadedState(preset=preset, params=params, design=design, sim=sim, stored=stored)

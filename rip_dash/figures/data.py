@@ -20,10 +20,23 @@ from rip_dash.design import Designs
 if TYPE_CHECKING:  # the simulator loads numba: not needed to read a result
     from rip_dash.simulate import SimResult
 
-__all__ = ["COLORS", "LABELS", "bode_data", "locus_data", "s_plane_data", "signal_of"]
+__all__ = ["COLORS", "LABELS", "STORED_STYLES", "bode_data", "locus_data", "s_plane_data", "signal_of"]
 
 #: Line and marker colours per controller: the registry's (:data:`rip_dash.controllers.COLOURS`).
 COLORS: dict[str, str] = COLOURS
+
+#: Line styles of stored designs (:mod:`rip_dash.stored`), one per slot: (colour, dash pattern
+#: [px on, px off, ...]); the dashboard's uPlot ``dash`` and the report's plotly ``dash``.
+STORED_STYLES: tuple[tuple[str, tuple[int, ...]], ...] = (
+    ("#111827", (10, 4)),
+    ("#059669", (2, 3)),
+    ("#d97706", (10, 3, 2, 3)),
+    ("#7c3aed", (6, 6)),
+    ("#0891b2", (14, 4, 2, 4, 2, 4)),
+    ("#be185d", (3, 6)),
+    ("#65a30d", (16, 6)),
+    ("#78716c", (8, 3, 8, 8)),
+)
 
 
 def signal_of(run: SimResult, key: str) -> np.ndarray:

@@ -17,12 +17,21 @@ from plotly.subplots import make_subplots
 
 from rip_dash.controllers import STATE_FEEDBACK
 from rip_dash.design import Designs
-from rip_dash.figures.data import COLORS, LABELS, bode_data, locus_data, s_plane_data, signal_of
+from rip_dash.figures.data import (
+    COLORS,
+    LABELS,
+    STORED_STYLES,
+    bode_data,
+    locus_data,
+    s_plane_data,
+    signal_of,
+)
 from rip_dash.simulate import SimResult
 
 __all__ = [
     "MAX_POINTS",
     "bode_figure",
+    "comparison_figure",
     "locus_figure",
     "poles_figure",
     "responses_figure",
@@ -66,6 +75,40 @@ def responses_figure(runs: Mapping[str, SimResult]) -> go.Figure:
                     legendgroup=key,
                     showlegend=row == 1,
                     line={"color": COLORS.get(key), "width": 1.8},
+                ),
+                row=row,
+                col=1,
+            )
+    for row, title in enumerate(_RESPONSE_ROWS.values(), start=1):
+        fig.update_yaxes(title_text=title, row=row, col=1)
+    fig.update_xaxes(title_text="t [s]", row=3, col=1)
+    fig.update_layout(
+        template=_TEMPLATE,
+        height=620,
+        margin={"l": 60, "r": 20, "t": 30, "b": 50},
+        hovermode="x unified",
+        legend={"orientation": "h", "y": 1.04},
+    )
+    return fig
+
+
+def comparison_figure(runs: Mapping[str, SimResult]) -> go.Figure:
+    """alpha, theta [deg] and V [V] of stored designs' runs (by name), each in its own line style
+    (:data:`rip_dash.figures.data.STORED_STYLES`, in order)."""
+    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.04)
+    for i, (name, run) in enumerate(runs.items()):
+        color, dash = STORED_STYLES[i % len(STORED_STYLES)]
+        stride = max(1, math.ceil(run.t.size / MAX_POINTS))
+        for row, signal in enumerate(_RESPONSE_ROWS, start=1):
+            fig.add_trace(
+                go.Scatter(
+                    x=run.t[::stride],
+                    y=signal_of(run, signal)[::stride],
+                    mode="lines",
+                    name=name,
+                    legendgroup=name,
+                    showlegend=row == 1,
+                    line={"color": color, "width": 1.6, "dash": "px,".join(map(str, dash)) + "px"},
                 ),
                 row=row,
                 col=1,

@@ -50,6 +50,7 @@ from rip_dash.report.options import INPUTS_FILENAME, REPORT_FILENAME, ReportErro
 
 if TYPE_CHECKING:  # imported when a report is built: the simulator loads numba, the figures plotly
     from rip_dash.simulate import SimResult, SimSpec
+    from rip_dash.stored import ComparisonRow, StoredDesign
 
 __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", "build_report"]
 
@@ -98,6 +99,27 @@ def _sweeps(
     return rh.Sweeps(opts.samples, opts.tolerance, opts.seed, grid, figures, mc.summary, basins)
 
 
+def _comparison(stored: Sequence[StoredDesign]) -> list[ComparisonRow]:
+    from rip_dash.stored import compare
+
+    return compare(stored) if stored else []
+
+
+def _comparison_figure(rows: Sequence[ComparisonRow]) -> Any:
+    from rip_dash.figures.design import comparison_figure
+
+    return comparison_figure({r.name: r.results.runs["lqr"] for r in rows if "lqr" in r.results.runs})
+
+
+def _sections(compared: bool) -> dict[str, str]:
+    """The navigation bar: :data:`rip_dash.report.html.SECTIONS`, the comparison after Table 1."""
+    if not compared:
+        return dict(rh.SECTIONS)
+    items = list(rh.SECTIONS.items())
+    at = [k for k, _ in items].index("table1") + 1
+    return dict([*items[:at], ("compare", "Compared"), *items[at:]])
+
+
 # --- the report ----------------------------------------------------------------------------
 
 
@@ -111,6 +133,7 @@ def build_report(
     command: str | None = None,
     engine: Mapping[str, Any] | None = None,
     skip_failed_sweeps: bool = False,
+    stored: Sequence[StoredDesign] = (),
 ) -> str:
     """The HTML report of one plant, design and scenario (see the module docstring).
 
@@ -135,6 +158,9 @@ def build_report(
     skip_failed_sweeps : bool
         True: sweeps that cannot run (a tolerance that takes a parameter out of its range,
         say) leave their sections saying why, instead of raising.
+    stored : sequence of StoredDesign
+        Stored designs (:mod:`rip_dash.stored`, at most 8): a section compares them side by side
+        (each on its own plant and scenario), and the inputs JSON carries them.
 
     Returns
     -------
@@ -160,7 +186,8 @@ def build_report(
             if not skip_failed_sweeps:
                 raise
             why = html.escape(str(exc))
-    inputs = export_text("json", designs, sim, preset)
+    inputs = export_text("json", designs, sim, preset, stored=stored)
+    compared = _comparison(stored)
     reproduce = " ".join(
         ["rip-dash report", f"--params {INPUTS_FILENAME}", *(opts.args() if opts else ["--no-sweeps"])]
     )
@@ -177,6 +204,7 @@ def build_report(
         "status": {k: r.message for k, r in runs.items()} | problems,
         "table1": {k: t.to_dict() for k, t in tables.items()},
         "paper_table1": PAPER_TABLE1,
+        "comparison": [r.to_dict() for r in compared],
         "sweeps_not_computed": None if swept is not None else html.unescape(why),
         "sweeps": None
         if swept is None
@@ -191,11 +219,12 @@ def build_report(
     made = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     body = "".join(
         [
-            rh.heading(__version__, made),
+            rh.heading(__version__, made, _sections(bool(compared))),
             rh.plant_section(params, preset),
             rh.design_section(designs, sim),
             rh.responses_section(runs, problems, sim),
             rh.table1_section(tables),
+            rh.comparison_section(compared, _comparison_figure(compared)) if compared else "",
             rh.analysis_section(designs),
             rh.sweeps_section(swept, sim, why),
             rh.reproduce_section(inputs, commands, INPUTS_FILENAME),

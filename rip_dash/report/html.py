@@ -26,12 +26,14 @@ if TYPE_CHECKING:
 
     from rip_dash.metrics import Table1
     from rip_dash.simulate import SimResult, SimSpec
+    from rip_dash.stored import ComparisonRow
     from rip_dash.sweeps.roa import GridSpec
 
 __all__ = [
     "SECTIONS",
     "Sweeps",
     "analysis_section",
+    "comparison_section",
     "design_section",
     "figure_html",
     "heading",
@@ -309,13 +311,13 @@ def reproduce_section(inputs: str, commands: Sequence[str], filename: str) -> st
     )
 
 
-def heading(version: str, made: str) -> str:
+def heading(version: str, made: str, sections: Mapping[str, str] = SECTIONS) -> str:
     """The title, what made the report and when, the paper it reproduces, and the navigation bar."""
     return (
         f"<h1>Rotary inverted pendulum: design report</h1><p class=note>rip-dash {_e(version)}, "
         f"{_e(made)}. Reproduces Kumar &amp; Rao, <i>Modeling and Controller Designing of Rotary Inverted "
         "Pendulum (RIP) — Comparison by Using Various Design Methods</i>.</p>"
-        "<nav>" + "".join(f"<a href=#{k}>{v}</a>" for k, v in SECTIONS.items()) + "</nav>"
+        "<nav>" + "".join(f"<a href=#{k}>{v}</a>" for k, v in sections.items()) + "</nav>"
     )
 
 
@@ -357,4 +359,27 @@ def page(title: str, body: str) -> str:
         f"<title>{_e(title)}</title><style>{_CSS}</style>"
         f'<script type="text/javascript">{get_plotlyjs()}</script></head>'
         f"<body>{body}</body></html>\n"
+    )
+
+
+def comparison_section(rows: Sequence[ComparisonRow], figure: go.Figure | None = None) -> str:
+    """The stored designs side by side (:func:`rip_dash.stored.comparison_cells`), and their overlay."""
+    from rip_dash.stored import comparison_cells
+
+    header, cells = comparison_cells(rows)
+    items = "".join(
+        f"<li><b>{_e(r.name)}</b>: Q = diag({', '.join(f'{q:g}' for q in r.stored.design.q)}), "
+        f"R = {r.stored.design.R:g}, ω0 = {r.stored.design.omega0:g} rad/s; "
+        f"{scenario_text(r.stored.sim)}</li>"
+        for r in rows
+    )
+    problems = "".join(
+        f"<li class=warn>{_e(r.name)}: {_e(text)}</li>" for r in rows for text in r.problems.values()
+    )
+    return (
+        f"<h2 id=compare>Stored designs compared</h2><ul>{items}{problems}</ul>"
+        + _table(header, [[_e(c) for c in row] for row in cells], left=2)
+        + "<p class=note>Gains in V/rad and V s/rad (PID: C1, C2 coefficients); poles in s (PID in z); "
+        "Table 1 metrics of each controller's run (<code>rip_dash.metrics.table1</code>).</p>"
+        + ("" if figure is None else figure_html(figure, "fig-compare"))
     )
