@@ -21,6 +21,8 @@ Parts (each one job, each with its own tests)
   Export tab, :class:`~rip_dash.ui.panel.files.ExportPanel`);
 * :class:`~rip_dash.ui.rig.rig_view.RigView`: the Rig tab (a recording against the model,
   its fit on a thread of its own, the fitted plant used or exported);
+* :class:`~rip_dash.ui.compare.ComparePanel`: stored designs (Store design, the paper's Q1–Q4,
+  Recall, Rename, Delete), drawn over the responses and compared in a table;
 * :class:`~rip_dash.ui.analysis.analysis_views.AnalysisViews`: the Robustness, Region of
   attraction and Q landscape tabs (under Analysis), their sweeps on one cancellable thread.
 
@@ -39,13 +41,17 @@ from typing import Any
 
 import viser
 
+from rip_dash.design import DesignSpec
+from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams, load_preset
+from rip_dash.simulate import SimSpec
 from rip_dash.ui.analysis.analysis_views import AnalysisViews
 from rip_dash.ui.analysis.sweep_widgets import SessionLink
+from rip_dash.ui.compare import ComparePanel
 from rip_dash.ui.page import build_page
 from rip_dash.ui.panel.actions import Actions, Setup
 from rip_dash.ui.panel.dispatch import ActionId
-from rip_dash.ui.panel.values import default_values
+from rip_dash.ui.panel.values import default_values, specs_from_values
 from rip_dash.ui.playback.player import Player
 from rip_dash.ui.playback.scene import Rig
 from rip_dash.ui.results.history import RunHistory
@@ -103,6 +109,16 @@ class Session:
         self.playback, self.tabs, self.panel = page.playback, page.tabs, page.panel
         self.export, self.view, self.rig_view = page.export, page.view, page.rig_view
         self.rig = Rig(scene, self.setup.params.r, self.setup.params.L)
+        with self.view.add_tab("Responses"):  # stored designs: under the plots they are drawn over
+            self.compare = ComparePanel(
+                gui,
+                self.view.cache,
+                current=self._current,
+                recall=lambda s: self.actions.load_state(s.preset, s.params, s.design, s.sim),
+                request=self.request,
+                compute=compute,
+                flush=flush,
+            )
         #: the recompute pipeline (its worker thread, the run history, the latest results)
         self.pipeline = Pipeline(
             self.panel,
@@ -111,6 +127,7 @@ class Session:
             lambda: self.player,
             compute=compute,
             flush=flush,
+            comparison=lambda: self.compare,
         )
         self.worker = self.pipeline.worker
         self.player = Player(
@@ -137,6 +154,7 @@ class Session:
             report_sweeps=self.analyses.report_sizes,  # the report's sweeps are the tabs' own
             flush=flush,
         )
+        self.actions.files.stored = self.compare  # the JSON export, the report and a loaded file's list
         self.request()
 
     # ------------------------------------------------------------------ public seams
@@ -204,6 +222,13 @@ class Session:
         return self.worker.stopped
 
     # ------------------------------------------------------------------ wiring
+    def _current(self) -> tuple[str, PlantParams, DesignSpec, SimSpec]:
+        """The current inputs to store: (preset, plant, design, scenario); RipDashError if unusable."""
+        problem = self.panel.problem()
+        if problem is not None:
+            raise RipDashError(problem)
+        return (self.setup.preset, *specs_from_values(self.values(), self.setup.params))
+
     def _on_change(self, name: str, by_user: bool) -> None:
         if name == "scenario" and by_user:
             self.dispatch(ActionId.SCENARIO)

@@ -12,9 +12,9 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
-from typing import Any
+from typing import Any, Protocol
 
 import viser
 
@@ -22,11 +22,20 @@ from rip_dash.design import DesignSpec, default_design
 from rip_dash.errors import RipDashError
 from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_json
 from rip_dash.params import PlantParams
+from rip_dash.stored import StoredDesign
 from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.results.state import Results
 from rip_dash.ui.web.upload import UploadSlot
 
-__all__ = ["EXPORT_LABELS", "EXPORT_WAIT", "MAX_UPLOAD_BYTES", "REPORT_LABEL", "ExportPanel", "Files"]
+__all__ = [
+    "EXPORT_LABELS",
+    "EXPORT_WAIT",
+    "MAX_UPLOAD_BYTES",
+    "REPORT_LABEL",
+    "ExportPanel",
+    "Files",
+    "StoredLink",
+]
 
 log = logging.getLogger("rip_dash.ui")
 
@@ -93,6 +102,17 @@ class ExportPanel:
         self._upload.close()
 
 
+class StoredLink(Protocol):
+    """The session's stored designs (:class:`rip_dash.ui.compare.ComparePanel`), as files see them."""
+
+    @property
+    def designs(self) -> tuple[StoredDesign, ...]:
+        """The stored designs, in stored order."""
+
+    def replace_all(self, designs: Sequence[StoredDesign]) -> None:
+        """The stored designs become ``designs``."""
+
+
 class Files:
     """Downloads, the HTML report and uploads of one session; :meth:`handlers` are its actions.
 
@@ -115,6 +135,10 @@ class Files:
         shows. None: the report's own defaults.
     flush : callable
         Send buffered messages now.
+    stored : StoredLink, optional
+        The session's stored designs: exported in the JSON and the report, replaced by a loaded
+        file's ``stored`` list (a file without one leaves them as they are). Also the attribute
+        :attr:`stored`, which the session sets once its parts are built.
     """
 
     def __init__(
@@ -127,8 +151,10 @@ class Files:
         load_state: Callable[[str, PlantParams, DesignSpec, Any], None],
         report_sweeps: Callable[[], Mapping[str, Any]] | None = None,
         flush: Callable[[], None] = lambda: None,
+        stored: StoredLink | None = None,
     ) -> None:
         self.export, self._preset = export, preset
+        self.stored: StoredLink | None = stored  #: the session's stored designs, or None
         self._wait_idle, self._results, self._load_state = wait_idle, results, load_state
         self._report_sweeps = report_sweeps
         self._flush = flush
@@ -147,7 +173,7 @@ class Files:
             self.export.message.content = "✖ nothing to export yet"
             return None
         try:
-            text = export_text(fmt, res.designs, sim=res.sim, preset=self._preset())
+            text = export_text(fmt, res.designs, sim=res.sim, preset=self._preset(), stored=self._designs())
         except RipDashError as exc:
             self.export.message.content = f"✖ export failed: {exc}"
             return None
@@ -206,6 +232,7 @@ class Files:
                 sweeps=sweeps,
                 preset=self._preset(),
                 skip_failed_sweeps=True,
+                stored=self._designs(),
             )
         except RipDashError as exc:
             self.export.message.content = f"✖ the HTML report failed: {exc}"
@@ -222,6 +249,9 @@ class Files:
         )
         self._flush()
         return text
+
+    def _designs(self) -> tuple[StoredDesign, ...]:
+        return () if self.stored is None else self.stored.designs
 
     def upload(self, event: Any = None) -> None:
         """Load the uploaded JSON file (a message in the page when it cannot be); keep no bytes."""
@@ -265,6 +295,8 @@ class Files:
             self._flush()
             return False
         self._load_state(state.preset, state.params, design, sim)
+        if self.stored is not None and data.get("stored") is not None:
+            self.stored.replace_all(state.stored)
         self.export.message.content = f"✔ loaded **{name}** (preset {self._preset()})"
         self._flush()
         return True

@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult
+from rip_dash.simulate import SimResult, SimSpec
 from rip_dash.ui.panel.controls import CONTROLLERS
 from rip_dash.ui.panel.values import specs_from_values
 from rip_dash.ui.results import state
@@ -38,7 +38,7 @@ from rip_dash.ui.results.results_view import ResultsView
 from rip_dash.ui.results.state import Results
 from rip_dash.ui.web.worker import Worker
 
-__all__ = ["INTERNAL_ERROR", "POSE_QUIET", "Inputs", "Pipeline", "RunFollower"]
+__all__ = ["INTERNAL_ERROR", "POSE_QUIET", "Comparison", "Inputs", "Pipeline", "RunFollower"]
 
 POSE_QUIET = 0.07
 """Results wait until no scene message was sent for this long [s] (see the module's docstring)."""
@@ -69,6 +69,16 @@ class RunFollower(Protocol):
         """The time slider's range [s]."""
 
 
+class Comparison(Protocol):
+    """What the pipeline drives of the stored designs (:class:`~rip_dash.ui.compare.ComparePanel`)."""
+
+    def refresh(self, params: PlantParams, sim: SimSpec) -> None:
+        """Evaluate the stored designs on this plant and scenario if they (or it) changed."""
+
+    def overlays(self) -> Sequence[Any]:
+        """The stored designs' runs to draw over the responses."""
+
+
 class Pipeline:
     """Inputs to results to the page, one latest-wins cycle at a time.
 
@@ -91,6 +101,9 @@ class Pipeline:
         Sends buffered messages now.
     quiet : float
         :data:`POSE_QUIET` unless given [s].
+    comparison : callable, optional
+        ``comparison() -> Comparison`` or None: the stored designs, refreshed in each cycle
+        (they evaluate only when they or the plant and scenario changed) and drawn over the responses.
 
     Attributes
     ----------
@@ -114,10 +127,11 @@ class Pipeline:
         compute: Callable[..., Results] | None = None,
         flush: Callable[[], None] = lambda: None,
         quiet: float = POSE_QUIET,
+        comparison: Callable[[], Comparison | None] = lambda: None,
     ) -> None:
         self._inputs, self._setup, self._view, self._follower = inputs, setup, view, follower
         self._compute = compute if compute is not None else state.compute  # looked up now: patchable
-        self._flush, self._quiet = flush, quiet
+        self._flush, self._quiet, self._comparison = flush, quiet, comparison
         self._stopped = threading.Event()
         self.results: Results | None = None
         self.error: str | None = None
@@ -152,8 +166,11 @@ class Pipeline:
             self.show_error(str(exc))
             return
         self.error = None
+        comparison = self._comparison()
+        if comparison is not None:
+            comparison.refresh(plant, sim)
         if self._wait_for_quiet_scene():
-            self._publish(results, values, tap)
+            self._publish(results, values, tap, [] if comparison is None else comparison.overlays())
 
     def stop(self) -> None:
         """End the worker (and a cycle's wait for a quiet scene); nothing more is published."""
@@ -169,7 +186,13 @@ class Pipeline:
             return not self._stopped.wait(wait)
         return not self._stopped.is_set()
 
-    def _publish(self, results: Results, values: Mapping[str, Any], tap: tuple[float, float] | None) -> None:
+    def _publish(
+        self,
+        results: Results,
+        values: Mapping[str, Any],
+        tap: tuple[float, float] | None,
+        overlays: Sequence[Any] = (),
+    ) -> None:
         kept = self.history.record(results.runs, time.monotonic())
         self.results = results
         notes = [f"Showing the last good run for {', '.join(CONTROLLERS[k] for k in kept)}."] if kept else []
@@ -177,7 +200,7 @@ class Pipeline:
             notes.append(f"tap of {tap[1]:g} rad/s at t = {tap[0]:.2f} s")
         visible = {k: r for k, r in self.history.shown.items() if values.get(f"show_{k}", True)}
         previous = {k: r for k, r in self.history.previous.items() if values.get(f"show_{k}", True)}
-        self._view.show_main(results, visible, previous, "  \n".join(notes))
+        self._view.show_main(results, visible, previous, "  \n".join(notes), overlays)
         follower = self._follower()
         follower.set_max_time(float(results.sim.duration))
         self._flush()

@@ -123,14 +123,16 @@ class RunSignals:
         runs: Mapping[str, SimResult | None],
         previous: Mapping[str, SimResult | None],
         key: str,
+        extra: Sequence[SimResult] = (),
     ) -> tuple[tuple[np.ndarray, ...], tuple[float, float]]:
-        """:func:`time_series_data` and its :func:`nice_range` for ``t`` of :meth:`grid`."""
+        """:func:`time_series_data` and its :func:`nice_range` for ``t`` of :meth:`grid`, then one
+        column per run of ``extra`` (the stored designs' overlays, :func:`time_series`)."""
         if t is not self._t:
             raise ValueError("series() takes the grid that grid() returned")
         columns: list[np.ndarray] = [t]
         extremes: list[float] = []  # each shown run's finite min and max
-        live = {id(r) for r in (*runs.values(), *previous.values()) if r is not None}
-        for run in (*(runs.get(c) for c in CONTROLLERS), *(previous.get(c) for c in CONTROLLERS)):
+        live = {id(r) for r in (*runs.values(), *previous.values(), *extra) if r is not None}
+        for run in (*(runs.get(c) for c in CONTROLLERS), *(previous.get(c) for c in CONTROLLERS), *extra):
             if run is None or run.t.size == 0:
                 columns.append(self._nan)
                 continue
@@ -169,8 +171,11 @@ def nice_range(arrays: Sequence[np.ndarray], pad: float = 0.06) -> tuple[float, 
     return math.floor(lo / step) * step, math.ceil(hi / step) * step
 
 
-def time_series(key: str) -> tuple[dict[str, Any], ...]:
-    """uPlot series of one response plot (current runs, then faded previous ones)."""
+def time_series(
+    key: str, stored: Sequence[tuple[str, str, tuple[int, ...]]] = ()
+) -> tuple[dict[str, Any], ...]:
+    """uPlot series of one response plot: current runs, faded previous ones, then each stored
+    design's ``(label, colour, dash pattern)`` (:mod:`rip_dash.ui.compare`)."""
     series: list[dict[str, Any]] = [{"label": "t [s]"}]
     for c, name in CONTROLLERS.items():
         series.append({"label": name, "stroke": COLORS[c], "width": 2, "points": {"show": False}})
@@ -183,6 +188,10 @@ def time_series(key: str) -> tuple[dict[str, Any], ...]:
                 "dash": (6, 4),
                 "points": {"show": False},
             }
+        )
+    for label, color, dash in stored:
+        series.append(
+            {"label": label, "stroke": color, "width": 1.5, "dash": dash, "points": {"show": False}}
         )
     return tuple(series)
 

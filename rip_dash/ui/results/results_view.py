@@ -90,6 +90,7 @@ class ResponsesView:
         t = plots.time_grid(duration)
         empty = plots.time_series_data(t, {}, {}, "alpha")
         self.plots: dict[str, Any] = {}
+        self._stored: tuple[tuple[str, str, tuple[int, ...]], ...] = ()  # the overlays' series drawn
         for key, (title, _) in plots.SIGNALS.items():
             self.plots[key] = gui.add_uplot(
                 empty,
@@ -103,17 +104,27 @@ class ResponsesView:
         gui.add_markdown("Dashed, faded: the setting before your last change.")
 
     def show_runs(
-        self, results: Results, shown: Mapping[str, SimResult], previous: Mapping[str, SimResult]
+        self,
+        results: Results,
+        shown: Mapping[str, SimResult],
+        previous: Mapping[str, SimResult],
+        overlays: Sequence[Any] = (),
     ) -> None:
-        """Gains text and one plot per signal: ``shown`` runs solid, ``previous`` ones dashed."""
+        """Gains text and one plot per signal: ``shown`` runs solid, ``previous`` ones dashed, then
+        each overlay (``label``, ``color``, ``dash``, ``run``: a stored design's) in its own style."""
         put = self._cache.put
         put(self.gains_md, "content", gains_markdown(results.designs, results.sim.discrete))
         t = self._signals.grid(results.sim.duration, results.sim.dt)
+        stored = tuple((o.label, o.color, tuple(o.dash)) for o in overlays)
+        extra = [o.run for o in overlays]
         for key, handle in self.plots.items():
-            data, y_range = self._signals.series(t, shown, previous, key)
+            data, y_range = self._signals.series(t, shown, previous, key, extra)
+            if stored != self._stored:  # a design stored, renamed or deleted: new legend entries
+                put(handle, "series", plots.time_series(key, stored))
             # uPlot cannot auto-range data holding NaN: the range is sent with the data
             put(handle, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
             put(handle, "data", data)
+        self._stored = stored
 
 
 class AnalysisView:
@@ -276,10 +287,11 @@ class ResultsView:
         shown: Mapping[str, SimResult],
         previous: Mapping[str, SimResult],
         note: str = "",
+        overlays: Sequence[Any] = (),
     ) -> None:
-        """The urgent part: status line, gains and response plots."""
+        """The urgent part: status line, gains and response plots (with the stored designs' ``overlays``)."""
         self.cache.put(self.status_md, "content", status_markdown(None, results, note))
-        self.responses.show_runs(results, shown, previous)
+        self.responses.show_runs(results, shown, previous, overlays)
 
     def show_details(self, results: Results) -> None:
         """The rest, after the urgent part was flushed: every view in :attr:`views`."""
