@@ -356,7 +356,7 @@ class _FakeView:
     def __init__(self) -> None:
         self.calls: list[str] = []
 
-    def show_main(self, results, shown, previous, note="") -> None:
+    def show_main(self, results, shown, previous, note="", overlays=()) -> None:
         self.calls.append("main")
 
     def show_details(self, results) -> None:
