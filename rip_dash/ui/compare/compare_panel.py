@@ -42,7 +42,7 @@ def md(text: str) -> str:
 
 
 def table_markdown(shelf: Shelf) -> str:
-    """The comparison as two markdown tables: gains and poles, then Table 1 metrics."""
+    """The comparison as markdown tables: gains and poles, then the Table 1 metrics (in two)."""
     if not shelf.rows:
         return "" if not shelf.problems else "\n".join(f"⚠ {p}" for p in shelf.problems)
     header, cells = comparison_cells(shelf.rows)
@@ -64,7 +64,9 @@ def table_markdown(shelf: Shelf) -> str:
         "",
         *table((0, 1, 2, 3)),
         "",
-        *table((0, 1, *range(4, len(header)))),
+        *table((0, 1, 4, 5, 6)),  # split so that each fits a projector's 300 px panel
+        "",
+        *table((0, 1, *range(7, len(header)))),
     ]
     lines += [f"⚠ {p}" for p in shelf.problems]
     return "\n".join(lines)
