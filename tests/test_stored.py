@@ -150,6 +150,13 @@ def test_report_with_several_q_has_a_comparison_of_each(tmp_path: Path) -> None:
     inputs = json.loads(re.search(r'id="rip-dash-inputs">(.*?)</script>', page, re.S).group(1))
     assert inputs["design"]["q"] == [6, 1, 1, 0] and inputs["design"]["R"] == 2  # the first, shown
     assert len(inputs["stored"]) == 4
+    saved = tmp_path / "inputs.json"
+    saved.write_text(json.dumps(inputs), encoding="utf-8")
+    again = tmp_path / "again.html"
+    assert main(["report", "--no-sweeps", "--params", str(saved), "-o", str(again)]) == 0  # its inputs
+    text = again.read_text(encoding="utf-8")
+    redone = json.loads(re.search(r'id="rip-dash-results">(.*?)</script>', text, re.S).group(1))
+    assert redone["comparison"] == results["comparison"]
     one = tmp_path / "one.html"
     assert main([*argv[:-1], str(one), "--q", "6,20,1,0"]) == 0  # one --q: the design, no comparison
     assert "id=compare" not in one.read_text(encoding="utf-8")

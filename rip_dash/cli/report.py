@@ -158,6 +158,7 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
     else:
         args.q = None if args.q is None else args.q[0]
         args.R = None if args.R is None else _one_r(args.R)
+        stored = _stored_in(args.params)  # a report's saved inputs: its comparison again
     inp = read_inputs(args)
     sim = sim_spec(args, inp.sim, inp.preset)
     if not args.no_sweeps:
@@ -179,6 +180,18 @@ def _report(args: argparse.Namespace, engine: dict[str, Any]) -> int:
         raise UsageError(f"cannot write {str(target)!r}: {getattr(exc, 'strerror', None) or exc}") from None
     print(f"wrote {target} ({len(text.encode('utf-8')) / 1e6:.1f} MB)", file=sys.stderr)
     return 0
+
+
+def _stored_in(path: str | None) -> list[Any]:
+    """The stored designs of a ``--params`` JSON export (none in a preset file or without one)."""
+    if path is None:
+        return []
+    from rip_dash.export import load_json
+
+    try:
+        return list(load_json(Path(path).read_text(encoding="utf-8")).stored)
+    except (OSError, UnicodeDecodeError):  # read_inputs reports the file it cannot read
+        return []
 
 
 def _one_r(rs: list[float]) -> float:
