@@ -287,3 +287,13 @@ def test_the_dashboards_json_export_round_trips_stored_designs(session: Session)
     assert session.actions.load_file("saved.json", text.encode())
     assert session.wait_idle(60)
     assert c.shelf.names == ("Q1", "Q2", "Q3", "Q4") and _legend(session)[-4:] == ["Q1", "Q2", "Q3", "Q4"]
+
+
+def test_a_name_with_markup_is_shown_as_typed(session: Session) -> None:
+    c = session.compare
+    assert c.store("<img src=x> *bold*")
+    assert session.wait_idle(60)
+    unescaped = re.compile(r"(?<!\\)[<>]")  # markdown would take these for HTML
+    assert not unescaped.search(c.table.content) and "\\<img src=x\\> \\*bold\\*" in c.table.content
+    assert not unescaped.search(c.message.content)
+    assert _legend(session)[-1] == "<img src=x> *bold*"  # uPlot sets a legend label as textContent
