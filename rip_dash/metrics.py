@@ -40,7 +40,15 @@ from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
 from rip_dash.simulate import MODE_BALANCE, SimResult
 
-__all__ = ["PAPER_TABLE1", "MetricsError", "ResponseMetrics", "Table1", "step_metrics", "table1"]
+__all__ = [
+    "PAPER_TABLE1",
+    "MetricsError",
+    "ResponseMetrics",
+    "Table1",
+    "metric_row",
+    "step_metrics",
+    "table1",
+]
 
 
 class MetricsError(RipDashError):
@@ -186,3 +194,22 @@ def table1(result: SimResult) -> Table1:
         peak_voltage=float(np.max(np.abs(result.u))) if result.u.size else math.nan,
         catch_time=catch_time,
     )
+
+
+def metric_row(table: Table1, run: SimResult) -> dict[str, float]:
+    """A run's Table 1 as flat names (the lab's ``metrics.<c>``, the stored-design comparison).
+
+    ``alpha_settling`` [s], ``alpha_overshoot`` [%], ...,
+    ``theta_settling`` [s], ``peak_V`` [V], ``catch_time`` [s] and ``balanced`` (1 or 0)."""
+    row: dict[str, float] = {}
+    for signal in ("alpha", "theta"):
+        m = getattr(table, signal)
+        row[f"{signal}_rise"] = float(m.rise_time)
+        row[f"{signal}_settling"] = float(m.settling_time)
+        row[f"{signal}_overshoot"] = float(m.overshoot)
+        row[f"{signal}_ss_error"] = float(m.ss_error)
+        row[f"{signal}_peak"] = float(m.peak)
+    row["peak_V"] = float(table.peak_voltage)
+    row["catch_time"] = float(table.catch_time)
+    row["balanced"] = 1.0 if run.balanced and run.status == "ok" else 0.0
+    return row

@@ -30,8 +30,7 @@ from rip_dash.params import PlantParams
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
     from rip_dash.evaluation import Results
-    from rip_dash.metrics import Table1
-    from rip_dash.simulate import SimResult, SimSpec
+    from rip_dash.simulate import SimSpec
 
 __all__ = [
     "MAX_NAME",
@@ -44,7 +43,6 @@ __all__ = [
     "check_name",
     "check_stored",
     "compare",
-    "metric_row",
     "paper_designs",
     "stored_from_list",
     "stored_to_list",
@@ -226,23 +224,6 @@ def paper_designs(
     )
 
 
-def metric_row(table: Table1, run: SimResult) -> dict[str, float]:
-    """A run's Table 1 as flat names: ``alpha_settling`` [s], ``alpha_overshoot`` [%], ...,
-    ``theta_settling`` [s], ``peak_V`` [V], ``catch_time`` [s] and ``balanced`` (1 or 0)."""
-    row: dict[str, float] = {}
-    for signal in ("alpha", "theta"):
-        m = getattr(table, signal)
-        row[f"{signal}_rise"] = float(m.rise_time)
-        row[f"{signal}_settling"] = float(m.settling_time)
-        row[f"{signal}_overshoot"] = float(m.overshoot)
-        row[f"{signal}_ss_error"] = float(m.ss_error)
-        row[f"{signal}_peak"] = float(m.peak)
-    row["peak_V"] = float(table.peak_voltage)
-    row["catch_time"] = float(table.catch_time)
-    row["balanced"] = 1.0 if run.balanced and run.status == "ok" else 0.0
-    return row
-
-
 @dataclass(frozen=True)
 class ComparisonRow:
     """One stored design, evaluated.
@@ -304,6 +285,8 @@ def _row(stored: StoredDesign, results: Results) -> ComparisonRow:
         "lqr": tuple(complex(p) for p in d.lqr.poles),
         "pid": tuple(complex(p) for p in pid.closed_loop_poles),
     }
+    from rip_dash.metrics import metric_row
+
     metrics = {k: metric_row(results.tables[k], run) for k, run in results.runs.items()}
     return ComparisonRow(stored, results, gains, poles, metrics, dict(results.problems))
 

@@ -15,6 +15,7 @@ from rip_dash.cli import main
 from rip_dash.design import DesignSpec, default_design
 from rip_dash.evaluation import compute
 from rip_dash.export import ExportError, export_text, load_json
+from rip_dash.metrics import metric_row
 from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec
 from rip_dash.stored import (
@@ -26,7 +27,6 @@ from rip_dash.stored import (
     StoredDesignError,
     check_name,
     compare,
-    metric_row,
     paper_designs,
 )
 from rip_dash.ui.compare.compare_panel import NONE

@@ -39,7 +39,6 @@ __all__ = [
     "check_sweep",
     "identification",
     "identify_table",
-    "metric_row",
     "results_table",
     "set_names",
     "step_specs",
@@ -481,23 +480,6 @@ def _design_tables(designs: Any) -> dict[str, Any]:
     return table
 
 
-def metric_row(table: Any, run: Any) -> dict[str, Any]:
-    """A run's Table 1 as flat names: ``alpha_settling`` [s], ``alpha_overshoot`` [%], ...,
-    ``peak_V`` [V], ``catch_time`` [s] and ``balanced`` (1 or 0)."""
-    row: dict[str, Any] = {}
-    for signal in ("alpha", "theta"):
-        m = getattr(table, signal)
-        row[f"{signal}_rise"] = float(m.rise_time)
-        row[f"{signal}_settling"] = float(m.settling_time)
-        row[f"{signal}_overshoot"] = float(m.overshoot)
-        row[f"{signal}_ss_error"] = float(m.ss_error)
-        row[f"{signal}_peak"] = float(m.peak)
-    row["peak_V"] = float(table.peak_voltage)
-    row["catch_time"] = float(table.catch_time)
-    row["balanced"] = 1.0 if run.balanced and run.status == "ok" else 0.0
-    return row
-
-
 def results_table(
     params: PlantParams,
     design: DesignSpec,
@@ -523,6 +505,8 @@ def results_table(
         raise LabInputError(f"design failed: {' '.join(str(exc).split())}") from None
     designs = results.designs
     table = _design_tables(designs)
+    from rip_dash.metrics import metric_row
+
     metrics = {key: metric_row(results.tables[key], run) for key, run in results.runs.items()}
     problems = {key: results.problems[key] for key in STABILISERS if key not in results.runs}
     table["metrics"] = metrics
