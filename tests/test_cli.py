@@ -742,10 +742,14 @@ NEVER_ON_THE_COMMAND_LINE = ("control", "matplotlib", "scipy.signal", "plotly", 
 @pytest.mark.parametrize(
     ("argv", "status", "also_not"),
     [
-        (["design", "--json"], 0, ("rip_dash.simulate", "numba")),
-        (["design", "--preset", "paper-pid", "--ts-fb", "0.01", "--delay-samples", "1"], 0, ("numba",)),
-        (["export", "--format", "h"], 0, ("numba",)),
-        (["export", "--format", "py"], 0, ("numba",)),
+        (["design", "--json"], 0, ("rip_dash.simulate", "numba", "scipy.linalg")),
+        (
+            ["design", "--preset", "paper-pid", "--ts-fb", "0.01", "--delay-samples", "1"],
+            0,
+            ("numba", "scipy.linalg"),
+        ),
+        (["export", "--format", "h"], 0, ("numba", "scipy.linalg")),
+        (["export", "--format", "py"], 0, ("numba", "scipy.linalg")),
         (["simulate", "--controller", "lqr", "--duration", "0.05"], 0, ()),
         (["simulate", "--controller", "pid", "--preset", "paper-pid", "--duration", "0.05", "--json"], 0, ()),
         (["--help"], 0, ("numpy", "numba", "scipy", "rip_dash.design.parts")),
@@ -757,8 +761,9 @@ def test_the_command_line_imports_neither_python_control_nor_matplotlib(
 ) -> None:
     """A fresh interpreter runs one command; then none of the heavy packages may be loaded.
 
-    ``design`` does not load numba (0.2-0.35 s; the simulator's), ``--help`` and a bad argument
-    neither numba nor scipy (nor the designs).
+    ``design`` does not load numba (0.2-0.35 s; the simulator's) nor ``scipy.linalg`` (0.41 s:
+    the designs' solvers are numpy's, ``rip_dash.design.numeric``), ``--help`` and a bad
+    argument neither numba nor scipy (nor the designs).
     """
     banned = NEVER_ON_THE_COMMAND_LINE + also_not
     code = (

@@ -520,3 +520,78 @@ def test_every_public_name_of_the_design_package_resolves_to_its_submodules_obje
     assert set(design.__all__) <= set(dir(design))
     with pytest.raises(AttributeError, match="no_such_design"):
         design.no_such_design  # noqa: B018
+
+
+# --- the numpy-only CARE (rip_dash.design.numeric.solve_care) ---------------------------------
+# The command line's designs import no scipy.linalg (0.41 s); solve_care must give scipy's and
+# python-control's answer. P is compared normwise (max |dP| / max |P|): both solvers are
+# backward stable, so they differ by about cond(CARE) eps; on the presets, over six decades of
+# # weights, that measured 5e-12 at most, hence 1e-9. Our residual must be the rounding's.
+
+CARE_WEIGHTS = [(6, 1, 1, 0), (1, 1, 1, 1), (1e4, 1e-4, 0, 0), (0.01, 100, 0, 5)]
+
+
+def care_residual(A, B, Q, R, P) -> float:
+    """``max |A^T P + P A - P B R^-1 B^T P + Q|`` relative to its terms' size."""
+    PBR = P @ B @ np.linalg.solve(R, B.T) @ P
+    res = A.T @ P + P @ A - PBR + Q
+    return float(np.abs(res).max() / (2 * np.abs(A.T @ P).max() + np.abs(PBR).max() + np.abs(Q).max()))
+
+
+@pytest.mark.parametrize("preset", ["paper", "paper-pid", "qube-servo-2", "rotpen-srv02"])
+@pytest.mark.parametrize("q", CARE_WEIGHTS)
+def test_numpy_care_equals_scipy_and_python_control_on_every_preset(preset, q):
+    from rip_dash.design.numeric import solve_care
+
+    A, B = linearize(load_preset(preset))
+    Q, R = np.diag(q).astype(float), np.array([[0.5]])
+    P = solve_care(A, B, Q, R)
+    assert P is not None  # no fallback to scipy on the presets
+    P_ref = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-9 * np.abs(P_ref).max())
+    assert care_residual(A, B, Q, R, P) < 1e-13
+    np.testing.assert_array_equal(P, P.T)
+    K_ref, _, _ = ct.lqr(A, B, Q, R)
+    sf = lqr(A, B, Q, R)
+    np.testing.assert_allclose(sf.K, np.ravel(K_ref), rtol=0, atol=1e-9 * np.abs(K_ref).max())
+    assert np.max(sf.poles.real) < 0
+
+
+def test_numpy_care_equals_scipy_on_random_stabilisable_systems():
+    """30 random systems (2-6 states, 1-2 inputs, full Q, random R > 0: controllable and
+    observable with probability 1). Their CAREs are worse conditioned than the presets':
+    the two solvers differ by up to 3e-10 (measured, 200 systems), hence 1e-8."""
+    from rip_dash.design.numeric import solve_care
+
+    rng = np.random.default_rng(14)
+    for _ in range(30):
+        n, m = int(rng.integers(2, 7)), int(rng.integers(1, 3))
+        A, B, C = rng.standard_normal((n, n)), rng.standard_normal((n, m)), rng.standard_normal((n, n))
+        Rm = rng.standard_normal((m, m))
+        Q, R = C.T @ C, Rm @ Rm.T + 0.1 * np.eye(m)
+        P = solve_care(A, B, Q, R)
+        assert P is not None
+        P_ref = scipy.linalg.solve_continuous_are(A, B, Q, R)
+        np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-8 * np.abs(P_ref).max())
+        assert care_residual(A, B, Q, R, P) < 1e-13
+
+
+def test_numpy_care_returns_none_where_there_is_no_stabilising_solution(designs):
+    """Then :func:`care` falls back on the Schur method, which raises the DesignError."""
+    from rip_dash.design.numeric import solve_care
+
+    A, B, R = designs.A, designs.B, np.eye(1)
+    assert solve_care(A, np.zeros((4, 1)), np.eye(4), R) is None  # B = 0: not stabilisable
+    assert solve_care(A, B, np.zeros((4, 4)), R) is None  # the arm's integrator unweighted
+
+
+def test_the_schur_fallback_gives_the_numpy_cares_answer(designs):
+    from rip_dash.design.statefbk import care, care_schur
+
+    Q, R = np.diag([6.0, 1.0, 1.0, 0.0]), np.array([[1.0]])
+    P = care(designs.A, designs.B, Q, R)
+    P_schur = care_schur(designs.A, designs.B, Q, R)
+    np.testing.assert_allclose(P_schur, P, rtol=0, atol=1e-11 * np.abs(P).max())
+    # the arm integrator's gain is sqrt(q_theta / R) exactly; the Newton-refined P is within 2e-14
+    K = np.linalg.solve(R, designs.B.T @ P).ravel()
+    assert abs(K[0] + math.sqrt(6.0)) < 1e-13 * math.sqrt(6.0)

@@ -273,3 +273,107 @@ def test_the_kernel_record_carries_the_discrete_gains_by_name(paper):
     r = kernel_constants(d.params, SimSpec(delay=0.02, controller="lqr"), d)[0]  # continuous: no past gains
     assert r["n_past"] == 0 and np.all(r["K_past"] == 0) and r["fb_every"] == 10
     np.testing.assert_array_equal(r["K"], d.lqr.K)
+
+
+# --- the numpy-only DARE and expm (rip_dash.design.numeric) -------------------------------------
+# The command line's designs import no scipy.linalg (0.41 s): solve_dare and expm must give
+# scipy's and python-control's answers.
+
+
+def dare_residual(A, B, Q, R, P) -> float:
+    """``max |A^T P A - A^T P B (R + B^T P B)^-1 B^T P A + Q - P|`` relative to its terms."""
+    PB = P @ B
+    AtPA = A.T @ P @ A
+    res = AtPA - (A.T @ PB) @ np.linalg.solve(R + B.T @ PB, PB.T @ A) + Q - P
+    return float(np.abs(res).max() / (np.abs(AtPA).max() + np.abs(P).max() + np.abs(Q).max()))
+
+
+@pytest.mark.parametrize("preset", ["paper", "paper-pid", "qube-servo-2", "rotpen-srv02"])
+def test_numpy_dare_equals_scipy_and_python_control_on_every_preset(preset):
+    """Every sample period from 10 us to 50 ms and every delay. The DARE's condition grows
+    like 1/T (the poles crowd at z = 1), and the solvers' answers with it: measured up to
+    1.8e-7 (normwise) at 10 us, 5e-9 at 0.1 ms, 2e-10 at 1 ms, 2e-12 at 10 ms; hence 1e-11 / T.
+    Our residual is the rounding's (scipy's is 3e-12 at 10 us, ours 2e-16)."""
+    from rip_dash.design.numeric import solve_dare
+
+    A, B = linearize(load_preset(preset))
+    R = np.eye(1)
+    for ts in (1e-5, 1e-4, 1e-3, 1e-2, 5e-2):
+        for delay in range(MAX_DELAY_SAMPLES + 1):
+            Ad, Bd = c2d_delay(A, B, ts, delay)
+            Q = _augmented_q(delay)
+            P = solve_dare(Ad, Bd, Q, R)
+            assert P is not None, (ts, delay)  # no fallback to scipy on the presets
+            P_ref = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+            np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-11 / ts * np.abs(P_ref).max())
+            assert dare_residual(Ad, Bd, Q, R, P) < 1e-13
+            if ts >= 1e-3:
+                K_ref, _, _ = ct.dlqr(Ad, Bd, Q, R)
+                K = dlqr(Ad, Bd, Q, R).K
+                np.testing.assert_allclose(K, np.ravel(K_ref), rtol=0, atol=1e-11 / ts * np.abs(K_ref).max())
+
+
+def test_numpy_dare_equals_scipy_on_random_stabilisable_systems():
+    """30 random systems (2-6 states, 1-2 inputs, spectral radius 0.5-1.5, full Q, R > 0):
+    measured agreement 4e-12 (200 systems), hence 1e-9."""
+    from rip_dash.design.numeric import solve_dare
+
+    rng = np.random.default_rng(14)
+    for _ in range(30):
+        n, m = int(rng.integers(2, 7)), int(rng.integers(1, 3))
+        A, B, C = rng.standard_normal((n, n)), rng.standard_normal((n, m)), rng.standard_normal((n, n))
+        A *= rng.uniform(0.5, 1.5) / np.max(np.abs(np.linalg.eigvals(A)))
+        Rm = rng.standard_normal((m, m))
+        Q, R = C.T @ C, Rm @ Rm.T + 0.1 * np.eye(m)
+        P = solve_dare(A, B, Q, R)
+        assert P is not None
+        P_ref = scipy.linalg.solve_discrete_are(A, B, Q, R)
+        np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-9 * np.abs(P_ref).max())
+        assert dare_residual(A, B, Q, R, P) < 1e-13
+
+
+def test_the_qz_fallback_gives_the_numpy_dares_answer(paper):
+    from rip_dash.design.discrete import dare_qz
+    from rip_dash.design.numeric import solve_dare
+
+    A, B = linearize(paper)
+    Ad, Bd = c2d_delay(A, B, 0.01, 2)
+    Q, R = _augmented_q(2), np.eye(1)
+    P = dare(Ad, Bd, Q, R)
+    np.testing.assert_allclose(dare_qz(Ad, Bd, Q, R), P, rtol=0, atol=1e-11 * np.abs(P).max())
+    # no stabilising solution: None, and dare's fallback raises the DesignError
+    assert solve_dare(Ad, np.zeros_like(Bd), Q, R) is None
+    with pytest.raises(DesignError, match="no stabilising solution"):
+        dare(Ad, np.zeros_like(Bd), Q, R)
+
+
+@pytest.mark.parametrize("preset", ["paper", "paper-pid", "qube-servo-2", "rotpen-srv02"])
+def test_numpy_expm_equals_scipy_on_the_zoh_matrices(preset):
+    """``[[A, B], [0, 0]] T`` for T from 10 us to 1 s: every Padé degree and 0-12 squarings.
+    Normwise relative 1e-13 (measured 6e-14 at most, at T = 1 s: 10 squarings)."""
+    from rip_dash.design.numeric import expm
+
+    A, B = linearize(load_preset(preset))
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4:] = A, B
+    for ts in (1e-5, 1e-4, 1e-3, 1e-2, 5e-2, 0.2, 1.0):
+        E, E_ref = expm(M * ts), scipy.linalg.expm(M * ts)
+        assert np.abs(E - E_ref).max() <= 1e-13 * np.abs(E_ref).max(), ts
+
+
+def test_numpy_expm_on_random_and_known_matrices():
+    """Random matrices of 1-norm 1e-4 to 60 against scipy (normwise 1e-11: exp's condition grows
+    with the norm; measured 5e-13 at most over 200), and two exact exponentials."""
+    from rip_dash.design.numeric import expm
+
+    rng = np.random.default_rng(14)
+    for _ in range(50):
+        n = int(rng.integers(1, 8))
+        M = rng.standard_normal((n, n)) * 10 ** rng.uniform(-4, 1.3)
+        E_ref = scipy.linalg.expm(M)
+        assert np.linalg.norm(expm(M) - E_ref, 1) <= 1e-11 * np.linalg.norm(E_ref, 1)
+    d = np.array([-30.0, -1.0, 0.0, 2.0, 7.0])
+    np.testing.assert_allclose(expm(np.diag(d)), np.diag(np.exp(d)), rtol=1e-13, atol=0)
+    nilpotent = expm(np.array([[0.0, 3.0], [0.0, 0.0]]))
+    np.testing.assert_allclose(nilpotent, [[1.0, 3.0], [0.0, 1.0]], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(expm(np.zeros((3, 3))), np.eye(3))

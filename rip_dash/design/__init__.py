@@ -17,6 +17,8 @@ theta_dot, alpha_dot]`` and reports its closed-loop poles. The package is split 
 * :mod:`~rip_dash.design.pid` -- :func:`pid_cascade`, the discrete two-degree-of-freedom
   PID cascade of section C at sample time ``ts``, with the inner loop's root locus and
   the outer loop's frequency response;
+* :mod:`~rip_dash.design.numeric` -- the numpy-only matrix exponential and Riccati solvers
+  (``scipy.linalg``, 0.41 s to import, only as the Riccati solvers' fallback);
 * :mod:`~rip_dash.design.parts` and :mod:`~rip_dash.design.cache` -- the parts of
   :func:`design_all`, each cached on exactly its inputs in an LRU shared by every caller;
 * here, :func:`design_all`: every design for one plant and one spec.
@@ -25,7 +27,7 @@ Design failures raise :class:`DesignError`.
 
 The dashboard redesigns on every slider event, so :func:`design_all` must stay
 well under ~3 ms, and ``rip-dash design`` must start and finish in about a second.
-Every step is hand-written on numpy and scipy.linalg, each with its measured figure
+Every step is hand-written on numpy, each with its measured figure
 in a comment, and the tests check each against python-control (``control.acker``,
 ``control.c2d``, ``control.lqr``, ``control.dlqr``, ``ss2tf``, the margins, the root
 locus). python-control is not imported by this package at all: the import alone takes
@@ -35,7 +37,7 @@ locus). python-control is not imported by this package at all: the import alone 
 The names below are loaded on first use (PEP 562): ``from rip_dash.design import
 DesignSpec`` reads :mod:`~rip_dash.design.spec` alone, without numpy, scipy.linalg or the
 model, so ``rip-dash --help`` and a bad argument (whose parsers show the design defaults)
-do not pay for scipy.linalg (0.25-0.35 s to import); the first design loads the rest.
+do not pay for numpy and the designs; the first design loads the rest.
 """
 
 from __future__ import annotations

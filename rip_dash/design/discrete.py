@@ -3,8 +3,8 @@
 * :func:`c2d_zoh` -- the zero-order-hold discretisation (one matrix exponential);
 * :func:`c2d_delay` -- the ZOH model, augmented by ``delay_samples`` samples of
   measurement-to-actuation delay;
-* :func:`dare`, :func:`dlqr` -- the discrete LQR (discrete Riccati equation, generalised
-  Schur method);
+* :func:`dare`, :func:`dlqr` -- the discrete LQR (discrete Riccati equation: doubling
+  and Newton on numpy, the generalised Schur method of ``scipy.linalg`` as the fallback);
 * :func:`dfsf` -- the discrete FSF: the continuous poles mapped by ``z = exp(s T)``,
   Ackermann on the ZOH model in delta form;
 * :func:`discrete_designs` -- both, for one :class:`DesignSpec` (:func:`discrete_lqr` the
@@ -17,8 +17,8 @@ Each hand-written step cites its figure against python-control from
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
+from rip_dash.design.numeric import expm, solve_dare
 from rip_dash.design.results import DiscreteDesigns, StateFeedback
 from rip_dash.design.spec import DesignError, DesignSpec
 from rip_dash.design.statefbk import acker, sorted_eigvals
@@ -54,7 +54,7 @@ def c2d_zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.nda
     # hand-written, not control.c2d: importing python-control takes 2.5 s (benchmarks/bench_startup.py)
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A, B
-    E = scipy.linalg.expm(M * ts)
+    E = expm(M * ts)  # numpy only: scipy.linalg takes 0.41 s to import (bench_startup.py)
     return E[:n, :n], E[:n, n:]
 
 
@@ -103,13 +103,10 @@ def c2d_delay(A: np.ndarray, B: np.ndarray, ts: float, delay: int = 0) -> tuple[
 def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Stabilising solution ``P`` of ``P = A^T P A - A^T P B (R + B^T P B)^-1 B^T P A + Q``.
 
-    The generalised Schur method of Pappas, Laub & Sandell (IEEE TAC 25(4), 1980): order
-    the QZ form of the symplectic pencil ``[[A, 0], [-Q, I]] - z [[I, G], [0, A^T]]``,
-    ``G = B R^-1 B^T``, with its eigenvalues inside the unit circle first; their deflating
-    subspace ``[U11; U21]`` gives ``P = U21 U11^-1``. ``A`` may be singular (a delay's
-    shift register): the pencil then has eigenvalues at 0 and infinity, which QZ handles.
-    (``scipy.linalg.solve_discrete_are``, which ``control.dlqr`` calls, does the same after
-    balancing the pencil; the tests compare the two.)
+    The structure-preserving doubling algorithm refined by Newton steps
+    (:func:`~rip_dash.design.numeric.solve_dare`, numpy only); where that fails, the
+    generalised Schur method (:func:`dare_qz`, which also tells an unstabilisable plant).
+    The tests compare both with ``scipy.linalg.solve_discrete_are``.
 
     Raises
     ------
@@ -117,6 +114,27 @@ def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarr
         When the pencil has eigenvalues on the unit circle, i.e. when ``(A, B)`` is not
         stabilisable or ``(A, Q)`` not detectable.
     """
+    P = solve_dare(A, B, Q, R)  # numpy only: scipy.linalg takes 0.41 s to import (bench_startup.py)
+    return dare_qz(A, B, Q, R) if P is None else P
+
+
+def dare_qz(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """:func:`dare` by the generalised Schur method (``scipy.linalg``, imported here: 0.41 s).
+
+    Pappas, Laub & Sandell (IEEE TAC 25(4), 1980): order the QZ form of the symplectic
+    pencil ``[[A, 0], [-Q, I]] - z [[I, G], [0, A^T]]``, ``G = B R^-1 B^T``, with its
+    eigenvalues inside the unit circle first; their deflating subspace ``[U11; U21]`` gives
+    ``P = U21 U11^-1``. ``A`` may be singular (a delay's shift register): the pencil then
+    has eigenvalues at 0 and infinity, which QZ handles. (``scipy.linalg.solve_discrete_are``,
+    which ``control.dlqr`` calls, does the same after balancing the pencil.)
+
+    Raises
+    ------
+    DesignError
+        When the pencil has eigenvalues on the unit circle.
+    """
+    import scipy.linalg  # the fallback only: 0.41 s to import (benchmarks/bench_startup.py)
+
     n = A.shape[0]
     G = B @ np.linalg.solve(R, B.T)
     Z, In = np.zeros((n, n)), np.eye(n)

@@ -22,8 +22,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 
+from rip_dash.design.numeric import solve_care
 from rip_dash.design.results import StateFeedback
 from rip_dash.design.spec import DesignError, DesignSpec, finite_number
 
@@ -104,6 +104,8 @@ def controllable(A: np.ndarray, B: np.ndarray, tol: float = CONTROLLABLE_TOL) ->
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         return False
     n = A.shape[0]
+    import scipy.linalg  # 0.41 s to import (benchmarks/bench_startup.py): only where Ackermann failed
+
     Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
     Bb = B / scale[:, None]
     nb, na = np.linalg.norm(Bb, 2), np.linalg.norm(Ab, 2)
@@ -264,11 +266,10 @@ def fsf(A: np.ndarray, B: np.ndarray, spec: DesignSpec) -> StateFeedback:
 def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Stabilising solution ``P`` of ``A^T P + P A - P B R^-1 B^T P + Q = 0``.
 
-    Laub's Schur method: order the real Schur form of the Hamiltonian
-    ``[[A, -B R^-1 B^T], [-Q, -A^T]]`` with its stable eigenvalues first; their
-    invariant subspace ``[U11; U21]`` gives ``P = U21 U11^-1``. (What
-    ``scipy.linalg.solve_continuous_are``, which ``control.lqr`` calls, does
-    too, without its balancing overhead; the tests compare the two.)
+    The sign function of the Hamiltonian ``[[A, -G], [-Q, -A^T]]``, ``G = B R^-1 B^T``,
+    refined by Newton steps (:func:`~rip_dash.design.numeric.solve_care`, numpy only);
+    where that fails, Laub's Schur method (:func:`care_schur`, which also tells an
+    unstabilisable plant). The tests compare both with ``scipy.linalg.solve_continuous_are``.
 
     Raises
     ------
@@ -276,6 +277,25 @@ def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarr
         When the Hamiltonian has eigenvalues on the imaginary axis, i.e. when
         ``(A, B)`` is not stabilisable or ``(A, Q)`` not detectable.
     """
+    P = solve_care(A, B, Q, R)  # numpy only: scipy.linalg takes 0.41 s to import (bench_startup.py)
+    return care_schur(A, B, Q, R) if P is None else P
+
+
+def care_schur(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """:func:`care` by Laub's Schur method (``scipy.linalg``, imported here: 0.41 s).
+
+    Order the real Schur form of the Hamiltonian ``[[A, -B R^-1 B^T], [-Q, -A^T]]`` with
+    its stable eigenvalues first; their invariant subspace ``[U11; U21]`` gives
+    ``P = U21 U11^-1``. (What ``scipy.linalg.solve_continuous_are``, which ``control.lqr``
+    calls, does too, without its balancing overhead.)
+
+    Raises
+    ------
+    DesignError
+        When the Hamiltonian has eigenvalues on the imaginary axis.
+    """
+    import scipy.linalg  # the fallback only: 0.41 s to import (benchmarks/bench_startup.py)
+
     n = A.shape[0]
     G = B @ np.linalg.solve(R, B.T)
     H = np.block([[A, -G], [-Q, -A.T]])
