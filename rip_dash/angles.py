@@ -10,7 +10,8 @@ the rounding of ``2 pi n`` (a few units in the last place for ``|a|`` of tens of
 
 :func:`wrap` is compiled (numba fuses its multiply-add into one FMA); :func:`wrap_array` runs
 the same compiled function over an array, so the two agree to the last bit. This module
-imports nothing from rip_dash: it sits at the bottom of the import flow.
+imports nothing from rip_dash but ``njit`` from :mod:`rip_dash.numba_start` (which imports
+nothing from rip_dash): it sits at the bottom of the import flow.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from rip_dash.numba_start import njit
 
 __all__ = ["TURN", "wrap", "wrap_array", "wrap_deg"]
 

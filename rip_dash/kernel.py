@@ -47,7 +47,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from rip_dash.angles import wrap
 from rip_dash.controllers import Law
@@ -68,6 +67,7 @@ from rip_dash.kernel_record import (
     packer,
 )
 from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
+from rip_dash.numba_start import njit
 
 __all__ = [
     "CONTROLLERS",

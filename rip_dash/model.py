@@ -47,11 +47,11 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from rip_dash.errors import RipDashError
 from rip_dash.kernel_record import MODELS, Model  # re-exported: the ids live with the kernel's contract
 from rip_dash.linearization import linearize  # re-exported; it lives apart because it needs no numba
+from rip_dash.numba_start import njit
 from rip_dash.params import PlantParams
 
 __all__ = [
