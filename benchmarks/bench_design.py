@@ -22,7 +22,7 @@ plant with the default design inputs:
     The FSF gain for the ITAE poles, hand-written Horner form against
     ``control.acker``.
 ``LQR``
-    ``rip_dash.design.lqr`` (Schur-vector CARE) against ``control.lqr``.
+    ``rip_dash.design.lqr`` (numpy CARE: Hamiltonian eigenvectors, Newton steps) against ``control.lqr``.
 ``transfer functions``
     The discrete ``alpha/V`` and ``theta/V`` from ``det(zI - A + B C) - det(zI - A)``
     against ``control.ss2tf`` of the two-output discrete system.

@@ -16,7 +16,7 @@ of delay (a 5-state augmented model):
     ``rip_dash.design.c2d_delay`` (one ``expm``, then the shift register) against
     ``control.c2d(..., 'zoh')`` and the same augmentation.
 ``dlqr``
-    ``rip_dash.design.dlqr`` (QZ on the symplectic pencil, no balancing) against
+    ``rip_dash.design.dlqr`` (numpy DARE: pencil eigenvectors, Newton steps) against
     ``control.dlqr`` (``scipy.linalg.solve_discrete_are``).
 ``discrete FSF``
     ``rip_dash.design.dfsf`` (Ackermann in delta form, checked) against ``control.acker`` on

@@ -172,7 +172,7 @@ def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float | np.ndarray) -> 
         When the Riccati equation has no stabilising solution.
     """
     R = np.atleast_2d(np.asarray(R, dtype=float))
-    # hand-written: 0.23 ms vs control.dlqr 0.98 ms (benchmarks/bench_discrete.py)
+    # numpy DARE: 1.2 ms vs control.dlqr 5.6 ms, 0.22 x (bench_discrete.py, load average 15; was QZ 0.08 x)
     P = dare(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).ravel()
     poles = sorted_eigvals(A - B @ K[None, :])

@@ -322,7 +322,7 @@ def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float | np.ndarray) -> S
         When the Riccati equation has no stabilising solution.
     """
     R = np.atleast_2d(np.asarray(R, dtype=float))
-    # hand-written: 0.22 ms vs control.lqr 0.87 ms (benchmarks/bench_design.py)
+    # numpy CARE: 0.43 ms vs control.lqr 5.5 ms (bench_design.py, load average 15; Schur was 0.41 ms)
     P = care(A, B, Q, R)
     K = np.linalg.solve(R, B.T @ P).ravel()
     poles = sorted_eigvals(A - B @ K[None, :])
