@@ -750,8 +750,12 @@ NEVER_ON_THE_COMMAND_LINE = ("control", "matplotlib", "scipy.signal", "plotly", 
         ),
         (["export", "--format", "h"], 0, ("numba", "scipy.linalg")),
         (["export", "--format", "py"], 0, ("numba", "scipy.linalg")),
-        (["simulate", "--controller", "lqr", "--duration", "0.05"], 0, ()),
-        (["simulate", "--controller", "pid", "--preset", "paper-pid", "--duration", "0.05", "--json"], 0, ()),
+        (["simulate", "--controller", "lqr", "--duration", "0.05"], 0, ("scipy.linalg",)),
+        (
+            ["simulate", "--controller", "pid", "--preset", "paper-pid", "--duration", "0.05", "--json"],
+            0,
+            ("scipy.linalg",),
+        ),
         (["--help"], 0, ("numpy", "numba", "scipy", "rip_dash.design.parts")),
         (["design", "--q", "1,2"], 2, ("numba", "scipy", "rip_dash.design.parts")),
     ],
@@ -763,7 +767,8 @@ def test_the_command_line_imports_neither_python_control_nor_matplotlib(
 
     ``design`` does not load numba (0.2-0.35 s; the simulator's) nor ``scipy.linalg`` (0.41 s:
     the designs' solvers are numpy's, ``rip_dash.design.numeric``), ``--help`` and a bad
-    argument neither numba nor scipy (nor the designs).
+    argument neither numba nor scipy (nor the designs). ``simulate`` loads numba but not the
+    ``scipy.linalg`` package, only its ``cython_blas`` (``rip_dash.numba_start``).
     """
     banned = NEVER_ON_THE_COMMAND_LINE + also_not
     code = (
@@ -775,6 +780,28 @@ def test_the_command_line_imports_neither_python_control_nor_matplotlib(
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == f"{status} []\n"  # the exit status, and no banned module loaded
+
+
+def test_numba_start_leaves_scipy_linalg_and_numbas_blas_working() -> None:
+    """After the preload, ``scipy.linalg`` imports and works, and numba compiles BLAS code
+    against the preloaded ``cython_blas`` (the same module ``scipy.linalg`` then uses)."""
+    code = (
+        "import sys, numpy as np; import rip_dash.numba_start as s\n"
+        "assert 'scipy.linalg.cython_blas' in sys.modules and 'scipy.linalg' not in sys.modules\n"
+        "blas = sys.modules['scipy.linalg.cython_blas']\n"
+        "from numba import njit\n"
+        "f = njit(lambda a, b: np.dot(a, b))\n"
+        "a = np.arange(6.0).reshape(2, 3)\n"
+        "assert np.array_equal(f(a, a.T), a @ a.T)\n"
+        "import scipy.linalg\n"
+        "assert np.allclose(scipy.linalg.expm(np.zeros((2, 2))), np.eye(2))\n"
+        "import scipy.linalg.cython_blas as b2\n"
+        "assert b2 is blas\n"
+        "print('ok')"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "ok\n"
 
 
 def test_python_dash_m_works(tmp_path: Path) -> None:

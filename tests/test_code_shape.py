@@ -25,9 +25,11 @@ def test_no_function_in_rip_dash_is_over_110_lines():
 
 
 def test_the_registry_and_the_angles_import_nothing_from_rip_dash():
-    """rip_dash.controllers and rip_dash.angles sit at the bottom of the import flow."""
+    """rip_dash.controllers and rip_dash.angles sit at the bottom of the import flow (angles
+    takes ``njit`` from rip_dash.numba_start, which imports nothing from rip_dash either)."""
     root = Path(rip_dash.__file__).parent
-    for name in ("controllers.py", "angles.py"):
+    allowed = {"angles.py": {"rip_dash.numba_start"}}
+    for name in ("controllers.py", "angles.py", "numba_start.py"):
         tree = ast.parse((root / name).read_text(encoding="utf-8"))
         imported = [
             n.module if isinstance(n, ast.ImportFrom) else a.name
@@ -35,4 +37,5 @@ def test_the_registry_and_the_angles_import_nothing_from_rip_dash():
             if isinstance(n, ast.Import | ast.ImportFrom)
             for a in n.names
         ]
-        assert not [m for m in imported if m and m.startswith("rip_dash")], (name, imported)
+        ours = [m for m in imported if m and m.startswith("rip_dash")]
+        assert set(ours) <= allowed.get(name, set()), (name, imported)
