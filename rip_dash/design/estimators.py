@@ -417,7 +417,7 @@ def estimator(
         return Estimator(name="true", ts=ts, spec=spec, poles=np.zeros(0, dtype=complex))
     if spec.name == "derivative":
         return _derivative(spec, ts)
-    from rip_dash.design.discrete import c2d_zoh  # scipy.linalg, only for a model-based estimator
+    from rip_dash.design.discrete import c2d_zoh
 
     A = np.asarray(A, dtype=float)
     Phi, Gamma = c2d_zoh(A, np.asarray(B, dtype=float).reshape(A.shape[0], 1), ts)
@@ -501,14 +501,9 @@ def _current_form(
 def dare_doubling(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, maxit: int = 64) -> np.ndarray:
     """Stabilising ``X`` of ``X = A^T X A - A^T X B (R + B^T X B)^-1 B^T X A + Q``, numpy only.
 
-    The structure-preserving doubling algorithm (Chu, Fan & Lin, *A structure-preserving
-    doubling algorithm for continuous-time algebraic Riccati equations*, Linear Algebra Appl.
-    396, 2005; its discrete form): with ``A_0 = A``, ``G_0 = B R^-1 B^T``, ``H_0 = Q`` and
-    ``W = I + G_k H_k``::
-
-        A_{k+1} = A_k W^-1 A_k,  G_{k+1} = G_k + A_k W^-1 G_k A_k^T,  H_{k+1} = H_k + A_k^T H_k W^-1 A_k
-
-    ``H_k`` converges quadratically to ``X`` (the error falls like ``rho^(2^k)``, ``rho`` the
+    The structure-preserving doubling algorithm, :func:`rip_dash.design.numeric.sda` (Chu,
+    Fan & Lin, Linear Algebra Appl. 396, 2005, its discrete form). Its ``H_k`` converges
+    quadratically to ``X`` (the error falls like ``rho^(2^k)``, ``rho`` the
     closed loop's spectral radius: 12 iterations at 1 ms, 16 at ``rho = 0.9996``). ``W`` is
     never singular (``G, H >= 0``). Here for the filter's DARE, whose pencil is badly scaled
     (``R`` is ``1e-7 rad^2`` for a 2048-count encoder): the QZ solver
@@ -521,22 +516,11 @@ def dare_doubling(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, ma
     EstimatorError
         If it has not converged after ``maxit`` doublings (no stabilising solution).
     """
-    n = A.shape[0]
-    eye = np.eye(n)
-    Ak, G, H = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
-    for _ in range(maxit):
-        W = eye + G @ H
-        WA, WG = np.linalg.solve(W, Ak), np.linalg.solve(W, G)
-        H_next = H + Ak.T @ H @ WA
-        G = G + Ak @ WG @ Ak.T
-        Ak = Ak @ WA
-        G = 0.5 * (G + G.T)
-        H_next = 0.5 * (H_next + H_next.T)
-        if not np.all(np.isfinite(H_next)):
-            break
-        if np.max(np.abs(H_next - H)) <= 1e-14 * np.max(np.abs(H_next)):
-            return H_next
-        H = H_next
+    from rip_dash.design.numeric import sda
+
+    X = sda(A, B @ np.linalg.solve(R, B.T), Q, max_iter=maxit)
+    if X is not None:
+        return X
     raise EstimatorError(
         "kalman: the filter Riccati equation has no stabilising solution "
         "(a mode the disturbance reaches is not seen by the angles)"

@@ -280,7 +280,7 @@ def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
         :data:`RICCATI_RTOL` (relative) with ``A - B K`` stable.
     """
     G = B @ np.linalg.solve(R, B.T)
-    for start in (_dare_eig, _sda):
+    for start in (_dare_eig, sda):
         try:
             with np.errstate(all="ignore"):  # an unstabilisable plant diverges
                 P = start(A, G, Q)
@@ -306,8 +306,12 @@ def _dare_eig(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> np.ndarray | None:
     return _symmetric(np.linalg.solve(V[:n].T, V[n:].T).T.real)
 
 
-def _sda(A: np.ndarray, G: np.ndarray, Q: np.ndarray, max_iter: int = 100) -> np.ndarray | None:
-    """The doubling iteration of :func:`solve_dare` to convergence, or None."""
+def sda(A: np.ndarray, G: np.ndarray, Q: np.ndarray, max_iter: int = 100) -> np.ndarray | None:
+    """The doubling iteration of :func:`solve_dare` to convergence (``G = B R^-1 B^T``), or None.
+
+    Also the Kalman filter's solver (:func:`rip_dash.design.estimators.dare_doubling`), whose
+    badly scaled pencil the eigenvector start does not resolve.
+    """
     n = A.shape[0]
     eye = np.eye(n)
     Ak, Gk, Hk = A, G, Q
