@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rip_dash.design import Designs, design_all
-from rip_dash.firmware.adapter import firmware_spec
+from rip_dash.angles import wrap, wrap_array
+from rip_dash.design import Designs, EstimatorSpec, design_all
+from rip_dash.design.compensator import Compensator, compensator
+from rip_dash.firmware.adapter import compensator_fields, firmware_compensator, firmware_spec
 from rip_dash.firmware.arduino import sketch_ino
 from rip_dash.firmware.build import (
     HostController,
@@ -295,3 +297,193 @@ def test_pid_swingup_firmware_estimates_rates_and_catches(designs: Designs, tmp_
     run = simulate(designs, sim)
     assert run.balanced and sil.mode[-1] == MODE_BALANCE
     assert abs(np.argmax(sil.mode == MODE_BALANCE) * sim.dt - run.catch_times[0]) < 0.05
+
+
+# ---- the design core's compensator, exported (issue 16) ----
+
+ESTIMATED = ["derivative", "observer", "kalman"]
+
+
+@pytest.fixture(scope="module")
+def qube_delay(designs: Designs) -> Designs:
+    """qube-servo-2's designs with the discrete gains made for one sample of delay."""
+    return design_all(load_preset("qube-servo-2"), designs.spec.replace(delay_samples=1))
+
+
+def _comp(designs: Designs, controller: str, est: str | None, how: str) -> Compensator:
+    """``how``: 'continuous', 'continuous+delay' (two delay states) or 'discrete' (the design's delay)."""
+    spec = EstimatorSpec(est) if est else None
+    kw = {"discrete": how == "discrete", "delay": 2 if how == "continuous+delay" else None}
+    return compensator(designs, controller, spec, counts=4096, noise_std=1e-4, **kw)
+
+
+def _spec_of(comp: Compensator, vmax: float, window: float = 4.0) -> FirmwareSpec:
+    """The firmware of ``comp`` alone; a catch window wider than pi keeps it balancing throughout."""
+    return FirmwareSpec(
+        name="c", ts=comp.ts, counts_theta=4096, counts_alpha=4096, vmax=vmax, theta_limit=1e6,
+        catch_enter=window, catch_exit=window, **compensator_fields(comp),
+    )  # fmt: skip
+
+
+def _compensator_run(
+    comp: Compensator, counts: np.ndarray, vmax: float, applied: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``Compensator.step`` driven as a rig would: counts to angles, alpha wrapped, ``turns *
+    alpha_shift`` on a wrap, started at ``initial_state(y[0])``, the saturated voltage (or
+    ``applied[k]``) heard; returns the saturated ``u[k]`` and the states ``x_c[k+1]``."""
+    q = 2.0 * math.pi / 4096
+    out, states = np.empty(len(counts)), np.empty((len(counts), comp.n_states))
+    x, m_prev = None, 0
+    for k, (ct, ca) in enumerate(counts):
+        a = float(ca) * q
+        alpha = float(wrap(a))
+        m = round((alpha - a) / (2.0 * math.pi))
+        y = np.array([float(ct) * q, alpha])
+        if x is None:
+            x = comp.initial_state(y)
+        elif m != m_prev:
+            x = x + (m - m_prev) * comp.alpha_shift
+        m_prev = m
+        out[k] = min(max(comp.output(x, y), -vmax), vmax)
+        x, _ = comp.step(x, y, applied=out[k] if applied is None else applied[k])
+        states[k] = x
+    return out, states
+
+
+def _small_walk(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Counts near upright (a few degrees), with a stretch that turns alpha through +-pi and back."""
+    th = np.clip(np.cumsum(rng.integers(-2, 3, n)), -200, 200)
+    al = np.clip(np.cumsum(rng.integers(-2, 3, n)), -60, 60)
+    turn = np.concatenate([np.linspace(0, 2500, n // 8), np.linspace(2500, 0, n // 8)]).astype(np.int64)
+    al[n // 2 : n // 2 + turn.size] += turn  # past 2048 counts: wrapped
+    return np.column_stack([th, al])
+
+
+HOW = ("continuous", "continuous+delay", "discrete")
+CASES = [(c, e, h) for c in ("fsf", "lqr") for e in ESTIMATED for h in HOW]
+
+
+@pytest.mark.parametrize(("controller", "est", "how"), [*CASES, ("pid", None, "discrete")])
+def test_firmware_step_is_the_compensators_step_on_random_sequences(
+    designs: Designs, designs_pid: Designs, qube_delay: Designs, controller: str, est: str | None, how: str
+) -> None:
+    """The FirmwareSpec reference step and ``Compensator.step`` give the same voltages, with and
+    without saturation, through wraps of alpha (the two conventions of rip_dash.firmware.adapter)."""
+    d = designs_pid if controller == "pid" else (qube_delay if how == "discrete" else designs)
+    comp = _comp(d, controller, est, how)
+    counts = _small_walk(np.random.default_rng(3), 8000)
+    for vmax in (1e6, 5.0):  # never saturated; saturated at times (the estimator hears the applied V)
+        u_ref, _ = run_reference(_spec_of(comp, vmax), counts)
+        u, _ = _compensator_run(comp, counts, vmax)
+        assert np.abs(u_ref).max() > (1.0 if vmax > 10 else 4.99)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-9, atol=1e-9)  # measured up to 3e-12 V
+
+
+@pytest.mark.parametrize(("controller", "est"), [(c, e) for c in ("fsf", "lqr") for e in ESTIMATED])
+def test_firmware_step_is_the_compensators_step_in_the_loop(
+    designs: Designs, tmp_path: Path, controller: str, est: str
+) -> None:
+    """Closed-loop sequences: the counts of a SIL swing-up (derivative, kalman: and catch; the observer
+    on the linearisation at upright never catches) and of a noisy balance, replayed into
+    ``Compensator.step`` hearing the firmware's voltage in every mode: the same states throughout,
+    the same voltages in balance."""
+    for sim in (
+        SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=8.0),
+        SimSpec(controller=controller, quantize=True, x0=FIVE_DEG, duration=5.0, noise_std=2e-3, seed=4),
+    ):
+        spec = firmware_spec(designs, sim, controller, estimator=EstimatorSpec(est), theta_limit_deg=3600.0)
+        comp = firmware_compensator(designs, sim, controller, EstimatorSpec(est))
+        np.testing.assert_array_equal(spec.Cc, comp.Cc)  # one source of truth for the matrices
+        np.testing.assert_array_equal(spec.Dc, comp.Dc)
+        ref, seen, xs = Reference(spec), [], []
+
+        def step(ct: int, ca: int, ref: Reference = ref, seen: list = seen, xs: list = xs) -> float:
+            v = ref.step(ct, ca)
+            seen.append((ct, ca, v, ref.mode))
+            xs.append(list(ref.x))
+            return v
+
+        run_sil(step, lambda ref=ref: ref.mode, designs, sim, spec.ts)
+        rec = np.array(seen)
+        bal = rec[:, 3] == MODE_BALANCE
+        assert bal.sum() >= (0 if sim.swingup and est == "observer" else 1000)
+        u, x = _compensator_run(comp, rec[:, :2].astype(np.int64), spec.vmax, applied=rec[:, 2])
+        np.testing.assert_allclose(u[bal], rec[bal, 2], rtol=1e-9, atol=1e-9)
+        scale = np.maximum(1.0, np.abs(x).max(axis=0))
+        assert np.all(np.abs(x - np.array(xs)) <= 1e-9 * scale)
+
+
+# ---- software in the loop for every estimator ----
+
+SIL_CASES = [(c, e) for c in ("fsf", "lqr") for e in ESTIMATED] + [("pid", None)]
+
+
+def _sil_runs(designs: Designs, sim: SimSpec, est: str | None, tmp: Path, f32: bool = False):
+    """The C build (ctypes) and the Python reference, each closing ``sim``'s loop on the plant."""
+    spec = firmware_spec(
+        designs, sim, sim.controller, estimator=EstimatorSpec(est) if est else None, theta_limit_deg=3600.0
+    )
+    host = _host(spec, tmp, f32, tag=f"{sim.controller}{est}{int(sim.swingup)}")
+    ref = Reference(spec)
+    sil_c = run_sil(host.step, lambda: host.mode, designs, sim, spec.ts)
+    sil_ref = run_sil(ref.step, lambda: ref.mode, designs, sim, spec.ts)
+    return spec, sil_c, sil_ref
+
+
+@pytest.mark.parametrize(("controller", "est"), SIL_CASES)
+def test_sil_every_estimator_c_float64_is_the_reference(
+    designs: Designs, designs_pid: Designs, tmp_path: Path, controller: str, est: str | None
+) -> None:
+    """10 s in the loop, through a swing-up and catch where the scenario has one (the PID balances
+    from 5 deg: rip_dash's PID swing-up is test_pid_swingup_firmware_estimates_rates_and_catches):
+    the C float64 build and the Python reference give the same trajectory, to 1e-9 rad (the same
+    bits: the same sums in the same order)."""
+    d = designs_pid if controller == "pid" else designs
+    swing = controller != "pid"
+    sim = SimSpec(controller=controller, quantize=True, swingup=swing, x0=HANGING if swing else FIVE_DEG,
+                  duration=10.0, noise_std=5e-4, seed=2)  # fmt: skip
+    _, sil_c, sil_ref = _sil_runs(d, sim, est, tmp_path)
+    assert sil_c.samples == sil_ref.samples == 10001
+    assert np.abs(sil_c.x[:, :2] - sil_ref.x[:, :2]).max() <= 1e-9
+    np.testing.assert_array_equal(sil_c.x, sil_ref.x)  # measured: identical bits
+    np.testing.assert_array_equal(sil_c.mode, sil_ref.mode)
+    if est != "observer":  # the observer's model (upright) misleads the swing-up: it never catches
+        assert sil_c.mode[-1] == MODE_BALANCE and np.abs(wrap_array(sil_c.x[-1000:, 1])).max() < math.radians(
+            1.0
+        )
+    if swing and est != "observer":
+        assert (sil_c.mode == MODE_SWING).any()
+
+
+@pytest.mark.parametrize(("controller", "est"), SIL_CASES)
+def test_sil_every_estimator_float32_balances_from_five_degrees(
+    designs: Designs, designs_pid: Designs, tmp_path: Path, controller: str, est: str | None
+) -> None:
+    d = designs_pid if controller == "pid" else designs
+    sim = SimSpec(controller=controller, quantize=True, x0=FIVE_DEG, duration=10.0)
+    _, sil32, sil_ref = _sil_runs(d, sim, est, tmp_path, f32=True)
+    assert sil32.samples == 10001 and np.all(sil32.mode == MODE_BALANCE)
+    assert np.abs(sil32.x[-2000:, 1]).max() < math.radians(1.0)
+    err = np.abs(sil32.x[:, :2] - sil_ref.x[:, :2]).max()
+    print(f"{controller} {est}: float32 against float64, max {err:.2e} rad over 10 s")
+    assert err < 0.05  # float32 rounding grows on the unstable upright as any perturbation does
+
+
+@pytest.mark.skipif(
+    "estimator" not in SimSpec.__dataclass_fields__,
+    reason="waits for the kernel branch: SimSpec.estimator (rip-dash simulate with an estimator)",
+)
+@pytest.mark.parametrize(("controller", "est"), SIL_CASES[:-1])
+def test_sil_every_estimator_matches_simulate(
+    designs: Designs, tmp_path: Path, controller: str, est: str
+) -> None:
+    """The C in the loop against ``rip-dash simulate`` of the same controller and estimator: the
+    plant is the kernel's bit for bit; the sums are in another order (see
+    test_sil_swingup_and_catch_matches_simulate for what that does over 10 s)."""
+    sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=10.0)
+    run = simulate(designs, sim.replace(estimator=est))
+    _, sil_c, _ = _sil_runs(designs, sim, est, tmp_path)
+    np.testing.assert_array_equal(sil_c.mode, run.mode)
+    err = np.abs(sil_c.x[:, :2] - run.x[:, :2]).max(axis=1)
+    assert err[: int(2.0 / sim.dt)].max() < 1e-9
+    assert err.max() < 0.05

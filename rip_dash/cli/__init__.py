@@ -121,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_firmware_options(p)
     add_design_options(p)
+    add_estimator_options(p)
     add_sim_options(p, "simulation inputs recorded in the export")
     p.set_defaults(func=cmd_export)
 

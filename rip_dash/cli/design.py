@@ -164,6 +164,7 @@ def _export_firmware(args: argparse.Namespace) -> int:
     written = write_firmware(
         args.format, designs, sim, Path(args.output), controller=sim.controller, preset=inp.preset,
         f32=args.float32, theta_limit_deg=args.theta_limit_deg, force=args.force,
+        estimator=estimator_spec(args),
     )  # fmt: skip
     for path in written:
         print(f"wrote {path}", file=sys.stderr)

@@ -1,12 +1,30 @@
 """From rip_dash's designs and scenario to a :class:`~rip_dash.firmware.spec.FirmwareSpec`.
 
-:func:`firmware_spec` reads every constant from the simulator's own kernel record
-(:func:`rip_dash.simulate.kernel_constants`), so the firmware's numbers are the simulated
-ones bit for bit. :func:`compensator_from_record` is **the seam**: today's kernel laws written
-as the one compensator form (FSF/LQR on the ``derivative`` estimator, the kernel's
-``VELOCITY_FILTER_WC`` filtered derivative; the PID cascade). When the ``estim`` branch's
-``Compensator`` lands, that function is replaced by a small one mapping the Compensator
-(``Ac, Bc, Cc, Dc``, its state-estimate rows, which states reset) onto the same fields.
+One source of truth for the matrices: :func:`firmware_compensator` asks the design core for the
+controller's :class:`~rip_dash.design.compensator.Compensator`
+(:func:`rip_dash.design.compensator.compensator`, with the scenario's discrete gains, delay,
+encoder counts and noise, as the simulation builds it), and :func:`compensator_fields` maps it
+onto the firmware's fields. The two write the same
+compensator in two conventions:
+
+==============  =====================================  ============================================
+                ``Compensator`` (design core)          ``FirmwareSpec`` (the C)
+==============  =====================================  ============================================
+update          ``Ac x + Bc y + Ec (v - u)``           ``Ac' x + Bc' y + Ec v``, so ``Ac' = Ac - Ec Cc``,
+                (``u`` folded in)                      ``Bc' = Bc - Ec Dc``, ``Ec`` the same
+estimate        ``x_hat = Cx x + Dx y``                ``Ce, De``: the measured angles and the rates of
+                                                       ``Cx, Dx`` (what the kernel's swing-up reads)
+start           :meth:`Compensator.initial_state`      ``x0_gain`` ``G``: its columns are
+                at ``y[0]``, rates 0                   ``initial_state(e_j)`` (linear in ``y[0]``)
+wrap            ``turns * alpha_shift``                ``wrap_gain = alpha_shift / (2 pi)``
+reset           the PID's memory (zeroed at a catch)   ``reset``: every PID state, no estimator state
+==============  =====================================  ============================================
+
+Constants other than the matrices (saturation, catch window, swing-up) come from the simulator's
+own kernel record (:func:`rip_dash.simulate.kernel_constants`), bit for bit. A PID with swing-up
+carries a filtered derivative (:mod:`rip_dash.design.estimators`, ``'derivative'`` at the PID's
+period) in front of its cascade, for the energy law's rates; it is not reset at a catch and does
+not enter the law.
 """
 
 from __future__ import annotations
@@ -17,113 +35,162 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rip_dash.controllers import REGISTRY, Law
+from rip_dash.design.estimator_spec import EstimatorSpec
 from rip_dash.firmware.spec import FirmwareError, FirmwareSpec, SwingUp
-from rip_dash.kernel_record import VELOCITY_FILTER_WC
 
 if TYPE_CHECKING:
-    from rip_dash.design import Designs
+    from rip_dash.design import Compensator, Designs
     from rip_dash.simulate import SimSpec
 
-__all__ = ["compensator_from_record", "firmware_spec"]
+__all__ = ["compensator_fields", "firmware_compensator", "firmware_estimator", "firmware_spec"]
+
+_TURN = 2.0 * math.pi
 
 
-def _derivative_sf(K: np.ndarray, K_past: np.ndarray, ts: float) -> dict[str, Any]:
-    """``u = -K x_hat - K_past p`` on the filtered derivative, ``p`` the past commanded voltages.
+def firmware_estimator(sim: SimSpec, spec: EstimatorSpec | None = None) -> EstimatorSpec:
+    """The estimator a firmware export runs: ``spec``, else the scenario's, else ``'derivative'``.
 
-    States ``[theta[k-1], alpha[k-1], theta_dot, alpha_dot, u[k-n] ... u[k-1]]``; the rates are
-    the kernel's ``v = beta v + (1 - beta) (y - y_prev) / ts`` with ``beta = exp(-wc ts)``.
+    The scenario's is its ``estimator`` when it names one other than ``'true'`` (a ``SimSpec``
+    that has the field); without one the filtered derivative, today's quantised simulation.
+
+    Raises
+    ------
+    FirmwareError
+        For ``'true'``: the exact state is simulation-only.
     """
-    n = 4 + K_past.size
-    beta = math.exp(-VELOCITY_FILTER_WC * ts)
-    g = (1.0 - beta) / ts
-    Ce = np.zeros((4, n))
-    Ce[2, 0], Ce[2, 2], Ce[3, 1], Ce[3, 3] = -g, beta, -g, beta
-    De = np.array([[1.0, 0.0], [0.0, 1.0], [g, 0.0], [0.0, g]])
-    Ac = np.zeros((n, n))
-    Bc = np.zeros((n, 2))
-    Bc[0, 0] = Bc[1, 1] = 1.0  # the last measurement
-    Ac[2:4], Bc[2:4] = Ce[2:4], De[2:4]  # the rates, updated with y[k]
-    Ec = np.zeros(n)
-    for j in range(K_past.size):  # the shift register of past voltages, oldest first
-        if j + 1 < K_past.size:
-            Ac[4 + j, 5 + j] = 1.0
+    if spec is None:
+        name = getattr(sim, "estimator", None)
+        if name is not None and name != "true":
+            spec = sim.estimator_spec  # type: ignore[attr-defined]
         else:
-            Ec[4 + j] = 1.0
-    Cc = -(K @ Ce)
-    Cc[4:] -= K_past
-    names = ["theta[k-1] [rad]", "alpha[k-1] [rad]", "theta_dot [rad/s]", "alpha_dot [rad/s]"]
-    names += [f"u[k-{K_past.size - j}] [V]" for j in range(K_past.size)]
-    G = np.zeros((n, 2))
-    G[0, 0] = G[1, 1] = 1.0
-    W = np.zeros(n)
-    W[1] = 1.0
-    return dict(
-        Ac=Ac, Bc=Bc, Cc=Cc[None, :], Dc=-(K @ De)[None, :], Ec=Ec, Ce=Ce, De=De,
-        x0_gain=G, wrap_gain=W, reset=(False,) * n, state_names=tuple(names),
+            spec = EstimatorSpec("derivative", filter_hz=getattr(sim, "filter_hz", 10.0))
+    if spec.name == "true":
+        raise FirmwareError(
+            "--estimator true is simulation-only (the exact rates, which a rig does not measure): "
+            "export derivative, observer or kalman"
+        )
+    return spec
+
+
+def firmware_compensator(
+    designs: Designs, sim: SimSpec, controller: str, spec: EstimatorSpec | None = None
+) -> Compensator:
+    """The design core's compensator of ``controller`` for the scenario ``sim``.
+
+    State feedback: the discrete gains if ``sim.discrete`` (their design's delay), else the
+    continuous ones with ``round(sim.delay / ts_fb)`` delay states, on
+    :func:`firmware_estimator`; the Kalman filter's measurement noise is the encoder's
+    (``sim.counts``: a rig always reads counts) and ``sim.noise_std``. The PID ignores ``spec``.
+
+    Raises
+    ------
+    FirmwareError
+        An unknown controller, or ``'true'``.
+    CompensatorError, EstimatorError
+        What the design core refuses (an unobservable plant, a period above Nyquist, ...).
+    """
+    from rip_dash.design.compensator import compensator
+
+    info = REGISTRY.get(controller)
+    if info is None:
+        raise FirmwareError(f"unknown controller {controller!r}; choose one of: {', '.join(REGISTRY)}")
+    est = firmware_estimator(sim, spec) if info.law is Law.STATE_FEEDBACK else None
+    delay = None if sim.discrete else int(round(sim.delay / designs.spec.ts_fb))
+    return compensator(
+        designs,
+        controller,
+        est,
+        discrete=sim.discrete,
+        delay=delay,
+        counts=sim.counts,
+        noise_std=sim.noise_std,
+    )
+
+
+def _unit(name: str) -> str:
+    if name.startswith("u"):
+        return "[V]"
+    return "[rad/s]" if ("dot" in name or name.startswith("v_")) else "[rad]"
+
+
+def compensator_fields(comp: Compensator, rates: Compensator | None = None) -> dict[str, Any]:
+    """The :class:`FirmwareSpec` fields of ``comp`` (module docstring), ``rates`` in front if given.
+
+    ``rates`` is an estimator-only compensator (zero gain, no delay) whose rates the swing-up
+    reads when ``comp`` estimates none (the PID). Returns ``Ac, Bc, Cc, Dc, Ec, Ce, De,
+    x0_gain, wrap_gain, reset, state_names``.
+    """
+    if rates is not None:
+        first, second = compensator_fields(rates), compensator_fields(comp)
+        n1, n2 = rates.n_states, comp.n_states
+        out = {
+            "Ac": np.block([[first["Ac"], np.zeros((n1, n2))], [np.zeros((n2, n1)), second["Ac"]]]),
+            "Bc": np.vstack([first["Bc"], second["Bc"]]),
+            "Cc": np.hstack([np.zeros((1, n1)), second["Cc"]]),
+            "Dc": second["Dc"],
+            "Ce": np.hstack([first["Ce"], np.zeros((4, n2))]),
+            "De": first["De"],
+        }
+        for key in ("Ec", "x0_gain", "wrap_gain"):
+            out[key] = np.concatenate([first[key], second[key]])
+        for key in ("reset", "state_names"):
+            out[key] = first[key] + second[key]
+        return out
+    Ec = np.asarray(comp.Ec, dtype=float)
+    hears = Ec != 0.0  # rows that hear u: unfold it (the others are exact as they are)
+    Ac, Bc = np.array(comp.Ac, dtype=float), np.array(comp.Bc, dtype=float)
+    Ac[hears] -= np.outer(Ec[hears], comp.Cc[0])
+    Bc[hears] -= np.outer(Ec[hears], comp.Dc[0])
+    n = comp.n_states
+    Ce, De = np.zeros((4, n)), np.zeros((4, 2))
+    De[0, 0] = De[1, 1] = 1.0  # the swing-up reads the measured angles ...
+    if comp.Cx is not None and comp.Dx is not None:  # ... and the estimated rates
+        Ce[2:], De[2:] = comp.Cx[2:], comp.Dx[2:]
+    eye = np.eye(2)
+    G = np.column_stack([comp.initial_state(eye[j]) for j in range(2)])
+    pid = comp.Cx is None
+    return {
+        "Ac": Ac, "Bc": Bc, "Cc": np.array(comp.Cc), "Dc": np.array(comp.Dc), "Ec": Ec.copy(),
+        "Ce": Ce, "De": De, "x0_gain": G, "wrap_gain": np.asarray(comp.alpha_shift) / _TURN,
+        "reset": (pid,) * n, "state_names": tuple(f"{s} {_unit(s)}" for s in comp.states),
+    }  # fmt: skip
+
+
+def _describe(comp: Compensator, counts: int) -> str:
+    """One line: what the compensator runs."""
+    info = REGISTRY[comp.controller]
+    if comp.estimator is None:
+        return f"Design: {info.label} discrete PID cascade at ts = {comp.ts:g} s."
+    est = comp.design
+    how = "discrete" if comp.discrete else "continuous, held at ts"
+    what = {
+        "derivative": f"the filtered derivative (cutoff {est.spec.filter_hz:g} Hz)",
+        "observer": f"a current Luenberger observer (poles {est.spec.observer_speed:g}x the closed loop's)",
+        "kalman": (
+            f"the steady-state Kalman filter (Q = {est.spec.process_noise:g} V^2, R = "
+            f"{float(est.R[0, 0]) if est.R is not None else 0.0:.4g} I rad^2: {counts} counts/rev)"
+        ),
+    }[comp.estimator]
+    delay = f", {comp.delay} sample(s) of delay carried" if comp.delay else ""
+    return f"Design: {info.label} ({how}{delay}), on {what}, at ts = {comp.ts:g} s."
+
+
+def _swingup(r: np.void) -> SwingUp:
+    return SwingUp(
+        c=float(r["c"]), b=float(r["b"]), mr2=float(r["m_r2"]), d=float(r["d"]),
+        mu=float(r["energy_gain"]), Er=float(r["energy_target"]), amax=float(r["accel_max"]),
+        kc=float(r["centring"]), kd=float(r["centring_damping"]),
+        a_m=float(r["a_m"]), b_m=float(r["b_m"]),
     )  # fmt: skip
-
-
-def _pid(r: np.void) -> dict[str, Any]:
-    """The kernel's cascade, states ``[u1[k-1], alpha[k-1], alpha[k-2], theta[k-1]]``, all reset at a catch.
-
-    ``u1 = u1[k-1] + Ki (alpha - s1 alpha[k-1] + p1 alpha[k-2])``, ``u2 = Ko (theta - zc theta[k-1])``,
-    ``u = -(u1 + u2)``.
-    """
-    Ki, s1, p1, Ko, zc = (float(r[f]) for f in ("pid_Ki", "pid_za_plus_zb", "pid_za_zb", "pid_Ko", "pid_zc"))
-    Ac = np.zeros((4, 4))
-    Ac[0] = [1.0, -Ki * s1, Ki * p1, 0.0]
-    Ac[2, 1] = 1.0
-    Bc = np.array([[0.0, Ki], [0.0, 1.0], [0.0, 0.0], [1.0, 0.0]])
-    De = np.zeros((4, 2))
-    De[0, 0] = De[1, 1] = 1.0  # no rates (see _with_rates for a swing-up)
-    return dict(
-        Ac=Ac, Bc=Bc, Cc=np.array([[-1.0, Ki * s1, -Ki * p1, Ko * zc]]), Dc=np.array([[-Ko, -Ki]]),
-        Ec=np.zeros(4), Ce=np.zeros((4, 4)), De=De, x0_gain=np.zeros((4, 2)), wrap_gain=np.zeros(4),
-        reset=(True,) * 4,
-        state_names=("u1[k-1] [V]", "alpha[k-1] [rad]", "alpha[k-2] [rad]", "theta[k-1] [rad]"),
-    )  # fmt: skip
-
-
-def _with_rates(law: dict[str, Any], ts: float) -> dict[str, Any]:
-    """``law`` (a PID) with the filtered derivative's four states in front, for the swing-up's estimate.
-
-    The derivative's states are not reset at a catch and do not enter the law (``Cc`` zero on them).
-    """
-    rates = _derivative_sf(np.zeros(4), np.zeros(0), ts)
-    n1, n2 = 4, law["Ac"].shape[0]
-    out = {
-        "Ac": np.block([[rates["Ac"], np.zeros((n1, n2))], [np.zeros((n2, n1)), law["Ac"]]]),
-        "Bc": np.vstack([rates["Bc"], law["Bc"]]),
-        "Cc": np.hstack([np.zeros((1, n1)), law["Cc"]]),
-        "Dc": law["Dc"],
-        "Ec": np.concatenate([rates["Ec"], law["Ec"]]),
-        "Ce": np.hstack([rates["Ce"], np.zeros((4, n2))]),
-        "De": rates["De"],
-        "x0_gain": np.vstack([rates["x0_gain"], law["x0_gain"]]),
-        "wrap_gain": np.concatenate([rates["wrap_gain"], law["wrap_gain"]]),
-        "reset": rates["reset"] + law["reset"],
-        "state_names": rates["state_names"] + law["state_names"],
-    }
-    return out
-
-
-def compensator_from_record(record: np.ndarray, ts: float) -> dict[str, Any]:
-    """THE SEAM: today's kernel law of ``record`` (a kernel record) as compensator fields at ``ts``.
-
-    Returns the :class:`FirmwareSpec` fields ``Ac, Bc, Cc, Dc, Ec, Ce, De, x0_gain,
-    wrap_gain, reset, state_names``. To be replaced by a mapping of the ``estim`` branch's
-    ``Compensator`` (estimators ``derivative``, ``observer``, ``kalman``; module docstring).
-    """
-    r = record[0]
-    if int(r["law"]) == Law.PID:  # with swing-up, the energy law needs the rates: the kernel's filter
-        return _with_rates(_pid(r), ts) if bool(r["swingup"]) else _pid(r)
-    n_past = int(r["n_past"])
-    K = np.array(r["K"], dtype=float)
-    return _derivative_sf(K, np.array(r["K_past"][:n_past], dtype=float), ts)
 
 
 def firmware_spec(
-    designs: Designs, sim: SimSpec, controller: str, *, theta_limit_deg: float = 90.0
+    designs: Designs,
+    sim: SimSpec,
+    controller: str,
+    *,
+    estimator: EstimatorSpec | None = None,
+    theta_limit_deg: float = 90.0,
 ) -> FirmwareSpec:
     """The firmware of ``controller`` for the plant of ``designs`` in the scenario ``sim``.
 
@@ -132,57 +199,53 @@ def firmware_spec(
     designs : Designs
         From :func:`rip_dash.design.design_all`.
     sim : SimSpec
-        The scenario: swing-up or not, ``counts``, ``discrete`` (which FSF/LQR gains).
+        The scenario: swing-up or not, ``counts``, ``noise_std``, ``delay``, ``discrete``.
     controller : str
         A stabiliser id of :data:`rip_dash.controllers.REGISTRY`.
+    estimator : EstimatorSpec, optional
+        The state feedback's estimator (:func:`firmware_estimator`); a PID with swing-up takes
+        its ``filter_hz`` for the energy law's filtered derivative.
     theta_limit_deg : float
         Arm-angle limit [deg], > 0.
 
     Raises
     ------
     FirmwareError
-        For an unknown controller or a bad limit; the simulator's SimError for a scenario it
-        refuses (a PID asked to swing up, a period that is not whole samples).
+        An unknown controller, ``'true'`` or a bad limit.
+    CompensatorError, EstimatorError
+        An estimator the plant or period cannot serve; the simulator's SimError for a scenario
+        it refuses.
     """
+    from rip_dash.design.compensator import state_feedback_compensator
+    from rip_dash.design.estimators import estimator as design_estimator
     from rip_dash.simulate import kernel_constants
 
-    info = REGISTRY.get(controller)
-    if info is None:
-        raise FirmwareError(f"unknown controller {controller!r}; choose one of: {', '.join(REGISTRY)}")
     if not (math.isfinite(theta_limit_deg) and 0 < theta_limit_deg <= 3600):
         raise FirmwareError(f"--theta-limit-deg must be in (0, 3600], not {theta_limit_deg!r}")
-    sim = sim.replace(controller=controller)
-    record = kernel_constants(designs.params, sim, designs)
-    r = record[0]
-    ts = float(designs.pid.ts) if info.law is Law.PID else float(designs.spec.ts_fb)
-    su = None
-    if sim.swingup:
-        su = SwingUp(
-            c=float(r["c"]), b=float(r["b"]), mr2=float(r["m_r2"]), d=float(r["d"]),
-            mu=float(r["energy_gain"]), Er=float(r["energy_target"]), amax=float(r["accel_max"]),
-            kc=float(r["centring"]), kd=float(r["centring_damping"]),
-            a_m=float(r["a_m"]), b_m=float(r["b_m"]),
-        )  # fmt: skip
-    how = "discrete" if sim.discrete else "continuous, held at ts"
-    hz = VELOCITY_FILTER_WC / (2 * math.pi)
-    law = f" ({how}), on the filtered-derivative estimator (cutoff {hz:g} Hz)"
-    law = law if info.law is Law.STATE_FEEDBACK else " discrete PID cascade"
-    notes = [f"Design: {info.label}{law} at ts = {ts:g} s."]
-    if abs(ts - sim.dt) > 1e-12 * ts:  # today's kernel is multi-rate; the firmware is not
+    comp = firmware_compensator(designs, sim, controller, estimator)
+    r = kernel_constants(designs.params, sim.replace(controller=controller), designs)[0]
+    notes = [_describe(comp, sim.counts)]
+    rates = None
+    if comp.estimator is None and sim.swingup:  # the energy law needs rates: a filtered derivative
+        hz = estimator.filter_hz if estimator is not None else getattr(sim, "filter_hz", 10.0)
+        est = design_estimator(EstimatorSpec("derivative", filter_hz=hz), designs.A, designs.B, comp.ts, [])
+        rates = state_feedback_compensator(est, np.zeros(4), 0, controller=controller, discrete=True)
+        notes.append(f"The swing-up's rates: a filtered derivative (cutoff {hz:g} Hz), not reset at a catch.")
+    if abs(comp.ts - sim.dt) > 1e-12 * comp.ts:
         notes.append(
-            f"The simulation ran the velocity filter, the catch and the swing-up every dt = {sim.dt:g} s "
-            f"and this law every {ts:g} s; here all of it runs every {ts:g} s."
+            f"The simulation steps the plant, the catch logic (and a PID's swing-up filter) every "
+            f"dt = {sim.dt:g} s and this law every {comp.ts:g} s; here all of it runs every {comp.ts:g} s."
         )
     return FirmwareSpec(
         name=controller,
-        ts=ts,
+        ts=comp.ts,
         counts_theta=sim.counts,
         counts_alpha=sim.counts,
         vmax=float(r["Vmax"]),
         theta_limit=math.radians(theta_limit_deg),
         catch_enter=float(r["catch_enter"]),
         catch_exit=float(r["catch_exit"]),
-        swingup=su,
+        swingup=_swingup(r) if sim.swingup else None,
         notes=tuple(notes),
-        **compensator_from_record(record, ts),
+        **compensator_fields(comp, rates),
     )

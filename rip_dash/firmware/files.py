@@ -13,7 +13,7 @@ from rip_dash.firmware.emit_c import c_files
 from rip_dash.firmware.spec import FirmwareError, FirmwareSpec
 
 if TYPE_CHECKING:
-    from rip_dash.design import Designs
+    from rip_dash.design import Designs, EstimatorSpec
     from rip_dash.simulate import SimSpec
 
 __all__ = ["FIRMWARE_FORMATS", "firmware_files", "write_firmware"]
@@ -52,6 +52,7 @@ def write_firmware(
     f32: bool = False,
     theta_limit_deg: float = 90.0,
     force: bool = False,
+    estimator: EstimatorSpec | None = None,
 ) -> list[Path]:
     """Write the firmware of ``controller`` into the folder ``out`` (made if missing).
 
@@ -74,6 +75,9 @@ def write_firmware(
     force : bool
         Export even when the scenario's simulation does not end balanced, or turns the arm
         beyond the limit (where the firmware would fault).
+    estimator : EstimatorSpec, optional
+        The state feedback's estimator (:func:`rip_dash.firmware.adapter.firmware_estimator`:
+        default the scenario's, else ``'derivative'``; ``'true'`` is refused).
 
     Returns
     -------
@@ -85,15 +89,22 @@ def write_firmware(
     FirmwareError
         Bad input, a controller the scenario does not balance (without ``force``), or a
         folder that cannot be written.
+    CompensatorError, EstimatorError
+        An estimator the plant or the sample period cannot serve.
     """
     from rip_dash.simulate import simulate
 
     if fmt not in FIRMWARE_FORMATS:
         raise FirmwareError(f"unknown firmware format {fmt!r}; choose one of: {', '.join(FIRMWARE_FORMATS)}")
     name = sketch_name(out) if fmt == "arduino" else "rip_sketch"
-    spec = firmware_spec(designs, sim, controller, theta_limit_deg=theta_limit_deg)
+    spec = firmware_spec(designs, sim, controller, estimator=estimator, theta_limit_deg=theta_limit_deg)
     if not force:
-        run = simulate(designs, sim.replace(controller=controller))
+        check = sim.replace(controller=controller)
+        if estimator is not None and "estimator" in type(sim).__dataclass_fields__:
+            check = check.replace(
+                estimator=estimator.name, **{k: v for k, v in estimator.to_dict().items() if k != "name"}
+            )  # simulate what is exported
+        run = simulate(designs, check)
         if not run.balanced:
             raise FirmwareError(
                 f"{controller} does not balance in this scenario ({run.message}); --force exports it anyway"

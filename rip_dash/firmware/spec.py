@@ -27,7 +27,9 @@ The compensator, ``nc`` states ``x_c`` (units set by the design; all [rad], [rad
   estimator). For an estimator whose first four states *are* the estimate, ``Ce = [I 0]``,
   ``De = 0``; for a filtered derivative whose states are the last measurement and the filtered
   rates, ``Ce, De`` express the rates updated with ``y[k]``; for a current Luenberger / Kalman
-  estimator ``Ce = [I - L C, ...]``, ``De = L``.
+  estimator ``Ce = [I - L C, ...]``, ``De = L``. :mod:`rip_dash.firmware.adapter` writes the
+  measured angles and the estimator's rates (``Ce[:2] = 0``, ``De[:2] = I``), what the
+  simulation's swing-up reads.
 * ``x0_gain`` (``G``, nc x 2): at the first sample after ``rip_init`` the state is set to
   ``x_c = G y[0]``, the state at rest at that measurement (for a derivative: the last
   measurement is the first one; for an observer: ``[theta, alpha, 0, 0]``), so the first
