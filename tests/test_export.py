@@ -727,3 +727,119 @@ def test_matlab_and_python_exports_carry_the_discrete_gains(
     assert (
         abs(-sum(k * xi for k, xi in zip(mod.K_lqr_d, x, strict=True)) - mod.u_test["lqr_discrete"]) < 1e-12
     )
+
+
+# --- the compensator the firmware runs, in the m and py exports (issue 16) ---------------
+
+COMP_CASES = [
+    ("lqr", "kalman", False),
+    ("fsf", "observer", False),
+    ("lqr", "derivative", True),
+    ("fsf", "kalman", True),
+    ("pid", None, False),
+]
+
+
+def _export_comp(controller: str, est: str | None, discrete: bool):
+    from rip_dash.design import EstimatorSpec
+    from rip_dash.firmware.adapter import firmware_compensator
+
+    params = load_preset("paper-pid" if controller == "pid" else "qube-servo-2")
+    d = design_all(params, DesignSpec(delay_samples=1) if discrete else None)
+    sim = SimSpec(controller=controller, quantize=True, counts=2048, discrete=discrete, noise_std=1e-4)
+    comp = firmware_compensator(d, sim, controller, EstimatorSpec(est) if est else None)
+    return d, sim, comp
+
+
+def _matlab_struct(text: str, name: str) -> dict[str, Any]:
+    """The fields ``name.X = ...;`` of the script (cells of strings as lists)."""
+    out: dict[str, Any] = {}
+    for m in re.finditer(rf"^{name}\.(\w+) = (.+?);(?:  % .*)?$", text, flags=re.M):
+        rhs = m.group(2)
+        if rhs.startswith("{"):
+            out[m.group(1)] = re.findall(r"'((?:[^']|'')*)'", rhs)
+        else:
+            out[m.group(1)] = _matlab_value(rhs)
+    return out
+
+
+def _random_y(n: int, seed: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([np.cumsum(rng.normal(0, 2e-3, n)), np.cumsum(rng.normal(0, 2e-3, n))])
+
+
+@pytest.mark.parametrize(("controller", "est", "discrete"), COMP_CASES)
+def test_matlab_export_carries_the_compensator(controller: str, est: str | None, discrete: bool) -> None:
+    """Octave is not installed here: the script's numbers are parsed back and compared with the
+    design core's Compensator, bit for bit (shortest round-trip literals)."""
+    d, sim, comp = _export_comp(controller, est, discrete)
+    text = export_text("m", d, sim, "qube-servo-2", comp)
+    v = _matlab_struct(text, "comp")
+    for key in ("Ac", "Bc", "Cc", "Dc"):
+        np.testing.assert_array_equal(np.reshape(v[key], getattr(comp, key).shape), getattr(comp, key))
+    np.testing.assert_array_equal(np.ravel(v["Ec"]), comp.Ec)
+    np.testing.assert_array_equal(np.ravel(v["alpha_shift"]), comp.alpha_shift)
+    assert v["ts"] == comp.ts and v["delay"] == comp.delay and v["states"] == list(comp.states)
+    assert v["estimator"] == (est or "") and v["controller"] == controller
+    if est is None:
+        assert v["Cx"] == [] and v["L"] == [] and v["K"] == []
+    else:
+        np.testing.assert_array_equal(np.reshape(v["Cx"], (4, comp.n_states)), comp.Cx)
+        np.testing.assert_array_equal(np.reshape(v["Dx"], (4, 2)), comp.Dx)
+        np.testing.assert_array_equal(np.ravel(v["K"]), comp.K)
+        if est != "derivative":
+            np.testing.assert_array_equal(np.reshape(v["L"], (4, 2)), comp.design.L)
+            assert [p for (p,) in v["poles_z"]] == list(comp.design.poles)
+        if est == "kalman":
+            assert v["Q"] == comp.design.Q and np.reshape(v["R"], (2, 2))[0, 0] == comp.design.R[0, 0]
+    assert "sys_comp = ss(comp.Ac, comp.Bc, comp.Cc, comp.Dc, comp.ts, 'StateName', comp.states" in text
+    assert ("sys_est = ss(" in text) and text.count("if ") == text.count("end\n") - 1  # try/end block
+
+
+@pytest.mark.parametrize(("controller", "est", "discrete"), COMP_CASES)
+def test_python_export_carries_the_compensator_and_its_step(
+    tmp_path: Path, controller: str, est: str | None, discrete: bool
+) -> None:
+    d, sim, comp = _export_comp(controller, est, discrete)
+    path = tmp_path / f"rip_comp_{controller}_{est}.py"
+    path.write_text(export_text("py", d, sim, "qube-servo-2", comp))
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    np.testing.assert_array_equal(mod.compensator["Ac"], comp.Ac)
+    assert mod.compensator["estimator"] == est and mod.compensator["ts"] == comp.ts
+    sys_comp = mod.sys_comp  # python-control's StateSpace of the same compensator, at its ts
+    assert isinstance(sys_comp, ct.StateSpace) and sys_comp.dt == comp.ts
+    np.testing.assert_array_equal(sys_comp.A, comp.Ac)
+    np.testing.assert_array_equal(sys_comp.D, comp.Dc)
+    assert [sys_comp.state_labels[i] for i in range(comp.n_states)] == list(comp.states)
+    # the plain-Python step against Compensator.step: saturated at times, through a wrap of alpha
+    Y = _random_y(3000)
+    step = mod.CompensatorStep()
+    step.start(*Y[0])
+    x = comp.initial_state(Y[0])
+    assert step.x == pytest.approx(list(x), abs=0.0)
+    for k, y in enumerate(Y):
+        if k == 1500:
+            step.wrap(1)
+            x = x + comp.alpha_shift
+        v = min(max(comp.output(x, y), -2.0), 2.0)
+        x, u = comp.step(x, y, applied=v)
+        u_py = step.step(float(y[0]), float(y[1]), v)
+        assert u_py == pytest.approx(u, rel=1e-12, abs=1e-12)
+    np.testing.assert_allclose(step.x, x, rtol=1e-10, atol=1e-12)
+    if est is not None:
+        np.testing.assert_allclose(step.estimate(*Y[-1]), comp.estimate(x, Y[-1]), rtol=1e-10, atol=1e-12)
+
+
+def test_cli_m_and_py_exports_carry_the_compensator(capsys: pytest.CaptureFixture[str]) -> None:
+    from rip_dash.cli import main
+
+    assert main(["export", "--format", "m", "--estimator", "observer", "--observer-speed", "3"]) == 0
+    m = capsys.readouterr().out
+    assert "comp.estimator = 'observer';" in m and "sys_comp = ss(" in m
+    assert main(["export", "--format", "py", "--controller", "pid", "--preset", "paper-pid"]) == 0
+    py = capsys.readouterr().out
+    assert "class CompensatorStep" in py and "'controller': 'pid'" in py
+    assert main(["export", "--format", "h"]) == 0
+    assert "compensator" not in capsys.readouterr().out.lower()  # the gains header stays as it is

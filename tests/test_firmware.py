@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from rip_dash.angles import wrap, wrap_array
+from rip_dash.cli import main
 from rip_dash.design import Designs, EstimatorSpec, design_all
 from rip_dash.design.compensator import Compensator, compensator
 from rip_dash.firmware.adapter import compensator_fields, firmware_compensator, firmware_spec
@@ -487,3 +488,59 @@ def test_sil_every_estimator_matches_simulate(
     err = np.abs(sil_c.x[:, :2] - run.x[:, :2]).max(axis=1)
     assert err[: int(2.0 / sim.dt)].max() < 1e-9
     assert err.max() < 0.05
+
+
+# ---- export --estimator: the options and bad input ----
+
+
+def _export(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
+    rc = main(["export", *args])
+    return rc, capsys.readouterr().err
+
+
+def test_export_estimator_options_reach_the_files(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    for est, extra, needle in (
+        ("derivative", ["--filter-hz", "7"], "filtered derivative (cutoff 7 Hz)"),
+        ("observer", ["--observer-speed", "3"], "observer (poles 3x"),
+        ("kalman", ["--process-noise", "0.04"], "Kalman filter (Q = 0.04 V^2"),
+    ):
+        out = tmp_path / est
+        rc, err = _export(capsys, "--format", "c", "--quantize", "--estimator", est, *extra, "-o", str(out))
+        assert rc == 0, err
+        assert needle in (out / "rip_controller.h").read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--estimator", "true"], "simulation-only"),
+        (["--estimator", "kalman", "--process-noise", "-1"], "process_noise must be in"),
+        (["--estimator", "kalman", "--noise-std", "-1e-3"], "noise_std must be >= 0"),
+        (["--estimator", "observer", "--ts-fb", "0.2"], "above the Nyquist limit"),
+        (["--estimator", "derivative", "--filter-hz", "600"], "Nyquist frequency"),
+        (["--format", "arduino", "--estimator", "true"], "simulation-only"),
+        (["--format", "m", "--estimator", "true"], "simulation-only"),
+        (["--format", "py", "--estimator", "observer", "--ts-fb", "0.2"], "above the Nyquist limit"),
+    ],
+)
+def test_export_estimator_bad_input_is_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, args: list[str], message: str
+) -> None:
+    fmt = [] if "--format" in args else ["--format", "c"]
+    rc, err = _export(capsys, *fmt, *args, "-o", str(tmp_path / "rip_out"))
+    assert rc == 2 and message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "rip_out" / "rip_controller.c").exists()
+
+
+def test_export_observer_on_an_unobservable_plant_is_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No preset is unobservable from its angles (C = [I 0] sees every state of the Furuta plant), so
+    the plant is made so by the observability test's verdict: the estimator's typed error reaches the
+    command line as one line."""
+    import rip_dash.design.estimators as estimators
+
+    monkeypatch.setattr(estimators, "observable", lambda *_a, **_k: False)
+    for est in ("observer", "kalman"):
+        rc, err = _export(capsys, "--format", "c", "--estimator", est, "-o", str(tmp_path / est))
+        assert rc == 2 and "not observable from the angles" in err and err.count("\n") == 1, err

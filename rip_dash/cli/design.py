@@ -180,7 +180,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     inp = read_inputs(args)
     sim = sim_spec(args, inp.sim, inp.preset)  # the export records the model and simulation inputs
     designs = design_all(inp.params, inp.design)
-    text = export_text(args.format, designs, sim, inp.preset)
+    comp = None
+    if args.format in ("m", "py") and sim.controller != "none":  # the compensator the firmware runs
+        from rip_dash.firmware.adapter import firmware_compensator
+
+        comp = firmware_compensator(designs, sim, sim.controller, estimator_spec(args))
+    text = export_text(args.format, designs, sim, inp.preset, comp)
     if args.output is None or args.output == "-":
         sys.stdout.write(text)
         return 0

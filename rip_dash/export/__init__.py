@@ -66,6 +66,7 @@ from typing import TYPE_CHECKING, Any
 
 from rip_dash.design import Designs
 from rip_dash.export.c_header import export_h
+from rip_dash.export.compensator_text import compensator_payload
 from rip_dash.export.loading import LoadedState, load_json
 from rip_dash.export.matlab import export_m
 from rip_dash.export.payload import (
@@ -81,6 +82,7 @@ from rip_dash.export.python_module import export_py
 from rip_dash.firmware.files import FIRMWARE_FORMATS, write_firmware
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
+    from rip_dash.design import Compensator
     from rip_dash.simulate import SimSpec
 
 __all__ = [
@@ -119,7 +121,13 @@ def _compact_json(data: Any) -> str:
     )
 
 
-def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: str = "paper") -> str:
+def export_text(
+    fmt: str,
+    designs: Designs,
+    sim: SimSpec | None = None,
+    preset: str = "paper",
+    comp: Compensator | None = None,
+) -> str:
     """The chosen gains and their design inputs as the text of one file.
 
     Parameters
@@ -133,6 +141,10 @@ def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: 
         (``null``/empty when there are none, as for ``rip-dash design``).
     preset : str
         Name of the preset the parameters came from.
+    comp : Compensator, optional
+        The controller's discrete compensator (:func:`rip_dash.firmware.adapter.firmware_compensator`),
+        added as ``compensator`` (json), the struct ``comp`` with ``ss`` objects (m), the dict
+        ``compensator`` with a ``CompensatorStep`` class and ``sys_comp`` (py); not in ``h``.
 
     Returns
     -------
@@ -146,6 +158,8 @@ def export_text(fmt: str, designs: Designs, sim: SimSpec | None = None, preset: 
     """
     check_format(fmt)
     p = payload(designs, sim, preset)
+    if comp is not None and fmt != "h":
+        p["compensator"] = compensator_payload(comp)
     if fmt == "json":
         return _compact_json(p) + "\n"
     return {"m": export_m, "h": export_h, "py": export_py}[fmt](p)

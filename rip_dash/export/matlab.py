@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from rip_dash.export.compensator_text import m_lines
 from rip_dash.export.payload import (
     GAIN_UNITS,
     header_lines,
@@ -75,6 +76,8 @@ def export_m(p: dict[str, Any]) -> str:
                 out.append(f"{struct}.{key} = {lit};")
     out.append(f"model = {_m_value(p['model'])};  % nonlinear model simulated")
     out.append(f"preset = {_m_value(p['preset'])};")
+    if p.get("compensator") is not None:
+        out += m_lines(p["compensator"])
     return "\n".join(out) + "\n"
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from rip_dash.export.compensator_text import py_text
 from rip_dash.export.payload import (
     GAIN_UNITS,
     header_lines,
@@ -115,4 +116,5 @@ def export_py(p: dict[str, Any]) -> str:
     out += ["", "# inputs the gains were designed from"]
     var("design", p["design"])
     var("sim", p["sim"])
-    return "\n".join(out) + "\n" + _PY_CONTROL_OBJECTS
+    text = "\n".join(out) + "\n" + _PY_CONTROL_OBJECTS
+    return text + py_text(p["compensator"]) if p.get("compensator") is not None else text
