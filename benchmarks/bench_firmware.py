@@ -5,7 +5,8 @@ Run: ``python benchmarks/bench_firmware.py`` from the checkout root (needs the t
 arduino-core-avr). Prints Markdown tables and the same figures as JSON on the last line:
 
 * code size (``text``/``data``/``bss`` bytes, arm-none-eabi-size / avr-size of the object file)
-  of the LQR swing-up controller and of the PID, float32 and float64, for a Cortex-M4F
+  of the LQR swing-up controller (on the filtered derivative, the observer, the Kalman filter)
+  and of the PID, float32 and float64, for a Cortex-M4F
   (``-O2``) and an ATmega328P (``-Os``), and the whole Uno sketch linked with the core;
 * the ATmega328P's cycles per ``rip_step`` in simavr at 16 MHz on the self-test sequence
   (Timer1 at clk/1, its read overhead removed), against the 80,000 cycles of a 5 ms step;
@@ -25,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rip_dash.design import design_all
+from rip_dash.design import EstimatorSpec, design_all
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.arduino import sketch_ino
 from rip_dash.firmware.build import (
@@ -107,14 +108,18 @@ def main() -> None:
     pid = design_all(load_preset("paper-pid"))
     lqr = firmware_spec(paper, SimSpec(quantize=True, swingup=True, x0=HANGING), "lqr", theta_limit_deg=150)
     pspec = firmware_spec(pid, SimSpec(controller="pid", quantize=True), "pid")
+    specs = {"lqr swing-up": lqr, "pid": pspec}
+    for est in ("observer", "kalman"):  # the model-based estimators: four dense states
+        specs[f"lqr swing-up {est}"] = firmware_spec(
+            paper, SimSpec(quantize=True, swingup=True, x0=HANGING), "lqr",
+            estimator=EstimatorSpec(est), theta_limit_deg=150,
+        )  # fmt: skip
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        sizes = _sizes({"lqr swing-up": lqr, "pid": pspec}, tmp)
+        sizes = _sizes({k.replace(" ", "_"): v for k, v in specs.items()}, tmp)
         avr = {}
-        for label, spec in (("lqr swing-up", lqr), ("pid", pspec)):
-            run = avr_selftest_run(
-                _write(spec, tmp / f"avr_{label[:3]}", True), tmp / f"avr_{label[:3]}" / "b"
-            )
+        for i, (label, spec) in enumerate(specs.items()):
+            run = avr_selftest_run(_write(spec, tmp / f"avr{i}", True), tmp / f"avr{i}" / "b")
             active = run.cycles[run.modes != 3]  # FAULT returns at once
             avr[label] = {
                 "median": int(np.median(active)),

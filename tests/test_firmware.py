@@ -515,7 +515,7 @@ def test_export_estimator_options_reach_the_files(capsys: pytest.CaptureFixture[
     [
         (["--estimator", "true"], "simulation-only"),
         (["--estimator", "kalman", "--process-noise", "-1"], "process_noise must be in"),
-        (["--estimator", "kalman", "--noise-std", "-1e-3"], "noise_std must be >= 0"),
+        (["--estimator", "kalman", "--noise=-1e-3"], "noise_std must be >= 0"),
         (["--estimator", "observer", "--ts-fb", "0.2"], "above the Nyquist limit"),
         (["--estimator", "derivative", "--filter-hz", "600"], "Nyquist frequency"),
         (["--format", "arduino", "--estimator", "true"], "simulation-only"),
