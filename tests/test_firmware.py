@@ -16,7 +16,7 @@ from rip_dash.angles import wrap, wrap_array
 from rip_dash.cli import main
 from rip_dash.design import Designs, EstimatorSpec, design_all
 from rip_dash.design.compensator import Compensator, compensator
-from rip_dash.firmware.adapter import compensator_fields, firmware_compensator, firmware_spec
+from rip_dash.firmware.adapter import SWING_ON_FILTER, compensator_fields, firmware_compensator, firmware_spec
 from rip_dash.firmware.arduino import sketch_ino
 from rip_dash.firmware.build import (
     HostController,
@@ -327,11 +327,16 @@ def _spec_of(comp: Compensator, vmax: float, window: float = 4.0) -> FirmwareSpe
 
 
 def _compensator_run(
-    comp: Compensator, counts: np.ndarray, vmax: float, applied: np.ndarray | None = None
+    comp: Compensator,
+    counts: np.ndarray,
+    vmax: float,
+    applied: np.ndarray | None = None,
+    restart: dict[int, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``Compensator.step`` driven as a rig would: counts to angles, alpha wrapped, ``turns *
     alpha_shift`` on a wrap, started at ``initial_state(y[0])``, the saturated voltage (or
-    ``applied[k]``) heard; returns the saturated ``u[k]`` and the states ``x_c[k+1]``."""
+    ``applied[k]``) heard, the estimator set to ``restart[k]`` at sample ``k`` (a catch); returns
+    the saturated ``u[k]`` and the states ``x_c[k+1]``."""
     q = 2.0 * math.pi / 4096
     out, states = np.empty(len(counts)), np.empty((len(counts), comp.n_states))
     x, m_prev = None, 0
@@ -345,6 +350,8 @@ def _compensator_run(
         elif m != m_prev:
             x = x + (m - m_prev) * comp.alpha_shift
         m_prev = m
+        if restart is not None and k in restart:
+            x = np.concatenate([restart[k], x[4:]])
         out[k] = min(max(comp.output(x, y), -vmax), vmax)
         x, _ = comp.step(x, y, applied=out[k] if applied is None else applied[k])
         states[k] = x
@@ -384,17 +391,18 @@ def test_firmware_step_is_the_compensators_step_on_random_sequences(
 def test_firmware_step_is_the_compensators_step_in_the_loop(
     designs: Designs, tmp_path: Path, controller: str, est: str
 ) -> None:
-    """Closed-loop sequences: the counts of a SIL swing-up (derivative, kalman: and catch; the observer
-    on the linearisation at upright never catches) and of a noisy balance, replayed into
-    ``Compensator.step`` hearing the firmware's voltage in every mode: the same states throughout,
-    the same voltages in balance."""
+    """Closed-loop sequences: the counts of a SIL swing-up and catch and of a noisy balance, replayed
+    into ``Compensator.step`` hearing the firmware's voltage in every mode: the same states
+    throughout, the same voltages in balance. The observer and the Kalman filter swing up on a
+    filtered derivative beside them and restart from it at the catch (``SWING_ON_FILTER``): the
+    replay restarts there from the firmware's filter state."""
     for sim in (
         SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=8.0),
         SimSpec(controller=controller, quantize=True, x0=FIVE_DEG, duration=5.0, noise_std=2e-3, seed=4),
     ):
         spec = firmware_spec(designs, sim, controller, estimator=EstimatorSpec(est), theta_limit_deg=3600.0)
         comp = firmware_compensator(designs, sim, controller, EstimatorSpec(est))
-        np.testing.assert_array_equal(spec.Cc, comp.Cc)  # one source of truth for the matrices
+        np.testing.assert_array_equal(spec.Cc[:, : comp.n_states], comp.Cc)  # one source of truth
         np.testing.assert_array_equal(spec.Dc, comp.Dc)
         ref, seen, xs = Reference(spec), [], []
 
@@ -405,13 +413,19 @@ def test_firmware_step_is_the_compensators_step_in_the_loop(
             return v
 
         run_sil(step, lambda ref=ref: ref.mode, designs, sim, spec.ts)
-        rec = np.array(seen)
+        rec, xs = np.array(seen), np.array(xs)
         bal = rec[:, 3] == MODE_BALANCE
-        assert bal.sum() >= (0 if sim.swingup and est == "observer" else 1000)
-        u, x = _compensator_run(comp, rec[:, :2].astype(np.int64), spec.vmax, applied=rec[:, 2])
+        assert bal.sum() >= 1000
+        n = comp.n_states
+        filtered = sim.swingup and est in SWING_ON_FILTER
+        assert spec.nc == n + (4 if filtered else 0)
+        catches = np.flatnonzero(bal[1:] & ~bal[:-1]) + 1
+        restart = {int(k): xs[k - 1, n : n + 4] for k in catches} if filtered else None
+        assert (len(catches) > 0) == bool(sim.swingup)
+        u, x = _compensator_run(comp, rec[:, :2].astype(np.int64), spec.vmax, rec[:, 2], restart)
         np.testing.assert_allclose(u[bal], rec[bal, 2], rtol=1e-9, atol=1e-9)
         scale = np.maximum(1.0, np.abs(x).max(axis=0))
-        assert np.all(np.abs(x - np.array(xs)) <= 1e-9 * scale)
+        assert np.all(np.abs(x - xs[:, :n]) <= 1e-9 * scale)
 
 
 # ---- software in the loop for every estimator ----
@@ -448,11 +462,9 @@ def test_sil_every_estimator_c_float64_is_the_reference(
     assert np.abs(sil_c.x[:, :2] - sil_ref.x[:, :2]).max() <= 1e-9
     np.testing.assert_array_equal(sil_c.x, sil_ref.x)  # measured: identical bits
     np.testing.assert_array_equal(sil_c.mode, sil_ref.mode)
-    if est != "observer":  # the observer's model (upright) misleads the swing-up: it never catches
-        assert sil_c.mode[-1] == MODE_BALANCE and np.abs(wrap_array(sil_c.x[-1000:, 1])).max() < math.radians(
-            1.0
-        )
-    if swing and est != "observer":
+    assert sil_c.mode[-1] == MODE_BALANCE  # the observer too: its swing-up reads the filter
+    assert np.abs(wrap_array(sil_c.x[-1000:, 1])).max() < math.radians(1.0)
+    if swing:
         assert (sil_c.mode == MODE_SWING).any()
 
 

@@ -42,9 +42,20 @@ if TYPE_CHECKING:
     from rip_dash.design import Compensator, Designs
     from rip_dash.simulate import SimSpec
 
-__all__ = ["compensator_fields", "firmware_compensator", "firmware_estimator", "firmware_spec"]
+__all__ = [
+    "SWING_ON_FILTER",
+    "compensator_fields",
+    "firmware_compensator",
+    "firmware_estimator",
+    "firmware_spec",
+]
 
 _TURN = 2.0 * math.pi
+#: Estimators whose swing-up reads a filtered derivative (``filter_hz``) running beside them, and
+#: which restart from its state at each catch: the model-based ones, whose upright linearisation
+#: misleads the swing (measured: on its own estimates the observer never caught, on the paper
+#: preset nor in the kernel branch's 12 rig cases). The kernel branch's ``SWING_ON_FILTER``.
+SWING_ON_FILTER: frozenset[str] = frozenset({"observer", "kalman"})
 
 
 def firmware_estimator(sim: SimSpec, spec: EstimatorSpec | None = None) -> EstimatorSpec:
@@ -113,28 +124,46 @@ def _unit(name: str) -> str:
     return "[rad/s]" if ("dot" in name or name.startswith("v_")) else "[rad]"
 
 
+def _stacked(
+    a: dict[str, Any], b: dict[str, Any], na: int, nb: int, rates_from: dict[str, Any]
+) -> dict[str, Any]:
+    """The fields of ``a``'s states then ``b``'s; the law is ``b``'s (``a``'s when ``b`` is the
+    rates), the swing-up's estimate ``rates_from``'s."""
+    law, law_first = (a, True) if rates_from is b else (b, False)
+    z = np.zeros((1, nb if law_first else na))
+    Ce_r = rates_from["Ce"]
+    zc = np.zeros((4, na if rates_from is b else nb))
+    out = {
+        "Ac": np.block([[a["Ac"], np.zeros((na, nb))], [np.zeros((nb, na)), b["Ac"]]]),
+        "Bc": np.vstack([a["Bc"], b["Bc"]]),
+        "Cc": np.hstack([law["Cc"], z]) if law_first else np.hstack([z, law["Cc"]]),
+        "Dc": law["Dc"],
+        "Ce": np.hstack([zc, Ce_r]) if rates_from is b else np.hstack([Ce_r, zc]),
+        "De": rates_from["De"],
+    }
+    for key in ("Ec", "x0_gain", "wrap_gain"):
+        out[key] = np.concatenate([a[key], b[key]])
+    for key in ("reset", "state_names"):
+        out[key] = a[key] + b[key]
+    return out
+
+
 def compensator_fields(comp: Compensator, rates: Compensator | None = None) -> dict[str, Any]:
-    """The :class:`FirmwareSpec` fields of ``comp`` (module docstring), ``rates`` in front if given.
+    """The :class:`FirmwareSpec` fields of ``comp`` (module docstring), with a filtered derivative.
 
     ``rates`` is an estimator-only compensator (zero gain, no delay) whose rates the swing-up
-    reads when ``comp`` estimates none (the PID). Returns ``Ac, Bc, Cc, Dc, Ec, Ce, De,
-    x0_gain, wrap_gain, reset, state_names``.
+    reads: in front of a PID (which estimates none), or after a state-feedback compensator whose
+    estimator (observer, Kalman filter) restarts from it at each catch (``catch_copy``, as the
+    simulation's ``SWING_ON_FILTER``). Returns ``Ac, Bc, Cc, Dc, Ec, Ce, De, x0_gain, wrap_gain,
+    reset, state_names`` (and ``catch_copy``).
     """
     if rates is not None:
-        first, second = compensator_fields(rates), compensator_fields(comp)
-        n1, n2 = rates.n_states, comp.n_states
-        out = {
-            "Ac": np.block([[first["Ac"], np.zeros((n1, n2))], [np.zeros((n2, n1)), second["Ac"]]]),
-            "Bc": np.vstack([first["Bc"], second["Bc"]]),
-            "Cc": np.hstack([np.zeros((1, n1)), second["Cc"]]),
-            "Dc": second["Dc"],
-            "Ce": np.hstack([first["Ce"], np.zeros((4, n2))]),
-            "De": first["De"],
-        }
-        for key in ("Ec", "x0_gain", "wrap_gain"):
-            out[key] = np.concatenate([first[key], second[key]])
-        for key in ("reset", "state_names"):
-            out[key] = first[key] + second[key]
+        fr, fc = compensator_fields(rates), compensator_fields(comp)
+        n, nr = comp.n_states, rates.n_states
+        if comp.Cx is None:  # the PID: the rates first, its memory reset at a catch
+            return _stacked(fr, fc, nr, n, fr)
+        out = _stacked(fc, fr, n, nr, fr)
+        out["catch_copy"] = tuple(n + i if i < 4 else -1 for i in range(n)) + (-1,) * nr
         return out
     Ec = np.asarray(comp.Ec, dtype=float)
     hears = Ec != 0.0  # rows that hear u: unfold it (the others are exact as they are)
@@ -154,6 +183,10 @@ def compensator_fields(comp: Compensator, rates: Compensator | None = None) -> d
         "Ce": Ce, "De": De, "x0_gain": G, "wrap_gain": np.asarray(comp.alpha_shift) / _TURN,
         "reset": (pid,) * n, "state_names": tuple(f"{s} {_unit(s)}" for s in comp.states),
     }  # fmt: skip
+
+
+def _filter_hz(sim: SimSpec, spec: EstimatorSpec | None) -> float:
+    return spec.filter_hz if spec is not None else getattr(sim, "filter_hz", 10.0)
 
 
 def _describe(comp: Compensator, counts: int) -> str:
@@ -226,11 +259,14 @@ def firmware_spec(
     r = kernel_constants(designs.params, sim.replace(controller=controller), designs)[0]
     notes = [_describe(comp, sim.counts)]
     rates = None
-    if comp.estimator is None and sim.swingup:  # the energy law needs rates: a filtered derivative
-        hz = estimator.filter_hz if estimator is not None else getattr(sim, "filter_hz", 10.0)
+    if sim.swingup and (comp.estimator is None or comp.estimator in SWING_ON_FILTER):
+        hz = comp.design.spec.filter_hz if comp.estimator else _filter_hz(sim, estimator)
         est = design_estimator(EstimatorSpec("derivative", filter_hz=hz), designs.A, designs.B, comp.ts, [])
         rates = state_feedback_compensator(est, np.zeros(4), 0, controller=controller, discrete=True)
-        notes.append(f"The swing-up's rates: a filtered derivative (cutoff {hz:g} Hz), not reset at a catch.")
+        notes.append(
+            f"The swing-up's rates: a filtered derivative (cutoff {hz:g} Hz), not reset at a catch"
+            + ("; the estimator restarts from it at each catch." if comp.estimator else ".")
+        )
     if abs(comp.ts - sim.dt) > 1e-12 * comp.ts:
         notes.append(
             f"The simulation steps the plant, the catch logic (and a PID's swing-up filter) every "

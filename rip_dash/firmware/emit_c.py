@@ -279,6 +279,7 @@ def _step_code(spec: FirmwareSpec, f32: bool) -> list[str]:
         f"        c->x[{i}] = c->x[{i}] + {L(w)} * shift;" for i, w in enumerate(spec.wrap_gain) if w != 0
     ]
     reset = [f"            c->x[{i}] = 0;" for i, r in enumerate(spec.reset) if r]
+    reset += [f"            c->x[{i}] = c->x[{j}];" for i, j in enumerate(spec.catch_copy) if j >= 0]
     nxt = [
         f"    n[{i}] = {_sum(_row(spec.Ac[i], xs) + _row(spec.Bc[i], ['y0', 'y1']), f32)}"
         + (f" + {L(spec.Ec[i])} * u;" if spec.Ec[i] != 0 else ";")

@@ -70,6 +70,9 @@ class Reference:
             for i, r in enumerate(s.reset):
                 if r:
                     self.x[i] = 0.0
+            for i, j in enumerate(s.catch_copy):
+                if j >= 0:
+                    self.x[i] = self.x[j]
 
     def _swing(self, y: Sequence[float]) -> float:
         su = self.spec.swingup

@@ -41,6 +41,10 @@ The compensator, ``nc`` states ``x_c`` (units set by the design; all [rad], [rad
 * ``reset`` (nc bools): states zeroed when balance is entered (the PID's memory: the kernel's
   laws "start afresh" at a catch); the estimator's states are never reset, so it runs in every
   mode and the catch is bumpless.
+* ``catch_copy`` (empty, or nc ints): when balance is entered, after the reset, ``x_c[i] =
+  x_c[j]`` for each ``j = catch_copy[i] >= 0`` (-1: kept): an observer or Kalman filter whose
+  swing-up read a filtered derivative restarts from the filter's state (the simulation's
+  ``SWING_ON_FILTER``).
 
 The modes (``RIP_MODE_*`` in C; :class:`rip_dash.controllers.Mode` numbers, plus FAULT)::
 
@@ -152,6 +156,8 @@ class FirmwareSpec:
         Catch window [rad], ``0 < enter <= exit``.
     swingup : SwingUp or None
         The energy swing-up, or None: balance only (the mode is OFF outside the window).
+    catch_copy : sequence of int
+        Empty, or (nc,): the state each one takes at a catch (-1: kept; module docstring).
     state_names : sequence of str
         Documented name and unit of each compensator state (empty: ``x0 ...``).
     notes : sequence of str
@@ -177,6 +183,7 @@ class FirmwareSpec:
     catch_enter: float
     catch_exit: float
     swingup: SwingUp | None = None
+    catch_copy: tuple[int, ...] = field(default=())
     state_names: tuple[str, ...] = field(default=())
     notes: tuple[str, ...] = field(default=())
 
@@ -197,6 +204,10 @@ class FirmwareSpec:
         if len(reset) != nc:
             raise FirmwareError(f"reset must have {nc} entries, not {len(reset)}")
         object.__setattr__(self, "reset", reset)
+        copy = tuple(int(j) for j in self.catch_copy)
+        if copy and (len(copy) != nc or any(not -1 <= j < nc for j in copy)):
+            raise FirmwareError(f"catch_copy must be empty or {nc} state indices (-1: kept)")
+        object.__setattr__(self, "catch_copy", copy)
         object.__setattr__(self, "ts", _positive("ts", self.ts))
         for name in ("counts_theta", "counts_alpha"):
             v = getattr(self, name)
