@@ -164,6 +164,7 @@ def _export_firmware(args: argparse.Namespace) -> int:
     written = write_firmware(
         args.format, designs, sim, Path(args.output), controller=sim.controller, preset=inp.preset,
         f32=args.float32, theta_limit_deg=args.theta_limit_deg, force=args.force,
+        estimator=estimator_spec(args),
     )  # fmt: skip
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
@@ -179,7 +180,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     inp = read_inputs(args)
     sim = sim_spec(args, inp.sim, inp.preset)  # the export records the model and simulation inputs
     designs = design_all(inp.params, inp.design)
-    text = export_text(args.format, designs, sim, inp.preset)
+    comp = None
+    if args.format in ("m", "py") and sim.controller != "none":  # the compensator the firmware runs
+        from rip_dash.firmware.adapter import firmware_compensator
+
+        comp = firmware_compensator(designs, sim, sim.controller, estimator_spec(args))
+    text = export_text(args.format, designs, sim, inp.preset, comp)
     if args.output is None or args.output == "-":
         sys.stdout.write(text)
         return 0

@@ -67,6 +67,7 @@ from typing import TYPE_CHECKING, Any
 
 from rip_dash.design import Designs
 from rip_dash.export.c_header import export_h
+from rip_dash.export.compensator_text import compensator_payload
 from rip_dash.export.loading import LoadedState, load_json
 from rip_dash.export.matlab import export_m
 from rip_dash.export.payload import (
@@ -84,6 +85,7 @@ from rip_dash.firmware.files import FIRMWARE_FORMATS, write_firmware
 from rip_dash.stored import StoredDesign, stored_to_list
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
+    from rip_dash.design import Compensator
     from rip_dash.simulate import SimSpec
 
 __all__ = [
@@ -128,6 +130,7 @@ def export_text(
     sim: SimSpec | None = None,
     preset: str = "paper",
     stored: Sequence[StoredDesign] = (),
+    comp: Compensator | None = None,
 ) -> str:
     """The chosen gains and their design inputs as the text of one file.
 
@@ -145,6 +148,10 @@ def export_text(
     stored : sequence of StoredDesign
         Stored designs (:mod:`rip_dash.stored`): the JSON's ``stored`` list (left out when
         empty; the other formats carry the current gains only).
+    comp : Compensator, optional
+        The controller's discrete compensator (:func:`rip_dash.firmware.adapter.firmware_compensator`),
+        added as ``compensator`` (json), the struct ``comp`` with ``ss`` objects (m), the dict
+        ``compensator`` with a ``CompensatorStep`` class and ``sys_comp`` (py); not in ``h``.
 
     Returns
     -------
@@ -160,6 +167,8 @@ def export_text(
     p = payload(designs, sim, preset)
     if stored:
         p["stored"] = clean(stored_to_list(stored))
+    if comp is not None and fmt != "h":
+        p["compensator"] = compensator_payload(comp)
     if fmt == "json":
         return _compact_json(p) + "\n"
     return {"m": export_m, "h": export_h, "py": export_py}[fmt](p)
