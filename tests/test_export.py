@@ -773,7 +773,7 @@ def test_matlab_export_carries_the_compensator(controller: str, est: str | None,
     """Octave is not installed here: the script's numbers are parsed back and compared with the
     design core's Compensator, bit for bit (shortest round-trip literals)."""
     d, sim, comp = _export_comp(controller, est, discrete)
-    text = export_text("m", d, sim, "qube-servo-2", comp)
+    text = export_text("m", d, sim, "qube-servo-2", comp=comp)
     v = _matlab_struct(text, "comp")
     for key in ("Ac", "Bc", "Cc", "Dc"):
         np.testing.assert_array_equal(np.reshape(v[key], getattr(comp, key).shape), getattr(comp, key))
@@ -802,7 +802,7 @@ def test_python_export_carries_the_compensator_and_its_step(
 ) -> None:
     d, sim, comp = _export_comp(controller, est, discrete)
     path = tmp_path / f"rip_comp_{controller}_{est}.py"
-    path.write_text(export_text("py", d, sim, "qube-servo-2", comp))
+    path.write_text(export_text("py", d, sim, "qube-servo-2", comp=comp))
     spec = importlib.util.spec_from_file_location(path.stem, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -185,7 +185,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         from rip_dash.firmware.adapter import firmware_compensator
 
         comp = firmware_compensator(designs, sim, sim.controller, estimator_spec(args))
-    text = export_text(args.format, designs, sim, inp.preset, comp)
+    text = export_text(args.format, designs, sim, inp.preset, comp=comp)
     if args.output is None or args.output == "-":
         sys.stdout.write(text)
         return 0

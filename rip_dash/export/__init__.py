@@ -129,6 +129,7 @@ def export_text(
     designs: Designs,
     sim: SimSpec | None = None,
     preset: str = "paper",
+    *,
     stored: Sequence[StoredDesign] = (),
     comp: Compensator | None = None,
 ) -> str:
