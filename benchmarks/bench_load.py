@@ -473,6 +473,7 @@ def _serve_child(shared: bool, stats_period: float, prototypes: list[str] | None
     import weakref
 
     from rip_dash.ui import DashApp
+    from rip_dash.ui.app import freeze_startup_heap
     from rip_dash.ui.session import Session
 
     # Count Session objects through weak references. (Not gc.get_objects(): it hands out
@@ -487,6 +488,7 @@ def _serve_child(shared: bool, stats_period: float, prototypes: list[str] | None
 
     Session.__init__ = tracked_init  # type: ignore[method-assign]
     app = DashApp(port=0, shared=shared).start()
+    freeze_startup_heap()  # as rip-dash serve does
     print(f"READY {app.port}", flush=True)
     try:
         while True:

@@ -7,6 +7,7 @@ consumer, three.js's GLTFLoader, plays the clip in ``test_browser.py``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import struct
@@ -24,6 +25,8 @@ from rip_dash.ui.playback.scene import (
     PIVOT_HEIGHT,
     TRAIL_POINTS,
     TRAIL_SPAN,
+    clip_glb,
+    part_glb,
     playback_glb,
     rig_meshes,
     tip_positions,
@@ -211,3 +214,21 @@ def test_clip_of_a_short_run_is_valid(swingup_run, n: int) -> None:
     pend = glb.node("pendulum")
     x, _, _, w = glb.sample(pend, "rotation", 100.0)
     assert math.atan2(x, w) * 2 == pytest.approx(short.x[-1, 1], abs=1e-6)
+
+
+def test_shared_clips_and_bodies_equal_fresh_ones(swingup_run) -> None:
+    """clip_glb and part_glb (built once, shared by every tab) give what a fresh build gives."""
+    p, run = swingup_run
+    shared = clip_glb(run, p.r, p.L, t0=0.5, speed=2.0, trail=True, lead=0.25, hold=5.0)
+    assert shared == playback_glb(run, p.r, p.L, t0=0.5, speed=2.0, trail=True, lead=0.25, hold=5.0)
+    assert clip_glb(run, p.r, p.L, t0=0.5, speed=2.0, trail=True, lead=0.25, hold=5.0) is shared
+    other = clip_glb(run, p.r, p.L, t0=0.5, speed=2.0, trail=False, lead=0.25, hold=5.0)
+    assert other == playback_glb(run, p.r, p.L, t0=0.5, speed=2.0, trail=False, lead=0.25, hold=5.0)
+    assert other != shared
+    twin = dataclasses.replace(run)  # equal arrays, another run object: never served another's clip
+    assert clip_glb(twin, p.r, p.L, t0=0.5, speed=2.0, trail=True, lead=0.25, hold=5.0) is not shared
+    for part, meshes in rig_meshes(p.r, p.L).items():
+        fresh = GlbBuilder()
+        fresh.node("part", mesh=fresh.mesh(meshes))
+        assert part_glb(p.r, p.L, part) == fresh.to_bytes(), part
+    assert part_glb(p.r, p.L, "arm") != part_glb(p.r * 1.5, p.L, "arm")

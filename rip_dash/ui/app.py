@@ -11,6 +11,7 @@ runs it through :func:`rip_dash.ui.launch.serve`)::
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -20,15 +21,28 @@ import viser
 from rip_dash.params import load_preset
 from rip_dash.simulate import warm_up
 from rip_dash.ui.session import Session
-from rip_dash.ui.web import casts, netlog
+from rip_dash.ui.web import casts, netlog, wire
 from rip_dash.ui.web.layout import adapt_to_viewport
 from rip_dash.ui.web.restart import watch_restart
 
-__all__ = ["DashApp"]
+__all__ = ["DashApp", "freeze_startup_heap"]
 
 log = logging.getLogger("rip_dash.ui")
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def freeze_startup_heap() -> None:
+    """Leave the objects made at start-up out of the garbage collector's passes (``gc.freeze``).
+
+    For a serving process, once its :class:`DashApp` has started: the imports, the
+    warm-up and viser's start leave a few hundred thousand objects that live as long as the
+    process, and every full collection walked them all again (about 50 ms each in a worker,
+    three to four times while a class of 30 connects; issue 14). Objects made later are
+    collected as before.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 class DashApp:
@@ -72,6 +86,7 @@ class DashApp:
         t0 = time.perf_counter()
         netlog.install()  # a port probe logs one line, not a traceback
         casts.install()  # issue 14: viser's prop casts without rebuilding type hints per call
+        wire.install()  # issue 14: viser's message serialization, plain values taken as they are
         warm_up()
         server = viser.ViserServer(host=self.host, port=self.requested_port, label="rip-dash", verbose=False)
         self.server = server

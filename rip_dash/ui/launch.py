@@ -36,9 +36,10 @@ def serve(
         return
     if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
         signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    from rip_dash.ui.app import DashApp  # viser: only the process that serves the tabs
+    from rip_dash.ui.app import DashApp, freeze_startup_heap  # viser: only the process that serves the tabs
 
     app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
+    freeze_startup_heap()
     print(
         f"rip-dash: open {app.url} in a browser ({'one shared session' if shared else 'one session per tab'})"
     )

@@ -25,7 +25,7 @@ from rip_dash.params import PlantParams
 from rip_dash.simulate import SimResult
 from rip_dash.ui.panel.controls import CONTROLLERS
 from rip_dash.ui.playback import playback as pb
-from rip_dash.ui.playback.scene import MODE_COLORS, TRAIL_POINTS, TRAIL_SPAN, Rig, playback_glb, tip_positions
+from rip_dash.ui.playback.scene import MODE_COLORS, TRAIL_POINTS, TRAIL_SPAN, Rig, clip_glb, tip_positions
 
 __all__ = ["PLAYBACK_BUTTONS", "STILL_TOLERANCE", "TICK", "PlaybackPanel", "Player"]
 
@@ -285,7 +285,7 @@ class Player:
         run, p = self.run, self.run_plant
         assert run is not None and p is not None
         trail = bool(self.controls.trail.value)
-        glb = playback_glb(
+        glb = clip_glb(  # built once for every tab that plays this run with these options
             run, p.r, p.L, t0=action.t0, speed=action.speed, trail=trail, lead=action.lead, hold=action.hold
         )
         with self._atomic():

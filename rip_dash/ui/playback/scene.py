@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
+from collections import OrderedDict
+from typing import Any
 
 import numpy as np
 import viser
@@ -28,7 +31,16 @@ import viser
 from rip_dash.simulate import SimResult
 from rip_dash.ui.playback.gltf import GlbBuilder, Mesh
 
-__all__ = ["MODE_COLORS", "Rig", "playback_duration", "playback_glb", "rig_meshes", "tip_positions"]
+__all__ = [
+    "MODE_COLORS",
+    "Rig",
+    "clip_glb",
+    "part_glb",
+    "playback_duration",
+    "playback_glb",
+    "rig_meshes",
+    "tip_positions",
+]
 
 #: Pendulum colour by controller mode (0 off, 1 swing-up, 2 balance), sRGB.
 MODE_COLORS: tuple[tuple[int, int, int], ...] = ((150, 150, 150), (245, 158, 11), (22, 163, 74))
@@ -175,6 +187,16 @@ def _glb(parts: list[Mesh]) -> bytes:
     return b.to_bytes()
 
 
+@functools.lru_cache(maxsize=40)
+def part_glb(r: float, L: float, part: str) -> bytes:
+    """The GLB of one of :func:`rig_meshes`' parts (``"fixed"``, ``"arm"``, ``"pendulum0"`` ...).
+
+    Built once per process for each (r [m], L [m], part) and shared by every session: each new
+    tab's rig sends the same five bodies (issue 14: about 5 % of a new tab's server CPU).
+    """
+    return _glb(rig_meshes(r, L)[part])
+
+
 def _quat_z(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(angle / 2.0), 0.0, 0.0, math.sin(angle / 2.0))
 
@@ -289,6 +311,61 @@ def playback_glb(
     return b.to_bytes()
 
 
+class _ClipCache:
+    """The last few :func:`playback_glb` clips, by the identity of their run (thread-safe, LRU).
+
+    Runs come from the run cache shared by every session (:mod:`rip_dash.ui.results.state`)
+    and are never changed, so every tab that shows the same results (every new tab, at
+    first) plays the same run: its clip is built once. An entry holds its run, so the run's
+    ``id`` cannot be reused while the entry lives.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[tuple[object, ...], tuple[SimResult, bytes]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, run: SimResult, r: float, L: float, options: tuple[Any, ...]) -> bytes:
+        key = (id(run), r, L, *options)
+        with self._lock:
+            hit = self._items.get(key)
+            if hit is not None and hit[0] is run:
+                self._items.move_to_end(key)
+                return hit[1]
+        t0, speed, trail, lead, hold = options
+        glb = playback_glb(run, r, L, t0=t0, speed=speed, trail=trail, lead=lead, hold=hold)
+        with self._lock:
+            self._items[key] = (run, glb)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+        return glb
+
+
+_CLIPS = _ClipCache(8)
+
+
+def clip_glb(
+    run: SimResult,
+    r: float,
+    L: float,
+    *,
+    t0: float = 0.0,
+    speed: float = 1.0,
+    trail: bool = True,
+    lead: float = 0.25,
+    hold: float = 5.0,
+) -> bytes:
+    """:func:`playback_glb`, built once for each run and options and then shared by every session.
+
+    The same arguments as :func:`playback_glb` (``run`` is matched by identity: a run of the
+    shared run cache, never changed once made). Every new tab plays the first clip of the
+    same default results, so it is built once per process (issue 14: it was about 5 % of a
+    new tab's server CPU).
+    """
+    options = (float(t0), float(speed), bool(trail), float(lead), float(hold))
+    return _CLIPS.get(run, float(r), float(L), options)
+
+
 def playback_duration(run: SimResult, t0: float, speed: float) -> float:
     """Wall-clock seconds a :func:`playback_glb` clip moves for (after its lead) [s]."""
     end = float(run.t[-1]) if run.t.size else 0.0
@@ -351,15 +428,14 @@ class Rig:
     def set_lengths(self, r: float, L: float) -> None:
         """(Re)draw the rig's bodies for new lengths [m]."""
         self.r, self.L = r, L
-        meshes = rig_meshes(r, L)
         glb = {"cast_shadow": False, "receive_shadow": False}
-        self.scene.add_glb("/rig/fixed", _glb(meshes["fixed"]), **glb)
-        self.scene.add_glb("/rig/arm/body", _glb(meshes["arm"]), **glb)
+        self.scene.add_glb("/rig/fixed", part_glb(r, L, "fixed"), **glb)
+        self.scene.add_glb("/rig/arm/body", part_glb(r, L, "arm"), **glb)
         self.pendulum.position = (r + JOINT_OFFSET, 0.0, 0.0)
         shown = max(self._mode, 0)
         self._bodies = [
             self.scene.add_glb(
-                f"/rig/arm/pendulum/body{m}", _glb(meshes[f"pendulum{m}"]), visible=m == shown, **glb
+                f"/rig/arm/pendulum/body{m}", part_glb(r, L, f"pendulum{m}"), visible=m == shown, **glb
             )
             for m in range(len(MODE_COLORS))
         ]

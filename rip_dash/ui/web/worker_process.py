@@ -37,9 +37,10 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
 
     threading.Thread(target=watch_parent, name="parent-pipe", daemon=True).start()
-    from rip_dash.ui import DashApp
+    from rip_dash.ui.app import DashApp, freeze_startup_heap
 
     app = DashApp(host="127.0.0.1", port=0, preset=args.preset, shared=args.shared).start()
+    freeze_startup_heap()
     try:
         print(f"PORT {app.port}", flush=True)
         while not stop.wait(1.0):
