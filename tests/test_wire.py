@@ -95,3 +95,23 @@ def test_fast_serializer_matches_viser_on_every_message_of_a_tab() -> None:
     for message in sent:
         viser_out, fast_out = _both(message)
         assert fast_out == viser_out, type(message).__name__
+
+
+def test_remembered_precision_digits_equal_visers_own() -> None:
+    """casts.precision_digits_covering: viser's digits for numbers, tuples, Nones and arrays."""
+    from rip_dash.ui.web import casts
+
+    cases = [
+        (0.5, 0.0, 1.0, 0.01),
+        (1, 0, 10, 1),
+        (0.25, None, None, 0.5),
+        ((0.1, 0.25), (0.0, 0.0), None, None),
+        (np.float32(0.3), 0.0, np.float64(1.5), 0.05),
+        (np.array([0.125, 2.0]), 0.0, 3.0, 0.001),
+        (float("nan"), 0.0, 1.0, 0.1),
+        (1e-9, 0.0, 1.0, 1e-9),
+    ]
+    for values in cases:
+        want = casts.VISER_PRECISION(*values)
+        assert casts.precision_digits_covering(*values) == want, values
+        assert casts.precision_digits_covering(*values) == want, values  # from the memory

@@ -145,10 +145,14 @@ class DashApp:
         watch_restart(client)  # issue 14: tell a reconnecting tab its session is gone (own thread)
         if self.shared:
             return
-        session = Session(
-            client.gui, client.scene, preset=self.preset, flush=client.flush, atomic=client.atomic
-        )
-        adapt_to_viewport(client, session.view.panel)  # projectors: panels narrow or start minimized
+        # One batch (issue 14): inside client.atomic() viser queues the page's few hundred
+        # messages without waking its event loop for each (a self-pipe write and a window
+        # each) and sends them together at the end; the first results follow as before.
+        with client.atomic():
+            session = Session(
+                client.gui, client.scene, preset=self.preset, flush=client.flush, atomic=client.atomic
+            )
+            adapt_to_viewport(client, session.view.panel)  # projectors: panels narrow or start minimized
         with self._lock:
             self.sessions[client.client_id] = session
         log.info("client %d connected", client.client_id)

@@ -111,6 +111,7 @@ class Session:
             lambda: self.player,
             compute=compute,
             flush=flush,
+            atomic=atomic,
         )
         self.worker = self.pipeline.worker
         self.player = Player(

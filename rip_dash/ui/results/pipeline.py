@@ -25,6 +25,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager, nullcontext
 from typing import Any, Protocol
 
 from rip_dash.errors import RipDashError
@@ -89,6 +90,9 @@ class Pipeline:
         :func:`rip_dash.ui.results.state.compute` when None, looked up now (patchable).
     flush : callable
         Sends buffered messages now.
+    atomic : callable
+        Context manager grouping messages (``client.atomic``): each publication's messages go
+        out together, waking viser's event loop once instead of once a message.
     quiet : float
         :data:`POSE_QUIET` unless given [s].
 
@@ -113,11 +117,12 @@ class Pipeline:
         *,
         compute: Callable[..., Results] | None = None,
         flush: Callable[[], None] = lambda: None,
+        atomic: Callable[[], AbstractContextManager[Any]] = nullcontext,
         quiet: float = POSE_QUIET,
     ) -> None:
         self._inputs, self._setup, self._view, self._follower = inputs, setup, view, follower
         self._compute = compute if compute is not None else state.compute  # looked up now: patchable
-        self._flush, self._quiet = flush, quiet
+        self._flush, self._atomic, self._quiet = flush, atomic, quiet
         self._stopped = threading.Event()
         self.results: Results | None = None
         self.error: str | None = None
@@ -177,9 +182,10 @@ class Pipeline:
             notes.append(f"tap of {tap[1]:g} rad/s at t = {tap[0]:.2f} s")
         visible = {k: r for k, r in self.history.shown.items() if values.get(f"show_{k}", True)}
         previous = {k: r for k, r in self.history.previous.items() if values.get(f"show_{k}", True)}
-        self._view.show_main(results, visible, previous, "  \n".join(notes))
         follower = self._follower()
-        follower.set_max_time(float(results.sim.duration))
+        with self._atomic():  # one batch: status, gains, plots and the time slider's range
+            self._view.show_main(results, visible, previous, "  \n".join(notes))
+            follower.set_max_time(float(results.sim.duration))
         self._flush()
         follower.follow(self.history.shown)  # scene messages follow the results, never precede them
         self._show_details()  # slower, less urgent views after the flush, once the changes pause
@@ -189,6 +195,7 @@ class Pipeline:
         results = self.results
         if results is None or results is self._details_shown or self.worker.pending:
             return
-        self._view.show_details(results)
+        with self._atomic():
+            self._view.show_details(results)
         self._details_shown = results
         self._flush()

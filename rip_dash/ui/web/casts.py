@@ -16,6 +16,11 @@ every thread. :func:`install` evaluates them once per props class.
 the first tabs opened together each open viser's 1.9 MB icon zip (the cache fills only when
 a first read has finished), which was 15 % of the CPU of 20 tabs opened at once.
 
+Every slider and number box works out its display precision from its value, bounds and step
+(``_compute_precision_digits_covering``: a loop of ``round`` calls over numpy views of each
+value, about 0.1 ms a widget); a new tab's 42 such widgets repeat the same sums each time.
+:func:`precision_digits_covering` remembers them (a pure function of the values).
+
 It changes nothing unless viser is the version it was written for.
 """
 
@@ -30,9 +35,18 @@ import numpy as np
 import numpy.typing as npt
 import viser
 from viser import _assignable_props_api as props_api
+from viser import _gui_api as gui_api
 from viser import _icons
 
-__all__ = ["VISER_CAST", "cast_value_recursive", "install", "prop_hints", "warm_icons"]
+__all__ = [
+    "VISER_CAST",
+    "VISER_PRECISION",
+    "cast_value_recursive",
+    "install",
+    "precision_digits_covering",
+    "prop_hints",
+    "warm_icons",
+]
 
 #: The icons the dashboard's widgets use (rip_dash.ui.panel, rip_dash.ui.files).
 ICONS = (viser.Icon.REFRESH, viser.Icon.UPLOAD)
@@ -44,6 +58,7 @@ _F32 = npt.NDArray[np.float32]
 _F64 = npt.NDArray[np.float64]
 _U8 = npt.NDArray[np.uint8]
 VISER_CAST = props_api.AssignablePropsBase._cast_value_recursive
+VISER_PRECISION = getattr(gui_api, "_compute_precision_digits_covering", None)
 
 
 def cast_value_recursive(self: Any, hint: Any, value: Any, prop_name: str) -> Any:
@@ -85,6 +100,23 @@ def prop_hints(self: Any) -> dict[str, Any]:
     return hints
 
 
+@functools.lru_cache(maxsize=1024)
+def _precision(*values: Any) -> int:
+    return VISER_PRECISION(*values)
+
+
+def precision_digits_covering(*values: Any) -> int:
+    """viser 1.1.1's ``_compute_precision_digits_covering``, remembered for hashable values.
+
+    It depends on the values only (equal values give equal digits), so numbers and tuples
+    of numbers are looked up; arrays (not hashable) are worked out as viser does.
+    """
+    try:
+        return _precision(*values)
+    except TypeError:  # an array among the values
+        return VISER_PRECISION(*values)
+
+
 def warm_icons(icons: tuple[str, ...] = ICONS) -> None:
     """Read ``icons`` into viser's icon cache now (once, before any tab connects)."""
     for icon in icons:
@@ -93,7 +125,7 @@ def warm_icons(icons: tuple[str, ...] = ICONS) -> None:
 
 def install() -> bool:
     """Use the prebuilt aliases in viser's cast; True if installed (viser 1.1.1 only)."""
-    if viser.__version__ != "1.1.1" or not hasattr(props_api, "colors_to_uint8"):
+    if viser.__version__ != "1.1.1" or not hasattr(props_api, "colors_to_uint8") or VISER_PRECISION is None:
         log.info("viser %s: its prop casts are left as they are", viser.__version__)
         return False
     base = props_api.AssignablePropsBase
@@ -102,5 +134,6 @@ def install() -> bool:
         hints = functools.cached_property(prop_hints)
         hints.__set_name__(base, "_prop_hints")
         base._prop_hints = hints  # type: ignore[assignment]
+    gui_api._compute_precision_digits_covering = precision_digits_covering
     warm_icons()
     return True
