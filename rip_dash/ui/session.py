@@ -14,7 +14,7 @@ Parts (each one job, each with its own tests)
   :class:`~rip_dash.ui.results.history.RunHistory` (good, shown and previous runs);
 * :class:`~rip_dash.ui.results.results_view.ResultsView`: status, gains, plots, analysis;
 * :class:`~rip_dash.ui.playback.player.Player`: the rig's playback (state machine in
-  :mod:`rip_dash.ui.playback.playback`) on its own thread;
+  :mod:`rip_dash.ui.playback.playback`), ticked by the process's one playback clock;
 * :class:`~rip_dash.ui.panel.actions.Actions`: preset, scenario, tap, reset and the
   playback buttons, dispatched by id (:mod:`rip_dash.ui.panel.dispatch`), and its
   :class:`~rip_dash.ui.panel.files.Files`: downloads, the HTML report, uploads (the

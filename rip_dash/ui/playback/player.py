@@ -1,8 +1,9 @@
-"""The Playback folder and the thread that directs the 3D rig.
+"""The Playback folder and the player that directs the 3D rig.
 
 :class:`PlaybackPanel` builds the folder's widgets. :class:`Player` owns the
 rig's :class:`~rip_dash.ui.playback.playback.Playback` state: every event (a button,
-the time slider, a new run, the clock's tick every :data:`TICK`) goes through
+the time slider, a new run, the clock's tick every :data:`TICK`: one
+:class:`~rip_dash.ui.playback.clock.Clock` thread ticks every player of the process) goes through
 the pure :func:`~rip_dash.ui.playback.playback.step`, and the player carries out the
 actions it returns on the :class:`~rip_dash.ui.playback.scene.Rig`. Scene messages are
 therefore rare, and the browser never has to render a frame before it can
@@ -25,15 +26,15 @@ from rip_dash.params import PlantParams
 from rip_dash.simulate import SimResult
 from rip_dash.ui.panel.controls import CONTROLLERS
 from rip_dash.ui.playback import playback as pb
+from rip_dash.ui.playback.clock import Clock
 from rip_dash.ui.playback.scene import MODE_COLORS, TRAIL_POINTS, TRAIL_SPAN, Rig, clip_glb, tip_positions
 
 __all__ = ["PLAYBACK_BUTTONS", "STILL_TOLERANCE", "TICK", "PlaybackPanel", "Player"]
 
 log = logging.getLogger("rip_dash.ui")
 
-TICK = 0.05  # period of the player's clock [s]
+TICK = 0.05  # period of the players' clock [s]
 STILL_TOLERANCE = 2e-3  # still-rig moves below this [rad] (and trail moves below this x L) are not sent
-JOIN_TIMEOUT = 2.0  # stop() waits at most this long [s] for a tick in progress
 MAX_TICK_FAILURES = 20  # distinct tick failures logged at WARNING; repeats and any beyond at DEBUG
 
 #: The playback buttons: stable action id -> label. The first one reads "Play" while paused.
@@ -48,6 +49,9 @@ _PLAY_LABEL = "Play"
 
 #: The controller whose run the rig plays until another is chosen.
 ANIMATED = "lqr"
+
+#: The one clock of every player in this process (issue 14: not a thread per tab).
+CLOCK = Clock(TICK, name="rip-dash-player")
 
 
 class PlaybackPanel:
@@ -95,7 +99,7 @@ class PlaybackPanel:
 
 
 class Player:
-    """Directs the rig: applies the playback state machine's actions on its own thread.
+    """Directs the rig: applies the playback state machine's actions, ticked by :data:`CLOCK`.
 
     Parameters
     ----------
@@ -148,8 +152,7 @@ class Player:
         controls.speed.on_update(lambda _: self.handle(pb.ClipSetting()))
         controls.trail.on_update(lambda _: self.handle(pb.ClipSetting()))
         controls.animate.on_update(lambda _: self._on_animate())
-        self._thread = threading.Thread(target=self._loop, name="rip-dash-player", daemon=True)
-        self._thread.start()
+        CLOCK.join(self)
 
     # ------------------------------------------------------------------ public
     @property
@@ -194,22 +197,21 @@ class Player:
             self.controls.time_slider.max = duration
 
     def tick(self) -> None:
-        """One tick of the clock (the thread calls this every :data:`TICK`)."""
+        """One tick of the clock (:data:`CLOCK` calls this every :data:`TICK`, by :meth:`clock_tick`)."""
         c = self.controls
         event = pb.Tick(self._idle(), self._last_change(), bool(c.loop.value), float(c.speed.value))
         self.handle(event)
 
     def stop(self) -> None:
-        """End the thread (a tick in progress finishes first)."""
+        """Leave the clock (a tick in progress finishes first: it holds the player's lock)."""
         with self._lock:
             self._stopped.set()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(JOIN_TIMEOUT)
+        CLOCK.leave(self)
 
     @property
     def alive(self) -> bool:
-        """True while the thread runs."""
-        return self._thread.is_alive()
+        """True while the clock ticks this player."""
+        return CLOCK.ticking(self)
 
     # ------------------------------------------------------------------ callbacks
     def _on_scrub(self, event: Any) -> None:
@@ -236,16 +238,15 @@ class Player:
             self._state, pb.NewRun(self._version, end), time.perf_counter()
         )  # no actions
 
-    def _loop(self) -> None:
-        while not self._stopped.is_set():
-            start = time.perf_counter()
-            try:
-                self.tick()
-            except Exception as exc:  # a closed connection must not kill the thread noisily
-                if self._stopped.is_set():
-                    return
+    def clock_tick(self) -> None:
+        """:meth:`tick`, for the clock: a failure is logged here, never raised into the clock."""
+        if self._stopped.is_set():
+            return
+        try:
+            self.tick()
+        except Exception as exc:  # a closed connection must not stop the clock noisily
+            if not self._stopped.is_set():
                 self._log_tick_failure(exc)
-            self._stopped.wait(max(0.0, TICK - (time.perf_counter() - start)))
 
     def _log_tick_failure(self, exc: Exception) -> None:
         """WARNING with the traceback the first time a failure is seen, DEBUG when it repeats
