@@ -75,3 +75,16 @@ def test_a_failing_tick_is_a_warning_once_per_distinct_failure(
         "playback tick failed again (ValueError: bad pose)",
     }
     assert all(r.levelno in (logging.DEBUG, logging.WARNING) for r in ours)
+
+
+@pytest.mark.parametrize("modes", [(2,), (2, 1, 0), (0, 2, 1, 2)])
+def test_exactly_one_pendulum_body_is_visible(server: viser.ViserServer, modes: tuple[int, ...]) -> None:
+    """The pendulum is drawn in its mode's colour, one body at a time: a new rig shows the
+    balance body only (it once showed body 0 too, grey and green at the same place), and every
+    later mode change hides the body it replaces."""
+    rig = Rig(server.scene, 0.2, 0.3)
+    for mode in modes:
+        rig.set_pose(0.1, 0.2, mode)
+        assert rig.shown_bodies == tuple(m == mode for m in range(len(rig.shown_bodies)))
+    rig.set_lengths(0.25, 0.35)  # redrawn bodies keep the current mode's colour
+    assert rig.shown_bodies == tuple(m == modes[-1] for m in range(len(rig.shown_bodies)))

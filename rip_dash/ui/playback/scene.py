@@ -441,13 +441,19 @@ class Rig:
         ]
         self.label.position = (0.0, 0.0, PIVOT_HEIGHT + L + 0.08)
 
+    @property
+    def shown_bodies(self) -> tuple[bool, ...]:
+        """Whether each mode's pendulum body is visible (index: mode)."""
+        return tuple(bool(body.visible) for body in self._bodies)
+
     def set_pose(self, theta: float, alpha: float, mode: int) -> None:
         """Pose the still arm and pendulum [rad]; recolour the pendulum when the mode changes."""
         self.arm.wxyz = _quat_z(theta)
         self.pendulum.wxyz = _quat_x(alpha)
         if mode != self._mode:
-            if 0 <= self._mode < len(self._bodies):
-                self._bodies[self._mode].visible = False
+            shown = max(self._mode, 0)  # before the first pose, set_lengths shows body 0
+            if shown != mode and shown < len(self._bodies):
+                self._bodies[shown].visible = False
             self._mode = mode
             if 0 <= mode < len(self._bodies):
                 self._bodies[mode].visible = True
