@@ -1,7 +1,8 @@
-"""A copy of rip_dash/kernel.py before issue 14 split its loop into parts (benchmarks only).
+"""A copy of rip_dash/kernel.py before issue 16 ran every controller as one compensator (benchmarks only).
 
-``benchmarks/bench_sim.py`` times it against the package's kernel in the same run. Not part of
-the package, and not to be imported by it.
+``benchmarks/bench_sim.py`` times it against the package's kernel in the same run, on the record
+layout of that time (:data:`KERNEL_RECORD` below). Not part of the package, and not to be
+imported by it.
 
 The compiled closed loop: one numba kernel runs the plant, the sensors and the controller.
 
@@ -26,16 +27,22 @@ Control structure (the paper's section III-B)
   kicks the pendulum off its exact hanging equilibrium. The motor realises
   ``th''*`` through the inverse of the paper's eq. 22 servo model,
   ``V = (th''* + b_m th') / a_m``.
-* ``balance`` mode: the chosen stabiliser (FSF, LQR or the discrete PID).
+* ``balance`` mode: the chosen stabiliser's law (:class:`rip_dash.controllers.Law`: state
+  feedback for FSF and LQR, or the discrete PID cascade), as the registry
+  :data:`rip_dash.controllers.REGISTRY` declares it.
 * the catch controller switches to ``balance`` when ``|alpha| < enter`` (5 deg)
   and back to ``swing`` (or ``off`` without swing-up) when ``|alpha| > exit``
-  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]``.
+  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`).
 
 The whole loop is one numba-compiled kernel. Its constants travel in one
-structured record, :data:`KERNEL_RECORD`, read by field name and filled by name
-by :func:`rip_dash.simulate.kernel_constants`; controllers and modes are the IntEnums
-:class:`Controller` and :class:`Mode`. Nothing is allocated or looked
-up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
+structured record, :data:`~rip_dash.kernel_record.KERNEL_RECORD` (its contract, in
+:mod:`rip_dash.kernel_record`, which needs no numba), read by field name and filled by name
+by :func:`rip_dash.simulate.kernel_constants`; laws and modes are the IntEnums
+:class:`rip_dash.controllers.Law` and :class:`Mode`. The loop is made of parts, each a
+numba function inlined into it (:func:`measure`, :func:`catch`, the laws
+:func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, :func:`delay_line`,
+:func:`integrate`), so each part reads on its own and the compiled loop is one function.
+Nothing is allocated or looked up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
 carried from step to step and to RK4's stages by exact angle-addition with
 Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
 ``sin``/``cos`` every 256 samples.
@@ -43,16 +50,28 @@ Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
 
 from __future__ import annotations
 
-import functools
 import math
-import struct
-from collections.abc import Callable
-from enum import IntEnum
-from typing import ClassVar
 
 import numpy as np
 from numba import njit
 
+from rip_dash.angles import wrap
+from rip_dash.controllers import Law
+from rip_dash.kernel_record import (
+    CONTROLLERS,
+    DIVERGENCE_RATE,
+    MAX_CATCHES,
+    MODE_BALANCE,
+    MODE_NAMES,
+    MODE_OFF,
+    MODE_SWING,
+    RESYNC_EVERY,
+    VELOCITY_FILTER_WC,
+    Mode,
+    RecordPacker,
+    Status,
+    packer,
+)
 from rip_dash.design import MAX_DELAY_SAMPLES
 from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
 
@@ -67,60 +86,22 @@ __all__ = [
     "MODE_SWING",
     "RESYNC_EVERY",
     "VELOCITY_FILTER_WC",
-    "Controller",
+    "Law",
     "Mode",
     "RecordPacker",
     "Status",
+    "catch",
     "closed_loop",
+    "delay_line",
+    "diverged",
+    "initial_mode",
+    "integrate",
+    "measure",
     "packer",
-    "wrap",
+    "pid_law",
+    "state_feedback_law",
+    "swing_law",
 ]
-
-
-class Controller(IntEnum):
-    """The stabiliser used in balance mode, by the integer the kernel reads."""
-
-    NONE = 0
-    FSF = 1
-    LQR = 2
-    PID = 3
-
-
-class Mode(IntEnum):
-    """What the controller is doing at a sample; the values of :attr:`SimResult.mode`.
-
-    The dashboard colours the rig by these values (``rip_dash.ui.playback.scene.MODE_COLORS``).
-    """
-
-    OFF = 0
-    SWING = 1
-    BALANCE = 2
-
-
-class Status(IntEnum):
-    """How a run ended: the kernel's second return value."""
-
-    OK = 0
-    DIVERGED = 1
-
-
-#: Controller names, lower case, indexed by :class:`Controller`.
-CONTROLLERS: tuple[str, ...] = tuple(c.name.lower() for c in Controller)
-#: Mode names, lower case, indexed by :class:`Mode`.
-MODE_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in Mode)
-MODE_OFF, MODE_SWING, MODE_BALANCE = Mode.OFF, Mode.SWING, Mode.BALANCE
-VELOCITY_FILTER_WC = 2.0 * math.pi * 10.0  # Quanser's high-pass velocity filter [rad/s]
-RESYNC_EVERY = 256  # samples between exact sin/cos of alpha (rotation drift is ~1e-16 a step)
-DIVERGENCE_RATE = 200.0  # |theta_dot| or |alpha_dot| beyond this ends a run [rad/s]; 10x what 10 V can reach
-MAX_CATCHES = 64  # catch times a run records (more catches are counted, not timed)
-
-
-@njit(cache=True)
-def wrap(a):
-    """``a`` wrapped to ``[-pi, pi)`` [rad]."""
-    if -math.pi <= a < math.pi:
-        return a
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
 #: The constants of one run, one named field each, as the compiled kernel reads them
@@ -144,7 +125,7 @@ KERNEL_RECORD = np.dtype(
         ("m_r2", np.float64),  # m r^2, the pendulum mass's inertia about the arm axis [kg m^2]
         ("Vmax", np.float64),  # voltage limit [V]
         # the stabiliser
-        ("controller", np.int64),  # a Controller
+        ("law", np.int64),  # the balance law, a rip_dash.controllers.Law
         ("K", np.float64, (4,)),  # FSF or LQR gain, u = -K x [V/rad, V s/rad]
         ("pid_Ki", np.float64),  # C1(z) = Ki (z - za)(z - zb) / (z (z - 1)) on alpha
         ("pid_za_plus_zb", np.float64),
@@ -180,6 +161,163 @@ KERNEL_RECORD = np.dtype(
 )
 
 
+
+# The parts of the loop. Each is inlined into closed_loop at numba's level
+# (inline="always"), so the compiled loop is the one it was when these were written out in
+# its body: the same operations on the same numbers, under the loop's fastmath flags (whose
+# reassociation may order a sum differently: runs agree with that loop to 1e-12, the stored
+# reference trajectories of tests/test_simulate.py).
+# The noise and the catch times stay in the loop, not in the parts: those two arrays passed
+# into a part added reference counting to every sample (measured: 14 % slower on the 10 s run).
+_PART = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "inline": "always"}
+
+
+@njit(**_PART)
+def measure(k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val):
+    """The sensors at sample ``k``: noise, encoder quantisation and the velocity filter.
+
+    ``n0, n1`` are the sample's noise on theta and alpha [rad], added when ``noisy``.
+    Returns the measured angles ``thm, alm`` [rad], the rates the controller uses
+    ``vth, val`` [rad/s] (the true rates unless quantised, then Quanser's filtered
+    derivative, pole ``beta = exp(-wc dt)``) and the filter's memory ``thm_prev, alm_prev``.
+    """
+    thm, alm = th, al
+    if noisy:
+        thm += n0
+        alm += n1
+    if qstep > 0.0:
+        thm = qstep * math.floor(thm / qstep + 0.5)
+        alm = qstep * math.floor(alm / qstep + 0.5)
+        if k > 0:
+            vth = beta * vth + (1.0 - beta) * (thm - thm_prev) / dt
+            val = beta * val + (1.0 - beta) * (alm - alm_prev) / dt
+        thm_prev, alm_prev = thm, alm
+    else:
+        vth, val = thd, ald
+    return thm, alm, vth, val, thm_prev, alm_prev
+
+
+@njit(**_PART)
+def initial_mode(law, al, swing, cin, cout):
+    """The mode at the start: balance inside the catch window (the exit angle without swing-up)."""
+    if law == Law.OFF:
+        return Mode.OFF
+    if abs(wrap(al)) < cout and not swing:
+        return Mode.BALANCE
+    if abs(wrap(al)) < cin:
+        return Mode.BALANCE
+    return Mode.SWING if swing else Mode.OFF
+
+
+@njit(**_PART)
+def catch(mode, alw, cin, cout, swing):
+    """The catch state machine on the measured, wrapped alpha ``alw`` [rad].
+
+    Balance is left beyond ``cout`` (for swing-up, or off without it) and entered within
+    ``cin``. Returns ``(mode, caught)``: ``caught``, balance was entered at this sample (the
+    loop times and counts the catch, and its laws start afresh).
+    """
+    if mode == Mode.BALANCE:
+        if abs(alw) > cout:
+            mode = Mode.SWING if swing else Mode.OFF
+        return mode, False
+    if abs(alw) < cin:
+        return Mode.BALANCE, True
+    return mode, False
+
+
+@njit(**_PART)
+def state_feedback_law(V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase):
+    """``u = -K x`` (and, discrete, ``-K_past [u(k-n), ..., u(k-1)]``) every ``fb_every`` samples.
+
+    ``V`` is held between the law's samples; ``fphase`` counts samples since its last one.
+    Returns ``(V, fphase)``.
+    """
+    if fphase == 0:
+        V = -(K[0] * thm + K[1] * alw + K[2] * vth + K[3] * val)
+        for j in range(npast):  # oldest first: u(k - npast), ..., u(k - 1) in fb samples
+            V -= Kpast[j] * hist[(k - (npast - j) * fb_every) % nhist]
+    fphase += 1
+    if fphase == fb_every:
+        fphase = 0
+    return V, fphase
+
+
+@njit(**_PART)
+def pid_law(V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every):
+    """The discrete PID cascade every ``pid_every`` samples, ``V`` held between them.
+
+    ``C1(z) = Ki (z - za)(z - zb) / (z (z - 1))`` on alpha (``s1 = za + zb``,
+    ``p1 = za zb``) and ``C2(z) = Ko (z - zc) / z`` on theta; memory ``u1_{k-1}``,
+    ``alpha_{k-1}``, ``alpha_{k-2}``, ``theta_{k-1}``. Returns ``(V, u1p, a1, a2, t1, phase)``.
+    """
+    if phase == 0:
+        u1 = u1p + Ki * (alw - s1 * a1 + p1 * a2)
+        u2 = Ko * (thm - zc * t1)
+        u1p, a2, a1, t1 = u1, a1, alw, thm
+        V = -(u1 + u2)
+    phase += 1
+    if phase == pid_every:
+        phase = 0
+    return V, u1p, a1, a2, t1, phase
+
+
+@njit(**_PART)
+def swing_law(cal, thm, vth, val, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m):
+    """The energy swing-up's voltage [V] (module docstring), ``cal = cos(alpha)``."""
+    E = 0.5 * c * val * val - b * cal * vth * val + 0.5 * mr2 * vth * vth + d * (cal - 1.0)
+    sg = 1.0 if val * cal >= 0.0 else -1.0
+    acc = mu * (Er - E) * sg
+    acc = min(max(acc, -amax), amax) - kc * thm - kcd * vth
+    return (acc + b_m * vth) / a_m
+
+
+@njit(**_PART)
+def delay_line(k, V, hist, nhist, delay):
+    """Record the commanded ``V`` at sample ``k``; return the one applied, made ``delay`` samples ago.
+
+    0 V (never written) while ``k < delay``; without delay or past-voltage gains, ``V`` itself.
+    """
+    if nhist > 1:
+        hist[k % nhist] = V
+        return hist[(k - delay) % nhist]
+    return V
+
+
+@njit(**_PART)
+def integrate(mid, th, al, thd, ald, s_al, c_al, Va, h, nsub, pc, friction):
+    """One sample period, ``nsub`` classical RK4 steps of ``h`` [s], the applied ``Va`` held.
+
+    With ``friction`` (``Tc`` [N m]) Karnopp's stick/slip step; ``None``: none (numba prunes
+    the branch, so a frictionless kernel has no switch). Returns the new
+    ``(th, al, thd, ald, s_al, c_al)``.
+    """
+    for _ in range(nsub):
+        if friction is None:
+            dth, dal, s_al, c_al, thd, ald = rk4_step(mid, thd, ald, s_al, c_al, pc.K1 * Va, h, pc)
+        else:
+            dth, dal, s_al, c_al, thd, ald = stick_slip_step(mid, thd, ald, s_al, c_al, Va, h, pc, friction)
+        th += dth
+        al += dal
+    return th, al, thd, ald, s_al, c_al
+
+
+@njit(**_PART)
+def diverged(thd, ald):
+    """The rates are not finite or beyond :data:`DIVERGENCE_RATE`.
+
+    An ``if`` returning True or False, not the value of the ``or``: that compiles to a
+    branch instead of a ``select`` in the loop (2 % on the 10 s run).
+    """
+    if (
+        not (math.isfinite(thd) and math.isfinite(ald))
+        or abs(thd) > DIVERGENCE_RATE
+        or abs(ald) > DIVERGENCE_RATE
+    ):
+        return True
+    return False
+
+
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
 def closed_loop(record, noise, X, U, M, catches, friction):
     """Integrate the closed loop described by ``record[0]`` (a :data:`KERNEL_RECORD`).
@@ -189,12 +327,13 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     once per case and prunes the branch not taken, so a frictionless run pays nothing for
     the stick/slip switch (``rip_dash.model.stick_slip_step``). Writes
     ``X, U, M`` (n + 1 rows) and ``catches``; returns (samples written, status, catches).
+    The balance law is the record's ``law`` (a :class:`rip_dash.controllers.Law`).
     """
     cs = record[0]
     n, dt, nsub, mid = cs.n, cs.dt, cs.substeps, cs.model
     pc = PlantCoefficients(a=cs.a, b=cs.b, c=cs.c, d=cs.d, K1=cs.K1, p=cs.p, Bp=cs.Bp)
     b, c, d, mr2, vmax = cs.b, cs.c, cs.d, cs.m_r2, cs.Vmax
-    ctrl = cs.controller
+    law = cs.law
     K = cs.K  # u = -K x
     Ki, s1, p1, Ko, zc, pid_every = (
         cs.pid_Ki, cs.pid_za_plus_zb, cs.pid_za_zb, cs.pid_Ko, cs.pid_zc, cs.pid_every,
@@ -212,8 +351,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     th, al, thd, ald = cs.x0[0], cs.x0[1], cs.x0[2], cs.x0[3]
     h = dt / nsub
     beta = math.exp(-VELOCITY_FILTER_WC * dt)
-    # measurement memory
-    thm_prev, alm_prev = th, al
+    thm_prev, alm_prev = th, al  # measurement memory
     vth, val = thd, ald
     # PID memory u1_{k-1}, alpha_{k-1}, alpha_{k-2}, theta_{k-1}: zero when the PID starts,
     # as a discrete transfer function switched on from rest; phase counts samples
@@ -221,15 +359,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     phase = 0
     V = 0.0
     ncatch = 0
-    if ctrl == Controller.NONE:
-        mode = Mode.OFF
-    elif abs(wrap(al)) < cout and not swing:
-        mode = Mode.BALANCE
-    elif abs(wrap(al)) < cin:
-        mode = Mode.BALANCE
-    else:
-        mode = Mode.SWING if swing else Mode.OFF
-    status = Status.OK
+    mode = initial_mode(law, al, swing, cin, cout)
     noisy = noise.shape[0] > 1
     clean = not noisy and qstep == 0.0  # the controller sees the true state
     s_al, c_al = math.sin(al), math.cos(al)
@@ -238,133 +368,44 @@ def closed_loop(record, noise, X, U, M, catches, friction):
             ald += imp
         if k % RESYNC_EVERY == 0 or k == imp_k:
             s_al, c_al = math.sin(al), math.cos(al)  # else carried by `rotate` from the last step
-        # --- measure
-        thm, alm = th, al
+        n0 = n1 = 0.0  # the sample's noise, read here (arrays stay out of the parts)
         if noisy:
-            thm += noise[k, 0]
-            alm += noise[k, 1]
-        if qstep > 0.0:
-            thm = qstep * math.floor(thm / qstep + 0.5)
-            alm = qstep * math.floor(alm / qstep + 0.5)
-            if k > 0:
-                vth = beta * vth + (1.0 - beta) * (thm - thm_prev) / dt
-                val = beta * val + (1.0 - beta) * (alm - alm_prev) / dt
-            thm_prev, alm_prev = thm, alm
-        else:
-            vth, val = thd, ald
+            n0, n1 = noise[k, 0], noise[k, 1]
+        thm, alm, vth, val, thm_prev, alm_prev = measure(
+            k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val
+        )
         alw = wrap(alm)
-        # --- catch controller
-        if ctrl != Controller.NONE:
-            if mode == Mode.BALANCE:
-                if abs(alw) > cout:
-                    mode = Mode.SWING if swing else Mode.OFF
-            elif abs(alw) < cin:
-                mode = Mode.BALANCE
+        if law != Law.OFF:
+            mode, caught = catch(mode, alw, cin, cout, swing)
+            if caught:  # the laws start afresh
                 if ncatch < catches.size:
                     catches[ncatch] = k * dt
                 ncatch += 1
                 u1p, a1, a2, t1 = 0.0, 0.0, 0.0, 0.0
                 phase = 0
                 fphase = 0
-        # --- control law
         if mode == Mode.BALANCE:
-            if ctrl == Controller.PID:
-                if phase == 0:
-                    u1 = u1p + Ki * (alw - s1 * a1 + p1 * a2)
-                    u2 = Ko * (thm - zc * t1)
-                    u1p, a2, a1, t1 = u1, a1, alw, thm
-                    V = -(u1 + u2)
-                phase += 1
-                if phase == pid_every:
-                    phase = 0
-            else:
-                if fphase == 0:
-                    V = -(K[0] * thm + K[1] * alw + K[2] * vth + K[3] * val)
-                    for j in range(npast):  # oldest first: u(k - npast), ..., u(k - 1) in fb samples
-                        V -= Kpast[j] * hist[(k - (npast - j) * fb_every) % nhist]
-                fphase += 1
-                if fphase == fb_every:
-                    fphase = 0
+            if law == Law.PID:
+                V, u1p, a1, a2, t1, phase = pid_law(
+                    V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every
+                )
+            else:  # Law.STATE_FEEDBACK
+                V, fphase = state_feedback_law(
+                    V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase
+                )
         elif mode == Mode.SWING:
             cal = c_al if clean else math.cos(alw)
-            E = 0.5 * c * val * val - b * cal * vth * val + 0.5 * mr2 * vth * vth + d * (cal - 1.0)
-            sg = 1.0 if val * cal >= 0.0 else -1.0
-            acc = mu * (Er - E) * sg
-            acc = min(max(acc, -amax), amax) - kc * thm - kcd * vth
-            V = (acc + b_m * vth) / a_m
+            V = swing_law(cal, thm, vth, val, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m)
         else:
             V = 0.0
         V = min(max(V, -vmax), vmax)
-        Va = V  # applied
-        if nhist > 1:
-            hist[k % nhist] = V
-            Va = hist[(k - delay) % nhist]  # 0 V (never written) while k < delay
+        Va = delay_line(k, V, hist, nhist, delay)  # applied
         X[k, 0], X[k, 1], X[k, 2], X[k, 3] = th, al, thd, ald
         U[k] = Va
         M[k] = mode
         if k == n:
             break
-        # --- integrate one sample period, the applied Va held (classical RK4; with Tc, Karnopp's stick/slip)
-        for _ in range(nsub):
-            if friction is None:  # numba prunes the other branch: two compiled kernels
-                dth, dal, s_al, c_al, thd, ald = rk4_step(mid, thd, ald, s_al, c_al, pc.K1 * Va, h, pc)
-            else:
-                dth, dal, s_al, c_al, thd, ald = stick_slip_step(
-                    mid, thd, ald, s_al, c_al, Va, h, pc, friction
-                )
-            th += dth
-            al += dal
-        if (
-            not (math.isfinite(thd) and math.isfinite(ald))
-            or abs(thd) > DIVERGENCE_RATE
-            or abs(ald) > DIVERGENCE_RATE
-        ):
-            status = Status.DIVERGED
-            return k + 1, status, ncatch
-    return n + 1, status, ncatch
-
-
-class RecordPacker:
-    """Packs keyword arguments, one per field of ``dtype``, into a one-element record.
-
-    ``pack(**fields)`` takes exactly the field names of ``dtype`` as keyword-only
-    arguments (a missing or unknown one is a ``TypeError``, a bug) and lays the values
-    out at the field offsets with one ``struct`` call. The function is generated from
-    the dtype, as :func:`collections.namedtuple` generates its class: 4 us where filling
-    a numpy record field by field took 40 us and ``np.array([...], dtype)`` 8 to 16 us
-    (this kernel's record, warm; a cold interpreter after a kernel run pays about twice).
-    """
-
-    _CODES: ClassVar[dict[str, tuple[str, int]]] = {"i": ("q", 8), "f": ("d", 8), "b": ("?", 1)}
-
-    def __init__(self, dtype: np.dtype) -> None:
-        names = dtype.names or ()
-        if not all(name.isidentifier() for name in names):
-            raise RuntimeError(f"kernel record fields must be identifiers, got {names}")
-        fmt, pos, args = "=", 0, []
-        for name in names:
-            field, offset = dtype.fields[name][:2]
-            elem, shape = field.subdtype if field.subdtype else (field, ())
-            code, size = self._CODES.get(elem.kind, ("", 0))
-            if elem.itemsize != size:
-                raise RuntimeError(f"kernel record field {name!r} must be int64, float64 or bool")
-            count = math.prod(shape)
-            fmt += "x" * (offset - pos) + code * count
-            args += [f"{name}[{i}]" for i in range(count)] if shape else [name]
-            pos = offset + field.itemsize
-        source = (
-            f"def pack(*, {', '.join(names)}):\n"
-            f"    return frombuffer(bytearray(pack_struct({', '.join(args)})), dtype=dtype)\n"
-        )
-        namespace = {
-            "frombuffer": np.frombuffer,
-            "pack_struct": struct.Struct(fmt + "x" * (dtype.itemsize - pos)).pack,
-            "dtype": dtype,
-        }
-        exec(source, namespace)  # the source holds only the dtype's field names (identifiers)
-        self.pack: Callable[..., np.ndarray] = namespace["pack"]
-
-
-@functools.lru_cache(maxsize=8)
-def packer(dtype: np.dtype) -> RecordPacker:
-    return RecordPacker(dtype)
+        th, al, thd, ald, s_al, c_al = integrate(mid, th, al, thd, ald, s_al, c_al, Va, h, nsub, pc, friction)
+        if diverged(thd, ald):
+            return k + 1, Status.DIVERGED, ncatch
+    return n + 1, Status.OK, ncatch

@@ -9,11 +9,11 @@ record) and skips the slow baselines.
 The workload is the issue's: one 10 s closed-loop run, energy swing-up from
 hanging at rest plus the LQR stabiliser, controller at 1 kHz, ``paper`` model.
 
-Kernel before and after (issue 14)
+Kernel before and after (issue 16)
 ----------------------------------
-``benchmarks/_kernel_before.py`` is the compiled loop as it was before it was split into
-inlined parts (:mod:`rip_dash.kernel`). Both kernels run the same workload on the same
-record (the old one under its old field name ``controller``), interleaved (the order
+``benchmarks/_kernel_before.py`` is the compiled loop as it was before every controller ran
+as one discrete compensator (:mod:`rip_dash.kernel`). Both kernels run the same workload on
+the same record (the old one on its own layout, without the compensator's fields), interleaved (the order
 alternating each repetition) so drift of the machine load falls on both; the medians and
 their ratio are printed, with the largest difference of the two trajectories.
 
@@ -178,12 +178,10 @@ def python_control(d, x0):
 
 
 def old_record(record: np.ndarray, controller: str) -> np.ndarray:
-    """The record of ``_kernel_before``: the same constants, ``controller`` for ``law``."""
+    """The record of ``_kernel_before``: the same constants, without the compensator's fields."""
     old = np.zeros(1, dtype=_kernel_before.KERNEL_RECORD)
     for name in old.dtype.names:
-        if name != "controller":
-            old[name] = record[name]
-    old["controller"] = _kernel_before.Controller[controller.upper()]
+        old[name] = record[name]
     return old
 
 
@@ -216,7 +214,7 @@ def kernel_before_after(record: np.ndarray, controller: str, repeat: int) -> dic
 
 def print_before_after(ba: dict[str, float], repeat: int) -> None:
     print(
-        f"kernel before the split {ba['before'] * 1e3:.3f} ms, after {ba['after'] * 1e3:.3f} ms"
+        f"kernel before issue 16 {ba['before'] * 1e3:.3f} ms, after {ba['after'] * 1e3:.3f} ms"
         f" (after/before {ba['ratio']:.3f}, medians of {repeat} interleaved);"
         f" trajectories differ by at most {ba['max_diff']:.1e}"
     )

@@ -53,6 +53,7 @@ from rip_dash.angles import wrap
 from rip_dash.controllers import Law
 from rip_dash.kernel_record import (
     CONTROLLERS,
+    MAX_COMP_STATES,
     DIVERGENCE_RATE,
     KERNEL_RECORD,
     MAX_CATCHES,
@@ -62,6 +63,7 @@ from rip_dash.kernel_record import (
     MODE_SWING,
     RESYNC_EVERY,
     VELOCITY_FILTER_WC,
+    Comp,
     Mode,
     RecordPacker,
     Status,
@@ -71,6 +73,7 @@ from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_ste
 
 __all__ = [
     "CONTROLLERS",
+    "MAX_COMP_STATES",
     "DIVERGENCE_RATE",
     "KERNEL_RECORD",
     "MAX_CATCHES",
@@ -80,12 +83,15 @@ __all__ = [
     "MODE_SWING",
     "RESYNC_EVERY",
     "VELOCITY_FILTER_WC",
+    "Comp",
     "Law",
     "Mode",
     "RecordPacker",
     "Status",
     "catch",
     "closed_loop",
+    "compensator_output",
+    "compensator_update",
     "delay_line",
     "diverged",
     "initial_mode",
@@ -109,13 +115,14 @@ _PART = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "inline": 
 
 
 @njit(**_PART)
-def measure(k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val):
+def measure(k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val, filt=None):
     """The sensors at sample ``k``: noise, encoder quantisation and the velocity filter.
 
     ``n0, n1`` are the sample's noise on theta and alpha [rad], added when ``noisy``.
-    Returns the measured angles ``thm, alm`` [rad], the rates the controller uses
-    ``vth, val`` [rad/s] (the true rates unless quantised, then Quanser's filtered
-    derivative, pole ``beta = exp(-wc dt)``) and the filter's memory ``thm_prev, alm_prev``.
+    Returns the measured angles ``thm, alm`` [rad], the rates ``vth, val`` [rad/s] (the true
+    rates, or with ``filt`` Quanser's filtered derivative of the measured angles, pole
+    ``beta = exp(-wc dt)``; ``filt`` None: when quantised) and the filter's memory
+    ``thm_prev, alm_prev``.
     """
     thm, alm = th, al
     if noisy:
@@ -124,6 +131,9 @@ def measure(k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_p
     if qstep > 0.0:
         thm = qstep * math.floor(thm / qstep + 0.5)
         alm = qstep * math.floor(alm / qstep + 0.5)
+    if filt is None:
+        filt = qstep > 0.0
+    if filt:
         if k > 0:
             vth = beta * vth + (1.0 - beta) * (thm - thm_prev) / dt
             val = beta * val + (1.0 - beta) * (alm - alm_prev) / dt
@@ -199,6 +209,35 @@ def pid_law(V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every):
 
 
 @njit(**_PART)
+def compensator_output(x, n, C, D, RC, RD, y0, y1):
+    """``u = C x + D y`` [V] and the estimated rates ``RC x + RD y`` [rad/s] of the compensator.
+
+    ``x`` its state (the first ``n`` entries used), ``y = [y0, y1]`` the measured angles [rad].
+    Returns ``(u, rate_theta, rate_alpha)``.
+    """
+    u = D[0] * y0 + D[1] * y1
+    r0 = RD[0, 0] * y0 + RD[0, 1] * y1
+    r1 = RD[1, 0] * y0 + RD[1, 1] * y1
+    for i in range(n):
+        u += C[i] * x[i]
+        r0 += RC[0, i] * x[i]
+        r1 += RC[1, i] * x[i]
+    return u, r0, r1
+
+
+@njit(**_PART)
+def compensator_update(x, xn, n, A, B, E, y0, y1, dv):
+    """``x <- A x + B y + E dv`` in place (``xn`` scratch): ``dv`` the voltage sent less its ``u`` [V]."""
+    for i in range(n):
+        s = B[i, 0] * y0 + B[i, 1] * y1 + E[i] * dv
+        for j in range(n):
+            s += A[i, j] * x[j]
+        xn[i] = s
+    for i in range(n):
+        x[i] = xn[i]
+
+
+@njit(**_PART)
 def swing_law(cal, thm, vth, val, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m):
     """The energy swing-up's voltage [V] (module docstring), ``cal = cos(alpha)``."""
     E = 0.5 * c * val * val - b * cal * vth * val + 0.5 * mr2 * vth * vth + d * (cal - 1.0)
@@ -263,22 +302,29 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     once per case and prunes the branch not taken, so a frictionless run pays nothing for
     the stick/slip switch (``rip_dash.model.stick_slip_step``). Writes
     ``X, U, M`` (n + 1 rows) and ``catches``; returns (samples written, status, catches).
-    The balance law is the record's ``law`` (a :class:`rip_dash.controllers.Law`).
+    The controller is the record's compensator (``comp``, a :class:`Comp`: the PID, or state
+    feedback on an estimator), or state feedback on the exact state (``Comp.NONE``, ``law``
+    a :class:`rip_dash.controllers.Law`), with the swing-up, the catch and saturation.
     """
     cs = record[0]
     n, dt, nsub, mid = cs.n, cs.dt, cs.substeps, cs.model
     pc = PlantCoefficients(a=cs.a, b=cs.b, c=cs.c, d=cs.d, K1=cs.K1, p=cs.p, Bp=cs.Bp)
     b, c, d, mr2, vmax = cs.b, cs.c, cs.d, cs.m_r2, cs.Vmax
     law = cs.law
-    K = cs.K  # u = -K x
-    Ki, s1, p1, Ko, zc, pid_every = (
-        cs.pid_Ki, cs.pid_za_plus_zb, cs.pid_za_zb, cs.pid_Ko, cs.pid_zc, cs.pid_every,
-    )  # fmt: skip
+    K = cs.K  # u = -K x on the exact state (Comp.NONE)
     swing = cs.swingup
     mu, Er, amax, kc, kcd = cs.energy_gain, cs.energy_target, cs.accel_max, cs.centring, cs.centring_damping
     a_m, b_m, cin, cout = cs.a_m, cs.b_m, cs.catch_enter, cs.catch_exit
     imp_k, imp, qstep = cs.impulse_sample, cs.impulse, cs.encoder_step
     fb_every, Kpast, npast, delay = cs.fb_every, cs.K_past, cs.n_past, cs.delay_steps
+    comp, nc, c_every = cs.comp, cs.comp_n, cs.comp_every
+    cA, cB, cC, cD, cE, cshift = cs.comp_A, cs.comp_B, cs.comp_C, cs.comp_D, cs.comp_E, cs.comp_shift
+    cRC, cRD = cs.comp_rate_C, cs.comp_rate_D
+    filt, swing_filt = cs.rate_filter, cs.swing_on_filter
+    xc = np.zeros(MAX_COMP_STATES)  # the compensator's state, and its update's scratch
+    xn = np.zeros(MAX_COMP_STATES)
+    cphase = 0  # samples since the compensator's last sample
+    off_last = 0.0  # wrap(alpha) - alpha at the compensator's last sample [rad]
     # commanded voltages of the last nhist samples, a ring indexed by k % nhist: the delay
     # line (applied at k: made at k - delay) and the augmented law's past inputs
     nhist = max(delay, npast * fb_every) + 1
@@ -286,13 +332,9 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     fphase = 0  # samples since the last FSF/LQR sample
     th, al, thd, ald = cs.x0[0], cs.x0[1], cs.x0[2], cs.x0[3]
     h = dt / nsub
-    beta = math.exp(-VELOCITY_FILTER_WC * dt)
+    beta = cs.rate_beta
     thm_prev, alm_prev = th, al  # measurement memory
     vth, val = thd, ald
-    # PID memory u1_{k-1}, alpha_{k-1}, alpha_{k-2}, theta_{k-1}: zero when the PID starts,
-    # as a discrete transfer function switched on from rest; phase counts samples
-    u1p, a1, a2, t1 = 0.0, 0.0, 0.0, 0.0
-    phase = 0
     V = 0.0
     ncatch = 0
     mode = initial_mode(law, al, swing, cin, cout)
@@ -308,27 +350,52 @@ def closed_loop(record, noise, X, U, M, catches, friction):
         if noisy:
             n0, n1 = noise[k, 0], noise[k, 1]
         thm, alm, vth, val, thm_prev, alm_prev = measure(
-            k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val
+            k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val, filt
         )
         alw = wrap(alm)
         if law != Law.OFF:
             mode, caught = catch(mode, alw, cin, cout, swing)
-            if caught:  # the laws start afresh
+            if caught:
                 if ncatch < catches.size:
                     catches[ncatch] = k * dt
                 ncatch += 1
-                u1p, a1, a2, t1 = 0.0, 0.0, 0.0, 0.0
-                phase = 0
-                fphase = 0
-        if mode == Mode.BALANCE:
-            if law == Law.PID:
-                V, u1p, a1, a2, t1, phase = pid_law(
-                    V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every
-                )
-            else:  # Law.STATE_FEEDBACK
-                V, fphase = state_feedback_law(
-                    V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase
-                )
+                fphase = 0  # the exact-state law starts afresh
+                if comp == Comp.BALANCE:  # ... and so does the PID, from rest
+                    cphase = 0
+                    off_last = alw - alm
+                    for i in range(nc):
+                        xc[i] = 0.0
+                elif comp == Comp.ALWAYS and swing_filt:  # the estimator starts from the filter's state
+                    xc[0], xc[1], xc[2], xc[3] = thm, alw, vth, val
+        if comp == Comp.ALWAYS or (comp == Comp.BALANCE and mode == Mode.BALANCE):
+            if k == 0:
+                for i in range(nc):
+                    xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
+                off_last = alw - alm
+            if cphase == 0:
+                off = alw - alm
+                if off != off_last:  # alpha's wrap moved by a turn: the state follows (compensator.py)
+                    for i in range(nc):
+                        xc[i] += (off - off_last) * cshift[i]
+                    off_last = off
+                u, r0, r1 = compensator_output(xc, nc, cC, cD, cRC, cRD, thm, alw)
+                if mode == Mode.BALANCE:
+                    V = u
+                elif mode == Mode.SWING:
+                    if swing_filt:
+                        r0, r1 = vth, val
+                    V = swing_law(math.cos(alw), thm, r0, r1, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m)
+                else:
+                    V = 0.0
+                V = min(max(V, -vmax), vmax)
+                compensator_update(xc, xn, nc, cA, cB, cE, thm, alw, V - u)
+            cphase += 1
+            if cphase == c_every:
+                cphase = 0
+        elif mode == Mode.BALANCE:  # Law.STATE_FEEDBACK on the exact rates
+            V, fphase = state_feedback_law(
+                V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase
+            )
         elif mode == Mode.SWING:
             cal = c_al if clean else math.cos(alw)
             V = swing_law(cal, thm, vth, val, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m)

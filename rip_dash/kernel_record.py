@@ -22,8 +22,10 @@ from rip_dash.design import MAX_DELAY_SAMPLES
 
 __all__ = [
     "CONTROLLERS",
+    "Comp",
     "DIVERGENCE_RATE",
     "KERNEL_RECORD",
+    "MAX_COMP_STATES",
     "MAX_CATCHES",
     "MODELS",
     "MODE_BALANCE",
@@ -62,6 +64,20 @@ class Mode(IntEnum):
     BALANCE = 2
 
 
+class Comp(IntEnum):
+    """When the kernel runs the record's compensator (``comp``).
+
+    ``NONE``: never (no controller, or state feedback on the exact state, ``'true'``);
+    ``BALANCE``: in balance mode only, its state zeroed at each catch (the PID, as a discrete
+    transfer function switched on from rest); ``ALWAYS``: at every one of its samples in every
+    mode, on its own clock (an estimator: the swing-up reads its rates and the catch is bumpless).
+    """
+
+    NONE = 0
+    BALANCE = 1
+    ALWAYS = 2
+
+
 class Status(IntEnum):
     """How a run ended: the kernel's second return value."""
 
@@ -78,6 +94,7 @@ VELOCITY_FILTER_WC = 2.0 * math.pi * 10.0  # Quanser's high-pass velocity filter
 RESYNC_EVERY = 256  # samples between exact sin/cos of alpha (rotation drift is ~1e-16 a step)
 DIVERGENCE_RATE = 200.0  # |theta_dot| or |alpha_dot| beyond this ends a run [rad/s]; 10x what 10 V can reach
 MAX_CATCHES = 64  # catch times a run records (more catches are counted, not timed)
+MAX_COMP_STATES = 4 + MAX_DELAY_SAMPLES  # compensator states: the estimator's 4 and its delay states
 
 
 #: The constants of one run, one named field each, as the compiled kernel reads them
@@ -132,6 +149,25 @@ KERNEL_RECORD = np.dtype(
         ("K_past", np.float64, (MAX_DELAY_SAMPLES,)),  # gains on the past commanded voltages
         ("n_past", np.int64),  # how many: u = -K x - K_past[:n] [u(k-n), ..., u(k-1)] (per fb sample)
         ("delay_steps", np.int64),  # samples from measuring to applying: V applied at k is made at k - this
+        # the controller as one discrete compensator (rip_dash.design.compensator), from
+        # y = [theta, wrap(alpha)] to the voltage: x[j+1] = A x + B y + E (v - u), u = C x + D y,
+        # at every comp_every samples; its first comp_n entries used (Comp says when it runs)
+        ("comp", np.int64),  # a Comp
+        ("comp_n", np.int64),  # its states, at most MAX_COMP_STATES
+        ("comp_every", np.int64),  # samples per compensator sample
+        ("comp_A", np.float64, (MAX_COMP_STATES, MAX_COMP_STATES)),
+        ("comp_B", np.float64, (MAX_COMP_STATES, 2)),  # [1/rad]: y in rad
+        ("comp_C", np.float64, (MAX_COMP_STATES,)),  # [V]
+        ("comp_D", np.float64, (2,)),  # [V/rad]
+        ("comp_E", np.float64, (MAX_COMP_STATES,)),  # its own output heard: v the voltage sent [1/V]
+        ("comp_shift", np.float64, (MAX_COMP_STATES,)),  # added per radian that alpha's wrap offset moves
+        ("comp_x0", np.float64, (MAX_COMP_STATES,)),  # x[0] = comp_x0 + comp_x0_y y[0]
+        ("comp_x0_y", np.float64, (MAX_COMP_STATES, 2)),
+        ("comp_rate_C", np.float64, (2, MAX_COMP_STATES)),  # the estimated rates [rad/s]
+        ("comp_rate_D", np.float64, (2, 2)),  # = comp_rate_C x + comp_rate_D y, for the swing-up
+        ("rate_filter", np.bool_),  # the swing-up and exact law's rates: the filtered derivative (measure)
+        ("rate_beta", np.float64),  # its pole, exp(-wc dt)
+        ("swing_on_filter", np.bool_),  # Comp.ALWAYS: the swing-up's rates from that filter, not the estimator's
     ],
     align=True,
 )

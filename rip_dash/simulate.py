@@ -26,19 +26,25 @@ constants into the kernel's record (:func:`kernel_constants`) and wraps the samp
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rip_dash.controllers import NO_CONTROLLER, REGISTRY, ControllerInfo, Law
 from rip_dash.design import MAX_DELAY_SAMPLES, Designs
+from rip_dash.design.estimator_spec import ESTIMATORS, EstimatorSpec
 from rip_dash.errors import RipDashError
 from rip_dash.kernel_record import (
     CONTROLLERS,
     DIVERGENCE_RATE,
     KERNEL_RECORD,
     MAX_CATCHES,
+    MAX_COMP_STATES,
+    VELOCITY_FILTER_WC,
+    Comp,
     MODE_BALANCE,
     MODE_NAMES,
     MODE_OFF,
@@ -50,6 +56,9 @@ from rip_dash.kernel_record import (
     packer,
 )
 from rip_dash.params import PlantParams
+
+if TYPE_CHECKING:
+    from rip_dash.design.compensator import Compensator
 
 __all__ = [
     "CONTROLLERS",
@@ -136,6 +145,19 @@ class SimSpec:
         FSF/LQR gains: False, the continuous designs held at ``ts_fb``; True, the discrete
         designs at ``ts_fb`` (augmented by the design's ``delay_samples``; see
         :class:`rip_dash.design.DiscreteDesigns` for how the extra gains act).
+    estimator : {'true', 'derivative', 'observer', 'kalman'} or None
+        What gives the FSF/LQR (and, with it, the swing-up) the state
+        (:class:`rip_dash.design.estimator_spec.EstimatorSpec`): ``'true'`` the exact rates
+        with the measured angles (a simulation's idealisation); the others a discrete
+        estimator from the measured angles at ``ts_fb``, run with the law as one compensator
+        (:mod:`rip_dash.design.compensator`) in every mode. None: as before estimators were
+        chosen, ``'true'`` unless ``quantize``, then ``'derivative'``. The presets name theirs
+        (:attr:`rip_dash.params.PresetInfo.estimator`).
+    filter_hz, observer_speed, process_noise : float
+        The estimator's parameters (:class:`~rip_dash.design.estimator_spec.EstimatorSpec`):
+        the derivative's cutoff [Hz], the observer's speed-up, the Kalman filter's
+        input-disturbance variance [V^2]. The Kalman filter's measurement noise is this
+        scenario's (``counts`` when ``quantize``, ``noise_std``).
     """
 
     controller: str = "lqr"
@@ -153,6 +175,10 @@ class SimSpec:
     delay: float = 0.0
     counts: int = ENCODER_COUNTS
     discrete: bool = False
+    estimator: str | None = None
+    filter_hz: float = 10.0
+    observer_speed: float = 2.0
+    process_noise: float = 0.01
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -233,6 +259,31 @@ class SimSpec:
             raise SimError(f"counts must be a whole number of encoder counts/rev in [2, 2^31], got {c!r}")
         if not isinstance(self.discrete, bool):
             raise SimError("discrete must be true or false")
+        if self.estimator is not None and self.estimator not in ESTIMATORS:
+            raise SimError(f"unknown estimator {self.estimator!r}; choose one of: {', '.join(ESTIMATORS)}")
+        try:
+            est = self.estimator_spec  # checks the parameters
+        except RipDashError as exc:
+            raise SimError(str(exc)) from None
+        for name in ("filter_hz", "observer_speed", "process_noise"):
+            object.__setattr__(self, name, getattr(est, name))
+
+    @property
+    def estimator_name(self) -> str:
+        """The estimator the run uses: ``estimator``, or None's ``'true'``/``'derivative'``."""
+        if self.estimator is not None:
+            return self.estimator
+        return "derivative" if self.quantize else "true"
+
+    @property
+    def estimator_spec(self) -> EstimatorSpec:
+        """The run's :class:`~rip_dash.design.estimator_spec.EstimatorSpec` (name resolved)."""
+        return EstimatorSpec(
+            name=self.estimator_name,
+            filter_hz=self.filter_hz,
+            observer_speed=self.observer_speed,
+            process_noise=self.process_noise,
+        )
 
     def replace(self, **changes: Any) -> SimSpec:
         """Copy with some fields changed (validated)."""
@@ -350,6 +401,7 @@ def kernel_constants(
     info = REGISTRY.get(spec.controller)  # None: no controller
     law = Law.OFF if info is None else info.law
     fb_every, K_past, n_past = 1, _NO_PAST, 0
+    comp = _NO_COMP
     if info is None:
         K, pd, su, pid_every = _NO_GAIN, _NO_PID, _NO_SWINGUP, 1  # the controller stays off throughout
     elif designs is None:
@@ -373,10 +425,19 @@ def kernel_constants(
                 )
         if law is Law.STATE_FEEDBACK:
             K, fb_every, K_past, n_past = _state_feedback(designs, spec, info)
+            if spec.estimator_name != "true":  # the law runs on the estimator, in the compensator
+                comp = _estimator_fields(designs, spec, fb_every)  # (K, K_past stay, unread)
         else:
             K = _NO_GAIN  # the PID's gains are its own fields
             _check_delay(spec, pd.ts, "the PID sample time ts")
+            comp = _pid_fields(pd, pid_every)
+    filt = law is Law.PID and spec.quantize  # the PID's swing-up: the filtered derivative, as before
+    if comp["comp"] == Comp.ALWAYS and comp["swing_on_filter"]:
+        filt = True
     return packer(dtype).pack(
+        **comp,
+        rate_filter=filt,
+        rate_beta=math.exp(-_swing_filter_wc(spec) * spec.dt),
         n=int(round(spec.duration / spec.dt)),
         dt=spec.dt,
         substeps=spec.substeps,
@@ -418,6 +479,138 @@ def kernel_constants(
         Bp=params.Bp,
         Tc=params.Tc,
     )
+
+
+_NO_COMP: dict[str, Any] = {
+    "comp": Comp.NONE,
+    "comp_n": 0,
+    "comp_every": 1,
+    "comp_A": (0.0,) * MAX_COMP_STATES**2,
+    "comp_B": (0.0,) * (2 * MAX_COMP_STATES),
+    "comp_C": (0.0,) * MAX_COMP_STATES,
+    "comp_D": (0.0, 0.0),
+    "comp_E": (0.0,) * MAX_COMP_STATES,
+    "comp_shift": (0.0,) * MAX_COMP_STATES,
+    "comp_x0": (0.0,) * MAX_COMP_STATES,
+    "comp_x0_y": (0.0,) * (2 * MAX_COMP_STATES),
+    "comp_rate_C": (0.0,) * (2 * MAX_COMP_STATES),
+    "comp_rate_D": (0.0,) * 4,
+    "swing_on_filter": False,
+}
+
+#: Estimators whose swing-up reads the filtered derivative (kernel ``swing_on_filter``); the
+#: estimator itself starts at the catch from the filter's state. See :data:`SWING_ON_FILTER`.
+SWING_ON_FILTER: frozenset[str] = frozenset()
+
+
+def _swing_filter_wc(spec: SimSpec) -> float:
+    """The cutoff of the kernel's own filtered derivative [rad/s]: the spec's, or Quanser's 10 Hz."""
+    return 2.0 * math.pi * spec.filter_hz if spec.estimator is not None else VELOCITY_FILTER_WC
+
+
+def _padded(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` in the top-left corner of zeros of ``shape``, flattened (the record's layout)."""
+    out = np.zeros(shape)
+    out[tuple(slice(0, s) for s in a.shape)] = a
+    return out.ravel()
+
+
+def _comp_matrices(comp: Compensator) -> dict[str, Any]:
+    """The record fields of a compensator's matrices (padded to :data:`MAX_COMP_STATES`)."""
+    m = MAX_COMP_STATES
+    return {
+        "comp_n": comp.n_states,
+        "comp_A": _padded(comp.Ac, (m, m)),
+        "comp_B": _padded(comp.Bc, (m, 2)),
+        "comp_C": _padded(comp.Cc[0], (m,)),
+        "comp_D": comp.Dc[0],
+        "comp_E": _padded(comp.Ec, (m,)),
+        "comp_shift": _padded(comp.alpha_shift / (2.0 * math.pi), (m,)),
+    }
+
+
+def _pid_fields(pd: Any, every: int) -> dict[str, Any]:
+    """The PID cascade as the record's compensator (:func:`rip_dash.design.compensator.pid_compensator`)."""
+    from rip_dash.design.compensator import pid_compensator
+
+    return {**_NO_COMP, **_comp_matrices(pid_compensator(pd)), "comp": Comp.BALANCE, "comp_every": every}
+
+
+def _estimator_fields(designs: Designs, spec: SimSpec, every: int) -> dict[str, Any]:
+    """State feedback on ``spec``'s estimator as the record's compensator, run in every mode."""
+    comp = _compensator_for(designs, spec)
+    m = MAX_COMP_STATES
+    x0 = np.array(spec.x0)
+    x0[1] = -math.remainder(-x0[1], 2.0 * math.pi)  # wrapped to (-pi, pi], as the kernel wraps
+    start = comp.initial_state(x0[:2], x0)
+    start_y = np.zeros((m, 2))
+    if comp.estimator == "derivative":  # e[0] = [y[0], v0 / beta]: the angles as first measured
+        start[:2] = 0.0
+        start_y[0, 0] = start_y[1, 1] = 1.0
+    return {
+        **_NO_COMP,
+        **_comp_matrices(comp),
+        "comp": Comp.ALWAYS,
+        "comp_every": every,
+        "comp_x0": _padded(start, (m,)),
+        "comp_x0_y": start_y.ravel(),
+        "comp_rate_C": _padded(comp.Cx[2:4], (2, m)),
+        "comp_rate_D": comp.Dx[2:4].ravel(),
+        "swing_on_filter": comp.estimator in SWING_ON_FILTER,
+    }
+
+
+_COMPENSATORS: OrderedDict[tuple[Any, ...], Compensator] = OrderedDict()
+_COMPENSATORS_LOCK = threading.Lock()
+
+
+def _compensator_for(designs: Designs, spec: SimSpec) -> Compensator:
+    """:func:`rip_dash.design.compensator.compensator` of the run, cached (a sweep reuses one design)."""
+    from rip_dash.design.compensator import compensator
+
+    info = REGISTRY[spec.controller]
+    sf = getattr(designs.discrete if spec.discrete else designs, info.discrete if spec.discrete else info.design)
+    delay = int(round(spec.delay / designs.spec.ts_fb))
+    if not spec.discrete and delay > MAX_DELAY_SAMPLES:
+        raise SimError(
+            f"an estimator carries at most {MAX_DELAY_SAMPLES} samples of delay, got {delay} samples of "
+            f"ts_fb = {designs.spec.ts_fb:g} s: shorten the delay or use the 'true' estimator"
+        )
+    counts = spec.counts if spec.quantize else None
+    key = (
+        designs.A.tobytes(),
+        designs.B.tobytes(),
+        np.asarray(sf.K, dtype=float).tobytes(),
+        np.asarray(getattr(designs, info.design).poles).tobytes(),
+        designs.spec.ts_fb,
+        spec.controller,
+        spec.discrete,
+        delay,
+        counts,
+        spec.noise_std,
+        spec.estimator_spec,
+    )
+    with _COMPENSATORS_LOCK:
+        hit = _COMPENSATORS.get(key)
+    if hit is not None:
+        return hit
+    try:
+        comp = compensator(
+            designs,
+            spec.controller,
+            spec.estimator_spec,
+            discrete=spec.discrete,
+            delay=None if spec.discrete else delay,
+            counts=counts,
+            noise_std=spec.noise_std,
+        )
+    except RipDashError as exc:
+        raise SimError(f"estimator {spec.estimator_name!r}: {exc}") from None
+    with _COMPENSATORS_LOCK:
+        _COMPENSATORS[key] = comp
+        while len(_COMPENSATORS) > 64:
+            _COMPENSATORS.popitem(last=False)
+    return comp
 
 
 def _state_feedback(designs: Designs, spec: SimSpec, info: ControllerInfo) -> tuple[Any, int, Any, int]:

@@ -515,9 +515,11 @@ def _angle_readout(designs, spec: SimSpec, gain: tuple[float, float, float, floa
 
 @pytest.mark.parametrize("counts", [4096, 2048, 360, 64])
 def test_quantisation_puts_measured_angles_on_multiples_of_2pi_over_counts(designs, counts):
-    """With u = -theta_measured (and then -alpha_measured) every voltage is a whole number of counts."""
+    """With u = -theta_measured (and then -alpha_measured) every voltage is a whole number of counts.
+
+    The exact-state law (``'true'``) reads the measured angles; its gain is the record's ``K``."""
     x0 = (0.3, math.radians(10), 1.0, -0.5)
-    spec = SimSpec(x0=x0, duration=0.5, quantize=True, counts=counts, noise_std=1e-3, seed=1)
+    spec = SimSpec(x0=x0, duration=0.5, quantize=True, counts=counts, noise_std=1e-3, seed=1, estimator="true")
     step = 2 * math.pi / counts
     for gain in ((-1.0, 0.0, 0.0, 0.0), (0.0, -1.0, 0.0, 0.0)):
         u = _angle_readout(designs, spec, gain)
@@ -560,6 +562,16 @@ def test_bad_delay_and_counts_raise_one_line(changes, match):
     assert "\n" not in str(info.value)
 
 
+#: The state's tolerance of a stored scenario against this kernel [rad, rad/s], 1e-12 unless
+#: listed. ``lqr_quantised_noisy`` now runs its filtered derivative as the compensator's
+#: matrix-vector products (issue 16), which round differently from the old filter's
+#: ``beta v + (1 - beta) (y - y_prev) / dt``: its voltages agree to 2e-14 V at every sample
+#: and no count differs, but a perturbation smaller than a count never reaches the quantised
+#: law, so it grows at the upright pendulum's unstable pole (twice every 0.1 s) to 3e-9 at
+#: 2 s (measured against the old kernel, benchmarks/_kernel_before.py).
+REFERENCE_STATE_TOL = {"lqr_quantised_noisy": 1e-8}
+
+
 @pytest.mark.parametrize("name", list(kernel_reference.SCENARIOS))
 def test_runs_match_the_stored_reference_trajectories(name):
     """Each scenario's run equals the stored one (tests/kernel_reference.py) to 1e-12: the
@@ -568,7 +580,8 @@ def test_runs_match_the_stored_reference_trajectories(name):
     r = kernel_reference.run(name)
     assert r.t.size == int(ref[f"{name}.n"])
     k = kernel_reference.kept(r.t.size)
-    np.testing.assert_allclose(r.x[k], ref[f"{name}.x"], rtol=0, atol=1e-12)
+    tol = REFERENCE_STATE_TOL.get(name, 1e-12)
+    np.testing.assert_allclose(r.x[k], ref[f"{name}.x"], rtol=0, atol=tol)
     np.testing.assert_allclose(r.u[k], ref[f"{name}.u"], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(r.mode[k], ref[f"{name}.mode"])
     np.testing.assert_allclose(r.catch_times, ref[f"{name}.catches"], rtol=0, atol=1e-12)
