@@ -57,6 +57,7 @@ from numba import njit
 
 from rip_dash.angles import wrap
 from rip_dash.controllers import Law
+from rip_dash.design import MAX_DELAY_SAMPLES
 from rip_dash.kernel_record import (
     CONTROLLERS,
     DIVERGENCE_RATE,
@@ -72,7 +73,6 @@ from rip_dash.kernel_record import (
     Status,
     packer,
 )
-from rip_dash.design import MAX_DELAY_SAMPLES
 from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
 
 __all__ = [
@@ -159,7 +159,6 @@ KERNEL_RECORD = np.dtype(
     ],
     align=True,
 )
-
 
 
 # The parts of the loop. Each is inlined into closed_loop at numba's level

@@ -53,10 +53,10 @@ from rip_dash.angles import wrap
 from rip_dash.controllers import Law
 from rip_dash.kernel_record import (
     CONTROLLERS,
-    MAX_COMP_STATES,
     DIVERGENCE_RATE,
     KERNEL_RECORD,
     MAX_CATCHES,
+    MAX_COMP_STATES,
     MODE_BALANCE,
     MODE_NAMES,
     MODE_OFF,
@@ -73,10 +73,10 @@ from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_ste
 
 __all__ = [
     "CONTROLLERS",
-    "MAX_COMP_STATES",
     "DIVERGENCE_RATE",
     "KERNEL_RECORD",
     "MAX_CATCHES",
+    "MAX_COMP_STATES",
     "MODE_BALANCE",
     "MODE_NAMES",
     "MODE_OFF",
@@ -90,6 +90,7 @@ __all__ = [
     "Status",
     "catch",
     "closed_loop",
+    "compensated",
     "compensator_output",
     "compensator_update",
     "delay_line",
@@ -99,6 +100,7 @@ __all__ = [
     "measure",
     "packer",
     "pid_law",
+    "restart",
     "state_feedback_law",
     "swing_law",
 ]
@@ -238,6 +240,63 @@ def compensator_update(x, xn, n, A, B, E, y0, y1, dv):
 
 
 @njit(**_PART)
+def restart(cs, xc, cphase, off_last, thm, alm, alw, vth, val):
+    """At a catch: the PID's compensator starts afresh from rest (a transfer function switched on);
+    an estimator that let the swing-up read the filtered derivative starts from the filter's state.
+    Returns ``(cphase, off_last)``.
+    """
+    if cs.comp == Comp.BALANCE:
+        for i in range(cs.comp_n):
+            xc[i] = 0.0
+        return 0, alw - alm
+    if cs.comp == Comp.ALWAYS and cs.swing_on_filter:
+        xc[0], xc[1], xc[2], xc[3] = thm, alw, vth, val
+    return cphase, off_last
+
+
+@njit(**_PART)
+def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, vth, val):
+    """The compensator's sample, every ``comp_every`` samples (``V`` held between them).
+
+    The mode's voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates
+    (or the filter's, ``swing_on_filter``), 0 V off; saturated, and heard by the compensator
+    (``x + E (v - u)``). ``xc`` is its state (``xn`` scratch); at ``k == 0`` it starts at
+    ``comp_x0 + comp_x0_y y[0]``; ``off_last`` is ``wrap(alpha) - alpha`` at its last sample,
+    whose change by a turn shifts the state (:mod:`rip_dash.design.compensator`).
+    Returns ``(V, cphase, off_last)``.
+    """
+    nc = cs.comp_n
+    if k == 0:
+        for i in range(nc):
+            xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
+        off_last = alw - alm
+    if cphase == 0:
+        off = alw - alm
+        if off != off_last:  # alpha's wrap moved by a turn: the state follows
+            for i in range(nc):
+                xc[i] += (off - off_last) * cs.comp_shift[i]
+            off_last = off
+        u, r0, r1 = compensator_output(xc, nc, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw)
+        if mode == Mode.BALANCE:
+            V = u
+        elif mode == Mode.SWING:
+            if cs.swing_on_filter:
+                r0, r1 = vth, val
+            V = swing_law(
+                math.cos(alw), thm, r0, r1, cs.c, cs.b, cs.m_r2, cs.d, cs.energy_gain, cs.energy_target,
+                cs.accel_max, cs.centring, cs.centring_damping, cs.a_m, cs.b_m,
+            )  # fmt: skip
+        else:
+            V = 0.0
+        V = min(max(V, -cs.Vmax), cs.Vmax)
+        compensator_update(xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_E, thm, alw, V - u)
+    cphase += 1
+    if cphase == cs.comp_every:
+        cphase = 0
+    return V, cphase, off_last
+
+
+@njit(**_PART)
 def swing_law(cal, thm, vth, val, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m):
     """The energy swing-up's voltage [V] (module docstring), ``cal = cos(alpha)``."""
     E = 0.5 * c * val * val - b * cal * vth * val + 0.5 * mr2 * vth * vth + d * (cal - 1.0)
@@ -317,10 +376,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     a_m, b_m, cin, cout = cs.a_m, cs.b_m, cs.catch_enter, cs.catch_exit
     imp_k, imp, qstep = cs.impulse_sample, cs.impulse, cs.encoder_step
     fb_every, Kpast, npast, delay = cs.fb_every, cs.K_past, cs.n_past, cs.delay_steps
-    comp, nc, c_every = cs.comp, cs.comp_n, cs.comp_every
-    cA, cB, cC, cD, cE, cshift = cs.comp_A, cs.comp_B, cs.comp_C, cs.comp_D, cs.comp_E, cs.comp_shift
-    cRC, cRD = cs.comp_rate_C, cs.comp_rate_D
-    filt, swing_filt = cs.rate_filter, cs.swing_on_filter
+    comp, filt = cs.comp, cs.rate_filter
     xc = np.zeros(MAX_COMP_STATES)  # the compensator's state, and its update's scratch
     xn = np.zeros(MAX_COMP_STATES)
     cphase = 0  # samples since the compensator's last sample
@@ -360,38 +416,11 @@ def closed_loop(record, noise, X, U, M, catches, friction):
                     catches[ncatch] = k * dt
                 ncatch += 1
                 fphase = 0  # the exact-state law starts afresh
-                if comp == Comp.BALANCE:  # ... and so does the PID, from rest
-                    cphase = 0
-                    off_last = alw - alm
-                    for i in range(nc):
-                        xc[i] = 0.0
-                elif comp == Comp.ALWAYS and swing_filt:  # the estimator starts from the filter's state
-                    xc[0], xc[1], xc[2], xc[3] = thm, alw, vth, val
+                cphase, off_last = restart(cs, xc, cphase, off_last, thm, alm, alw, vth, val)
         if comp == Comp.ALWAYS or (comp == Comp.BALANCE and mode == Mode.BALANCE):
-            if k == 0:
-                for i in range(nc):
-                    xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
-                off_last = alw - alm
-            if cphase == 0:
-                off = alw - alm
-                if off != off_last:  # alpha's wrap moved by a turn: the state follows (compensator.py)
-                    for i in range(nc):
-                        xc[i] += (off - off_last) * cshift[i]
-                    off_last = off
-                u, r0, r1 = compensator_output(xc, nc, cC, cD, cRC, cRD, thm, alw)
-                if mode == Mode.BALANCE:
-                    V = u
-                elif mode == Mode.SWING:
-                    if swing_filt:
-                        r0, r1 = vth, val
-                    V = swing_law(math.cos(alw), thm, r0, r1, c, b, mr2, d, mu, Er, amax, kc, kcd, a_m, b_m)
-                else:
-                    V = 0.0
-                V = min(max(V, -vmax), vmax)
-                compensator_update(xc, xn, nc, cA, cB, cE, thm, alw, V - u)
-            cphase += 1
-            if cphase == c_every:
-                cphase = 0
+            V, cphase, off_last = compensated(
+                cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, vth, val
+            )
         elif mode == Mode.BALANCE:  # Law.STATE_FEEDBACK on the exact rates
             V, fphase = state_feedback_law(
                 V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase

@@ -22,11 +22,10 @@ from rip_dash.design import MAX_DELAY_SAMPLES
 
 __all__ = [
     "CONTROLLERS",
-    "Comp",
     "DIVERGENCE_RATE",
     "KERNEL_RECORD",
-    "MAX_COMP_STATES",
     "MAX_CATCHES",
+    "MAX_COMP_STATES",
     "MODELS",
     "MODE_BALANCE",
     "MODE_NAMES",
@@ -34,6 +33,7 @@ __all__ = [
     "MODE_SWING",
     "RESYNC_EVERY",
     "VELOCITY_FILTER_WC",
+    "Comp",
     "Mode",
     "Model",
     "RecordPacker",
@@ -167,7 +167,10 @@ KERNEL_RECORD = np.dtype(
         ("comp_rate_D", np.float64, (2, 2)),  # = comp_rate_C x + comp_rate_D y, for the swing-up
         ("rate_filter", np.bool_),  # the swing-up and exact law's rates: the filtered derivative (measure)
         ("rate_beta", np.float64),  # its pole, exp(-wc dt)
-        ("swing_on_filter", np.bool_),  # Comp.ALWAYS: the swing-up's rates from that filter, not the estimator's
+        (
+            "swing_on_filter",
+            np.bool_,
+        ),  # Comp.ALWAYS: the swing-up reads that filter's rates, not the estimator's
     ],
     align=True,
 )

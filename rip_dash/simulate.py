@@ -43,13 +43,13 @@ from rip_dash.kernel_record import (
     KERNEL_RECORD,
     MAX_CATCHES,
     MAX_COMP_STATES,
-    VELOCITY_FILTER_WC,
-    Comp,
     MODE_BALANCE,
     MODE_NAMES,
     MODE_OFF,
     MODE_SWING,
     MODELS,
+    VELOCITY_FILTER_WC,
+    Comp,
     Mode,
     Model,
     Status,
@@ -569,7 +569,7 @@ def _compensator_for(designs: Designs, spec: SimSpec) -> Compensator:
     from rip_dash.design.compensator import compensator
 
     info = REGISTRY[spec.controller]
-    sf = getattr(designs.discrete if spec.discrete else designs, info.discrete if spec.discrete else info.design)
+    sf = getattr(designs.discrete, info.discrete) if spec.discrete else getattr(designs, info.design)
     delay = int(round(spec.delay / designs.spec.ts_fb))
     if not spec.discrete and delay > MAX_DELAY_SAMPLES:
         raise SimError(

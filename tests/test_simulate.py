@@ -519,7 +519,9 @@ def test_quantisation_puts_measured_angles_on_multiples_of_2pi_over_counts(desig
 
     The exact-state law (``'true'``) reads the measured angles; its gain is the record's ``K``."""
     x0 = (0.3, math.radians(10), 1.0, -0.5)
-    spec = SimSpec(x0=x0, duration=0.5, quantize=True, counts=counts, noise_std=1e-3, seed=1, estimator="true")
+    spec = SimSpec(
+        x0=x0, duration=0.5, quantize=True, counts=counts, noise_std=1e-3, seed=1, estimator="true"
+    )
     step = 2 * math.pi / counts
     for gain in ((-1.0, 0.0, 0.0, 0.0), (0.0, -1.0, 0.0, 0.0)):
         u = _angle_readout(designs, spec, gain)
