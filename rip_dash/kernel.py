@@ -240,48 +240,58 @@ def compensator_update(x, xn, n, A, B, E, y0, y1, dv):
 
 
 @njit(**_PART)
-def restart(cs, xc, cphase, off_last, thm, alm, alw, vth, val):
+def restart(cs, xc, cphase, off_last, alw, alm):
     """At a catch: the PID's compensator starts afresh from rest (a transfer function switched on);
-    an estimator that let the swing-up read the filtered derivative starts from the filter's state.
-    Returns ``(cphase, off_last)``.
+    an estimator whose swing-up read the filtered derivative (``swing_on_filter``) starts from
+    the filter's last estimate (:func:`compensated`). Returns ``(cphase, off_last)``.
     """
     if cs.comp == Comp.BALANCE:
         for i in range(cs.comp_n):
             xc[i] = 0.0
         return 0, alw - alm
     if cs.comp == Comp.ALWAYS and cs.swing_on_filter:
-        xc[0], xc[1], xc[2], xc[3] = thm, alw, vth, val
+        f = MAX_COMP_STATES
+        xc[0], xc[1], xc[2], xc[3] = xc[f], xc[f + 1], xc[f + 2], xc[f + 3]
     return cphase, off_last
 
 
 @njit(**_PART)
-def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, vth, val):
+def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw):
     """The compensator's sample, every ``comp_every`` samples (``V`` held between them).
 
     The mode's voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates
-    (or the filter's, ``swing_on_filter``), 0 V off; saturated, and heard by the compensator
-    (``x + E (v - u)``). ``xc`` is its state (``xn`` scratch); at ``k == 0`` it starts at
-    ``comp_x0 + comp_x0_y y[0]``; ``off_last`` is ``wrap(alpha) - alpha`` at its last sample,
-    whose change by a turn shifts the state (:mod:`rip_dash.design.compensator`).
+    (or, ``swing_on_filter``, on the filtered derivative at the compensator's own period),
+    0 V off; saturated, and heard by the compensator (``x + E (v - u)``). ``xc`` holds its
+    state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]`` estimate (``xn``
+    scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the filter at ``y[0]``
+    and the initial rates); ``off_last`` is ``wrap(alpha) - alpha`` at its last sample, whose
+    change by a turn shifts the state (:mod:`rip_dash.design.compensator`).
     Returns ``(V, cphase, off_last)``.
     """
-    nc = cs.comp_n
+    nc, f = cs.comp_n, MAX_COMP_STATES
     if k == 0:
         for i in range(nc):
             xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
+        xc[f], xc[f + 1], xc[f + 2], xc[f + 3] = thm, alw, cs.x0[2], cs.x0[3]
         off_last = alw - alm
     if cphase == 0:
         off = alw - alm
         if off != off_last:  # alpha's wrap moved by a turn: the state follows
             for i in range(nc):
                 xc[i] += (off - off_last) * cs.comp_shift[i]
+            xc[f + 1] += off - off_last
             off_last = off
         u, r0, r1 = compensator_output(xc, nc, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw)
+        if cs.swing_on_filter:  # the filtered derivative at this period: v = beta v + g (y - y_prev)
+            if k > 0:
+                xc[f + 2] = cs.swing_beta * xc[f + 2] + cs.swing_gain * (thm - xc[f])
+                xc[f + 3] = cs.swing_beta * xc[f + 3] + cs.swing_gain * (alw - xc[f + 1])
+            xc[f], xc[f + 1] = thm, alw
         if mode == Mode.BALANCE:
             V = u
         elif mode == Mode.SWING:
             if cs.swing_on_filter:
-                r0, r1 = vth, val
+                r0, r1 = xc[f + 2], xc[f + 3]
             V = swing_law(
                 math.cos(alw), thm, r0, r1, cs.c, cs.b, cs.m_r2, cs.d, cs.energy_gain, cs.energy_target,
                 cs.accel_max, cs.centring, cs.centring_damping, cs.a_m, cs.b_m,
@@ -377,7 +387,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     imp_k, imp, qstep = cs.impulse_sample, cs.impulse, cs.encoder_step
     fb_every, Kpast, npast, delay = cs.fb_every, cs.K_past, cs.n_past, cs.delay_steps
     comp, filt = cs.comp, cs.rate_filter
-    xc = np.zeros(MAX_COMP_STATES)  # the compensator's state, and its update's scratch
+    xc = np.zeros(MAX_COMP_STATES + 4)  # the compensator's state and the swing filter's, and scratch
     xn = np.zeros(MAX_COMP_STATES)
     cphase = 0  # samples since the compensator's last sample
     off_last = 0.0  # wrap(alpha) - alpha at the compensator's last sample [rad]
@@ -416,11 +426,9 @@ def closed_loop(record, noise, X, U, M, catches, friction):
                     catches[ncatch] = k * dt
                 ncatch += 1
                 fphase = 0  # the exact-state law starts afresh
-                cphase, off_last = restart(cs, xc, cphase, off_last, thm, alm, alw, vth, val)
+                cphase, off_last = restart(cs, xc, cphase, off_last, alw, alm)
         if comp == Comp.ALWAYS or (comp == Comp.BALANCE and mode == Mode.BALANCE):
-            V, cphase, off_last = compensated(
-                cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, vth, val
-            )
+            V, cphase, off_last = compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw)
         elif mode == Mode.BALANCE:  # Law.STATE_FEEDBACK on the exact rates
             V, fphase = state_feedback_law(
                 V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase

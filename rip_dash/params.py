@@ -298,6 +298,11 @@ class PresetInfo:
         4096, the SRV02's and ROTPEN's, when the file does not say).
     params : PlantParams
         The plant.
+    estimator : str
+        The estimator its simulations give the FSF/LQR by default (``"estimator"`` in the
+        file, a name of :data:`rip_dash.design.estimator_spec.ESTIMATORS`, checked where it
+        is used): ``'true'`` (the exact state, the paper's idealisation) when the file does
+        not say; the rig presets name ``'kalman'``.
     """
 
     name: str
@@ -305,6 +310,7 @@ class PresetInfo:
     source: tuple[dict[str, str], ...]
     encoder_counts: int
     params: PlantParams
+    estimator: str = "true"
 
 
 def preset_info(name_or_path: str | Path = "paper") -> PresetInfo:
@@ -321,6 +327,9 @@ def preset_info(name_or_path: str | Path = "paper") -> PresetInfo:
     counts = meta.get("encoder_counts", DEFAULT_ENCODER_COUNTS)
     if isinstance(counts, bool) or not isinstance(counts, int) or not 1 <= counts <= 2**31:
         raise ParamError(f"preset {label!r}: encoder_counts must be a whole number >= 1, got {counts!r}")
+    estimator = meta.get("estimator", "true")
+    if not isinstance(estimator, str):
+        raise ParamError(f"preset {label!r}: estimator must be a name, got {estimator!r}")
     source = meta.get("source", ())
     if isinstance(source, dict):
         source = (source,)
@@ -330,6 +339,7 @@ def preset_info(name_or_path: str | Path = "paper") -> PresetInfo:
         source=tuple(dict(s) for s in source if isinstance(s, dict)),
         encoder_counts=counts,
         params=params,
+        estimator=estimator,
     )
 
 

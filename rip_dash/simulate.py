@@ -432,8 +432,6 @@ def kernel_constants(
             _check_delay(spec, pd.ts, "the PID sample time ts")
             comp = _pid_fields(pd, pid_every)
     filt = law is Law.PID and spec.quantize  # the PID's swing-up: the filtered derivative, as before
-    if comp["comp"] == Comp.ALWAYS and comp["swing_on_filter"]:
-        filt = True
     return packer(dtype).pack(
         **comp,
         rate_filter=filt,
@@ -496,11 +494,20 @@ _NO_COMP: dict[str, Any] = {
     "comp_rate_C": (0.0,) * (2 * MAX_COMP_STATES),
     "comp_rate_D": (0.0,) * 4,
     "swing_on_filter": False,
+    "swing_beta": 0.0,
+    "swing_gain": 0.0,
 }
 
-#: Estimators whose swing-up reads the filtered derivative (kernel ``swing_on_filter``); the
-#: estimator itself starts at the catch from the filter's state. See :data:`SWING_ON_FILTER`.
-SWING_ON_FILTER: frozenset[str] = frozenset()
+#: Estimators whose swing-up reads the filtered derivative (``filter_hz``, at ``ts_fb``: kernel
+#: ``swing_on_filter``) while the estimator runs beside it; at the catch the estimator starts
+#: from the filter's estimate. The observer and the Kalman filter predict with the upright
+#: linearisation, so their estimates in a swing are biased. Measured (swing-up from hanging,
+#: LQR, quantised, 10 s; qube-servo-2 and rotpen-srv02, ts_fb 1 and 5 ms, filter 10/25/50 Hz,
+#: 12 cases): on their own estimates the observer caught in 0 of 12 and the Kalman filter in
+#: 6 (rotpen-srv02 only); on the filter, each caught and balanced in the 9 of 12 where the
+#: derivative does (not on qube-servo-2 at 10 Hz, where the 10 Hz filter lags too much for its
+#: small pendulum at any estimator: 25 Hz catches).
+SWING_ON_FILTER: frozenset[str] = frozenset({"observer", "kalman"})
 
 
 def _swing_filter_wc(spec: SimSpec) -> float:
@@ -544,6 +551,7 @@ def _estimator_fields(designs: Designs, spec: SimSpec, every: int) -> dict[str, 
     x0[1] = -math.remainder(-x0[1], 2.0 * math.pi)  # wrapped to (-pi, pi], as the kernel wraps
     start = comp.initial_state(x0[:2], x0)
     start_y = np.zeros((m, 2))
+    beta = math.exp(-spec.estimator_spec.wc * comp.ts)
     if comp.estimator == "derivative":  # e[0] = [y[0], v0 / beta]: the angles as first measured
         start[:2] = 0.0
         start_y[0, 0] = start_y[1, 1] = 1.0
@@ -557,6 +565,8 @@ def _estimator_fields(designs: Designs, spec: SimSpec, every: int) -> dict[str, 
         "comp_rate_C": _padded(comp.Cx[2:4], (2, m)),
         "comp_rate_D": comp.Dx[2:4].ravel(),
         "swing_on_filter": comp.estimator in SWING_ON_FILTER,
+        "swing_beta": beta,
+        "swing_gain": (1.0 - beta) / comp.ts,
     }
 
 

@@ -101,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", allow_abbrev=False, help="simulate the nonlinear closed loop")
     add_design_options(p)
     add_sim_options(p, "simulation")
+    add_estimator_options(p)
     out = p.add_argument_group("output")
     add_option(out, "--csv", metavar="PATH", help="write the trajectory as CSV to PATH ('-' for stdout)")
     out.add_argument("--json", action="store_true", help="print metrics and status as JSON")

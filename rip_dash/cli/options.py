@@ -388,6 +388,8 @@ SIM_FIELDS = {
     "counts": "counts",
     "discrete": "discrete",
 }
+#: argparse dest of each estimator option -> SimSpec field (``rip-dash simulate``).
+SIM_ESTIMATOR_FIELDS = {name: name for name in ESTIMATOR_FIELDS}
 #: argparse dest of each design option -> DesignSpec field.
 DESIGN_FIELDS = {
     "omega0": "omega0",
@@ -522,13 +524,20 @@ def read_inputs(args: argparse.Namespace) -> Inputs:
 
 
 def sim_spec(args: argparse.Namespace, base: SimSpec | None, preset: str) -> SimSpec:
-    """The scenario: ``base`` (or the defaults, with a built-in preset's encoder counts) and the options."""
+    """The scenario: ``base`` (or the defaults, with a built-in preset's encoder counts and
+    estimator) and the options (``--estimator`` and its inputs among them, where the command has them)."""
     from rip_dash.simulate import SimSpec  # numba kernel: only when needed
 
     changes = {
-        fld: getattr(args, dest) for dest, fld in SIM_FIELDS.items() if getattr(args, dest, None) is not None
+        fld: getattr(args, dest)
+        for dest, fld in (SIM_FIELDS | SIM_ESTIMATOR_FIELDS).items()
+        if getattr(args, dest, None) is not None
     }
     if base is None:
-        base = SimSpec(counts=preset_info(preset).encoder_counts) if preset in PRESETS else SimSpec()
+        if preset in PRESETS:
+            info = preset_info(preset)
+            base = SimSpec(counts=info.encoder_counts, estimator=info.estimator)
+        else:
+            base = SimSpec()
     spec = base
     return spec.replace(**changes) if changes else spec
