@@ -13,7 +13,8 @@ closes the nonlinear loop in the compiled kernel:
 * **V RMS**: the voltage's RMS over the same half [V];
 * **robust**: the success rate of :mod:`rip_dash.sweeps.robustness` (every varied plant
   parameter within +-20 % of nominal but the efficiency ``eta``, 1 on this direct drive; the
-  gains and the estimator designed on the nominal plant; the sweeps' success: |alpha| < 1 deg and |alpha_dot| < 10 deg/s at the end of 5 s);
+  gains and the estimator designed on the nominal plant; the sweeps' success: |alpha| < 1 deg
+  and |alpha_dot| < 10 deg/s at the end of 5 s);
 * **swing-up**: the time of the first catch of a swing-up from hanging at rest, and whether
   it still balances at the end of 10 s.
 
