@@ -157,7 +157,9 @@ class SimSpec:
         The estimator's parameters (:class:`~rip_dash.design.estimator_spec.EstimatorSpec`):
         the derivative's cutoff [Hz], the observer's speed-up, the Kalman filter's
         input-disturbance variance [V^2]. The Kalman filter's measurement noise is this
-        scenario's (``counts`` when ``quantize``, ``noise_std``).
+        scenario's: the quantisation of ``counts`` (whether or not this run ``quantize`` s:
+        the filter is made for the rig's encoders, so the controller does not change with the
+        option) and ``noise_std``.
     """
 
     controller: str = "lqr"
@@ -586,7 +588,7 @@ def _compensator_for(designs: Designs, spec: SimSpec) -> Compensator:
             f"an estimator carries at most {MAX_DELAY_SAMPLES} samples of delay, got {delay} samples of "
             f"ts_fb = {designs.spec.ts_fb:g} s: shorten the delay or use the 'true' estimator"
         )
-    counts = spec.counts if spec.quantize else None
+    counts = spec.counts  # the rig's encoders, quantised in this run or not: the same controller
     key = (
         designs.A.tobytes(),
         designs.B.tobytes(),
