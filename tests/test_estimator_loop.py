@@ -121,9 +121,8 @@ def test_the_record_carries_the_compensator(qube):
     np.testing.assert_array_equal(rec["comp_C"][:5], comp.Cc[0])
     assert not rec["comp_A"][5:].any() and bool(rec["swing_on_filter"])
     assert kernel_constants(designs.params, spec.replace(estimator="true"), designs)[0]["comp"] == Comp.NONE
-    assert (
-        kernel_constants(designs.params, spec.replace(controller="pid", delay=0.0), designs)[0]["comp"] == Comp.BALANCE
-    )
+    pid = spec.replace(controller="pid", delay=0.0)
+    assert kernel_constants(designs.params, pid, designs)[0]["comp"] == Comp.BALANCE
 
 
 def test_the_estimator_round_trips_through_json_and_keys_the_run_cache(qube):
