@@ -16,7 +16,8 @@ closes the nonlinear loop in the compiled kernel:
   gains and the estimator designed on the nominal plant; the sweeps' success: |alpha| < 1 deg
   and |alpha_dot| < 10 deg/s at the end of 5 s);
 * **swing-up**: the time of the first catch of a swing-up from hanging at rest, and whether
-  it still balances at the end of 10 s.
+  it still balances at the end of 10 s, with the filtered derivative at 10 Hz (the default)
+  and 25 Hz (the derivative's own, and the one the observer and the Kalman filter swing up on).
 
 Prints a Markdown table, and the figures as JSON on the last line.
 """
@@ -44,6 +45,7 @@ from rip_dash.sweeps.robustness import robustness, variable_parameters
 
 ESTIMATORS = ("true", "derivative", "observer", "kalman")
 TS, DELAY_SAMPLES = 0.005, 1
+SWING_FILTER_HZ = (10.0, 25.0)  # the swing-up's filtered derivative (simulate.SWING_ON_FILTER)
 
 
 def scenario(estimator: str, duration: float) -> tuple[object, SimSpec]:
@@ -79,9 +81,12 @@ def row(estimator: str, duration: float, samples: int) -> dict[str, object]:
         designs, spec.replace(duration=5.0), ("lqr",), samples=samples, tolerance=20.0, vary=vary
     )
     out["robust_success"] = float(summary["lqr"]["success_rate"])
-    swing = simulate(designs, spec.replace(swingup=True, x0=(0.0, math.pi, 0.0, 0.0), duration=10.0))
-    out["swing_catch_s"] = swing.catch_times[0] if swing.catch_times else None
-    out["swing_balanced"] = swing.balanced
+    for hz in SWING_FILTER_HZ:
+        swing = simulate(
+            designs, spec.replace(swingup=True, x0=(0.0, math.pi, 0.0, 0.0), duration=10.0, filter_hz=hz)
+        )
+        out[f"swing_catch_s_{hz:g}hz"] = swing.catch_times[0] if swing.catch_times else None
+        out[f"swing_balanced_{hz:g}hz"] = swing.balanced
     return out
 
 
@@ -99,14 +104,19 @@ def main() -> None:
     print()
     print(
         "| estimator | alpha jitter [deg] | V RMS [V] | robust at +-20 % "
-        "| swing-up: first catch | balanced after |"
+        + "".join(f"| swing-up, filter {hz:g} Hz: caught, balanced at 10 s " for hz in SWING_FILTER_HZ)
+        + "|"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|" + "---|" * len(SWING_FILTER_HZ))
     for r in rows:
-        catch = "never" if r["swing_catch_s"] is None else f"{r['swing_catch_s']:.2f} s"
+        swings = ""
+        for hz in SWING_FILTER_HZ:
+            t = r[f"swing_catch_s_{hz:g}hz"]
+            ok = "yes" if r[f"swing_balanced_{hz:g}hz"] else "no"
+            swings += f"| {'never' if t is None else f'{t:.2f} s'}, {ok} "
         print(
             f"| `{r['estimator']}` | {r['alpha_jitter_deg']:.4f} | {r['v_rms']:.3f} | "
-            f"{100 * r['robust_success']:.1f} % | {catch} | {'yes' if r['swing_balanced'] else 'no'} |"
+            f"{100 * r['robust_success']:.1f} % {swings}|"
         )
     print(json.dumps(rows))
 

@@ -655,7 +655,7 @@ def test_export_json_round_trip_through_design_params(
     # the preset's own design defaults (docs/model.md §8.4) with the options given
     preset_defaults = default_design(load_preset("paper-pid"))
     assert state.design == preset_defaults.replace(omega0=12, q=(3, 1, 1, 0.1), pid_outer=(-12, 0.9))
-    assert state.sim == SimSpec(model="full", controller="pid")
+    assert state.sim == SimSpec(model="full", controller="pid", estimator="true")  # the preset's estimator
     original = design_json(capsys, *args)
     again = design_json(capsys, "--params", str(f))
     for key in ("params", "design", "A", "B", "fsf", "lqr", "swingup", "pid", "preset"):
@@ -818,7 +818,10 @@ def test_loop_options_reach_the_simulation(capsys: pytest.CaptureFixture[str], t
     assert rc == 0, err
     _, rows, _ = read_csv(csv_path.read_text())
     d = design_all(load_preset("paper"), DesignSpec(ts_fb=0.01, delay_samples=1))
-    ref = simulate(d, SimSpec(duration=2.0, delay=0.01, counts=2048, quantize=True, discrete=True))
+    # the paper preset names the exact state ('true'), the API's default None the derivative when quantised
+    ref = simulate(
+        d, SimSpec(duration=2.0, delay=0.01, counts=2048, quantize=True, discrete=True, estimator="true")
+    )
     np.testing.assert_allclose(rows[:, 5], ref.u, rtol=1e-9, atol=1e-9)  # the CSV's 10 digits
     assert np.all(rows[:10, 5] == 0.0)  # nothing applied during the first 10 ms
 
