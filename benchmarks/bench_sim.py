@@ -7,7 +7,9 @@ rip_dash alone (``simulate()`` and, within it, the compiled kernel on a prebuilt
 record) and skips the slow baselines.
 
 The workload is the issue's: one 10 s closed-loop run, energy swing-up from
-hanging at rest plus the LQR stabiliser, controller at 1 kHz, ``paper`` model.
+hanging at rest plus the LQR stabiliser, controller at 1 kHz, ``paper`` model. The kernels
+before and after are also timed on it with quantised angles: the old loop's filtered
+derivative against the Kalman filter run as the compensator (issue 16).
 
 Kernel before and after (issue 16)
 ----------------------------------
@@ -250,10 +252,22 @@ def main() -> None:
     ba = kernel_before_after(record, spec.controller, args.repeat)
     split = {"kernel_before_ms": ba["before"] * 1e3, "kernel_after_ms": ba["after"] * 1e3}
     split |= {"kernel_after_over_before": ba["ratio"], "kernel_before_after_diff": ba["max_diff"]}
+    # the same swing-up with quantised angles: before, the 10 Hz filtered derivative inside the
+    # loop; after, the Kalman filter as the compensator (a different run: its cost, not its output)
+    quant = spec.replace(quantize=True, estimator="kalman")
+    assert simulate(d, quant).balanced, "the quantised Kalman run must swing up and balance"
+    bq = kernel_before_after(kernel_constants(d.params, quant, d), spec.controller, args.repeat)
+    split |= {"kalman_before_ms": bq["before"] * 1e3, "kalman_after_ms": bq["after"] * 1e3}
+    split |= {"kalman_after_over_before": bq["ratio"]}
     if args.sim_only:
         print(f"simulate(): {t_ours * 1e3:.3f} ms; run_kernel() on a built record: {t_kernel * 1e3:.3f} ms")
         print(f"kernel_constants() alone: {t_record * 1e6:.1f} us (medians of {args.repeat})")
         print_before_after(ba, args.repeat)
+        print(
+            f"quantised: before (filtered derivative in the loop) {bq['before'] * 1e3:.3f} ms, after "
+            f"(the Kalman filter as the compensator) {bq['after'] * 1e3:.3f} ms "
+            f"(after/before {bq['ratio']:.3f})"
+        )
         sims = {"sim_ms": t_ours * 1e3, "kernel_ms": t_kernel * 1e3, "record_us": t_record * 1e6}
         print(json.dumps(sims | split))
         return
