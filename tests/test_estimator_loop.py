@@ -205,3 +205,14 @@ def test_a_sweep_runs_the_estimator_its_spec_names(qube):
         designs, spec.replace(estimator="true"), ("lqr",), samples=6, tolerance=20.0, vary=vary
     )
     assert not np.array_equal(exact.outcomes.final_state, res.outcomes.final_state)
+
+
+def test_the_sweep_commands_take_the_estimator():
+    base = ["robustness", "--preset", "qube-servo-2", "--controllers", "lqr", "--samples", "30"]
+    base += ["--vary", "Rm,Jeq", "--tolerance", "40", "--json"]
+    settle = {}
+    for name in ("true", "observer"):
+        proc = _cli(*base, "--estimator", name)
+        assert proc.returncode == 0, proc.stderr
+        settle[name] = json.loads(proc.stdout)["lqr"]["settling_time"]["median"]
+    assert settle["true"] != settle["observer"]  # measured: 1.27 s against 1.59 s

@@ -10,8 +10,10 @@ from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from rip_dash.cli.options import (
+    ESTIMATOR_FIELDS,
     UsageError,
     add_design_options,
+    add_estimator_options,
     add_option,
     integer,
     number,
@@ -52,6 +54,7 @@ def _add_sweep_scenario(p: argparse.ArgumentParser, swingup: bool) -> None:
     add_option(g, "--model", metavar="NAME", help="nonlinear model: paper or full (default paper)")
     add_option(g, "--duration", metavar="S", type=number, help="simulated time of each run [s] (default 5)")
     add_option(g, "--dt", metavar="S", type=number, help="FSF/LQR sample period [s] (default 0.001)")
+    add_estimator_options(p)
 
 
 #: The size limits of :mod:`rip_dash.sweeps.limits`, as the --help text says them.
@@ -168,7 +171,7 @@ def add_sweep_commands(sub: Any) -> None:
 def _sweep_spec(args: argparse.Namespace, base: SimSpec | None) -> SimSpec:
     from rip_dash.simulate import SimSpec
 
-    names = ("swingup", "x0", "noise_std", "delay", "model", "duration", "dt")
+    names = ("swingup", "x0", "noise_std", "delay", "model", "duration", "dt", *ESTIMATOR_FIELDS)
     changes = {k: getattr(args, k) for k in names if getattr(args, k, None) not in (None, False)}
     spec = base if base is not None else SimSpec()
     return spec.replace(**changes) if changes else spec
