@@ -19,6 +19,9 @@ import viser
 
 from rip_dash.params import load_preset
 from rip_dash.simulate import warm_up
+from rip_dash.ui.lab.lab_panel import LabOptions
+from rip_dash.ui.lab.run import LabSource, load_source
+from rip_dash.ui.lab.store import Store, open_store
 from rip_dash.ui.session import Session
 from rip_dash.ui.web import casts, netlog
 from rip_dash.ui.web.layout import adapt_to_viewport
@@ -45,12 +48,31 @@ class DashApp:
         Plant preset every new session starts from.
     shared : bool
         One session followed by every tab (for a lecture) instead of one per tab.
+    lab : str, optional
+        A lab (a shipped lab's name or a file) every session starts in (``serve --lab``).
+    class_db : path, optional
+        The class database of lab progress (:data:`rip_dash.lab.classdb.DEFAULT_CLASS_DB`
+        when None), opened when a lab first starts.
+
+    Raises
+    ------
+    LabError
+        A ``lab`` that is not a valid lab file (``FILE:LINE: what is wrong``).
     """
 
     def __init__(
-        self, host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        preset: str = "paper",
+        shared: bool = False,
+        lab: str | None = None,
+        class_db: str | None = None,
     ) -> None:
         load_preset(preset)  # fail early on an unknown preset
+        self.lab: LabSource | None = load_source(lab) if lab is not None else None
+        self.class_db = class_db
+        self._store: Store | None = None
         self.host = host
         self.requested_port = port
         self.preset = preset
@@ -86,7 +108,12 @@ class DashApp:
         server.initial_camera.look_at = (0.05, 0.0, 0.2)
         if self.shared:
             self.shared_session = Session(
-                server.gui, server.scene, preset=self.preset, flush=server.flush, atomic=server.atomic
+                server.gui,
+                server.scene,
+                preset=self.preset,
+                flush=server.flush,
+                atomic=server.atomic,
+                lab=self._lab_options(),
             )
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -125,14 +152,30 @@ class DashApp:
             return self.shared_session
         return self.sessions[client_id]
 
+    def store(self) -> Store:
+        """The class database (opened on first use, one per process)."""
+        with self._lock:
+            if self._store is None:
+                self._store = open_store(self.class_db)
+            return self._store
+
+    def _lab_options(self) -> LabOptions:
+        return LabOptions(start=self.lab, store=self.store, shared=self.shared)
+
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:
         watch_restart(client)  # issue 14: tell a reconnecting tab its session is gone (own thread)
         if self.shared:
             return
         session = Session(
-            client.gui, client.scene, preset=self.preset, flush=client.flush, atomic=client.atomic
+            client.gui,
+            client.scene,
+            preset=self.preset,
+            flush=client.flush,
+            atomic=client.atomic,
+            lab=self._lab_options(),
         )
+        session.lab.attach(client)  # the student key, once a lab runs
         adapt_to_viewport(client, session.view.panel)  # projectors: panels narrow or start minimized
         with self._lock:
             self.sessions[client.client_id] = session

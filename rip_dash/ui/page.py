@@ -67,6 +67,8 @@ class Page:
         The results panel (its tabs laid out from :data:`RESULTS_LAYOUT`).
     rig_view : RigView
         The Rig tab.
+    lab_tab : viser.GuiTabHandle
+        The Lab tab (:class:`~rip_dash.ui.lab.lab_panel.LabPanel` builds in it).
     """
 
     status: Any
@@ -76,6 +78,7 @@ class Page:
     export: ExportPanel
     view: ResultsView
     rig_view: RigView
+    lab_tab: Any = None
 
 
 def build_page(
@@ -132,8 +135,9 @@ def build_page(
     )
     with tabs.add_tab("Export", tab_icon(viser.Icon.DOWNLOAD)):
         export = ExportPanel(gui, dispatch)
+    lab_tab = tabs.add_tab("Lab", tab_icon(viser.Icon.SCHOOL))  # its panel: rip_dash.ui.lab
     view = ResultsView(gui, status, duration, layout=RESULTS_LAYOUT)
     with view.add_tab("Rig"):  # a recording of the rig and its fit
         rig_view = RigView(gui, view.cache, plant=plant, rig=rig, use=use, flush=flush)
     view.add_view("Rig", rig_view)
-    return Page(status, playback, tabs, panel, export, view, rig_view)
+    return Page(status, playback, tabs, panel, export, view, rig_view, lab_tab)

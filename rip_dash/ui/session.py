@@ -42,7 +42,8 @@ import viser
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui.analysis.analysis_views import AnalysisViews
 from rip_dash.ui.analysis.sweep_widgets import SessionLink
-from rip_dash.ui.page import build_page
+from rip_dash.ui.lab.lab_panel import LabLink, LabOptions, LabPanel
+from rip_dash.ui.page import RESULTS_LAYOUT, build_page
 from rip_dash.ui.panel.actions import Actions, Setup
 from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.panel.values import default_values
@@ -73,6 +74,8 @@ class Session:
     compute : callable, optional
         ``compute(params, design, sim, tap=...) -> Results``: the engine;
         :func:`rip_dash.ui.results.state.compute` when None (tests may inject another).
+    lab : LabOptions, optional
+        The Lab tab's lab, store and mode (:mod:`rip_dash.ui.lab.lab_panel`).
     """
 
     def __init__(
@@ -84,6 +87,7 @@ class Session:
         flush: Callable[[], None] = lambda: None,
         atomic: Callable[[], AbstractContextManager[Any]] = nullcontext,
         compute: Callable[..., Results] | None = None,
+        lab: LabOptions | None = None,
     ) -> None:
         self.gui, self.scene = gui, scene
         self.setup = Setup(preset, load_preset(preset))
@@ -137,6 +141,8 @@ class Session:
             report_sweeps=self.analyses.report_sizes,  # the report's sweeps are the tabs' own
             flush=flush,
         )
+        lab_link = LabLink(self.panel, self.actions.load_state, RESULTS_LAYOUT, flush)
+        self.lab = LabPanel(gui, page.lab_tab, lab_link, lab)  #: the Lab tab
         self.request()
 
     # ------------------------------------------------------------------ public seams
@@ -190,6 +196,7 @@ class Session:
 
     def stop(self) -> None:
         """End the worker, playback, fit and sweep threads; nothing more is sent."""
+        self.lab.stop()
         self.analyses.stop()
         self.view.close()
         self.rig_view.stop()

@@ -1,0 +1,134 @@
+"""What a lab step does to the dashboard's inputs: its ``set`` applied, its ``lock`` disabled,
+and the results tab its ``show`` names opened in the page.
+
+:func:`step_state` turns a step's ``set`` into engine inputs with
+:func:`rip_dash.lab.results.step_specs` (the grader's own call); the session shows them the
+way it shows a loaded JSON export. :func:`lock_inputs` disables the widgets of ``lock``'s
+names (a ``set`` name can be a tuple such as ``q``: every one of its widgets).
+:func:`open_tab_html` is ``gui.add_html`` content that clicks a tab in the page:
+viser 1.1.1 keeps which tab is active in the browser only (``TabGroup.tsx``,
+``useStableTabSelection``; no message selects one), so the page clicks it itself, the
+way :mod:`rip_dash.ui.analysis.plot_clicks` installs its script (an ``<img>`` whose
+``onerror`` runs once per new content).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from rip_dash.lab.model import Step
+from rip_dash.lab.results import ALIASES, step_specs
+from rip_dash.ui.panel.controls import PLANT_CONTROLS, TUPLE_FIELDS
+from rip_dash.ui.web.tabs import TabSpec
+
+__all__ = ["input_names", "is_locked", "lock_inputs", "open_tab_html", "step_state", "tab_path"]
+
+_X0 = ("theta0", "alpha0", "thetadot0", "alphadot0")
+#: set names -> the panel's widget names, where they differ.
+_WIDGETS: dict[str, tuple[str, ...]] = {
+    **TUPLE_FIELDS,
+    "x0": _X0,
+    "alpha0_deg": ("alpha0",),
+    "swingup": ("scenario",),
+    "params": (*PLANT_CONTROLS, "uniform_rod", "preset"),
+}
+_CHOICES = ("scenario", "preset", "model", "quantize", "discrete", "uniform_rod")
+
+
+def step_state(preset: str, step: Step) -> tuple[str, Any, Any, Any]:
+    """``(preset, params, design, sim)`` of a step (:func:`rip_dash.lab.results.step_specs`).
+
+    Raises
+    ------
+    LabInputError
+        A ``set`` the engine refuses.
+    """
+    return step_specs(preset, step.settings)
+
+
+def input_names(names: Iterable[str]) -> tuple[str, ...]:
+    """The panel's widget names for ``set`` / ``lock`` names (``q`` -> ``q11 .. q44``)."""
+    out: list[str] = []
+    for name in names:
+        name = ALIASES.get(name, name)
+        for widget in _WIDGETS.get(name, (name,)):
+            if widget not in out:
+                out.append(widget)
+    return tuple(out)
+
+
+def _handle(panel: Any, name: str) -> Any:
+    if name in panel.weights:
+        return panel.weights[name]
+    if name in panel.inputs:
+        return panel.inputs[name]
+    if name in _CHOICES:
+        return getattr(panel, name)
+    return None  # a set name without a widget (dt, seed, controller, ...)
+
+
+def lock_inputs(panel: Any, names: Iterable[str], locked: bool) -> tuple[str, ...]:
+    """Disable (``locked``) or enable the widgets of ``names`` in ``panel``
+    (:class:`~rip_dash.ui.panel.panel.ControlPanel`); the names that had a widget.
+
+    ``lp`` and ``Jp`` stay disabled when enabled again while "uniform rod" is ticked.
+    """
+    done: list[str] = []
+    rod = bool(panel.uniform_rod.value)
+    for name in input_names(names):
+        handle = _handle(panel, name)
+        if handle is None:
+            continue
+        handle.disabled = locked or (name in ("lp", "Jp") and rod)
+        done.append(name)
+    return tuple(done)
+
+
+def is_locked(panel: Any, name: str) -> bool:
+    """Whether widget ``name`` is disabled now."""
+    handle = _handle(panel, name)
+    return bool(handle is not None and handle.disabled)
+
+
+def tab_path(key: str, layout: Sequence[TabSpec]) -> tuple[str, ...]:
+    """The labels to click to show the results view ``key``: ``("Poles", "Table 1")``."""
+    for spec in layout:
+        if not spec.inner and spec.label == key:
+            return (spec.label,)
+        for inner_key, shown in spec.inner:
+            if inner_key == key:
+                return (spec.label, shown)
+    return ()
+
+
+_SCRIPT = r"""
+(function () {
+  var nonce = NONCE, path = PATH, i = 0, tries = 0;
+  if (window.__ripDashLabTab === nonce) { return; }
+  window.__ripDashLabTab = nonce;
+  function next() {
+    if (i >= path.length) { return; }
+    var tabs = document.querySelectorAll('[role=tab]');
+    for (var j = 0; j < tabs.length; j++) {
+      if (tabs[j].textContent.trim() === path[i]) {
+        if (tabs[j].getAttribute('aria-selected') !== 'true') { tabs[j].click(); }
+        i++; tries = 0; window.setTimeout(next, 80); return;
+      }
+    }
+    if (++tries < 50) { window.setTimeout(next, 100); }
+  }
+  next();
+})();
+"""
+
+
+def open_tab_html(path: Sequence[str], nonce: str) -> str:
+    """``gui.add_html`` content that clicks the tabs ``path`` (top row, then inner) once per
+    ``nonce`` in the page (a tab switched back to re-mounts it: the nonce keeps it from
+    clicking again)."""
+    script = _SCRIPT.replace("NONCE", json.dumps(nonce)).replace("PATH", json.dumps(list(path)))
+    script = " ".join(line.strip() for line in script.strip().splitlines())
+    return f'<img src="" alt="" style="display:none" onerror="{html.escape(script, quote=True)}">'
