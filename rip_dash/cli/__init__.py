@@ -139,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="worker processes, each serving some of the tabs (default: the number of cores)",
     )
+    add_option(
+        p, "--lab", metavar="FILE|NAME", default=None, help="every tab starts in this lab (rip-dash lab list)"
+    )
     p.set_defaults(func=cmd_serve)
     add_sweep_commands(sub)
     add_report_command(sub)

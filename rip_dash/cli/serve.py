@@ -41,12 +41,19 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers must be at least 1, got {workers}")
     _check_host(args.host)
     load_preset(args.preset)  # fail here, in one line, on an unknown preset
+    lab = getattr(args, "lab", None)
+    if lab is not None:
+        from rip_dash.lab.model import load_lab
+
+        load_lab(lab)  # a LabError: FILE:LINE: what is wrong, in one line and exit 2
     try:
         from rip_dash.ui import serve  # viser: only for the dashboard
     except ImportError as exc:
         raise UsageError(f"the dashboard is not available: {exc}") from None
     try:
-        serve(host=args.host, port=args.port, preset=args.preset, shared=args.shared, workers=workers)
+        serve(
+            host=args.host, port=args.port, preset=args.preset, shared=args.shared, workers=workers, lab=lab
+        )
     except KeyboardInterrupt:
         pass
     return 0

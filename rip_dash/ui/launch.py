@@ -15,13 +15,18 @@ __all__ = ["serve"]
 
 
 def serve(
-    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 1
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset: str = "paper",
+    shared: bool = False,
+    workers: int = 1,
+    lab: str | None = None,
 ) -> None:
     """Run the dashboard until interrupted (what ``rip-dash serve`` calls).
 
     Parameters
     ----------
-    host, port, preset, shared
+    host, port, preset, shared, lab
         See :class:`rip_dash.ui.app.DashApp`.
     workers : int
         Worker processes; above 1 (and not ``shared``), a front on ``host:port`` spreads
@@ -32,13 +37,13 @@ def serve(
     if workers > 1 and not shared:  # issue 14: the front and its worker processes
         from rip_dash.ui.web.pool import serve_workers
 
-        serve_workers(host=host, port=port, preset=preset, workers=workers)
+        serve_workers(host=host, port=port, preset=preset, workers=workers, lab=lab)
         return
     if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
         signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     from rip_dash.ui.app import DashApp  # viser: only the process that serves the tabs
 
-    app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
+    app = DashApp(host=host, port=port, preset=preset, shared=shared, lab=lab).start()
     print(
         f"rip-dash: open {app.url} in a browser ({'one shared session' if shared else 'one session per tab'})"
     )

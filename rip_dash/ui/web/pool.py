@@ -50,6 +50,8 @@ class WorkerPool:
         Plant preset of every new session.
     shared : bool
         One shared session per worker (``--shared`` runs one worker).
+    lab : str, optional
+        The lab every session starts in (``--lab``).
     on_exit : callable, optional
         Called (on a watcher thread) with a worker's :class:`Backend` when it ends unasked.
     """
@@ -60,12 +62,14 @@ class WorkerPool:
         preset: str = "paper",
         shared: bool = False,
         on_exit: Callable[[Backend], None] | None = None,
+        lab: str | None = None,
     ) -> None:
         if workers < 1:
             raise WorkerError(f"--workers must be at least 1, got {workers}")
         self.n = workers
         self.preset = preset
         self.shared = shared
+        self.lab = lab
         self.on_exit = on_exit
         self.on_restart: Callable[[Backend], None] | None = None  # called with a replacement worker
         self.boot = uuid.uuid4().hex[:12]  # one id for every worker: see rip_dash.ui.web.restart
@@ -89,6 +93,8 @@ class WorkerPool:
         ]
         if self.shared:
             cmd.append("--shared")
+        if self.lab is not None:
+            cmd += ["--lab", os.path.abspath(self.lab) if os.path.exists(self.lab) else self.lab]
         env = {**os.environ, "RIP_DASH_BOOT": self.boot}
         # a session of its own: Ctrl-C in a terminal reaches only this process, which stops them all
         proc = subprocess.Popen(
@@ -176,7 +182,12 @@ def _drain(proc: subprocess.Popen[str]) -> None:
 
 
 def serve_workers(
-    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 2
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset: str = "paper",
+    shared: bool = False,
+    workers: int = 2,
+    lab: str | None = None,
 ) -> None:
     """Run the front and ``workers`` worker processes until SIGINT or SIGTERM.
 
@@ -184,7 +195,7 @@ def serve_workers(
     ----------
     host, port
         The public address of the front.
-    preset, shared
+    preset, shared, lab
         See :class:`rip_dash.ui.DashApp`. ``shared`` runs one worker: one shared session.
     workers : int
         Worker processes (at least 1).
@@ -195,7 +206,7 @@ def serve_workers(
             "without authentication",
             host,
         )
-    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared)
+    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared, lab=lab)
     backends = pool.start()
     try:
         asyncio.run(_run_front(pool, backends, host, port, shared))
