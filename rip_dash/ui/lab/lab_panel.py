@@ -59,6 +59,11 @@ def answer_label(j: int) -> str:
     return f"Q{j + 1}"
 
 
+def _plain(text: str) -> str:
+    """Text shown as itself: markdown's characters escaped, ``<`` as an entity."""
+    return escape(text.replace("<", "&lt;"))
+
+
 def _text(markdown: str) -> str:
     """A lab's own markdown, with no raw HTML (viser renders HTML unsanitised)."""
     return markdown.replace("<", "&lt;")
@@ -234,7 +239,7 @@ class LabPanel:
         try:
             result = run.check(qid, text)
         except RipDashError as exc:
-            self.feedback[qid].content = f"✖ cannot check this question: {escape(str(exc))}"
+            self.feedback[qid].content = f"✖ cannot check this question: {_plain(str(exc))}"
             self.link.flush()
             return None
         with self._lock:
@@ -309,7 +314,7 @@ class LabPanel:
         except LabError as exc:
             self._refuse(name, exc)
             return False
-        self.message.content = f"✔ started **{escape(name)}**"
+        self.message.content = f"✔ started **{_plain(name)}**"
         self.start(source)
         return True
 
@@ -352,7 +357,7 @@ class LabPanel:
         assert run is not None
         score, of = run.score()
         self.header.content = (
-            f"**{escape(run.lab.title)}** · step {run.step + 1} of {len(run.lab.steps)} · "
+            f"**{_plain(run.lab.title)}** · step {run.step + 1} of {len(run.lab.steps)} · "
             f"{score} of {of} right"
         )
 
@@ -365,7 +370,7 @@ class LabPanel:
             handle.remove()
         self.boxes, self.feedback = {}, {}
         gui = self.gui
-        widgets = [gui.add_markdown(f"### {escape(step.title)}\n\n{_text(step.text)}")]
+        widgets = [gui.add_markdown(f"### {_plain(step.title)}\n\n{_text(step.text)}")]
         for j, q in enumerate(step.questions):
             widgets.append(gui.add_markdown(f"**{answer_label(j)}.** {_text(q.ask)}"))
             last = run.questions.get(q.id)
@@ -391,7 +396,7 @@ class LabPanel:
         try:
             self.link.load_state(*step_state(self.run.lab.preset, step))
         except RipDashError as exc:
-            self.message.content = f"✖ this step's inputs: {escape(str(exc))}"
+            self.message.content = f"✖ this step's inputs: {_plain(str(exc))}"
         lock_inputs(self.link.panel, self.locked, False)
         self.locked = lock_inputs(self.link.panel, step.lock, True)
         # the Lab tab (the last of the left panel) first, then the step's results tab
@@ -426,9 +431,9 @@ class LabPanel:
         self.go(step)
 
     def _refuse(self, name: str, exc: LabError) -> None:
-        lines = [escape(str(issue)) for issue in exc.issues[:_MAX_ISSUES]]
+        lines = [_plain(str(issue)) for issue in exc.issues[:_MAX_ISSUES]]
         more = len(exc.issues) - len(lines)
         if more > 0:
             lines.append(f"(and {more} more)")
-        self.message.content = f"✖ could not open **{escape(name)}**:\n\n" + "\n\n".join(lines)
+        self.message.content = f"✖ could not open **{_plain(name)}**:\n\n" + "\n\n".join(lines)
         self.link.flush()
