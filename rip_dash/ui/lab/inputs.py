@@ -9,7 +9,10 @@ names (a ``set`` name can be a tuple such as ``q``: every one of its widgets).
 viser 1.1.1 keeps which tab is active in the browser only (``TabGroup.tsx``,
 ``useStableTabSelection``; no message selects one), so the page clicks it itself, the
 way :mod:`rip_dash.ui.analysis.plot_clicks` installs its script (an ``<img>`` whose
-``onerror`` runs once per new content).
+``onerror`` runs once per new content; its ``src`` is the empty ``data:,`` image, which
+fails to decode without any request: an empty ``src`` fired no error in Chromium 156).
+The dock's tabs select on a pointer press (``DockManager.tsx``), not on ``click()``, so
+the script sends the press's pointer and mouse events.
 """
 
 from __future__ import annotations
@@ -109,16 +112,28 @@ _SCRIPT = r"""
   var nonce = NONCE, path = PATH, i = 0, tries = 0;
   if (window.__ripDashLabTab === nonce) { return; }
   window.__ripDashLabTab = nonce;
+  function press(t) {
+    var r = t.getBoundingClientRect();
+    var o = { bubbles: true, cancelable: true, composed: true, button: 0, buttons: 1, pointerId: 1,
+              pointerType: 'mouse', isPrimary: true, clientX: r.x + r.width / 2, clientY: r.y + r.height / 2 };
+    var u = Object.assign({}, o, { buttons: 0 });
+    t.dispatchEvent(new PointerEvent('pointerdown', o));
+    t.dispatchEvent(new MouseEvent('mousedown', o));
+    t.dispatchEvent(new PointerEvent('pointerup', u));
+    window.dispatchEvent(new PointerEvent('pointerup', u));
+    t.dispatchEvent(new MouseEvent('mouseup', u));
+    t.dispatchEvent(new MouseEvent('click', u));
+  }
   function next() {
-    if (i >= path.length) { return; }
+    if (i >= path.length || window.__ripDashLabTab !== nonce) { return; }
     var tabs = document.querySelectorAll('[role=tab]');
     for (var j = 0; j < tabs.length; j++) {
       if (tabs[j].textContent.trim() === path[i]) {
-        if (tabs[j].getAttribute('aria-selected') !== 'true') { tabs[j].click(); }
+        if (tabs[j].getAttribute('aria-selected') !== 'true') { press(tabs[j]); }
         i++; tries = 0; window.setTimeout(next, 80); return;
       }
     }
-    if (++tries < 50) { window.setTimeout(next, 100); }
+    if (++tries < 100) { window.setTimeout(next, 100); }
   }
   next();
 })();
@@ -131,4 +146,4 @@ def open_tab_html(path: Sequence[str], nonce: str) -> str:
     clicking again)."""
     script = _SCRIPT.replace("NONCE", json.dumps(nonce)).replace("PATH", json.dumps(list(path)))
     script = " ".join(line.strip() for line in script.strip().splitlines())
-    return f'<img src="" alt="" style="display:none" onerror="{html.escape(script, quote=True)}">'
+    return f'<img src="data:," alt="" style="display:none" onerror="{html.escape(script, quote=True)}">'
