@@ -115,7 +115,8 @@ _SCRIPT = r"""
   function press(t) {
     var r = t.getBoundingClientRect();
     var o = { bubbles: true, cancelable: true, composed: true, button: 0, buttons: 1, pointerId: 1,
-              pointerType: 'mouse', isPrimary: true, clientX: r.x + r.width / 2, clientY: r.y + r.height / 2 };
+              pointerType: 'mouse', isPrimary: true,
+              clientX: r.x + r.width / 2, clientY: r.y + r.height / 2 };
     var u = Object.assign({}, o, { buttons: 0 });
     t.dispatchEvent(new PointerEvent('pointerdown', o));
     t.dispatchEvent(new MouseEvent('mousedown', o));
