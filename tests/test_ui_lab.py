@@ -108,6 +108,8 @@ def test_right_wrong_and_the_expected_value_after_the_reveal_rule(
 ) -> None:
     lab = lab_session.lab
     assert paper_lab.lab.reveal == 2
+    assert lab.check("unstable_pole", "  ") is None  # nothing typed: not a try
+    assert "answer first" in lab.feedback["unstable_pole"].content
     first = lab.check("unstable_pole", "1.0")
     assert first is not None and not first.correct and first.expected is None
     assert "try again" in lab.feedback["unstable_pole"].content
@@ -129,6 +131,8 @@ def test_a_reloaded_tab_resumes_from_the_store(
     server: viser.ViserServer, lab_session: Session, paper_lab: LabSource, store: ClassDB, expected: dict
 ) -> None:
     lab = lab_session.lab
+    joined = store.progress(paper_lab.id, "student-a")
+    assert joined is not None and joined.step == 0 and joined.name == ""  # a row before any name
     lab.set_name("Ada <b>L</b>")
     lab.go(3)
     assert lab.check("q2_k_alpha", _answer(expected["q2_k_alpha"])).correct

@@ -167,11 +167,12 @@ class LabPanel:
 
     def _build_chooser(self) -> None:
         gui = self.gui
-        self.intro = gui.add_markdown(
-            "A guided lab: steps that set the inputs, questions checked at once.", order=_CHOOSER_ORDER
-        )
         self.chooser = gui.add_dropdown(
-            "lab", (NONE_CHOSEN, *shipped_labs()), initial_value=NONE_CHOSEN, order=_CHOOSER_ORDER + 1
+            "lab",
+            (NONE_CHOSEN, *shipped_labs()),
+            initial_value=NONE_CHOSEN,
+            hint="A guided lab: steps that set the inputs, questions checked at once.",
+            order=_CHOOSER_ORDER + 1,
         )
         self.chooser.on_update(lambda e: self._on_choose(e))
         folder = gui.add_folder("Upload a lab file", order=_CHOOSER_ORDER + 2)
@@ -236,6 +237,10 @@ class LabPanel:
         if run is None or box is None:
             return None
         text = str(box.value if given is None else given)
+        if not text.strip():  # nothing typed or chosen yet: not a try
+            self.feedback[qid].content = "type or choose an answer first"
+            self.link.flush()
+            return None
         try:
             result = run.check(qid, text)
         except RipDashError as exc:

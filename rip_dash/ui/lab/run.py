@@ -172,7 +172,8 @@ class LabRun:
         """Keep progress in ``store`` under ``student``; resume from it. True if progress was found."""
         self.store, self.student = store, student
         progress = self._call("progress", self.source.id, student)
-        if progress is None:
+        if progress is None:  # a new student: a row (no name yet) the teacher sees at once
+            self._call("set_step", self.source.id, student, self.step)
             return False
         with self._lock:
             self.step = min(max(int(progress.step), 0), len(self.lab.steps) - 1)
