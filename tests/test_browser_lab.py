@@ -24,6 +24,7 @@ from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from rip_dash.lab.grade import expected_answers
 from rip_dash.lab.model import load_lab, shipped_labs
+from rip_dash.ui import DashApp
 from rip_dash.ui.lab.inputs import input_names
 from rip_dash.ui.lab.lab_panel import answer_label
 from rip_dash.ui.panel.controls import CONTROL_BY_NAME
@@ -47,6 +48,22 @@ _DISABLED_JS = """(label) => {
 
 def _label(widget: str) -> str:
     return CONTROL_BY_NAME[widget].label.strip() if widget in CONTROL_BY_NAME else widget
+
+
+_TAB_OF_FOLDER = {"Swing-up & catch": "Swing-up", "Scenario": "Scenario", "Plant": "Scenario"}
+
+
+def _disabled(page: Page, widget: str) -> bool | None:
+    """Whether ``widget`` is disabled in the page, looked at in its own tab (a tab not opened
+    yet is not in the page), then back to the Lab tab."""
+    folder = CONTROL_BY_NAME[widget].folder if widget in CONTROL_BY_NAME else "Scenario"
+    page.get_by_role("tab", name=_TAB_OF_FOLDER.get(folder, "Design"), exact=True).click()
+    expect(
+        page.locator("label").filter(has_text=re.compile(f"^\\s*{re.escape(_label(widget))}\\s*$"))
+    ).not_to_have_count(0)
+    disabled = page.evaluate(_DISABLED_JS, _label(widget))
+    page.get_by_role("tab", name="Lab", exact=True).click()
+    return disabled
 
 
 @pytest.fixture(scope="module", params=shipped_labs())
@@ -133,7 +150,7 @@ def test_walk_every_step_of_the_lab(served: tuple[str, str], page: Page, tmp_pat
         expect(page.get_by_text(step.title, exact=True).first).to_be_attached()
         for widget in input_names(step.lock):
             if widget in CONTROL_BY_NAME or widget in ("scenario", "preset", "model"):
-                assert page.evaluate(_DISABLED_JS, _label(widget)) is True, (k, widget)
+                assert _disabled(page, widget) is True, (k, widget)
         for j, q in enumerate(step.questions):
             _answer(page, answer_label(j), q.kind, expected[q.id])
             page.get_by_role("button", name=f"Check {answer_label(j)}", exact=True).click()
@@ -141,7 +158,7 @@ def test_walk_every_step_of_the_lab(served: tuple[str, str], page: Page, tmp_pat
         if k + 1 < n:
             page.get_by_role("button", name="Next", exact=True).click()
     unlocked = [w for w in ("q11", "R", "omega0") if w not in input_names(lab.steps[-1].lock)]
-    assert all(page.evaluate(_DISABLED_JS, _label(w)) is False for w in unlocked)
+    assert all(_disabled(page, w) is False for w in unlocked)
     page.screenshot(path=str(shots / f"{name}-last.png"))
     page.reload()  # the progress lives on the server: the tab comes back at the last step
     _open(page, url)
@@ -153,3 +170,58 @@ def test_walk_every_step_of_the_lab(served: tuple[str, str], page: Page, tmp_pat
         page.get_by_text(f"{len(lab.questions)} of {len(lab.questions)} right", exact=False)
     ).to_be_visible()
     page.screenshot(path=str(shots / f"{name}-reloaded.png"))
+
+
+@pytest.fixture(scope="module")
+def plain_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DashApp]:
+    """A dashboard without ``--lab`` (its class database in a temporary folder)."""
+    app = DashApp(port=0, class_db=str(tmp_path_factory.mktemp("db") / "class.sqlite")).start()
+    yield app
+    app.stop()
+
+
+def _file_input(page: Page, button: str):
+    """The hidden ``<input type=file>`` of viser's upload button labelled ``button``."""
+    return page.get_by_role("button", name=button).locator("xpath=../..").locator("input[type=file]")
+
+
+def test_an_uploaded_lab_bad_or_good_and_its_notification_ends(
+    plain_app: DashApp, page: Page, tmp_path: Path
+) -> None:
+    page.goto(plain_app.url)
+    page.get_by_role("tab", name="Lab").click()
+    button = "Upload a lab (.toml)"
+    expect(page.get_by_role("button", name=button)).to_be_visible()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('title = "x"\n\n[[step]]\ntitle = "s"\nset = { nosuch = 1 }\n')
+    _file_input(page, button).set_input_files(str(bad))
+    expect(page.get_by_text("bad.toml:5: step 1: unknown set name", exact=False)).to_be_visible()
+    note = page.locator(".mantine-Notification-root").filter(has_text="Uploading bad.toml")
+    expect(note).to_have_count(0)  # the upload's notice reached its done state and closed
+    good = tmp_path / "mine.toml"
+    good.write_text(
+        'title = "Mine"\n\n[[step]]\ntitle = "Only step"\nset = { q = [2, 3, 1, 0] }\nlock = ["q"]\n'
+        '[[step.question]]\nid = "k"\nask = "K[1]?"\nanswer = "lqr.K[1]"\n'
+    )
+    _file_input(page, button).set_input_files(str(good))
+    expect(page.get_by_text("step 1 of 1", exact=False)).to_be_visible()
+    expect(page.get_by_role("button", name="Check Q1", exact=True)).to_be_visible()
+    assert _disabled(page, "q22") is True
+    page.screenshot(path=str((Path(SHOTS) if SHOTS else tmp_path) / "uploaded.png"))
+
+
+def test_shared_mode_next_moves_every_viewer(browser: Browser, tmp_path: Path) -> None:
+    app = DashApp(port=0, shared=True, lab="paper", class_db=str(tmp_path / "class.sqlite")).start()
+    pages = [browser.new_page(viewport=VIEWPORT) for _ in range(2)]
+    try:
+        for p in pages:
+            _open(p, app.url)
+            expect(p.get_by_text("step 1 of 9", exact=False)).to_be_visible()
+        pages[0].get_by_role("button", name="Next", exact=True).click()
+        for p in pages:
+            expect(p.get_by_text("step 2 of 9", exact=False)).to_be_visible()
+        assert _disabled(pages[1], "omega0") is True
+    finally:
+        for p in pages:
+            p.close()
+        app.stop()

@@ -304,11 +304,13 @@ class LabPanel:
             if self.run is None:
                 return False
             resumed = self.run.bind(self.store, student)
+            if not resumed:  # a new student: the page is right as it is
+                return False
             if self.run.name:
                 self.name_box.value = self.run.name
             self._show_step()
         self.link.flush()
-        return resumed
+        return True
 
     def load_upload(self, name: str, content: bytes) -> bool:
         """Start an uploaded lab file; a clear message (``FILE:LINE: ...``) if it is not one,
