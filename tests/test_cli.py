@@ -689,15 +689,18 @@ def test_serve_calls_the_dashboard(
     assert run(capsys, "serve")[0] == 0
     cores = os.cpu_count() or 1  # --workers: one process per core by default
     assert calls[-1] == {"host": "127.0.0.1", "port": 8080, "preset": "paper", "shared": False} | {
-        "workers": cores
+        "workers": cores,
+        "lab": None,
     }
     assert (
         run(capsys, "serve", "--host", "0.0.0.0", "--port", "9001", "--preset", "paper-pid", "--shared")[0]
         == 0
     )
     assert calls[-1] == {"host": "0.0.0.0", "port": 9001, "preset": "paper-pid", "shared": True} | {
-        "workers": cores
+        "workers": cores,
+        "lab": None,
     }
+    assert run(capsys, "serve", "--lab", "paper")[0] == 0 and calls[-1]["lab"] == "paper"
 
 
 def test_run_dash_script_is_serve(
@@ -713,6 +716,7 @@ def test_run_dash_script_is_serve(
     assert ns["main"]() == 0
     cores = os.cpu_count() or 1
     expected = {"host": "127.0.0.1", "port": 8123, "preset": "paper", "shared": False, "workers": cores}
+    expected["lab"] = None
     assert calls == [expected]
     proc = subprocess.run(
         [sys.executable, str(REPO / "run_dash.py"), "--preset", "nope"],
