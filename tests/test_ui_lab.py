@@ -19,7 +19,7 @@ import viser
 
 from rip_dash.lab.classdb import ClassDB
 from rip_dash.lab.grade import expected_answers
-from rip_dash.ui.lab.inputs import input_names, is_locked, open_tab_html, tab_path
+from rip_dash.ui.lab.inputs import input_names, is_locked, open_tab_html, shown_already, step_state, tab_path
 from rip_dash.ui.lab.lab_panel import LAB_TAB, LabOptions, LabPanel
 from rip_dash.ui.lab.run import LabSource, format_expected, load_source
 from rip_dash.ui.lab.store import MemoryStore, MovePoller
@@ -74,7 +74,7 @@ def test_without_a_lab_only_the_chooser_is_built(server: viser.ViserServer) -> N
         server.gui.reset()
 
 
-def test_a_step_applies_its_set_and_locks_its_inputs(lab_session: Session) -> None:
+def test_a_step_applies_its_set_and_locks_its_inputs(lab_session: Session, paper_lab: LabSource) -> None:
     lab: LabPanel = lab_session.lab
     assert lab.run is not None and lab.run.step == 0
     assert not any(is_locked(lab_session.panel, n) for n in ("q11", "R", "omega0"))
@@ -85,6 +85,11 @@ def test_a_step_applies_its_set_and_locks_its_inputs(lab_session: Session) -> No
     assert math.isclose(values["alpha0"], 5.0)
     assert set(lab.locked) == {"q11", "q22", "q33", "q44", "R"}
     assert all(is_locked(lab_session.panel, n) for n in lab.locked)
+    state = step_state(paper_lab.lab.preset, lab.run.current)
+    assert shown_already(lab_session.panel, lab_session.setup.params, *state)  # nothing to resend
+    assert not shown_already(
+        lab_session.panel, lab_session.setup.params, *step_state("paper", paper_lab.lab.steps[3])
+    )
     assert not is_locked(lab_session.panel, "omega0")
     assert lab.back()  # the FSF step: omega0 locked, q and R free again
     assert lab.locked == ("omega0",) and is_locked(lab_session.panel, "omega0")

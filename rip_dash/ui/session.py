@@ -141,7 +141,9 @@ class Session:
             report_sweeps=self.analyses.report_sizes,  # the report's sweeps are the tabs' own
             flush=flush,
         )
-        lab_link = LabLink(self.panel, self.actions.load_state, RESULTS_LAYOUT, flush)
+        lab_link = LabLink(
+            self.panel, self.actions.load_state, RESULTS_LAYOUT, flush, lambda: self.setup.params
+        )
         self.lab = LabPanel(gui, page.lab_tab, lab_link, lab)  #: the Lab tab
         self.request()
 

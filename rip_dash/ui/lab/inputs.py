@@ -22,12 +22,22 @@ import json
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from rip_dash.errors import RipDashError
 from rip_dash.lab.model import Step
 from rip_dash.lab.results import ALIASES, step_specs
 from rip_dash.ui.panel.controls import PLANT_CONTROLS, TUPLE_FIELDS
+from rip_dash.ui.panel.values import specs_from_values
 from rip_dash.ui.web.tabs import TabSpec
 
-__all__ = ["input_names", "is_locked", "lock_inputs", "open_tab_html", "step_state", "tab_path"]
+__all__ = [
+    "input_names",
+    "is_locked",
+    "lock_inputs",
+    "open_tab_html",
+    "shown_already",
+    "step_state",
+    "tab_path",
+]
 
 _X0 = ("theta0", "alpha0", "thetadot0", "alphadot0")
 #: set names -> the panel's widget names, where they differ.
@@ -50,6 +60,18 @@ def step_state(preset: str, step: Step) -> tuple[str, Any, Any, Any]:
         A ``set`` the engine refuses.
     """
     return step_specs(preset, step.settings)
+
+
+def shown_already(panel: Any, plant: Any, preset: str, params: Any, design: Any, sim: Any) -> bool:
+    """Whether ``panel`` (:class:`~rip_dash.ui.panel.panel.ControlPanel`) on the session's
+    ``plant`` already makes these engine inputs, under the same preset name (applying them
+    would only resend every widget's value: a tab's connect in a lab's first step)."""
+    if panel.preset_name != preset:
+        return False
+    try:
+        return specs_from_values(panel.values(), plant) == (params, design, sim)
+    except RipDashError:  # a value the engine refuses: apply the step's
+        return False
 
 
 def input_names(names: Iterable[str]) -> tuple[str, ...]:

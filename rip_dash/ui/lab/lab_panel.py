@@ -34,7 +34,7 @@ import viser
 
 from rip_dash.errors import RipDashError
 from rip_dash.lab.model import LabError, shipped_labs
-from rip_dash.ui.lab.inputs import lock_inputs, open_tab_html, step_state, tab_path
+from rip_dash.ui.lab.inputs import lock_inputs, open_tab_html, shown_already, step_state, tab_path
 from rip_dash.ui.lab.run import MAX_UPLOAD_BYTES, Feedback, LabRun, LabSource, load_source, parse_upload
 from rip_dash.ui.lab.store import Store, poller
 from rip_dash.ui.rig.rig_texts import escape, safe_name
@@ -102,12 +102,16 @@ class LabLink:
         The results panel's tabs (:data:`rip_dash.ui.page.RESULTS_LAYOUT`).
     flush : callable
         Send buffered messages now.
+    plant : callable
+        The session's plant (``Setup.params``): a step whose inputs are shown already is not
+        applied again.
     """
 
     panel: Any
     load_state: Callable[[str, Any, Any, Any], None]
     layout: Sequence[TabSpec]
     flush: Callable[[], None] = lambda: None
+    plant: Callable[[], Any] = lambda: None
 
 
 class LabPanel:
@@ -401,7 +405,11 @@ class LabPanel:
         """The step's set, its locks (the last step's released) and its tab (under the lock)."""
         assert self.run is not None
         try:
-            self.link.load_state(*step_state(self.run.lab.preset, step))
+            state = step_state(self.run.lab.preset, step)
+            if not shown_already(
+                self.link.panel, self.link.plant(), *state
+            ):  # a tab's connect: often the defaults
+                self.link.load_state(*state)
         except RipDashError as exc:
             self.message.content = f"✖ this step's inputs: {_plain(str(exc))}"
         lock_inputs(self.link.panel, self.locked, False)
