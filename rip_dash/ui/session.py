@@ -23,6 +23,8 @@ Parts (each one job, each with its own tests)
   its fit on a thread of its own, the fitted plant used or exported);
 * :class:`~rip_dash.ui.analysis.analysis_views.AnalysisViews`: the Robustness, Region of
   attraction and Q landscape tabs (under Analysis), their sweeps on one cancellable thread.
+* :class:`~rip_dash.ui.lab.lab_panel.LabPanel`: the Lab tab (a guided lab's steps and
+  questions; its progress in the class database).
 
 The session itself does no work: it builds the parts, wires them to each other and passes
 calls through (its public seams, kept for the app, tests and benchmarks).
