@@ -25,6 +25,8 @@ Parts (each one job, each with its own tests)
   Recall, Rename, Delete), drawn over the responses and compared in a table;
 * :class:`~rip_dash.ui.analysis.analysis_views.AnalysisViews`: the Robustness, Region of
   attraction and Q landscape tabs (under Analysis), their sweeps on one cancellable thread.
+* :class:`~rip_dash.ui.lab.lab_panel.LabPanel`: the Lab tab (a guided lab's steps and
+  questions; its progress in the class database).
 
 The session itself does no work: it builds the parts, wires them to each other and passes
 calls through (its public seams, kept for the app, tests and benchmarks).
@@ -48,7 +50,8 @@ from rip_dash.simulate import SimSpec
 from rip_dash.ui.analysis.analysis_views import AnalysisViews
 from rip_dash.ui.analysis.sweep_widgets import SessionLink
 from rip_dash.ui.compare import ComparePanel
-from rip_dash.ui.page import build_page
+from rip_dash.ui.lab.lab_panel import LabLink, LabOptions, LabPanel
+from rip_dash.ui.page import RESULTS_LAYOUT, build_page
 from rip_dash.ui.panel.actions import Actions, Setup
 from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.panel.values import default_values, specs_from_values
@@ -79,6 +82,8 @@ class Session:
     compute : callable, optional
         ``compute(params, design, sim, tap=...) -> Results``: the engine;
         :func:`rip_dash.ui.results.state.compute` when None (tests may inject another).
+    lab : LabOptions, optional
+        The Lab tab's lab, store and mode (:mod:`rip_dash.ui.lab.lab_panel`).
     """
 
     def __init__(
@@ -90,6 +95,7 @@ class Session:
         flush: Callable[[], None] = lambda: None,
         atomic: Callable[[], AbstractContextManager[Any]] = nullcontext,
         compute: Callable[..., Results] | None = None,
+        lab: LabOptions | None = None,
     ) -> None:
         self.gui, self.scene = gui, scene
         self.setup = Setup(preset, load_preset(preset))
@@ -156,6 +162,10 @@ class Session:
             flush=flush,
         )
         self.actions.files.stored = self.compare  # the JSON export, the report and a loaded file's list
+        lab_link = LabLink(
+            self.panel, self.actions.load_state, RESULTS_LAYOUT, flush, lambda: self.setup.params
+        )
+        self.lab = LabPanel(gui, page.lab_tab, lab_link, lab)  #: the Lab tab
         self.request()
 
     # ------------------------------------------------------------------ public seams
@@ -209,6 +219,7 @@ class Session:
 
     def stop(self) -> None:
         """End the worker, playback, fit and sweep threads; nothing more is sent."""
+        self.lab.stop()
         self.analyses.stop()
         self.view.close()
         self.rig_view.stop()
