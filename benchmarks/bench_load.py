@@ -387,8 +387,8 @@ class ServerProcess:
 class ServeCommand:
     """``rip-dash serve ARGS`` as a user runs it (``python -m rip_dash serve``), in its own process.
 
-    :attr:`url` is read from the line it prints; :meth:`stop` sends SIGTERM (as a service
-    manager does) and waits.
+    :attr:`url` is read from the line it prints (and :attr:`teacher_url`, the teacher view's,
+    when it starts one); :meth:`stop` sends SIGTERM (as a service manager does) and waits.
     """
 
     def __init__(self, *args: str, log: Path | None = None) -> None:
@@ -402,7 +402,10 @@ class ServeCommand:
         )
         self.pid = self.proc.pid
         assert self.proc.stdout is not None
+        self.teacher_url: str | None = None  # printed before the dashboard's address
         for line in self.proc.stdout:
+            if line.startswith("rip-dash: teacher view at "):
+                self.teacher_url = line.split()[4]
             if line.startswith("rip-dash: open "):
                 self.url = line.split()[2]
                 break

@@ -682,27 +682,34 @@ def test_design_json_output_is_loadable(capsys: pytest.CaptureFixture[str], tmp_
 def test_serve_calls_the_dashboard(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    from rip_dash.lab.classdb import default_class_db
+
     calls: list[dict[str, Any]] = []
     fake = types.ModuleType("rip_dash.ui")
     fake.serve = lambda **kw: calls.append(kw)  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "rip_dash.ui", fake)
     assert run(capsys, "serve")[0] == 0
     cores = os.cpu_count() or 1  # --workers: one process per core by default
+    db = str(default_class_db())  # --class-db: its default, reaching every worker
     assert calls[-1] == {"host": "127.0.0.1", "port": 8080, "preset": "paper", "shared": False} | {
-        "workers": cores
+        "workers": cores,
+        "class_db": db,
     }
     assert (
         run(capsys, "serve", "--host", "0.0.0.0", "--port", "9001", "--preset", "paper-pid", "--shared")[0]
         == 0
     )
     assert calls[-1] == {"host": "0.0.0.0", "port": 9001, "preset": "paper-pid", "shared": True} | {
-        "workers": cores
+        "workers": cores,
+        "class_db": db,
     }
 
 
 def test_run_dash_script_is_serve(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    from rip_dash.lab.classdb import default_class_db
+
     calls: list[dict[str, Any]] = []
     fake = types.ModuleType("rip_dash.ui")
     fake.serve = lambda **kw: calls.append(kw)  # type: ignore[attr-defined]
@@ -713,7 +720,7 @@ def test_run_dash_script_is_serve(
     assert ns["main"]() == 0
     cores = os.cpu_count() or 1
     expected = {"host": "127.0.0.1", "port": 8123, "preset": "paper", "shared": False, "workers": cores}
-    assert calls == [expected]
+    assert calls == [expected | {"class_db": str(default_class_db())}]
     proc = subprocess.run(
         [sys.executable, str(REPO / "run_dash.py"), "--preset", "nope"],
         capture_output=True,

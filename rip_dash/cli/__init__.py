@@ -65,7 +65,7 @@ from rip_dash.cli.options import (
     integer,
 )
 from rip_dash.cli.report import add_report_command
-from rip_dash.cli.serve import cmd_serve
+from rip_dash.cli.serve import add_class_options, cmd_serve
 from rip_dash.cli.simulate import cmd_simulate
 from rip_dash.cli.sweeps import add_sweep_commands
 from rip_dash.errors import RipDashError
@@ -139,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="worker processes, each serving some of the tabs (default: the number of cores)",
     )
+    add_class_options(p)
     p.set_defaults(func=cmd_serve)
     add_sweep_commands(sub)
     add_report_command(sub)

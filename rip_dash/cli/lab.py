@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from rip_dash.cli.options import UsageError, add_option
+from rip_dash.cli.results import add_results_parser
 
 __all__ = ["add_lab_command"]
 
@@ -17,10 +18,10 @@ MAX_ANSWERS_BYTES = 1_000_000
 
 
 def add_lab_command(sub: Any) -> None:
-    """Register ``lab`` (with ``list``, ``check``, ``grade``) on the subparsers ``sub``."""
+    """Register ``lab`` (with ``list``, ``check``, ``grade``, ``results``) on the subparsers ``sub``."""
     from rip_dash.cli.options import Parser
 
-    p = sub.add_parser("lab", allow_abbrev=False, help="guided labs: list, check and grade")
+    p = sub.add_parser("lab", allow_abbrev=False, help="guided labs: list, check, grade and results")
     labs = p.add_subparsers(dest="lab_command", metavar="LAB_COMMAND", parser_class=Parser)
     p.set_defaults(func=_no_subcommand)
     q = labs.add_parser("list", allow_abbrev=False, help="name the shipped labs")
@@ -33,10 +34,11 @@ def add_lab_command(sub: Any) -> None:
     add_option(q, "--answers", required=True, metavar="ANSWERS.json", help='{"question id": answer, ...}')
     q.add_argument("--json", action="store_true", help="print rows, score and of as JSON")
     q.set_defaults(func=cmd_lab_grade)
+    add_results_parser(labs)
 
 
 def _no_subcommand(args: argparse.Namespace) -> int:
-    raise UsageError("choose a lab command: list, check or grade (see rip-dash lab --help)")
+    raise UsageError("choose a lab command: list, check, grade or results (see rip-dash lab --help)")
 
 
 def cmd_lab_list(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 
 
 __all__ = [
+    "CLASS_DB_HELP",
     "DESIGN_FIELDS",
     "SIM_FIELDS",
     "VALUE_OPTIONS",
@@ -76,6 +77,11 @@ def number(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return value
+
+
+#: ``--class-db``'s default, as ``--help`` shows it (rip_dash.lab.classdb.default_class_db,
+#: written out so that building the parser imports no sqlite3).
+CLASS_DB_HELP = "$XDG_DATA_HOME/rip-dash/class.sqlite, else ~/.local/share/rip-dash/class.sqlite"
 
 
 def integer(text: str) -> int:

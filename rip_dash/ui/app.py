@@ -45,16 +45,25 @@ class DashApp:
         Plant preset every new session starts from.
     shared : bool
         One session followed by every tab (for a lecture) instead of one per tab.
+    class_db : str, optional
+        The class database the Lab panel writes (None: the default,
+        :data:`rip_dash.lab.classdb.DEFAULT_CLASS_DB`).
     """
 
     def __init__(
-        self, host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        preset: str = "paper",
+        shared: bool = False,
+        class_db: str | None = None,
     ) -> None:
         load_preset(preset)  # fail early on an unknown preset
         self.host = host
         self.requested_port = port
         self.preset = preset
         self.shared = shared
+        self.class_db = class_db
         self.server: viser.ViserServer | None = None
         self.sessions: dict[int, Session] = {}
         self.shared_session: Session | None = None

@@ -15,7 +15,12 @@ __all__ = ["serve"]
 
 
 def serve(
-    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 1
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset: str = "paper",
+    shared: bool = False,
+    workers: int = 1,
+    class_db: str | None = None,
 ) -> None:
     """Run the dashboard until interrupted (what ``rip-dash serve`` calls).
 
@@ -26,19 +31,22 @@ def serve(
     workers : int
         Worker processes; above 1 (and not ``shared``), a front on ``host:port`` spreads
         the tabs over them (:mod:`rip_dash.ui.web.pool`). With 1, this process serves.
+    class_db : str, optional
+        The class database every process writes (default
+        :data:`rip_dash.lab.classdb.DEFAULT_CLASS_DB`).
     """
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if workers > 1 and not shared:  # issue 14: the front and its worker processes
         from rip_dash.ui.web.pool import serve_workers
 
-        serve_workers(host=host, port=port, preset=preset, workers=workers)
+        serve_workers(host=host, port=port, preset=preset, workers=workers, class_db=class_db)
         return
     if threading.current_thread() is threading.main_thread():  # stop cleanly on SIGTERM too
         signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     from rip_dash.ui.app import DashApp  # viser: only the process that serves the tabs
 
-    app = DashApp(host=host, port=port, preset=preset, shared=shared).start()
+    app = DashApp(host=host, port=port, preset=preset, shared=shared, class_db=class_db).start()
     print(
         f"rip-dash: open {app.url} in a browser ({'one shared session' if shared else 'one session per tab'})"
     )

@@ -52,6 +52,8 @@ class WorkerPool:
         One shared session per worker (``--shared`` runs one worker).
     on_exit : callable, optional
         Called (on a watcher thread) with a worker's :class:`Backend` when it ends unasked.
+    class_db : str, optional
+        The class database every worker writes (``--class-db``).
     """
 
     def __init__(
@@ -60,6 +62,7 @@ class WorkerPool:
         preset: str = "paper",
         shared: bool = False,
         on_exit: Callable[[Backend], None] | None = None,
+        class_db: str | None = None,
     ) -> None:
         if workers < 1:
             raise WorkerError(f"--workers must be at least 1, got {workers}")
@@ -67,6 +70,7 @@ class WorkerPool:
         self.preset = preset
         self.shared = shared
         self.on_exit = on_exit
+        self.class_db = class_db
         self.on_restart: Callable[[Backend], None] | None = None  # called with a replacement worker
         self.boot = uuid.uuid4().hex[:12]  # one id for every worker: see rip_dash.ui.web.restart
         self.procs: dict[int, subprocess.Popen[str]] = {}  # pid -> process
@@ -89,6 +93,8 @@ class WorkerPool:
         ]
         if self.shared:
             cmd.append("--shared")
+        if self.class_db is not None:
+            cmd += ["--class-db", self.class_db]
         env = {**os.environ, "RIP_DASH_BOOT": self.boot}
         # a session of its own: Ctrl-C in a terminal reaches only this process, which stops them all
         proc = subprocess.Popen(
@@ -176,7 +182,12 @@ def _drain(proc: subprocess.Popen[str]) -> None:
 
 
 def serve_workers(
-    host: str = "127.0.0.1", port: int = 8080, preset: str = "paper", shared: bool = False, workers: int = 2
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset: str = "paper",
+    shared: bool = False,
+    workers: int = 2,
+    class_db: str | None = None,
 ) -> None:
     """Run the front and ``workers`` worker processes until SIGINT or SIGTERM.
 
@@ -188,6 +199,8 @@ def serve_workers(
         See :class:`rip_dash.ui.DashApp`. ``shared`` runs one worker: one shared session.
     workers : int
         Worker processes (at least 1).
+    class_db : str, optional
+        The class database every worker writes.
     """
     if host not in ("127.0.0.1", "localhost", "::1"):
         log.warning(
@@ -195,7 +208,7 @@ def serve_workers(
             "without authentication",
             host,
         )
-    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared)
+    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared, class_db=class_db)
     backends = pool.start()
     try:
         asyncio.run(_run_front(pool, backends, host, port, shared))

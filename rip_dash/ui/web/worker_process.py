@@ -22,6 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--shared", action="store_true")
     ap.add_argument("--name", default="worker")
+    ap.add_argument("--class-db", default=None)
     args = ap.parse_args(argv)
     if not logging.getLogger().handlers:
         logging.basicConfig(
@@ -39,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     threading.Thread(target=watch_parent, name="parent-pipe", daemon=True).start()
     from rip_dash.ui import DashApp
 
-    app = DashApp(host="127.0.0.1", port=0, preset=args.preset, shared=args.shared).start()
+    app = DashApp(
+        host="127.0.0.1", port=0, preset=args.preset, shared=args.shared, class_db=args.class_db
+    ).start()
     try:
         print(f"PORT {app.port}", flush=True)
         while not stop.wait(1.0):
