@@ -270,3 +270,38 @@ def test_serve_starts_the_teacher_view_next_to_the_dashboard(tmp_path: Path) -> 
         assert status == 403
     finally:
         assert serve.stop() == 0
+
+
+# --------------------------------------------------------------------------- in a browser
+@pytest.mark.browser
+def test_the_page_in_a_browser_shows_text_refreshes_and_moves(teacher: TeacherServer, class_db: Path) -> None:
+    pytest.importorskip("playwright")
+    from chromium import chromium_path, launch_chromium
+    from playwright.sync_api import expect, sync_playwright
+
+    if chromium_path() is None:
+        pytest.skip("chromium is not installed")
+    with sync_playwright() as pw:
+        browser = launch_chromium(pw)
+        try:
+            page = browser.new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on("dialog", lambda d: errors.append("dialog: " + d.message))  # an alert() ran
+            page.goto(teacher.url)
+            # (locator waits: the page's policy allows no eval, which wait_for_function needs)
+            expect(page.locator("#status")).to_contain_text("updated")
+            assert page.locator("#rows tr").count() == 2
+            assert page.locator("#rows img, #rows script").count() == 0
+            assert page.locator("#rows tr").nth(1).locator("td").first.text_content() == HOSTILE_NAME
+            ClassDB(class_db).join("paper", "key-new", "Zoe <i>late</i>")  # another process joins
+            expect(page.locator("#rows tr")).to_have_count(3, timeout=10_000)
+            assert page.locator("#rows tr").nth(2).locator("td").first.text_content() == "Zoe <i>late</i>"
+            page.fill("#step", "3")
+            page.click("#move button")
+            expect(page.locator("#status")).to_contain_text("step 3")
+            assert ClassDB(class_db).class_move("paper") == (1, 2)
+            assert page.locator("#csv").get_attribute("href") == "results.csv?lab=paper"
+            assert errors == []
+        finally:
+            browser.close()
