@@ -694,6 +694,7 @@ def test_serve_calls_the_dashboard(
     assert calls[-1] == {"host": "127.0.0.1", "port": 8080, "preset": "paper", "shared": False} | {
         "workers": cores,
         "class_db": db,
+        "lab": None,
     }
     assert (
         run(capsys, "serve", "--host", "0.0.0.0", "--port", "9001", "--preset", "paper-pid", "--shared")[0]
@@ -702,6 +703,7 @@ def test_serve_calls_the_dashboard(
     assert calls[-1] == {"host": "0.0.0.0", "port": 9001, "preset": "paper-pid", "shared": True} | {
         "workers": cores,
         "class_db": db,
+        "lab": None,
     }
 
 
@@ -720,7 +722,7 @@ def test_run_dash_script_is_serve(
     assert ns["main"]() == 0
     cores = os.cpu_count() or 1
     expected = {"host": "127.0.0.1", "port": 8123, "preset": "paper", "shared": False, "workers": cores}
-    assert calls == [expected | {"class_db": str(default_class_db())}]
+    assert calls == [expected | {"class_db": str(default_class_db()), "lab": None}]
     proc = subprocess.run(
         [sys.executable, str(REPO / "run_dash.py"), "--preset", "nope"],
         capture_output=True,

@@ -65,6 +65,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers must be at least 1, got {workers}")
     _check_host(args.host)
     load_preset(args.preset)  # fail here, in one line, on an unknown preset
+    lab = getattr(args, "lab", None)
+    if lab is not None:
+        from rip_dash.lab.model import load_lab
+
+        load_lab(lab)  # a LabError: FILE:LINE: what is wrong, in one line and exit 2
     try:
         from rip_dash.ui import serve  # viser: only for the dashboard
     except ImportError as exc:
@@ -79,6 +84,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             shared=args.shared,
             workers=workers,
             class_db=class_db,
+            lab=lab,
         )
     except KeyboardInterrupt:
         pass

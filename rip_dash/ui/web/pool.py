@@ -50,6 +50,8 @@ class WorkerPool:
         Plant preset of every new session.
     shared : bool
         One shared session per worker (``--shared`` runs one worker).
+    lab : str, optional
+        The lab every session starts in (``--lab``).
     on_exit : callable, optional
         Called (on a watcher thread) with a worker's :class:`Backend` when it ends unasked.
     class_db : str, optional
@@ -62,6 +64,7 @@ class WorkerPool:
         preset: str = "paper",
         shared: bool = False,
         on_exit: Callable[[Backend], None] | None = None,
+        lab: str | None = None,
         class_db: str | None = None,
     ) -> None:
         if workers < 1:
@@ -69,6 +72,7 @@ class WorkerPool:
         self.n = workers
         self.preset = preset
         self.shared = shared
+        self.lab = lab
         self.on_exit = on_exit
         self.class_db = class_db
         self.on_restart: Callable[[Backend], None] | None = None  # called with a replacement worker
@@ -93,6 +97,8 @@ class WorkerPool:
         ]
         if self.shared:
             cmd.append("--shared")
+        if self.lab is not None:
+            cmd += ["--lab", os.path.abspath(self.lab) if os.path.exists(self.lab) else self.lab]
         if self.class_db is not None:
             cmd += ["--class-db", self.class_db]
         env = {**os.environ, "RIP_DASH_BOOT": self.boot}
@@ -187,6 +193,7 @@ def serve_workers(
     preset: str = "paper",
     shared: bool = False,
     workers: int = 2,
+    lab: str | None = None,
     class_db: str | None = None,
 ) -> None:
     """Run the front and ``workers`` worker processes until SIGINT or SIGTERM.
@@ -195,7 +202,7 @@ def serve_workers(
     ----------
     host, port
         The public address of the front.
-    preset, shared
+    preset, shared, lab
         See :class:`rip_dash.ui.DashApp`. ``shared`` runs one worker: one shared session.
     workers : int
         Worker processes (at least 1).
@@ -208,7 +215,7 @@ def serve_workers(
             "without authentication",
             host,
         )
-    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared, class_db=class_db)
+    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared, lab=lab, class_db=class_db)
     backends = pool.start()
     try:
         asyncio.run(_run_front(pool, backends, host, port, shared))
