@@ -51,10 +51,17 @@ Phases (issue 14)
 :class:`~rip_dash.ui.DashApp`; CPU and RSS then sum the front and its workers, and the
 front's own CPU per change is printed.
 
+``--lab-answers`` (issue 15) runs ``rip-dash serve --lab`` itself (:data:`LOAD_LAB`, a fresh
+class database, the teacher view, ``--workers N``, default 1): each tab, besides changing
+q22, types its name and answers a question every ``--answer-every`` s (the answer box, then
+Check, as a browser sends them). Afterwards every answer must be in the class database
+exactly once, in the order sent, graded as expected, and the teacher's table (the database's,
+the teacher view's JSON and its CSV) must match what the tabs sent (:func:`check_class`).
+
 Usage::
 
     python benchmarks/bench_load.py --clients 30 [--rate 2] [--duration 60] [--shared]
-        [--workers N] [--capacity S] [--capacity-clients 30]
+        [--workers N] [--capacity S] [--capacity-clients 30] [--lab-answers [--answer-every 2]]
         [--json out.json] [--profile out.txt]   # --profile: py-spy samples of the server
 
 Target (issue 7): with 30 clients changing q22 twice a second, p95 <= 250 ms.
@@ -98,7 +105,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -180,6 +187,7 @@ class ViserClient:
     answer_storage: bool = True  # answer localStorage reads, as a browser does
     headers: dict[str, str] = field(default_factory=dict)  # e.g. a Cookie, as a browser sends it
     storage_sets: int = 0  # localStorage writes received on this connection
+    storage_reads: list[str] = field(default_factory=list)  # the keys of the localStorage reads answered
     ws: Any = None
     _reader: asyncio.Task | None = None
     _replies: set[asyncio.Future] = field(default_factory=set)
@@ -221,8 +229,12 @@ class ViserClient:
         elif kind == "LocalStorageGetItemRequestMessage" and self.answer_storage:
             reply = {"type": "LocalStorageGetItemResponseMessage", "request_uuid": m["request_uuid"]}
             reply.update(value=self.storage.get(m["key"]), error=None)
+            self.storage_reads.append(m["key"])
             self._replies.add(task := asyncio.ensure_future(self.ws.send(encode(reply))))
             task.add_done_callback(self._replies.discard)
+        if kind == "GuiRemoveMessage":  # a rebuilt widget (the Lab panel's step) comes back anew
+            for label in [k for k, v in self.labels.items() if v == m.get("uuid")]:
+                del self.labels[label]
         props = m.get("props")
         if isinstance(props, dict):  # a GUI-create message
             label = props.get("label")
@@ -305,6 +317,16 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def tree_usage(pid: int) -> tuple[float, int, int]:
+    """(CPU time [s], RSS [bytes], threads) of process ``pid`` with its live children."""
+    cpu, rss, threads = _proc_stat(pid)
+    for child in _children(pid):
+        with contextlib.suppress(OSError):
+            c_cpu, c_rss, _ = _proc_stat(child)
+            cpu, rss = cpu + c_cpu, rss + c_rss
+    return cpu, rss, threads
+
+
 class ServerProcess:
     """The dashboard in its own process (``python bench_load.py --serve``).
 
@@ -359,12 +381,7 @@ class ServerProcess:
     def usage(self) -> tuple[float, int, int]:
         """(CPU time [s], RSS [bytes], threads) of the server now; CPU time and RSS include
         its live child processes (worker processes, if it has any)."""
-        cpu, rss, threads = _proc_stat(self.pid)
-        for child in _children(self.pid):
-            with contextlib.suppress(OSError):
-                c_cpu, c_rss, _ = _proc_stat(child)
-                cpu, rss = cpu + c_cpu, rss + c_rss
-        return cpu, rss, threads
+        return tree_usage(self.pid)
 
     def children(self) -> list[int]:
         """Process ids of the server's child processes (with workers: the workers)."""
@@ -566,9 +583,12 @@ def _resolve(changes: list[Change], rec: Received, value: float) -> None:
             ch.client_latency = rec.recv_ts - ch.sent
 
 
-async def open_tabs(url: str, clients: int, timeout: float = 120.0) -> tuple[list[ViserClient], list[float]]:
-    """Open ``clients`` tabs at once; each tab's time from its connect to its first results [s]."""
-    conns = [ViserClient(url) for _ in range(clients)]
+async def open_tabs(
+    url: str, clients: int, timeout: float = 120.0, storages: list[dict[str, str]] | None = None
+) -> tuple[list[ViserClient], list[float]]:
+    """Open ``clients`` tabs at once (``storages``: each one's localStorage before it opens);
+    each tab's time from its connect to its first results [s]."""
+    conns = [ViserClient(url, storage=dict(storages[k]) if storages else {}) for k in range(clients)]
 
     async def one(c: ViserClient) -> float:
         t0 = time.perf_counter()
@@ -625,8 +645,13 @@ async def run_load(
     values_per_client: int | None = None,
     usage: Callable[[], tuple[float, int, int]] | None = None,
     own_cpu: Callable[[], float] | None = None,
+    storages: list[dict[str, str]] | None = None,
+    during: Callable[[list[ViserClient]], Awaitable[Any]] | None = None,
 ) -> dict[str, Any]:
-    """Connect ``clients``, change q22 at ``rate`` per client for ``duration`` s; see the module doc."""
+    """Connect ``clients``, change q22 at ``rate`` per client for ``duration`` s; see the module doc.
+
+    ``storages``: each tab's localStorage; ``during(conns)`` runs next to the changes (the
+    lab answers of :func:`answer_lab`), its result returned as ``"during"``."""
     senders = 1 if shared else clients
     period = 1.0 / rate
     n_changes = max(1, round(duration * rate))
@@ -639,7 +664,7 @@ async def run_load(
     from rip_dash.ui.panel.values import default_values
 
     initial = set(expected_gains([float(default_values()["q22"])]))
-    conns, first = await open_tabs(url, clients)
+    conns, first = await open_tabs(url, clients, storages=storages)
     start_counts = [len(c.gains) for c in conns]
     changes: list[list[Change]] = [[] for _ in range(clients)]  # per receiving client
     crosstalk: list[str] = []
@@ -678,8 +703,10 @@ async def run_load(
     use0 = usage() if usage is not None else (0.0, 0, 0)
     own0 = own_cpu() if own_cpu is not None else 0.0
     wall0 = time.perf_counter()
+    beside = asyncio.ensure_future(during(conns)) if during is not None else None
     await asyncio.gather(*(drive(k) for k in range(senders)))
     wall = time.perf_counter() - wall0
+    during_result = await beside if beside is not None else None
     # wait until every client shows the results of its own final value (nothing lost)
     finals = [changes[k][-1].value for k in range(clients)]
     expected_final = {v: t for t, (_, v) in by_text.items()}
@@ -721,6 +748,7 @@ async def run_load(
         "rss_start_mb": use0[1] / 2**20,
         "rss_end_mb": use1[1] / 2**20,
         "threads_loaded": use1[2],
+        "during": during_result,
     }
 
 
@@ -779,6 +807,15 @@ def run_once(
             with contextlib.suppress(subprocess.TimeoutExpired):
                 spy.wait(30)
         server.stop()
+    _figures(res, (cpu0, rss0, thr0), (cpu1, rss1, thr1), workers)
+    return res
+
+
+def _figures(
+    res: dict[str, Any], before: tuple[float, int, int], after: tuple[float, int, int], workers: int | None
+) -> None:
+    """Add the per-change CPU and the idle/closed RSS to a :func:`run_load` result."""
+    (cpu0, rss0, thr0), (cpu1, rss1, thr1) = before, after
     res.update(
         cpu_ms_per_change=1e3 * res["server_cpu_s"] / res["changes_sent"],
         cpu_ms_per_result=1e3 * res["server_cpu_s"] / max(1, res["gains_updates_received"]),
@@ -790,6 +827,203 @@ def run_once(
         threads_before=thr0,
         threads_after=thr1,
     )
+
+
+# --------------------------------------------------------------------------- lab answers (issue 15)
+#: The lab of ``--lab-answers``: one step with no ``set`` (the inputs stay the preset's, so the
+#: q22 changes keep their expected gains), a number and a text question, nothing locked.
+LOAD_LAB = """\
+title = "Load test: answers while q22 changes"
+preset = "paper"
+
+[[step]]
+title = "Answer while you change q22"
+text = "Type the answers; change q22 as you like."
+
+[[step.question]]
+id = "two"
+ask = "What is 1 + 1?"
+kind = "number"
+answer = "1 + 1"
+tolerance = 0.01
+
+[[step.question]]
+id = "word"
+ask = "Which design minimises a quadratic cost?"
+kind = "text"
+answer = "LQR"
+"""
+#: Each question's answer box label in the Lab panel (``Q1``, ``Q2``: its place in the step)
+#: and the right answer.
+LAB_BOXES = {"two": "Q1", "word": "Q2"}
+LAB_RIGHT = {"two": "2", "word": "LQR"}
+#: The browser's localStorage key of its student key (rip_dash.ui.lab.lab_panel.STUDENT_KEY).
+STUDENT_KEY = "rip-dash-student"
+_WRONG = ("{k}-{i}", "NaN", "1e309", "<script>alert({k})</script>", "{k}.{i} & <b>more</b>")
+
+
+def student_name(k: int) -> str:
+    """The name client ``k`` types (markup in it, to be shown escaped)."""
+    return f"Student {k:02d} <b>&amp;</b>"
+
+
+def answer_plan(k: int, n: int) -> list[tuple[str, str]]:
+    """Client ``k``'s ``n`` answers, (question id, text) in order: every third right."""
+    out = []
+    for i in range(n):
+        qid = ("two", "word")[i % 2]
+        wrong = _WRONG[(i // 2 + k) % len(_WRONG)].format(k=k, i=i)
+        out.append((qid, LAB_RIGHT[qid] if (i + k) % 3 == 0 else wrong))
+    return out
+
+
+async def answer_lab(
+    conns: list[ViserClient], n: int, every: float, db_path: Path, lab: str
+) -> dict[str, Any]:
+    """Each tab types its name, then answers ``n`` questions, one every ``every`` s (typing
+    in the answer box and pressing Check, as a browser sends them); what each one sent."""
+    from rip_dash.lab.classdb import ClassDB
+
+    db = ClassDB(db_path)  # read only, to know that a tab's name has arrived
+
+    async def join(k: int, c: ViserClient) -> None:
+        if not await c.wait_for(lambda: STUDENT_KEY in c.storage_reads, 60.0):
+            raise RuntimeError(f"client {k}: the Lab panel never read its student key")
+        key = c.storage[STUDENT_KEY]
+        for attempt in range(5):  # the key is bound just after the read: retry the name a few times
+            await asyncio.sleep(0.5)
+            await c.set_value("your name", student_name(k) + " " * attempt)
+            for _ in range(20):
+                p = await asyncio.to_thread(db.progress, lab, key)
+                if p is not None and p.name == student_name(k):
+                    return
+                await asyncio.sleep(0.1)
+        raise RuntimeError(f"client {k}: its name never reached the class database")
+
+    async def one(k: int) -> list[tuple[str, str]]:
+        c = conns[k]
+        await join(k, c)
+        await asyncio.sleep(every * k / len(conns))  # spread the clients over one period
+        sent: list[tuple[str, str]] = []
+        t0 = time.perf_counter()
+        for i, (qid, given) in enumerate(answer_plan(k, n)):
+            await c.set_value(LAB_BOXES[qid], given)
+            await c.set_value(f"Check {LAB_BOXES[qid]}", True)  # a button: value true, as viser's client
+            sent.append((qid, given))
+            await asyncio.sleep(max(0.0, t0 + (i + 1) * every - time.perf_counter()))
+        return sent
+
+    t0 = time.perf_counter()
+    sent = await asyncio.gather(*(one(k) for k in range(len(conns))))
+    return {"sent": [list(map(list, s)) for s in sent], "wall": time.perf_counter() - t0}
+
+
+def _expected_rows(sent: list[tuple[str, str]]) -> tuple[dict[str, tuple[str, bool, int]], int]:
+    """question -> (last given, correct, tries), and the score, of one client's answers."""
+    out: dict[str, tuple[str, bool, int]] = {}
+    for qid, given in sent:
+        tries = out[qid][2] + 1 if qid in out else 1
+        out[qid] = (given, given == LAB_RIGHT[qid], tries)
+    return out, sum(v[1] for v in out.values())
+
+
+def check_class(
+    db_path: Path, lab: str, lab_file: Path, teacher_url: str, sent: list[list[list[str]]], keys: list[str]
+) -> dict[str, Any]:
+    """Every answer stored exactly once, and the teacher's table (from the database and from
+    the teacher view's JSON and CSV) as the clients sent it; the problems found."""
+    import urllib.request
+
+    from rip_dash.lab.classdb import ClassDB, clean_name
+    from rip_dash.lab.classview import class_table, table_csv
+    from rip_dash.lab.model import load_lab
+
+    db = ClassDB(db_path)
+    total = sum(len(s) for s in sent)
+    deadline = time.monotonic() + 30.0
+    while db.count_answers(lab) < total and time.monotonic() < deadline:  # the last Check in flight
+        time.sleep(0.2)
+    problems: list[str] = []
+    rows = {r.student: r for r in db.table(lab)}
+    with urllib.request.urlopen(f"{teacher_url}table.json?lab={lab}", timeout=30) as r:
+        http_rows = {row["name"]: row for row in json.loads(r.read())["rows"]}
+    with urllib.request.urlopen(f"{teacher_url}results.csv?lab={lab}", timeout=30) as r:
+        csv_ok = r.read().decode() == table_csv(class_table(db, lab, load_lab(str(lab_file))))
+    for k, (key, mine) in enumerate(zip(keys, sent, strict=True)):
+        tries = db.attempts(lab, key)
+        if [(q, g) for _, q, g, _ in tries] != [tuple(x) for x in mine]:
+            problems.append(f"client {k}: {len(tries)} answers stored for {len(mine)} sent, or not the same")
+        if len({a for a, *_ in tries}) != len(tries):
+            problems.append(f"client {k}: an attempt stored twice")
+        if any(c != (g == LAB_RIGHT[q]) for _, q, g, c in tries):
+            problems.append(f"client {k}: an answer graded wrongly")
+        want, score = _expected_rows([(q, g) for q, g in mine])
+        row, name = rows.get(key), clean_name(student_name(k))
+        got = None if row is None else {q: (a.given, a.correct, a.tries) for q, a in row.answers.items()}
+        if row is None or row.name != name or row.score != score or got != want or row.step != 0:
+            problems.append(f"client {k}: the database's row differs from what it sent")
+        h = http_rows.get(name)
+        got_h = (
+            None
+            if h is None
+            else {q: (a["given"], a["correct"], a["tries"]) for q, a in h["answers"].items()}
+        )
+        if h is None or h["score"] != score or got_h != want or h["step"] != 0:
+            problems.append(f"client {k}: the teacher view's row differs from what it sent")
+    if len(rows) != len(keys) or len(http_rows) != len(keys):
+        problems.append(
+            f"{len(rows)} rows in the database, {len(http_rows)} in the teacher view, {len(keys)} tabs"
+        )
+    if not csv_ok:
+        problems.append("the teacher view's CSV differs from lab results --csv")
+    return {"answers_sent": total, "answers_stored": db.count_answers(lab), "problems": problems}
+
+
+def run_lab_once(
+    clients: int, rate: float, duration: float, every: float = 2.0, workers: int = 1, log: Path | None = None
+) -> dict[str, Any]:
+    """``rip-dash serve --lab`` (the load lab, a fresh class database, the teacher view) with
+    ``workers`` processes; each tab changes q22 at ``rate`` and answers a question every
+    ``every`` s for ``duration`` s; the figures of :func:`run_load` and the class checks."""
+    import shutil
+    import tempfile
+
+    from rip_dash.lab.classdb import lab_id
+
+    tmp = Path(tempfile.mkdtemp(prefix="rip-dash-lab-load-"))
+    lab_file, db_path = tmp / "load.toml", tmp / "class.sqlite"
+    lab_file.write_text(LOAD_LAB)
+    lab = lab_id(str(lab_file))
+    keys = [f"load-student-{k:02d}-{os.getpid()}" for k in range(clients)]
+    server = ServeCommand(
+        *("--port", "0", "--workers", str(workers), "--lab", str(lab_file), "--class-db", str(db_path)),
+        *("--teacher-port", "0"),
+        log=log,
+    )
+    try:
+        assert server.teacher_url is not None, "serve --lab printed no teacher address"
+        time.sleep(1.0)
+        before = tree_usage(server.pid)
+        n = max(1, round(duration / every))
+        res = asyncio.run(
+            run_load(
+                server.url,
+                clients,
+                rate,
+                duration,
+                usage=lambda: tree_usage(server.pid),
+                own_cpu=lambda: _proc_stat(server.pid)[0],
+                storages=[{STUDENT_KEY: key} for key in keys],
+                during=lambda conns: answer_lab(conns, n, every, db_path, lab),
+            )
+        )
+        res["load_average"] = os.getloadavg()
+        res["class"] = check_class(db_path, lab, lab_file, server.teacher_url, res["during"]["sent"], keys)
+        time.sleep(1.0)
+        _figures(res, before, tree_usage(server.pid), workers)
+    finally:
+        server.stop()
+        shutil.rmtree(tmp, ignore_errors=True)
     return res
 
 
@@ -818,6 +1052,12 @@ def main(argv: list[str] | None = None) -> int:
         help="then S seconds of saturation (see run_capacity)",
     )
     ap.add_argument("--capacity-clients", type=int, default=30, help="tabs sending as fast as results come")
+    ap.add_argument(
+        "--lab-answers",
+        action="store_true",
+        help="rip-dash serve --lab: each tab also answers a lab question every --answer-every s (issue 15)",
+    )
+    ap.add_argument("--answer-every", type=float, default=2.0, help="seconds between a tab's answers")
     ap.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--stats-period", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -833,12 +1073,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.serve:
         _serve_child(args.shared, args.stats_period, prototypes)
         return 0
-    res = run_once(
-        *(args.clients, args.rate, args.duration, args.shared, args.profile, args.server_log, prototypes),
-        workers=args.workers,
-        capacity=args.capacity,
-        capacity_clients=args.capacity_clients,
-    )
+    if args.lab_answers:
+        res = run_lab_once(
+            args.clients, args.rate, args.duration, args.answer_every, args.workers or 1, args.server_log
+        )
+    else:
+        res = run_once(
+            *(args.clients, args.rate, args.duration, args.shared, args.profile, args.server_log, prototypes),
+            workers=args.workers,
+            capacity=args.capacity,
+            capacity_clients=args.capacity_clients,
+        )
     srv, cli, first = (summary(res[k]) for k in ("server_latency", "client_latency", "first_results"))
     print(
         f"clients={res['clients']}{' shared' if res['shared'] else ''} rate={res['rate']}/s "
@@ -877,6 +1122,14 @@ def main(argv: list[str] | None = None) -> int:
             f"  load average {' '.join(f'{x:.2f}' for x in cap['load_average'])}"
         )
     ok = not res["lost"] and not res["crosstalk_count"] and not res["closed"]
+    if "class" in res:
+        cls = res["class"]
+        ok = ok and not cls["problems"] and cls["answers_stored"] == cls["answers_sent"]
+        print(
+            f"  lab answers: {cls['answers_sent']} sent, {cls['answers_stored']} stored;"
+            f" the database's and the teacher view's table as sent:"
+            f" {'yes' if not cls['problems'] else 'NO: ' + '; '.join(cls['problems'][:5])}"
+        )
     print(
         f"  nothing lost: {'yes' if ok else 'NO'} (lost {res['lost']}, cross-talk {res['crosstalk_count']},"
         f" closed {res['closed']})"
