@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import multiprocessing
 import os
 import subprocess
 import sys
@@ -236,36 +235,48 @@ def test_serve_help_documents_the_class_options(capsys: pytest.CaptureFixture[st
 
 
 # --------------------------------------------------------------------------- rip-dash serve
-def _worker_writes(path: str, k: int) -> None:
-    """A second process writing the class database, as a worker process's sessions do."""
-    db = ClassDB(path)
-    db.join("paper", f"worker{k}-student", f"student of process {k}")
-    db.answer("paper", f"worker{k}-student", "unstable_pole", 0, str(k), False, f"w{k}")
+def test_serve_lab_teacher_view_shows_the_tabs_of_every_worker(tmp_path: Path) -> None:
+    """``serve --lab --workers 2``: real tabs (viser's protocol) on both worker processes type
+    names and answer; the teacher view, on its own port, shows every one as sent, and the
+    dashboard's port does not serve it."""
+    import asyncio
 
+    from tabs import open_tabs
 
-def test_serve_starts_the_teacher_view_next_to_the_dashboard(tmp_path: Path) -> None:
-    from benchmarks.bench_load import ServeCommand
+    from benchmarks.bench_load import LOAD_LAB, STUDENT_KEY, ServeCommand, answer_lab, check_class
+    from rip_dash.lab.classdb import lab_id
+    from rip_dash.ui.web.restart import KEY
 
-    path = tmp_path / "class.sqlite"
+    lab_file, db_path = tmp_path / "load.toml", tmp_path / "class.sqlite"
+    lab_file.write_text(LOAD_LAB)
+    lab = lab_id(str(lab_file))
+    keys = [f"student-{k}" for k in range(4)]
     serve = ServeCommand(
-        "--port", "0", "--workers", "2", "--class-db", str(path), "--teacher-port", "0", log=tmp_path / "log"
+        *("--port", "0", "--workers", "2", "--lab", str(lab_file), "--class-db", str(db_path)),
+        *("--teacher-port", "0"),
+        log=tmp_path / "log",
     )
     try:
         assert serve.teacher_url is not None and serve.teacher_url.startswith("http://127.0.0.1:")
-        ctx = multiprocessing.get_context("spawn")
-        procs = [ctx.Process(target=_worker_writes, args=(str(path), k)) for k in (1, 2)]
-        for p in procs:
-            p.start()
-        for p in procs:
-            p.join(60)
-        data = json.loads(_get(serve.teacher_url + "table.json")[1])
-        assert sorted(r["name"] for r in data["rows"]) == ["student of process 1", "student of process 2"]
+
+        async def run() -> tuple[dict[str, Any], set[str]]:
+            conns = await open_tabs(serve.url, len(keys), storages=[{STUDENT_KEY: key} for key in keys])
+            try:
+                sent = await answer_lab(conns, 3, 0.3, db_path, lab)
+                return sent, {c.storage[KEY] for c in conns}
+            finally:
+                await asyncio.gather(*(c.close() for c in conns))
+
+        sent, servers = asyncio.run(run())
+        assert len(servers) == 2  # the tabs were spread over both worker processes
+        result = check_class(db_path, lab, lab_file, serve.teacher_url, sent["sent"], keys)
+        assert result["problems"] == [] and result["answers_stored"] == result["answers_sent"] == 12
         token = serve.teacher_url.rstrip("/").rsplit("/", 1)[1]
         # a student's tab on the dashboard's port cannot reach the view, token or not
         dashboard = serve.url.rstrip("/")
-        for path_ in (f"/{token}/table.json", f"/{token}/results.csv", "/table.json"):
+        for path_ in (f"/{token}/", f"/{token}/table.json", f"/{token}/results.csv", "/table.json"):
             status, body, _ = _get(dashboard + path_)
-            assert b"student of process" not in body and b"unstable_pole" not in body, path_
+            assert b"Student 0" not in body and b"rip-dash teacher" not in body, path_
         status, _, _ = _get(serve.teacher_url.replace(token, "t" * len(token)) + "table.json")
         assert status == 403
     finally:
