@@ -900,22 +900,46 @@ async def answer_lab(
                 await asyncio.sleep(0.1)
         raise RuntimeError(f"client {k}: its name never reached the class database")
 
-    async def one(k: int) -> list[tuple[str, str]]:
+    async def one(k: int) -> tuple[list[tuple[str, str]], list[float]]:
         c = conns[k]
         await join(k, c)
         await asyncio.sleep(every * k / len(conns))  # spread the clients over one period
         sent: list[tuple[str, str]] = []
+        clicks: list[float] = []  # time.time() of each Check (the server stamps its rows so)
         t0 = time.perf_counter()
         for i, (qid, given) in enumerate(answer_plan(k, n)):
             await c.set_value(LAB_BOXES[qid], given)
+            clicks.append(time.time())
             await c.set_value(f"Check {LAB_BOXES[qid]}", True)  # a button: value true, as viser's client
             sent.append((qid, given))
             await asyncio.sleep(max(0.0, t0 + (i + 1) * every - time.perf_counter()))
-        return sent
+        key, deadline = c.storage[STUDENT_KEY], time.monotonic() + 30.0  # the tab stays open until
+        while len(await asyncio.to_thread(db.attempts, lab, key)) < n and time.monotonic() < deadline:
+            await asyncio.sleep(0.2)  # its last Check is stored
+        return sent, clicks
 
     t0 = time.perf_counter()
-    sent = await asyncio.gather(*(one(k) for k in range(len(conns))))
-    return {"sent": [list(map(list, s)) for s in sent], "wall": time.perf_counter() - t0}
+    done = await asyncio.gather(*(one(k) for k in range(len(conns))))
+    return {
+        "sent": [[list(x) for x in sent] for sent, _ in done],
+        "clicks": [clicks for _, clicks in done],
+        "wall": time.perf_counter() - t0,
+    }
+
+
+def stored_latency(db_path: Path, lab: str, keys: list[str], clicks: list[list[float]]) -> list[float]:
+    """Each answer's time from its Check to its row in the class database [s] (the n-th row of
+    a tab against its n-th Check; both times are time.time() on this machine)."""
+    import sqlite3
+
+    out: list[float] = []
+    with contextlib.closing(sqlite3.connect(db_path)) as conn:
+        for key, mine in zip(keys, clicks, strict=True):
+            rows = conn.execute(
+                "SELECT at FROM answers WHERE lab = ? AND student = ? ORDER BY id", (lab, key)
+            ).fetchall()
+            out += [at - click for (at,), click in zip(rows, mine, strict=False)]
+    return out
 
 
 def _expected_rows(sent: list[tuple[str, str]]) -> tuple[dict[str, tuple[str, bool, int]], int]:
@@ -951,8 +975,17 @@ def check_class(
         csv_ok = r.read().decode() == table_csv(class_table(db, lab, load_lab(str(lab_file))))
     for k, (key, mine) in enumerate(zip(keys, sent, strict=True)):
         tries = db.attempts(lab, key)
-        if [(q, g) for _, q, g, _ in tries] != [tuple(x) for x in mine]:
-            problems.append(f"client {k}: {len(tries)} answers stored for {len(mine)} sent, or not the same")
+        stored_k, sent_k = [(q, g) for _, q, g, _ in tries], [tuple(x) for x in mine]
+        if stored_k != sent_k:
+            i = next(
+                (i for i, (a, b) in enumerate(zip(stored_k, sent_k, strict=False)) if a != b),
+                min(len(stored_k), len(sent_k)),
+            )
+            problems.append(
+                f"client {k}: {len(tries)} answers stored for {len(mine)} sent; the first difference,"
+                f" answer {i}: stored {stored_k[i] if i < len(stored_k) else None},"
+                f" sent {sent_k[i] if i < len(sent_k) else None}"
+            )
         if len({a for a, *_ in tries}) != len(tries):
             problems.append(f"client {k}: an attempt stored twice")
         if any(c != (g == LAB_RIGHT[q]) for _, q, g, c in tries):
@@ -1019,6 +1052,7 @@ def run_lab_once(
         )
         res["load_average"] = os.getloadavg()
         res["class"] = check_class(db_path, lab, lab_file, server.teacher_url, res["during"]["sent"], keys)
+        res["answer_latency"] = stored_latency(db_path, lab, keys, res["during"]["clicks"])
         time.sleep(1.0)
         _figures(res, before, tree_usage(server.pid), workers)
     finally:
@@ -1129,6 +1163,11 @@ def main(argv: list[str] | None = None) -> int:
             f"  lab answers: {cls['answers_sent']} sent, {cls['answers_stored']} stored;"
             f" the database's and the teacher view's table as sent:"
             f" {'yes' if not cls['problems'] else 'NO: ' + '; '.join(cls['problems'][:5])}"
+        )
+        ans = summary(res["answer_latency"])
+        print(
+            f"  answer latency (Check to its row in the class database) median {ans['median']:.0f} ms"
+            f"  p95 {ans['p95']:.0f} ms  max {ans['max']:.0f} ms  (n={ans['n']})"
         )
     print(
         f"  nothing lost: {'yes' if ok else 'NO'} (lost {res['lost']}, cross-talk {res['crosstalk_count']},"
