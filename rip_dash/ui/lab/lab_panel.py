@@ -26,6 +26,7 @@ import secrets
 import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,6 +53,11 @@ STUDENT_KEY = "rip-dash-student"
 NONE_CHOSEN = "(choose a lab)"
 _CHOOSER_ORDER = 1e12  # the chooser stays below the lab's widgets, whenever they are built
 _MAX_ISSUES = 8  # lines of a bad file's problems shown
+
+
+def _log_failure(future: Future[Any]) -> None:
+    if not future.cancelled() and future.exception() is not None:
+        log.error("lab: checking an answer failed", exc_info=future.exception())
 
 
 def answer_label(j: int) -> str:
@@ -144,6 +150,7 @@ class LabPanel:
         self._timeout = 10.0
         self._asked = False  # the student key was asked for
         self._depth = 0  # nested _building() calls of the thread holding the lock
+        self._checks = ThreadPoolExecutor(1, thread_name_prefix="rip-dash-lab-check")  # in click order
         self.bridge = gui.add_html("")  # the script that opens the step's tab (inputs.open_tab_html)
         with self._building():
             self._build_chooser()
@@ -326,6 +333,7 @@ class LabPanel:
                 self._unlisten()
                 self._unlisten = None
         self._upload.close()
+        self._checks.shutdown(wait=False)
 
     # ------------------------------------------------------------------ building
     def _add_upload(self) -> Any:
@@ -381,7 +389,7 @@ class LabPanel:
             else:
                 box = gui.add_text(answer_label(j), last.given if last is not None else "")
             check = gui.add_button(f"Check {answer_label(j)}")
-            check.on_click(lambda _e, qid=q.id: self.check(qid))
+            check.on_click(self._checker(q.id, box))
             shown = run.feedback(q.id)
             line = gui.add_markdown(shown.markdown(run.lab.reveal) if shown is not None else "")
             self.boxes[q.id], self.feedback[q.id] = box, line
@@ -405,6 +413,21 @@ class LabPanel:
         self.bridge.content = open_tab_html(path, f"{self._nonce}-{self._opened}")
 
     # ------------------------------------------------------------------ callbacks
+    def _checker(self, qid: str, box: Any) -> Callable[[Any], Any]:
+        """A Check button's callback. Async, so viser runs it on its event loop in message order
+        and it reads the box as it was at the click (a sync callback waits in viser's thread
+        pool, where under load the box already holds the next answer typed: found by
+        ``bench_load.py --lab-answers``); the grading runs on this panel's own thread, in order."""
+
+        async def on_click(_event: Any) -> None:
+            text = str(box.value)
+            try:
+                self._checks.submit(self.check, qid, text).add_done_callback(_log_failure)
+            except RuntimeError:  # the tab has gone (the thread is shut down)
+                pass
+
+        return on_click
+
     def _on_choose(self, event: Any) -> None:
         name = self.chooser.value
         if name == NONE_CHOSEN or event.client is None:
