@@ -927,6 +927,25 @@ async def answer_lab(
     }
 
 
+async def poll_teacher(teacher_url: str, lab: str, duration: float, every: float = 2.0) -> list[float]:
+    """The teacher's page meanwhile: ``table.json`` every ``every`` s for ``duration`` s, as
+    its script fetches it; each fetch's time [s]."""
+    import urllib.request
+
+    def fetch() -> float:
+        t = time.perf_counter()
+        with urllib.request.urlopen(f"{teacher_url}table.json?lab={lab}", timeout=30) as r:
+            json.loads(r.read())
+        return time.perf_counter() - t
+
+    out: list[float] = []
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < duration:
+        out.append(await asyncio.to_thread(fetch))
+        await asyncio.sleep(max(0.0, every - out[-1]))
+    return out
+
+
 def stored_latency(db_path: Path, lab: str, keys: list[str], clicks: list[list[float]]) -> list[float]:
     """Each answer's time from its Check to its row in the class database [s] (the n-th row of
     a tab against its n-th Check; both times are time.time() on this machine)."""
@@ -1012,6 +1031,16 @@ def check_class(
     return {"answers_sent": total, "answers_stored": db.count_answers(lab), "problems": problems}
 
 
+async def _answer_and_watch(
+    conns: list[ViserClient], n: int, every: float, db_path: Path, lab: str, teacher_url: str
+) -> dict[str, Any]:
+    """:func:`answer_lab` with the teacher's page polling (:func:`poll_teacher`) alongside."""
+    answers, polls = await asyncio.gather(
+        answer_lab(conns, n, every, db_path, lab), poll_teacher(teacher_url, lab, n * every)
+    )
+    return {**answers, "teacher_fetch": polls}
+
+
 def run_lab_once(
     clients: int, rate: float, duration: float, every: float = 2.0, workers: int = 1, log: Path | None = None
 ) -> dict[str, Any]:
@@ -1047,7 +1076,7 @@ def run_lab_once(
                 usage=lambda: tree_usage(server.pid),
                 own_cpu=lambda: _proc_stat(server.pid)[0],
                 storages=[{STUDENT_KEY: key} for key in keys],
-                during=lambda conns: answer_lab(conns, n, every, db_path, lab),
+                during=lambda conns: _answer_and_watch(conns, n, every, db_path, lab, server.teacher_url),
             )
         )
         res["load_average"] = os.getloadavg()
@@ -1164,10 +1193,14 @@ def main(argv: list[str] | None = None) -> int:
             f" the database's and the teacher view's table as sent:"
             f" {'yes' if not cls['problems'] else 'NO: ' + '; '.join(cls['problems'][:5])}"
         )
-        ans = summary(res["answer_latency"])
+        ans, fetch = summary(res["answer_latency"]), summary(res["during"]["teacher_fetch"])
         print(
             f"  answer latency (Check to its row in the class database) median {ans['median']:.0f} ms"
             f"  p95 {ans['p95']:.0f} ms  max {ans['max']:.0f} ms  (n={ans['n']})"
+        )
+        print(
+            f"  teacher view table.json every 2 s: median {fetch['median']:.0f} ms  p95 {fetch['p95']:.0f} ms"
+            f"  max {fetch['max']:.0f} ms  (n={fetch['n']})"
         )
     print(
         f"  nothing lost: {'yes' if ok else 'NO'} (lost {res['lost']}, cross-talk {res['crosstalk_count']},"
