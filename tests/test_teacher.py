@@ -316,3 +316,20 @@ def test_the_page_in_a_browser_shows_text_refreshes_and_moves(teacher: TeacherSe
             assert errors == []
         finally:
             browser.close()
+
+
+def test_the_teacher_view_imports_neither_viser_nor_numba(class_db: Path) -> None:
+    """It runs in the front process of ``--workers N``, which stays small."""
+    code = (
+        "import sys, urllib.request\n"
+        "from rip_dash.ui.web.teacher import start_teacher\n"
+        f"t = start_teacher({str(class_db)!r}, 'paper', '127.0.0.1', 0)\n"
+        "for path in ('', 'table.json', 'results.csv'):\n"
+        "    urllib.request.urlopen(t.url + path).read()\n"
+        "t.stop()\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'viser', 'numba', 'numpy', 'scipy'}))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
