@@ -680,7 +680,7 @@ def test_design_json_output_is_loadable(capsys: pytest.CaptureFixture[str], tmp_
 
 
 def test_serve_calls_the_dashboard(
-    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
     from rip_dash.lab.classdb import default_class_db
 
@@ -705,6 +705,10 @@ def test_serve_calls_the_dashboard(
         "class_db": db,
         "lab": None,
     }
+    db = str(tmp_path / "class.sqlite")  # --lab starts the teacher view: not on the user's files
+    rc, out, _ = run(capsys, "serve", "--lab", "paper", "--class-db", db, "--teacher-port", "0")
+    assert rc == 0 and calls[-1]["lab"] == "paper" and calls[-1]["class_db"] == db
+    assert out.startswith("rip-dash: teacher view at http://127.0.0.1:")
 
 
 def test_run_dash_script_is_serve(

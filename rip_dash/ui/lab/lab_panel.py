@@ -174,11 +174,12 @@ class LabPanel:
 
     def _build_chooser(self) -> None:
         gui = self.gui
-        self.intro = gui.add_markdown(
-            "A guided lab: steps that set the inputs, questions checked at once.", order=_CHOOSER_ORDER
-        )
         self.chooser = gui.add_dropdown(
-            "lab", (NONE_CHOSEN, *shipped_labs()), initial_value=NONE_CHOSEN, order=_CHOOSER_ORDER + 1
+            "lab",
+            (NONE_CHOSEN, *shipped_labs()),
+            initial_value=NONE_CHOSEN,
+            hint="A guided lab: steps that set the inputs, questions checked at once.",
+            order=_CHOOSER_ORDER + 1,
         )
         self.chooser.on_update(lambda e: self._on_choose(e))
         folder = gui.add_folder("Upload a lab file", order=_CHOOSER_ORDER + 2)
@@ -243,6 +244,10 @@ class LabPanel:
         if run is None or box is None:
             return None
         text = str(box.value if given is None else given)
+        if not text.strip():  # nothing typed or chosen yet: not a try
+            self.feedback[qid].content = "type or choose an answer first"
+            self.link.flush()
+            return None
         try:
             result = run.check(qid, text)
         except RipDashError as exc:
@@ -306,11 +311,13 @@ class LabPanel:
             if self.run is None:
                 return False
             resumed = self.run.bind(self.store, student)
+            if not resumed:  # a new student: the page is right as it is
+                return False
             if self.run.name:
                 self.name_box.value = self.run.name
             self._show_step()
         self.link.flush()
-        return resumed
+        return True
 
     def load_upload(self, name: str, content: bytes) -> bool:
         """Start an uploaded lab file; a clear message (``FILE:LINE: ...``) if it is not one,
