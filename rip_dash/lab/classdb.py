@@ -4,7 +4,7 @@ Every process of ``rip-dash serve`` (the one process, or each worker of ``--work
 opens the same file; the teacher's view and ``rip-dash lab results --csv`` read it.
 Standard library :mod:`sqlite3` only, in WAL mode (readers never wait for the writer),
 with a ``busy_timeout`` so that writers from several processes queue instead of failing,
-and short transactions (``BEGIN IMMEDIATE`` ... ``COMMIT``, one statement or two).
+and every write one statement, so one short transaction (see :meth:`ClassDB._write`).
 Every value is passed as an SQL parameter: a student's text is never SQL.
 
 Durability: ``synchronous=NORMAL`` in WAL mode, so a committed answer survives the
@@ -296,8 +296,20 @@ class ClassDB:
                 raise ClassDBError(f"cannot open the class database {str(self.path)!r}: {exc}") from None
         raise AssertionError("unreachable")
 
-    def _write(self) -> _Transaction:
-        return _Transaction(self)
+    def _write(self, sql: str, params: tuple[object, ...]) -> tuple[list[tuple[object, ...]], int]:
+        """One statement in its own transaction: its rows (``RETURNING``) and its row count.
+
+        One statement, not ``BEGIN`` ... ``COMMIT``: SQLite takes and releases the write lock
+        inside the one ``sqlite3_step`` call, during which :mod:`sqlite3` lets go of the GIL. A
+        transaction of several statements holds the lock between them while its thread waits
+        for the GIL, which with 60 busy sessions in a process took longer than the other
+        writers' busy timeout (``bench_load.py --lab-answers --clients 60``: "database is locked").
+        """
+        try:
+            cur = self._conn().execute(sql, params)
+            return cur.fetchall(), cur.rowcount
+        except sqlite3.Error as exc:
+            raise ClassDBError(f"cannot write the class database {str(self.path)!r}: {exc}") from None
 
     def close(self) -> None:
         """Close this thread's connection (others close when their thread ends)."""
@@ -328,23 +340,21 @@ class ClassDB:
         """
         lab, student, name = _key(lab, "lab"), _key(student, "student"), clean_name(name)
         now = time.time()
-        with self._write() as db:
-            db.execute(
-                "INSERT INTO students (lab, student, name, step, joined, seen) VALUES (?, ?, ?, 0, ?, ?)"
-                " ON CONFLICT (lab, student) DO UPDATE SET name = excluded.name, seen = excluded.seen",
-                (lab, student, name, now, now),
-            )
+        self._write(
+            "INSERT INTO students (lab, student, name, step, joined, seen) VALUES (?, ?, ?, 0, ?, ?)"
+            " ON CONFLICT (lab, student) DO UPDATE SET name = excluded.name, seen = excluded.seen",
+            (lab, student, name, now, now),
+        )
 
     def set_step(self, lab: str, student: str, step: int) -> None:
         """Record ``student``'s current (0-based) step (a student not joined yet gets a row)."""
         lab, student, step = _key(lab, "lab"), _key(student, "student"), _step(step)
         now = time.time()
-        with self._write() as db:
-            db.execute(
-                "INSERT INTO students (lab, student, name, step, joined, seen) VALUES (?, ?, '', ?, ?, ?)"
-                " ON CONFLICT (lab, student) DO UPDATE SET step = excluded.step, seen = excluded.seen",
-                (lab, student, step, now, now),
-            )
+        self._write(
+            "INSERT INTO students (lab, student, name, step, joined, seen) VALUES (?, ?, '', ?, ?, ?)"
+            " ON CONFLICT (lab, student) DO UPDATE SET step = excluded.step, seen = excluded.seen",
+            (lab, student, step, now, now),
+        )
 
     def answer(
         self, lab: str, student: str, question: str, step: int, given: str, correct: bool, attempt: str
@@ -377,19 +387,18 @@ class ClassDB:
         if not isinstance(correct, bool):
             raise ClassDBError(f"correct must be a bool, got {correct!r:.80}")
         now = time.time()
-        with self._write() as db:
-            cur = db.execute(
-                "INSERT OR IGNORE INTO answers (lab, student, attempt, question, step, given, correct, at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (lab, student, attempt, question, step, given, int(correct), now),
-            )
-            stored = cur.rowcount == 1
-            db.execute(
-                "INSERT INTO students (lab, student, name, step, joined, seen) VALUES (?, ?, '', ?, ?, ?)"
-                " ON CONFLICT (lab, student) DO UPDATE SET seen = excluded.seen",
-                (lab, student, step, now, now),
-            )
-        return stored
+        # the student's row first: an answer is never stored without one (each is its own write)
+        self._write(
+            "INSERT INTO students (lab, student, name, step, joined, seen) VALUES (?, ?, '', ?, ?, ?)"
+            " ON CONFLICT (lab, student) DO UPDATE SET seen = excluded.seen",
+            (lab, student, step, now, now),
+        )
+        _, count = self._write(
+            "INSERT OR IGNORE INTO answers (lab, student, attempt, question, step, given, correct, at)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (lab, student, attempt, question, step, given, int(correct), now),
+        )
+        return count == 1
 
     def move_everyone(self, lab: str, step: int) -> int:
         """Ask every session of ``lab`` to go to the 0-based ``step``; returns the move's generation.
@@ -398,15 +407,12 @@ class ClassDB:
         and apply a generation they have not applied yet.
         """
         lab, step = _key(lab, "lab"), _step(step)
-        with self._write() as db:
-            (last,) = db.execute(
-                "SELECT COALESCE(MAX(generation), 0) FROM moves WHERE lab = ?", (lab,)
-            ).fetchone()
-            db.execute(
-                "INSERT INTO moves (lab, generation, step, at) VALUES (?, ?, ?, ?)",
-                (lab, last + 1, step, time.time()),
-            )
-        return int(last + 1)
+        rows, _ = self._write(
+            "INSERT INTO moves (lab, generation, step, at)"
+            " SELECT ?, COALESCE(MAX(generation), 0) + 1, ?, ? FROM moves WHERE lab = ? RETURNING generation",
+            (lab, step, time.time(), lab),
+        )
+        return int(rows[0][0])  # type: ignore[call-overload]
 
     # -- reads --------------------------------------------------------------------------
     def class_move(self, lab: str) -> tuple[int, int] | None:
@@ -476,34 +482,3 @@ class ClassDB:
                 str(given), bool(correct), int(tries), int(step), float(at)
             )
         return out
-
-
-class _Transaction:
-    """``with db._write() as conn:``: ``BEGIN IMMEDIATE`` ... ``COMMIT`` (rollback on error)."""
-
-    def __init__(self, owner: ClassDB) -> None:
-        self.owner = owner
-        self.conn: sqlite3.Connection | None = None
-
-    def __enter__(self) -> sqlite3.Connection:
-        self.conn = self.owner._conn()
-        try:
-            self.conn.execute("BEGIN IMMEDIATE")
-        except sqlite3.Error as exc:
-            raise ClassDBError(f"cannot write the class database {str(self.owner.path)!r}: {exc}") from None
-        return self.conn
-
-    def __exit__(self, kind: object, exc: object, tb: object) -> None:
-        assert self.conn is not None
-        if kind is None:
-            try:
-                self.conn.execute("COMMIT")
-                return
-            except sqlite3.Error as err:
-                self.conn.execute("ROLLBACK")
-                raise ClassDBError(
-                    f"cannot write the class database {str(self.owner.path)!r}: {err}"
-                ) from None
-        self.conn.execute("ROLLBACK")
-        if isinstance(exc, sqlite3.Error):
-            raise ClassDBError(f"cannot write the class database {str(self.owner.path)!r}: {exc}") from None
