@@ -23,6 +23,8 @@ Parts (each one job, each with its own tests)
   its fit on a thread of its own, the fitted plant used or exported);
 * :class:`~rip_dash.ui.analysis.analysis_views.AnalysisViews`: the Robustness, Region of
   attraction and Q landscape tabs (under Analysis), their sweeps on one cancellable thread.
+* :class:`~rip_dash.ui.lab.lab_panel.LabPanel`: the Lab tab (a guided lab's steps and
+  questions; its progress in the class database).
 
 The session itself does no work: it builds the parts, wires them to each other and passes
 calls through (its public seams, kept for the app, tests and benchmarks).
@@ -141,7 +143,9 @@ class Session:
             report_sweeps=self.analyses.report_sizes,  # the report's sweeps are the tabs' own
             flush=flush,
         )
-        lab_link = LabLink(self.panel, self.actions.load_state, RESULTS_LAYOUT, flush)
+        lab_link = LabLink(
+            self.panel, self.actions.load_state, RESULTS_LAYOUT, flush, lambda: self.setup.params
+        )
         self.lab = LabPanel(gui, page.lab_tab, lab_link, lab)  #: the Lab tab
         self.request()
 
