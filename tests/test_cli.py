@@ -680,16 +680,20 @@ def test_design_json_output_is_loadable(capsys: pytest.CaptureFixture[str], tmp_
 
 
 def test_serve_calls_the_dashboard(
-    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
+    from rip_dash.lab.classdb import default_class_db
+
     calls: list[dict[str, Any]] = []
     fake = types.ModuleType("rip_dash.ui")
     fake.serve = lambda **kw: calls.append(kw)  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "rip_dash.ui", fake)
     assert run(capsys, "serve")[0] == 0
     cores = os.cpu_count() or 1  # --workers: one process per core by default
+    db = str(default_class_db())  # --class-db: its default, reaching every worker
     assert calls[-1] == {"host": "127.0.0.1", "port": 8080, "preset": "paper", "shared": False} | {
         "workers": cores,
+        "class_db": db,
         "lab": None,
     }
     assert (
@@ -698,14 +702,20 @@ def test_serve_calls_the_dashboard(
     )
     assert calls[-1] == {"host": "0.0.0.0", "port": 9001, "preset": "paper-pid", "shared": True} | {
         "workers": cores,
+        "class_db": db,
         "lab": None,
     }
-    assert run(capsys, "serve", "--lab", "paper")[0] == 0 and calls[-1]["lab"] == "paper"
+    db = str(tmp_path / "class.sqlite")  # --lab starts the teacher view: not on the user's files
+    rc, out, _ = run(capsys, "serve", "--lab", "paper", "--class-db", db, "--teacher-port", "0")
+    assert rc == 0 and calls[-1]["lab"] == "paper" and calls[-1]["class_db"] == db
+    assert out.startswith("rip-dash: teacher view at http://127.0.0.1:")
 
 
 def test_run_dash_script_is_serve(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    from rip_dash.lab.classdb import default_class_db
+
     calls: list[dict[str, Any]] = []
     fake = types.ModuleType("rip_dash.ui")
     fake.serve = lambda **kw: calls.append(kw)  # type: ignore[attr-defined]
@@ -716,8 +726,7 @@ def test_run_dash_script_is_serve(
     assert ns["main"]() == 0
     cores = os.cpu_count() or 1
     expected = {"host": "127.0.0.1", "port": 8123, "preset": "paper", "shared": False, "workers": cores}
-    expected["lab"] = None
-    assert calls == [expected]
+    assert calls == [expected | {"class_db": str(default_class_db()), "lab": None}]
     proc = subprocess.run(
         [sys.executable, str(REPO / "run_dash.py"), "--preset", "nope"],
         capture_output=True,

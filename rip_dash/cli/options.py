@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 
 __all__ = [
+    "CLASS_DB_HELP",
     "DESIGN_FIELDS",
     "ESTIMATOR_FIELDS",
     "SIM_FIELDS",
@@ -80,6 +81,11 @@ def number(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return value
+
+
+#: ``--class-db``'s default, as ``--help`` shows it (rip_dash.lab.classdb.default_class_db,
+#: written out so that building the parser imports no sqlite3).
+CLASS_DB_HELP = "$XDG_DATA_HOME/rip-dash/class.sqlite, else ~/.local/share/rip-dash/class.sqlite"
 
 
 def integer(text: str) -> int:

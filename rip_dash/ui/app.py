@@ -91,6 +91,7 @@ class DashApp:
         self.requested_port = port
         self.preset = preset
         self.shared = shared
+        self.class_db = class_db
         self.server: viser.ViserServer | None = None
         self.sessions: dict[int, Session] = {}
         self.shared_session: Session | None = None

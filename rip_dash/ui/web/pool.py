@@ -54,6 +54,8 @@ class WorkerPool:
         The lab every session starts in (``--lab``).
     on_exit : callable, optional
         Called (on a watcher thread) with a worker's :class:`Backend` when it ends unasked.
+    class_db : str, optional
+        The class database every worker writes (``--class-db``).
     """
 
     def __init__(
@@ -63,6 +65,7 @@ class WorkerPool:
         shared: bool = False,
         on_exit: Callable[[Backend], None] | None = None,
         lab: str | None = None,
+        class_db: str | None = None,
     ) -> None:
         if workers < 1:
             raise WorkerError(f"--workers must be at least 1, got {workers}")
@@ -71,6 +74,7 @@ class WorkerPool:
         self.shared = shared
         self.lab = lab
         self.on_exit = on_exit
+        self.class_db = class_db
         self.on_restart: Callable[[Backend], None] | None = None  # called with a replacement worker
         self.boot = uuid.uuid4().hex[:12]  # one id for every worker: see rip_dash.ui.web.restart
         self.procs: dict[int, subprocess.Popen[str]] = {}  # pid -> process
@@ -95,6 +99,8 @@ class WorkerPool:
             cmd.append("--shared")
         if self.lab is not None:
             cmd += ["--lab", os.path.abspath(self.lab) if os.path.exists(self.lab) else self.lab]
+        if self.class_db is not None:
+            cmd += ["--class-db", self.class_db]
         env = {**os.environ, "RIP_DASH_BOOT": self.boot}
         # a session of its own: Ctrl-C in a terminal reaches only this process, which stops them all
         proc = subprocess.Popen(
@@ -188,6 +194,7 @@ def serve_workers(
     shared: bool = False,
     workers: int = 2,
     lab: str | None = None,
+    class_db: str | None = None,
 ) -> None:
     """Run the front and ``workers`` worker processes until SIGINT or SIGTERM.
 
@@ -199,6 +206,8 @@ def serve_workers(
         See :class:`rip_dash.ui.DashApp`. ``shared`` runs one worker: one shared session.
     workers : int
         Worker processes (at least 1).
+    class_db : str, optional
+        The class database every worker writes.
     """
     if host not in ("127.0.0.1", "localhost", "::1"):
         log.warning(
@@ -206,7 +215,7 @@ def serve_workers(
             "without authentication",
             host,
         )
-    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared, lab=lab)
+    pool = WorkerPool(1 if shared else workers, preset=preset, shared=shared, lab=lab, class_db=class_db)
     backends = pool.start()
     try:
         asyncio.run(_run_front(pool, backends, host, port, shared))

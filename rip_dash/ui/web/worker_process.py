@@ -23,6 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shared", action="store_true")
     ap.add_argument("--name", default="worker")
     ap.add_argument("--lab", default=None)
+    ap.add_argument("--class-db", default=None)
     args = ap.parse_args(argv)
     if not logging.getLogger().handlers:
         logging.basicConfig(
@@ -40,7 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     threading.Thread(target=watch_parent, name="parent-pipe", daemon=True).start()
     from rip_dash.ui.app import DashApp, freeze_startup_heap
 
-    app = DashApp(host="127.0.0.1", port=0, preset=args.preset, shared=args.shared, lab=args.lab).start()
+    app = DashApp(
+        host="127.0.0.1", port=0, preset=args.preset, shared=args.shared, lab=args.lab, class_db=args.class_db
+    ).start()
     freeze_startup_heap()
     try:
         print(f"PORT {app.port}", flush=True)
