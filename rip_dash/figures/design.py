@@ -53,6 +53,21 @@ def _finite(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x[keep], y[keep]
 
 
+def _response_layout(fig: go.Figure) -> go.Figure:
+    """The axes titles and layout of a three-row response figure (responses, comparison)."""
+    for row, title in enumerate(_RESPONSE_ROWS.values(), start=1):
+        fig.update_yaxes(title_text=title, row=row, col=1)
+    fig.update_xaxes(title_text="t [s]", row=3, col=1)
+    fig.update_layout(
+        template=_TEMPLATE,
+        height=620,
+        margin={"l": 60, "r": 20, "t": 30, "b": 50},
+        hovermode="x unified",
+        legend={"orientation": "h", "y": 1.04},
+    )
+    return fig
+
+
 def responses_figure(runs: Mapping[str, SimResult]) -> go.Figure:
     """alpha, theta [deg] and V [V] against time, one row each, every controller overlaid.
 
@@ -79,17 +94,7 @@ def responses_figure(runs: Mapping[str, SimResult]) -> go.Figure:
                 row=row,
                 col=1,
             )
-    for row, title in enumerate(_RESPONSE_ROWS.values(), start=1):
-        fig.update_yaxes(title_text=title, row=row, col=1)
-    fig.update_xaxes(title_text="t [s]", row=3, col=1)
-    fig.update_layout(
-        template=_TEMPLATE,
-        height=620,
-        margin={"l": 60, "r": 20, "t": 30, "b": 50},
-        hovermode="x unified",
-        legend={"orientation": "h", "y": 1.04},
-    )
-    return fig
+    return _response_layout(fig)
 
 
 def comparison_figure(runs: Mapping[str, SimResult]) -> go.Figure:
@@ -113,17 +118,7 @@ def comparison_figure(runs: Mapping[str, SimResult]) -> go.Figure:
                 row=row,
                 col=1,
             )
-    for row, title in enumerate(_RESPONSE_ROWS.values(), start=1):
-        fig.update_yaxes(title_text=title, row=row, col=1)
-    fig.update_xaxes(title_text="t [s]", row=3, col=1)
-    fig.update_layout(
-        template=_TEMPLATE,
-        height=620,
-        margin={"l": 60, "r": 20, "t": 30, "b": 50},
-        hovermode="x unified",
-        legend={"orientation": "h", "y": 1.04},
-    )
-    return fig
+    return _response_layout(fig)
 
 
 def poles_figure(designs: Designs) -> go.Figure:
