@@ -402,37 +402,7 @@ def kernel_constants(
     """
     info = REGISTRY.get(spec.controller)  # None: no controller
     law = Law.OFF if info is None else info.law
-    fb_every, K_past, n_past = 1, _NO_PAST, 0
-    comp = _NO_COMP
-    if info is None:
-        K, pd, su, pid_every = _NO_GAIN, _NO_PID, _NO_SWINGUP, 1  # the controller stays off throughout
-    elif designs is None:
-        raise SimError(
-            f"controller {spec.controller!r} needs designs: simulate(design_all(params), spec); "
-            "only controller 'none' runs on the plant alone"
-        )
-    else:
-        if designs.params is not params and designs.params != params:
-            raise SimError("the designs were made for another plant than the one simulated")
-        if spec.swingup and not info.catches:
-            raise SimError(f"controller {spec.controller!r} cannot catch after a swing-up")
-        pd, su, pid_every = designs.pid, designs.swingup, 1
-        if law is Law.PID:
-            pd = getattr(designs, info.design)
-            ratio = pd.ts / spec.dt
-            pid_every = int(round(ratio))
-            if pid_every < 1 or abs(ratio - pid_every) > 1e-6:
-                raise SimError(
-                    f"the PID sample time {pd.ts:g} s must be a whole multiple of dt = {spec.dt:g} s"
-                )
-        if law is Law.STATE_FEEDBACK:
-            K, fb_every, K_past, n_past = _state_feedback(designs, spec, info)
-            if spec.estimator_name != "true":  # the law runs on the estimator, in the compensator
-                comp = _estimator_fields(designs, spec, fb_every)  # (K, K_past stay, unread)
-        else:
-            K = _NO_GAIN  # the PID's gains are its own fields
-            _check_delay(spec, pd.ts, "the PID sample time ts")
-            comp = _pid_fields(pd, pid_every)
+    K, fb_every, K_past, n_past, pd, su, pid_every, comp = _controller_fields(params, spec, designs)
     filt = law is Law.PID and spec.quantize  # the PID's swing-up: the filtered derivative, as before
     return packer(dtype).pack(
         **comp,
@@ -479,6 +449,45 @@ def kernel_constants(
         Bp=params.Bp,
         Tc=params.Tc,
     )
+
+
+def _controller_fields(params: PlantParams, spec: SimSpec, designs: Designs | None) -> tuple[Any, ...]:
+    """The controller's part of :func:`kernel_constants`: ``(K, fb_every, K_past, n_past,
+    pid, swingup, pid_every, comp)``, checked as its docstring says."""
+    info = REGISTRY.get(spec.controller)  # None: no controller
+    law = Law.OFF if info is None else info.law
+    fb_every, K_past, n_past = 1, _NO_PAST, 0
+    comp = _NO_COMP
+    if info is None:
+        K, pd, su, pid_every = _NO_GAIN, _NO_PID, _NO_SWINGUP, 1  # the controller stays off throughout
+    elif designs is None:
+        raise SimError(
+            f"controller {spec.controller!r} needs designs: simulate(design_all(params), spec); "
+            "only controller 'none' runs on the plant alone"
+        )
+    else:
+        if designs.params is not params and designs.params != params:
+            raise SimError("the designs were made for another plant than the one simulated")
+        if spec.swingup and not info.catches:
+            raise SimError(f"controller {spec.controller!r} cannot catch after a swing-up")
+        pd, su, pid_every = designs.pid, designs.swingup, 1
+        if law is Law.PID:
+            pd = getattr(designs, info.design)
+            ratio = pd.ts / spec.dt
+            pid_every = int(round(ratio))
+            if pid_every < 1 or abs(ratio - pid_every) > 1e-6:
+                raise SimError(
+                    f"the PID sample time {pd.ts:g} s must be a whole multiple of dt = {spec.dt:g} s"
+                )
+        if law is Law.STATE_FEEDBACK:
+            K, fb_every, K_past, n_past = _state_feedback(designs, spec, info)
+            if spec.estimator_name != "true":  # the law runs on the estimator, in the compensator
+                comp = _estimator_fields(designs, spec, fb_every)  # (K, K_past stay, unread)
+        else:
+            K = _NO_GAIN  # the PID's gains are its own fields
+            _check_delay(spec, pd.ts, "the PID sample time ts")
+            comp = _pid_fields(pd, pid_every)
+    return K, fb_every, K_past, n_past, pd, su, pid_every, comp
 
 
 _NO_COMP: dict[str, Any] = {
