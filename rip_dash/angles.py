@@ -10,8 +10,9 @@ the rounding of ``2 pi n`` (a few units in the last place for ``|a|`` of tens of
 
 :func:`wrap` is compiled (numba fuses its multiply-add into one FMA); :func:`wrap_array` runs
 the same compiled function over an array, so the two agree to the last bit. This module
-imports nothing from rip_dash but ``njit`` from :mod:`rip_dash.numba_start` (which imports
-nothing from rip_dash): it sits at the bottom of the import flow.
+imports nothing from rip_dash but, when used, ``njit`` from :mod:`rip_dash.numba_start` and
+:mod:`rip_dash.kernel_aot` (which import nothing from rip_dash at their import): it sits at
+the bottom of the import flow.
 """
 
 from __future__ import annotations
@@ -20,15 +21,17 @@ import math
 
 import numpy as np
 
-from rip_dash.numba_start import njit
-
-__all__ = ["TURN", "wrap", "wrap_array", "wrap_deg"]
+__all__ = ["TURN", "wrap", "wrap_array", "wrap_deg", "wrap_into"]  # noqa: F822  (wrap*: __getattr__)
 
 TURN = 2.0 * math.pi  # one turn [rad]
+#: The compiled functions, made by numba at their first use (module ``__getattr__``): importing
+#: this module costs no numba, so :func:`wrap_array` run by the ahead-of-time module
+#: (:mod:`rip_dash.kernel_aot`) keeps ``rip-dash simulate`` free of it.
+_COMPILED = ("wrap", "wrap_deg", "wrap_into")
+_OPTIONS = {"cache": True, "error_model": "numpy", "nogil": True}
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def wrap(a):
+def _wrap(a):
     """``a`` [rad] wrapped to ``(-pi, pi]`` [rad]; compiled (callable from numba and Python).
 
     Not inlined into its callers at numba's level, so their ``fastmath`` flags never reach it:
@@ -40,20 +43,35 @@ def wrap(a):
     return a + TURN * math.floor((math.pi - a) / TURN)
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def wrap_deg(a):
+def _wrap_deg(a):
     """``a`` [rad] wrapped to ``(-pi, pi]`` and given in degrees, ``(-180, 180]`` [deg]."""
-    return wrap(a) * (180.0 / math.pi)
+    return wrap(a) * (180.0 / math.pi)  # noqa: F821  (made by __getattr__)
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
 def _wrap_into(a, out):
+    """``out[i] = wrap(a[i])`` over 1-d float arrays (compiled)."""
     for i in range(a.size):
-        out[i] = wrap(a[i])
+        out[i] = wrap(a[i])  # noqa: F821  (made by __getattr__)
+
+
+def __getattr__(name: str):
+    """Compile :data:`_COMPILED` with numba at the first access to one of them."""
+    if name not in _COMPILED:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from rip_dash.numba_start import njit
+
+    g = globals()
+    if "wrap" not in g:
+        g["wrap"] = njit(**_OPTIONS)(_wrap)
+        g["wrap_deg"] = njit(**_OPTIONS)(_wrap_deg)
+        g["wrap_into"] = njit(**_OPTIONS)(_wrap_into)
+    return g[name]
 
 
 def wrap_array(a: np.ndarray | float) -> np.ndarray:
     """``a`` [rad] wrapped to ``(-pi, pi]`` [rad], elementwise (the same bits as :func:`wrap`).
+
+    Runs ``wrap_into`` ahead-of-time compiled when :mod:`rip_dash.kernel_aot` has it, else numba's.
 
     Parameters
     ----------
@@ -65,7 +83,9 @@ def wrap_array(a: np.ndarray | float) -> np.ndarray:
     ndarray of float
         A new array of the same shape; NaN and infinities come back as they are.
     """
+    from rip_dash.kernel_aot import call
+
     a = np.asarray(a, dtype=float)
     out = np.empty(a.shape)
-    _wrap_into(np.ascontiguousarray(a).reshape(-1), out.reshape(-1))
+    call("wrap_into", np.ascontiguousarray(a).reshape(-1), out.reshape(-1))
     return out

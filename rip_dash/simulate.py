@@ -474,7 +474,8 @@ def run_kernel(record: np.ndarray, spec: SimSpec) -> SimResult:
     M = np.empty(n + 1, dtype=np.int8)
     catches = np.empty(MAX_CATCHES)
     Tc = float(record["Tc"][0])
-    from rip_dash.kernel import closed_loop  # numba, loaded by the first run, not by a scenario's checks
+    # the ahead-of-time kernel (no numba) when built, else numba's, loaded by the first run
+    from rip_dash.kernel_aot import closed_loop
 
     m, status, ncatch = closed_loop(record, noise, X, U, M, catches, Tc if Tc > 0.0 else None)
     return SimResult(

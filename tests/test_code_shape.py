@@ -26,10 +26,11 @@ def test_no_function_in_rip_dash_is_over_110_lines():
 
 def test_the_registry_and_the_angles_import_nothing_from_rip_dash():
     """rip_dash.controllers and rip_dash.angles sit at the bottom of the import flow (angles
-    takes ``njit`` from rip_dash.numba_start, which imports nothing from rip_dash either)."""
+    takes ``njit`` from rip_dash.numba_start and its ahead-of-time runner from rip_dash.kernel_aot,
+    which import nothing from rip_dash either)."""
     root = Path(rip_dash.__file__).parent
-    allowed = {"angles.py": {"rip_dash.numba_start"}}
-    for name in ("controllers.py", "angles.py", "numba_start.py"):
+    allowed = {"angles.py": {"rip_dash.numba_start", "rip_dash.kernel_aot"}}
+    for name in ("controllers.py", "angles.py", "numba_start.py", "kernel_aot.py"):
         tree = ast.parse((root / name).read_text(encoding="utf-8"))
         imported = [
             n.module if isinstance(n, ast.ImportFrom) else a.name

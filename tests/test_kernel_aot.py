@@ -1,0 +1,138 @@
+"""The ahead-of-time kernel (rip_dash.kernel_aot): the JIT kernel's numbers without numba.
+
+The module fixture builds the AOT module once (in CI, with numba's cache cold, about a
+minute and a half of CPU for the kernel's two signatures) into a temporary cache folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import kernel_reference
+import numpy as np
+import pytest
+
+from rip_dash import angles, kernel_aot
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _fresh_state(monkeypatch) -> None:
+    monkeypatch.setattr(kernel_aot, "_state", {"loaded": False, "exports": [], "spawned": True})
+
+
+@pytest.fixture(scope="module")
+def aot_dir(tmp_path_factory):
+    """A cache folder holding the module built for every signature the scenarios use."""
+    folder = tmp_path_factory.mktemp("aot")
+    os.environ[kernel_aot.ENV_SWITCH] = "0"  # the JIT runs below: no background build
+    try:
+        jit = {name: kernel_reference.run(name) for name in kernel_reference.SCENARIOS}
+        angles.wrap_array(np.array([4.0]))  # wrap_into compiled too: both entries exported
+    finally:
+        del os.environ[kernel_aot.ENV_SWITCH]
+    kernel_aot.build(folder=folder)
+    return folder, jit
+
+
+def test_aot_equals_jit_bit_for_bit(aot_dir, monkeypatch):
+    folder, jit = aot_dir
+    monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
+    _fresh_state(monkeypatch)
+    exports = kernel_aot.load()["closed_loop"]
+    assert len(exports) == 2  # friction None and float: numba's two compilations
+    calls = []
+    for i, (keys, func) in enumerate(exports):
+        exports[i] = (keys, lambda *a, f=func: calls.append(1) or f(*a))
+    for name in kernel_reference.SCENARIOS:
+        a, j = kernel_reference.run(name), jit[name]
+        assert a.status == j.status and a.catch_times == j.catch_times, name
+        for field in ("t", "x", "u", "mode"):
+            assert np.array_equal(getattr(a, field), getattr(j, field)), (name, field)
+    assert len(calls) == len(kernel_reference.SCENARIOS)  # every run went through the AOT module
+
+
+def test_aot_wrap_equals_numbas(aot_dir, monkeypatch):
+    folder, _ = aot_dir
+    monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
+    _fresh_state(monkeypatch)
+    ((_, aot_wrap),) = kernel_aot.load()["wrap_into"]
+    a = np.random.default_rng(1).uniform(-300.0, 300.0, 10_000)
+    a[:5] = [np.pi, -np.pi, np.nan, np.inf, 3 * np.pi]
+    out_aot, out_jit = np.empty_like(a), np.empty_like(a)
+    aot_wrap(a, out_aot)
+    angles.wrap_into(a, out_jit)
+    assert np.array_equal(out_aot, out_jit, equal_nan=True)
+
+
+def _simulate_fresh(folder: Path, **env: str) -> subprocess.CompletedProcess:
+    code = (
+        "import sys\n"
+        "from rip_dash.cli import main\n"
+        "status = main(['simulate', '--controller', 'lqr', '--duration', '1'])\n"
+        "print('NUMBA', 'numba' in sys.modules)\n"
+    )
+    full = dict(os.environ, PYTHONPATH=str(REPO), RIP_DASH_AOT="1", RIP_DASH_AOT_BUILD="0")
+    full.update(env)
+    full[kernel_aot.ENV_DIR] = str(folder)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=full)
+
+
+def test_fresh_simulate_does_not_import_numba(aot_dir):
+    folder, _ = aot_dir
+    proc = _simulate_fresh(folder)
+    assert proc.returncode == 0, proc.stderr
+    assert "NUMBA False" in proc.stdout
+    assert proc.stderr == ""
+
+
+def test_disabled_uses_numba(aot_dir):
+    folder, _ = aot_dir
+    proc = _simulate_fresh(folder, RIP_DASH_AOT="0")
+    assert proc.returncode == 0, proc.stderr
+    assert "NUMBA True" in proc.stdout
+
+
+def _copy(folder: Path, dest: Path) -> Path:
+    dest.mkdir()
+    for f in folder.iterdir():
+        if f.is_file():
+            (dest / f.name).write_bytes(f.read_bytes())
+    return dest
+
+
+def test_stale_key_is_not_used(aot_dir, tmp_path, monkeypatch):
+    folder, _ = aot_dir
+    copy = _copy(folder, tmp_path / "aot")
+    manifest = json.loads((copy / kernel_aot.MANIFEST).read_text())
+    assert manifest["files"] and any(f.endswith("kernel.py") for f in manifest["files"])
+    assert any(f.endswith("model.py") for f in manifest["files"])  # rk4_step's module, found by the walk
+    changed = tmp_path / "changed.py"
+    changed.write_text(Path(manifest["files"][0]).read_text() + "\n# changed\n")
+    manifest["files"][0] = str(changed)  # as if that source had changed since the build
+    (copy / kernel_aot.MANIFEST).write_text(json.dumps(manifest))
+    monkeypatch.setenv(kernel_aot.ENV_DIR, str(copy))
+    _fresh_state(monkeypatch)
+    assert kernel_aot.load() == {}
+    proc = _simulate_fresh(copy)
+    assert proc.returncode == 0, proc.stderr
+    assert "NUMBA True" in proc.stdout
+
+
+@pytest.mark.parametrize("what", ["module", "manifest"])
+def test_corrupt_cache_falls_back_to_jit(aot_dir, tmp_path, what):
+    folder, _ = aot_dir
+    copy = _copy(folder, tmp_path / "aot")
+    manifest = json.loads((copy / kernel_aot.MANIFEST).read_text())
+    if what == "module":
+        (copy / (manifest["module"] + manifest["suffix"])).write_bytes(b"\x7fELF not a library")
+    else:
+        (copy / kernel_aot.MANIFEST).write_text('{"key": ')
+    proc = _simulate_fresh(copy)
+    assert proc.returncode == 0, proc.stderr
+    assert "NUMBA True" in proc.stdout
+    assert "Traceback" not in proc.stderr and proc.stderr == ""
