@@ -43,6 +43,7 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 __all__ = [
@@ -242,8 +243,9 @@ def _source_files(dispatcher: Any) -> list[str]:
     """Source files of every module the compiled function and the ones it calls come from.
 
     Walks the names each function's code uses (nested code too): a numba dispatcher adds its
-    module and is walked in turn; any other global adds the loaded ``rip_dash`` modules that
-    bind the same object under that name (where a constant is defined and re-exported).
+    module and is walked in turn; a class, function or module of ``rip_dash`` adds its module
+    (others, numpy or math, none); a constant adds the loaded ``rip_dash`` modules that bind
+    the same object under that name (where it is defined and where it is re-exported).
     """
     from numba.core.dispatcher import Dispatcher
 
@@ -267,7 +269,13 @@ def _source_files(dispatcher: Any) -> list[str]:
             value = func.__globals__.get(name)
             if isinstance(value, Dispatcher):
                 todo.append(value.py_func)
-            elif value is not None:
+                continue
+            # a module (module.attribute), class or function: its own module, when ours
+            owner = value.__name__ if isinstance(value, ModuleType) else getattr(value, "__module__", None)
+            if isinstance(owner, str):
+                if owner in mods:
+                    files.add(mods[owner].__file__)
+            elif value is not None:  # a constant: every module of ours that binds it
                 files.update(m.__file__ for m in mods.values() if getattr(m, name, None) is value)
     return sorted(files)
 
