@@ -56,6 +56,7 @@ __all__ = [
     "call",
     "closed_loop",
     "enabled",
+    "forget",
     "load",
 ]
 
@@ -123,7 +124,8 @@ def _arg_key(value: Any) -> list:
     if value is None:
         return ["none"]
     if isinstance(value, np.ndarray):
-        return ["array", value.ndim, str(value.dtype), value.flags.c_contiguous]
+        flags = value.flags
+        return ["array", value.ndim, str(value.dtype), flags.c_contiguous, flags.writeable, flags.aligned]
     return [type(value).__name__]
 
 
@@ -135,9 +137,9 @@ def _type_key(ty: Any) -> list:
     if isinstance(ty, (types.NoneType, types.Omitted)):
         return ["none"]
     if isinstance(ty, types.Array):
-        if ty.layout != "C" or not ty.mutable or not ty.aligned:
+        if ty.layout != "C":
             raise TypeError(f"no ahead-of-time export for {ty}")
-        return ["array", ty.ndim, str(as_dtype(ty.dtype)), True]
+        return ["array", ty.ndim, str(as_dtype(ty.dtype)), True, ty.mutable, ty.aligned]
     if isinstance(ty, types.Boolean):
         return ["bool"]
     if isinstance(ty, types.Integer):
@@ -178,6 +180,11 @@ def load() -> dict[str, list[tuple[list, Any]]]:
     except (OSError, ImportError, ValueError, KeyError, TypeError, AttributeError) as exc:
         log.debug("ahead-of-time kernel not used: %r", exc)
     return _state["exports"]
+
+
+def forget() -> None:
+    """Forget the module :func:`load` loaded (or found missing): the next call looks again."""
+    _state.update(loaded=False, exports={})
 
 
 def _dispatcher(entry: str) -> Any:
@@ -223,7 +230,9 @@ def _spawn_build() -> None:
     """Start ``python -m rip_dash.kernel_aot`` detached, the signatures on its stdin."""
     try:
         data = pickle.dumps(_compiled_signatures())
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        package_root = str(Path(__file__).resolve().parents[1])  # this rip_dash, not another install
+        pythonpath = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
+        env = dict(os.environ, PYTHONPATH=pythonpath)
         proc = subprocess.Popen(
             [sys.executable, "-m", "rip_dash.kernel_aot"],
             stdin=subprocess.PIPE,
@@ -296,7 +305,7 @@ def _export_all(signatures: dict[str, list[tuple]], name: str, folder: str) -> l
 
     def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, **kw):
         dispatcher = by_func[func]
-        options = {k: v for k, v in dispatcher.targetoptions.items() if k not in {"cache", "nogil"}}
+        options = {k: v for k, v in dispatcher.targetoptions.items() if k != "cache"}
         flags = dispatcher.targetdescr.options.parse_as_flags(flags, options)
         flags.no_compile = True
         return original(typingctx, targetctx, func, args, return_type, flags, locals, **kw)
@@ -309,7 +318,11 @@ def _export_all(signatures: dict[str, list[tuple]], name: str, folder: str) -> l
         dispatcher = _dispatcher(entry)
         by_func[dispatcher.py_func] = dispatcher
         for i, args in enumerate(sigs):
-            keys = [_type_key(t) for t in args]
+            try:
+                keys = [_type_key(t) for t in args]
+            except TypeError as exc:  # e.g. a non-contiguous array: that call stays on the JIT
+                log.debug("not exported: %r", exc)
+                continue
             dispatcher.compile(args)  # the return type, as the JIT infers it
             sig = dispatcher.overloads[tuple(args)].signature
             cc.export(f"{entry}_{i}", sig)(dispatcher.py_func)

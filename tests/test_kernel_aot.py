@@ -22,7 +22,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _fresh_state(monkeypatch) -> None:
-    monkeypatch.setattr(kernel_aot, "_state", {"loaded": False, "exports": [], "spawned": True})
+    monkeypatch.setenv(kernel_aot.ENV_BUILD, "0")  # a JIT call here starts no background build
+    kernel_aot.forget()
+
+
+@pytest.fixture(autouse=True)
+def _forget_after():
+    yield
+    kernel_aot.forget()  # the next test (or test file) finds its own folder
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +74,21 @@ def test_aot_wrap_equals_numbas(aot_dir, monkeypatch):
     aot_wrap(a, out_aot)
     angles.wrap_into(a, out_jit)
     assert np.array_equal(out_aot, out_jit, equal_nan=True)
+
+
+def test_a_read_only_array_is_not_given_to_a_writable_export(aot_dir, monkeypatch):
+    folder, _ = aot_dir
+    monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
+    _fresh_state(monkeypatch)
+    exports = kernel_aot.load()["wrap_into"]
+    calls = []
+    ((keys, func),) = exports
+    exports[0] = (keys, lambda *a: calls.append(1) or func(*a))
+    a = np.array([4.0, -4.0])
+    assert np.array_equal(angles.wrap_array(a), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi]) and calls == [1]
+    a.flags.writeable = False
+    assert np.array_equal(angles.wrap_array(a), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi])
+    assert calls == [1]  # the read-only array went to numba, whose signature for it differs
 
 
 def _simulate_fresh(folder: Path, **env: str) -> subprocess.CompletedProcess:
