@@ -4,9 +4,10 @@ Run: ``python benchmarks/bench_startup.py [--repeat N] [--against DIR]`` from th
 root. Each command runs as ``python -m rip_dash ...`` with this checkout first on
 ``PYTHONPATH`` (so the editable install's copy is not the one timed), once to warm up
 (which fills numba's on-disk cache), then ``N`` times, the commands interleaved round by
-round so load from other processes hits them alike. Prints, per command, the median, the
-smallest and the largest wall time and the median CPU time (user + system of the child
-process, which load from other processes inflates much less than wall time), then the
+round so load from other processes hits them alike (after the warm-up, the script waits for
+the ahead-of-time kernel build it may have started, ``rip_dash.kernel_aot``). Prints, per
+command, the median, the smallest and the largest wall time and the median CPU time (user +
+system of the child process, which load from other processes inflates much less than wall time), then the
 references measured in the same rounds: a bare interpreter (``python -c pass``: the floor every command pays)
 and ``import control`` alone (python-control, which the hot paths no longer import). The
 same figures are printed as JSON on the last line.
@@ -84,6 +85,22 @@ def run_once(argv: list[str], pythonpath: str, cwd: str) -> tuple[float, float]:
     return wall, cpu
 
 
+def wait_for_aot_build(timeout: float = 600.0) -> None:
+    """Wait until the ahead-of-time kernel build a warm-up run may have started has finished.
+
+    (``rip_dash.kernel_aot``: a run that needed numba starts it at exit; the timed runs then
+    use its module, as a user's do from the second run on.)
+    """
+    sys.path.insert(0, str(ROOT))
+    from rip_dash import kernel_aot
+
+    lock = kernel_aot.cache_dir() / kernel_aot.LOCK
+    time.sleep(2.0)  # the detached build takes its lock within a moment
+    start = time.monotonic()
+    while lock.exists() and time.monotonic() - start < timeout:
+        time.sleep(1.0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=10, help="fresh processes per command (default 10)")
@@ -102,6 +119,7 @@ def main() -> None:
             jobs.append(("ref", name, argv, None))
         for tree, _, argv, _ in jobs:  # warm-up: numba's on-disk cache, the OS file cache
             run_once(argv, trees.get(tree, str(ROOT)), tmp)
+        wait_for_aot_build()
         walls: dict[tuple[str, str], list[float]] = {(t, n): [] for t, n, _, _ in jobs}
         cpus: dict[tuple[str, str], list[float]] = {(t, n): [] for t, n, _, _ in jobs}
         for _ in range(args.repeat):

@@ -13,8 +13,8 @@ the JIT kernel is used.
 Nothing here is specific to the kernel's body: the exported signatures are the JIT
 dispatcher's own (``nopython_signatures``), its flags (fastmath, error model) and the host's
 CPU are those the JIT compiles with, so the two give the same numbers bit for bit
-(tests/test_kernel_aot.py). The cache key hashes the source files of every module the
-kernel's compiled functions come from (found by walking their globals), numba's version,
+(tests/test_kernel_aot.py). The cache key hashes this module and the source files of every
+module the kernel's compiled functions come from (found by walking their globals), numba's version,
 the Python ABI and the CPU. The build writes the module and a manifest by temporary file
 and rename, so concurrent builds cannot leave a torn file.
 
@@ -354,7 +354,8 @@ def build(signatures: dict[str, list[tuple]] | None = None, folder: Path | None 
     """
     folder = cache_dir() if folder is None else folder
     folder.mkdir(parents=True, exist_ok=True)
-    files = sorted({f for entry in ENTRIES for f in _source_files(_dispatcher(entry))})
+    # the functions' sources, and this module's (how they are built)
+    files = sorted({__file__} | {f for entry in ENTRIES for f in _source_files(_dispatcher(entry))})
     key = _key(files)
     wanted = {e: list(s) for e, s in (_compiled_signatures() if signatures is None else signatures).items()}
     try:
