@@ -4,6 +4,7 @@ server and a fresh session on it."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
@@ -15,6 +16,10 @@ from rip_dash.design import Designs, design_all
 from rip_dash.params import PlantParams, load_preset
 from rip_dash.ui import DashApp
 from rip_dash.ui.session import Session
+
+# no detached ahead-of-time kernel build after a test run (rip_dash.kernel_aot); the
+# subprocesses inherit it, tests/test_kernel_aot.py builds its own module
+os.environ.setdefault("RIP_DASH_AOT_BUILD", "0")
 
 
 @pytest.fixture(scope="session")
