@@ -15,8 +15,9 @@ dispatcher's own (``nopython_signatures``), its flags (fastmath, error model) an
 CPU are those the JIT compiles with, so the two give the same numbers bit for bit
 (tests/test_kernel_aot.py). The cache key hashes this module and the source files of every
 module the kernel's compiled functions come from (found by walking their globals), numba's version,
-the Python ABI and the CPU. The build writes the module and a manifest by temporary file
-and rename, so concurrent builds cannot leave a torn file.
+the Python ABI and the CPU. The build writes the module and a manifest (one per checkout:
+:func:`manifest_path`) by temporary file and rename, so concurrent builds cannot leave a torn
+file; a lock file keeps the background builds to one at a time.
 
 ``RIP_DASH_AOT=0`` turns it off (JIT only, no build); ``RIP_DASH_AOT_BUILD=0`` uses a built
 module but never starts a build (the tests' subprocesses); ``RIP_DASH_AOT_DIR`` sets the cache
@@ -58,6 +59,7 @@ __all__ = [
     "enabled",
     "forget",
     "load",
+    "manifest_path",
 ]
 
 log = logging.getLogger(__name__)
@@ -65,7 +67,8 @@ log = logging.getLogger(__name__)
 ENV_SWITCH = "RIP_DASH_AOT"
 ENV_DIR = "RIP_DASH_AOT_DIR"
 ENV_BUILD = "RIP_DASH_AOT_BUILD"
-MANIFEST = "manifest.json"
+#: The folder holding this rip_dash package: the sources are named relative to it.
+ROOT = Path(__file__).resolve().parents[1]
 LOCK = "build.lock"
 LOCK_STALE = 1800.0  # [s] a lock older than this is from a build that died
 #: The compiled functions the module exports, by entry name: (module, attribute) of the numba
@@ -94,6 +97,12 @@ def cache_dir() -> Path:
     return Path(base) / "rip-dash" / "aot"
 
 
+def manifest_path(folder: Path) -> Path:
+    """The manifest of this checkout's module in ``folder``: one per :data:`ROOT`, so two
+    checkouts (an install and a work tree) do not keep invalidating each other's module."""
+    return folder / f"manifest-{hashlib.sha256(str(ROOT).encode()).hexdigest()[:12]}.json"
+
+
 def _cpu() -> str:
     """The host CPU's identity (the module is compiled for it): model and feature flags."""
     try:
@@ -107,10 +116,11 @@ def _cpu() -> str:
 
 
 def _key(files: list[str]) -> str:
-    """Hash of the listed source files, numba's version, the Python ABI and the CPU."""
+    """Hash of the listed source files (relative to :data:`ROOT`), numba's version, the Python
+    ABI and the CPU."""
     h = hashlib.sha256()
     for name in files:
-        h.update(name.encode() + b"\0" + Path(name).read_bytes() + b"\0")
+        h.update(name.encode() + b"\0" + (ROOT / name).read_bytes() + b"\0")
     h.update(importlib.metadata.version("numba").encode())
     h.update(str(sysconfig.get_config_var("EXT_SUFFIX")).encode() + sys.version.encode())
     h.update(_cpu().encode())
@@ -161,7 +171,7 @@ def load() -> dict[str, list[tuple[list, Any]]]:
         return {}
     try:
         folder = cache_dir()
-        manifest = json.loads((folder / MANIFEST).read_text())
+        manifest = json.loads(manifest_path(folder).read_text())
         if manifest["key"] != _key(manifest["files"]):
             log.debug("ahead-of-time kernel is stale: sources, numba or CPU changed")
             return {}
@@ -355,11 +365,12 @@ def build(signatures: dict[str, list[tuple]] | None = None, folder: Path | None 
     folder = cache_dir() if folder is None else folder
     folder.mkdir(parents=True, exist_ok=True)
     # the functions' sources, and this module's (how they are built)
-    files = sorted({__file__} | {f for entry in ENTRIES for f in _source_files(_dispatcher(entry))})
+    files = {__file__} | {f for entry in ENTRIES for f in _source_files(_dispatcher(entry))}
+    files = sorted(os.path.relpath(f, ROOT) for f in files)
     key = _key(files)
     wanted = {e: list(s) for e, s in (_compiled_signatures() if signatures is None else signatures).items()}
     try:
-        old = json.loads((folder / MANIFEST).read_text())
+        old = json.loads(manifest_path(folder).read_text())
         if old["key"] == key:
             for e in old["exports"]:
                 wanted.setdefault(e["entry"], []).append(pickle.loads(base64.b64decode(e["sig"])))
@@ -376,11 +387,11 @@ def build(signatures: dict[str, list[tuple]] | None = None, folder: Path | None 
     fd, tmp_manifest = tempfile.mkstemp(dir=folder, prefix=".manifest-")
     with os.fdopen(fd, "w") as fh:
         json.dump(manifest, fh)
-    os.replace(tmp_manifest, folder / MANIFEST)
+    os.replace(tmp_manifest, manifest_path(folder))
     for old_module in folder.glob("rip_dash_kernel_*"):  # superseded builds
         if old_module.name != built.name and time.time() - old_module.stat().st_mtime > 60:
             old_module.unlink(missing_ok=True)
-    return folder / MANIFEST
+    return manifest_path(folder)
 
 
 def _main() -> int:

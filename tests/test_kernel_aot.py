@@ -129,31 +129,33 @@ def _copy(folder: Path, dest: Path) -> Path:
 
 def test_stale_key_is_not_used(aot_dir, tmp_path, monkeypatch):
     folder, _ = aot_dir
-    copy = _copy(folder, tmp_path / "aot")
-    manifest = json.loads((copy / kernel_aot.MANIFEST).read_text())
-    assert manifest["files"] and any(f.endswith("kernel.py") for f in manifest["files"])
-    assert any(f.endswith("model.py") for f in manifest["files"])  # rk4_step's module, found by the walk
-    changed = tmp_path / "changed.py"
-    changed.write_text(Path(manifest["files"][0]).read_text() + "\n# changed\n")
-    manifest["files"][0] = str(changed)  # as if that source had changed since the build
-    (copy / kernel_aot.MANIFEST).write_text(json.dumps(manifest))
-    monkeypatch.setenv(kernel_aot.ENV_DIR, str(copy))
-    _fresh_state(monkeypatch)
-    assert kernel_aot.load() == {}
-    proc = _simulate_fresh(copy)
-    assert proc.returncode == 0, proc.stderr
-    assert "NUMBA True" in proc.stdout
+    monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
+    manifest = json.loads(kernel_aot.manifest_path(folder).read_text())
+    assert "rip_dash/kernel.py" in manifest["files"] and "rip_dash/kernel_record.py" in manifest["files"]
+    assert "rip_dash/model.py" in manifest["files"]  # rk4_step's module, found by the walk
+    for changed in (False, True):  # a copy of the sources as they are, then with kernel.py edited
+        root = tmp_path / str(changed)
+        for name in manifest["files"]:
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_bytes((kernel_aot.ROOT / name).read_bytes())
+        if changed:
+            with (root / "rip_dash" / "kernel.py").open("a") as fh:
+                fh.write("\n# changed\n")
+        monkeypatch.setattr(kernel_aot, "ROOT", root)
+        kernel_aot.manifest_path(folder).write_text(json.dumps(manifest))
+        _fresh_state(monkeypatch)
+        assert bool(kernel_aot.load()) is not changed
 
 
 @pytest.mark.parametrize("what", ["module", "manifest"])
 def test_corrupt_cache_falls_back_to_jit(aot_dir, tmp_path, what):
     folder, _ = aot_dir
     copy = _copy(folder, tmp_path / "aot")
-    manifest = json.loads((copy / kernel_aot.MANIFEST).read_text())
+    manifest = json.loads(kernel_aot.manifest_path(copy).read_text())
     if what == "module":
         (copy / (manifest["module"] + manifest["suffix"])).write_bytes(b"\x7fELF not a library")
     else:
-        (copy / kernel_aot.MANIFEST).write_text('{"key": ')
+        kernel_aot.manifest_path(copy).write_text('{"key": ')
     proc = _simulate_fresh(copy)
     assert proc.returncode == 0, proc.stderr
     assert "NUMBA True" in proc.stdout
