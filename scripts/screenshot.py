@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -50,9 +51,12 @@ def main() -> None:
     parser.add_argument("--wait", type=float, default=2.5, help="seconds of animation before the shot")
     parser.add_argument("--press", help="a button of that tab to press first (e.g. 'Map the regions')")
     parser.add_argument("--swingup", action="store_true", help="show the swing-up scenario")
+    parser.add_argument("--lab", help="start every tab in this lab (as `rip-dash serve --lab NAME`)")
+    parser.add_argument("--paper-q", action="store_true", help="store the paper's Q1-Q4 first (Responses)")
     args = parser.parse_args()
 
-    app = DashApp(port=0).start()
+    tmp = tempfile.TemporaryDirectory()  # the lab's class database: not the user's
+    app = DashApp(port=0, lab=args.lab, class_db=Path(tmp.name) / "class.sqlite").start()
     assert app.server is not None
     try:
         with sync_playwright() as pw:
@@ -73,6 +77,12 @@ def main() -> None:
                 page.get_by_role("option", name="Swing-up: start hanging at rest").click()
                 page.get_by_text("caught at t =").first.wait_for(timeout=30_000)
                 page.get_by_role("tab", name="Design").click()
+            if args.lab:
+                page.get_by_text("right").first.wait_for(timeout=30_000)  # "step 1 of N · 0 of M right"
+            if args.paper_q:
+                page.get_by_role("tab", name="Responses", exact=True).click()
+                page.get_by_role("button", name="Paper's Q1–Q4").click()
+                page.get_by_text("Q4", exact=True).locator("visible=true").first.wait_for(timeout=60_000)
             if args.expand and page.get_by_text("Pendulum angle α [°]").first.is_hidden():
                 page.get_by_role("tab", name="Responses", exact=True).click()  # the minimized panel's rail
             if args.tab != "Responses":
@@ -87,6 +97,7 @@ def main() -> None:
             browser.close()
     finally:
         app.stop()
+        tmp.cleanup()
     print(f"wrote {args.out}")
 
 
