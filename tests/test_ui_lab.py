@@ -239,3 +239,33 @@ def test_serve_refuses_a_bad_lab_with_file_and_line(tmp_path: Path) -> None:
     )
     assert out.returncode == 2
     assert f"{bad}:3:" in out.stderr
+
+
+def test_an_identify_step_offers_its_recording_for_download(
+    server: viser.ViserServer, store: ClassDB
+) -> None:
+    """your-rig's identify step gives the student the rig's recording (to fit in the Rig tab):
+    the very file the lab's own identification reads; a step without one offers nothing."""
+    source = load_source("your-rig")
+    s = _session(server, start=source, store=lambda: store)
+    try:
+        s.lab.bind("student-r")
+        first = source.lab.steps[0]
+        assert first.identify is not None and s.lab.recording == first.identify["recording"]
+
+        class Tab:
+            def __init__(self) -> None:
+                self.sent: list[tuple[str, bytes, bool]] = []
+
+            def send_file_download(self, name: str, data: bytes, save_immediately: bool = False) -> None:
+                self.sent.append((name, data, save_immediately))
+
+        tab = Tab()
+        assert s.lab.send_recording(tab)
+        assert tab.sent == [("your-rig.csv", first.identify["recording"].read_bytes(), True)]
+        later = next(k for k, step in enumerate(source.lab.steps) if step.identify is None)
+        s.lab.go(later)
+        assert s.lab.recording is None and not s.lab.send_recording(tab)
+    finally:
+        s.stop()
+        server.gui.reset()

@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import viser
@@ -151,6 +152,7 @@ class LabPanel:
         self._opened = 0
         self._stopped = False
         self._client: Any = None  # the browser tab (attach), for its localStorage
+        self.recording: Path | None = None  #: the current step's recording (an identify step), downloadable
         self._timeout = 10.0
         self._asked = False  # the student key was asked for
         self._depth = 0  # nested _building() calls of the thread holding the lock
@@ -390,6 +392,9 @@ class LabPanel:
         self.boxes, self.feedback = {}, {}
         gui = self.gui
         widgets = [gui.add_markdown(f"### {_plain(step.title)}\n\n{_text(step.text)}")]
+        self.recording = None
+        if step.identify is not None:  # the rig's recording, for the student's own fit in the Rig tab
+            widgets.append(self._recording_button(Path(step.identify["recording"])))
         for j, q in enumerate(step.questions):
             widgets.append(gui.add_markdown(f"**{answer_label(j)}.** {_text(q.ask)}"))
             last = run.questions.get(q.id)
@@ -408,6 +413,30 @@ class LabPanel:
         self._step_widgets = widgets
         self._show_header()
         self._apply(step)
+
+    def _recording_button(self, path: Path) -> Any:
+        """A button that downloads a step's recording (a file next to the lab, checked by the lab)."""
+        button = self.gui.add_button(
+            f"Download {path.name}",
+            icon=viser.Icon.DOWNLOAD,
+            hint="The rig's recording: upload it in the Rig tab and fit it.",
+        )
+        self.recording = path
+        button.on_click(lambda e: e.client is not None and self.send_recording(e.client))
+        return button
+
+    def send_recording(self, client: Any) -> bool:
+        """Send this step's recording (:attr:`recording`) to ``client``'s browser; True if sent."""
+        path = self.recording
+        if path is None:
+            return False
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            self.message.content = f"✖ cannot read {_plain(path.name)}: {_plain(str(exc))}"
+            return False
+        client.send_file_download(path.name, data, save_immediately=True)
+        return True
 
     def _apply(self, step: Any) -> None:
         """The step's set, its locks (the last step's released) and its tab (under the lock)."""
