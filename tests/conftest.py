@@ -5,6 +5,7 @@ server and a fresh session on it."""
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterator
 
 import pytest
@@ -20,6 +21,9 @@ from rip_dash.ui.session import Session
 # no detached ahead-of-time kernel build after a test run (rip_dash.kernel_aot); the
 # subprocesses inherit it, tests/test_kernel_aot.py builds its own module
 os.environ.setdefault("RIP_DASH_AOT_BUILD", "0")
+# and no module from the user's own cache (~/.cache/rip-dash/aot): every test session runs the
+# JIT unless a test builds a module into a folder of its own
+os.environ.setdefault("RIP_DASH_AOT_DIR", tempfile.mkdtemp(prefix="rip-dash-aot-tests-"))
 
 
 @pytest.fixture(scope="session")

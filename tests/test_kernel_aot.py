@@ -37,6 +37,7 @@ def aot_dir(tmp_path_factory):
     """A cache folder holding the module built for every signature the scenarios use."""
     folder = tmp_path_factory.mktemp("aot")
     os.environ[kernel_aot.ENV_SWITCH] = "0"  # the JIT runs below: no background build
+    kernel_aot.forget()  # nor a module an earlier test loaded: the dispatchers must compile
     try:
         jit = {name: kernel_reference.run(name) for name in kernel_reference.SCENARIOS}
         angles.wrap_array(np.array([4.0]))  # wrap_into compiled too: both entries exported
@@ -63,15 +64,25 @@ def test_aot_equals_jit_bit_for_bit(aot_dir, monkeypatch):
     assert len(calls) == len(kernel_reference.SCENARIOS)  # every run went through the AOT module
 
 
+def _counted(exports: list) -> list:
+    """Record the calls of every export of an entry (in place): a list of the argument keys of
+    the export each call ran."""
+    calls: list = []
+    for i, (keys, func) in enumerate(exports):
+        exports[i] = (keys, lambda *a, f=func, k=keys: calls.append(k) or f(*a))
+    return calls
+
+
 def test_aot_wrap_equals_numbas(aot_dir, monkeypatch):
     folder, _ = aot_dir
     monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
     _fresh_state(monkeypatch)
-    ((_, aot_wrap),) = kernel_aot.load()["wrap_into"]
+    calls = _counted(kernel_aot.load()["wrap_into"])  # one export a signature the session compiled
     a = np.random.default_rng(1).uniform(-300.0, 300.0, 10_000)
     a[:5] = [np.pi, -np.pi, np.nan, np.inf, 3 * np.pi]
     out_aot, out_jit = np.empty_like(a), np.empty_like(a)
-    aot_wrap(a, out_aot)
+    kernel_aot.call("wrap_into", a, out_aot)
+    assert len(calls) == 1  # it ran in the AOT module
     angles.wrap_into(a, out_jit)
     assert np.array_equal(out_aot, out_jit, equal_nan=True)
 
@@ -80,15 +91,15 @@ def test_a_read_only_array_is_not_given_to_a_writable_export(aot_dir, monkeypatc
     folder, _ = aot_dir
     monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
     _fresh_state(monkeypatch)
-    exports = kernel_aot.load()["wrap_into"]
-    calls = []
-    ((keys, func),) = exports
-    exports[0] = (keys, lambda *a: calls.append(1) or func(*a))
+    calls = _counted(kernel_aot.load()["wrap_into"])
     a = np.array([4.0, -4.0])
-    assert np.array_equal(angles.wrap_array(a), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi]) and calls == [1]
+    assert np.array_equal(angles.wrap_array(a), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi]) and len(calls) == 1
     a.flags.writeable = False
     assert np.array_equal(angles.wrap_array(a), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi])
-    assert calls == [1]  # the read-only array went to numba, whose signature for it differs
+    # the read-only array went to numba (no call), whose signature for it differs, or to an
+    # export of that read-only signature if the session had compiled one: never the writable one
+    assert len(calls) in (1, 2)
+    assert len(calls) == 1 or calls[1] != calls[0]
 
 
 def _simulate_fresh(folder: Path, **env: str) -> subprocess.CompletedProcess:
