@@ -67,7 +67,7 @@ def test_without_a_lab_only_the_chooser_is_built(server: viser.ViserServer) -> N
     s = _session(server)
     try:
         assert s.lab.run is None and s.lab.boxes == {}
-        assert not hasattr(s.lab, "header")  # the step's widgets come with a lab
+        assert s.lab.header is None  # the step's widgets come with a lab
         assert s.lab.next() is False and s.lab.check("unstable_pole", "1") is None
     finally:
         s.stop()
@@ -182,7 +182,7 @@ def test_a_bad_upload_says_file_and_line_and_keeps_the_session(lab_session: Sess
     assert lab.load_upload("<i>evil</i>.toml", hostile)
     assert lab.run.source.name == "<i>evil</i>.toml" and lab.run.step == 0
     assert "<img" not in lab.header.content and "<i>" not in lab.message.content
-    assert "<script" not in lab._step_widgets[0].content
+    assert "<script" not in lab.view.text.content
 
 
 def test_a_class_move_moves_each_session_once_per_generation(
