@@ -153,7 +153,7 @@ def test_walk_every_step_of_the_lab(served: tuple[str, str], page: Page, tmp_pat
                 assert _disabled(page, widget) is True, (k, widget)
         for j, q in enumerate(step.questions):
             _answer(page, answer_label(j), q.kind, expected[q.id])
-            page.get_by_role("button", name=f"Check {answer_label(j)}", exact=True).click()
+            page.get_by_role("button", name=f"Check {answer_label(j).lower()}", exact=True).click()
             expect(page.get_by_text("✔ correct", exact=True)).to_have_count(j + 1)
         if k + 1 < n:
             page.get_by_role("button", name="Next", exact=True).click()
@@ -205,7 +205,7 @@ def test_an_uploaded_lab_bad_or_good_and_its_notification_ends(
     )
     _file_input(page, button).set_input_files(str(good))
     expect(page.get_by_text("step 1 of 1", exact=False)).to_be_visible()
-    expect(page.get_by_role("button", name="Check Q1", exact=True)).to_be_visible()
+    expect(page.get_by_role("button", name="Check answer 1", exact=True)).to_be_visible()
     assert _disabled(page, "q22") is True
     page.screenshot(path=str((Path(SHOTS) if SHOTS else tmp_path) / "uploaded.png"))
 

@@ -538,7 +538,8 @@ def test_an_upload_over_1mb_is_refused_by_size_and_not_kept(app: DashApp) -> Non
 @pytest.mark.parametrize(
     ("label", "value", "message"),
     [
-        pytest.param("lp (pivot to centre of mass) [m]", math.nan, "must be a finite number", id="lp-nan"),
+        # (lp is disabled while "uniform rod" is ticked: a value for it is dropped, rip_dash.ui.web.guard)
+        pytest.param("noise σ [°]", math.nan, "must be a finite number", id="noise-nan"),
         pytest.param("encoder counts [/rev]", 2.5, "must be a whole number", id="counts-fraction"),
         pytest.param("encoder counts [/rev]", math.inf, "must be a finite number", id="counts-inf"),
         pytest.param("d (delay the discrete design assumes) [samples]", 1.5, "whole number", id="d-fraction"),

@@ -210,6 +210,11 @@ def test_a_session_follows_the_teachers_move(
     poller().poll()
     assert lab_session.lab.run.step == 5
     assert store.progress(paper_lab.id, "student-a").step == 5
+    box = lab_session.panel.inputs["alpha0"]  # set by the step (5 deg), not locked
+    box.value = 7.0  # the student tries another start; the teacher moves the class to this step again
+    store.move_everyone(paper_lab.id, 5)
+    poller().poll()
+    assert lab_session.lab.run.step == 5 and box.value == 7.0  # not set anew
 
 
 def test_a_shared_session_stores_nothing_per_student(server: viser.ViserServer, paper_lab: LabSource) -> None:
@@ -269,3 +274,36 @@ def test_an_identify_step_offers_its_recording_for_download(
     finally:
         s.stop()
         server.gui.reset()
+
+
+def test_a_locked_input_holds_against_a_hand_written_client(paper_lab: LabSource, store: ClassDB) -> None:
+    """The page disables a step's locked inputs; a client that writes its own websocket messages
+    can still send a value (viser applies it), so rip_dash.ui.web.guard drops it on the server.
+    Sent through viser's own update handler, the path of every client message."""
+    import asyncio
+
+    from viser import _messages
+
+    from rip_dash.ui.web import guard
+
+    assert guard.install()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    s = _session(server, start=paper_lab, store=lambda: store)
+    try:
+        assert s.lab.go(2)  # Q1 locked
+        box = s.panel.weights["q22"].text
+
+        def send(updates: dict) -> None:
+            msg = _messages.GuiUpdateMessage(box._impl.uuid, updates)
+            asyncio.run(server.gui._handle_gui_updates(0, msg))
+
+        before = box.value
+        send({"value": "9"})  # a value for a disabled input
+        send({"disabled": False})  # un-disabling it
+        assert box.value == before != "9" and box.disabled
+        assert s.lab.go(0)  # unlocked on the FSF step: the same message is taken
+        send({"value": "9"})
+        assert box.value == "9"
+    finally:
+        s.stop()
+        server.stop()

@@ -24,7 +24,7 @@ from rip_dash.ui.lab.lab_panel import LabOptions
 from rip_dash.ui.lab.run import LabSource, load_source
 from rip_dash.ui.lab.store import Store, open_store
 from rip_dash.ui.session import Session
-from rip_dash.ui.web import casts, netlog, wire
+from rip_dash.ui.web import casts, guard, netlog, wire
 from rip_dash.ui.web.layout import adapt_to_viewport
 from rip_dash.ui.web.restart import watch_restart
 
@@ -110,6 +110,7 @@ class DashApp:
         netlog.install()  # a port probe logs one line, not a traceback
         casts.install()  # issue 14: viser's prop casts without rebuilding type hints per call
         wire.install()  # issue 14: viser's message serialization, plain values taken as they are
+        guard.install()  # a client changes only the values of enabled inputs (a lab's locks hold)
         warm_up()
         server = viser.ViserServer(host=self.host, port=self.requested_port, label="rip-dash", verbose=False)
         self.server = server

@@ -379,5 +379,10 @@ class LabPanel:
         return on_click
 
     def _on_move(self, generation: int, step: int) -> None:
+        """The teacher moved the class to ``step``: go there, unless this tab is there already
+        (going again would set the step's inputs anew over what the student has tried)."""
+        run = self.run
+        if run is not None and run.step == step:
+            return
         log.info("lab: class moved to step %d (generation %d)", step + 1, generation)
         self.go(step)

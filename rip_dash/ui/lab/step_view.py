@@ -84,7 +84,7 @@ class StepView:
         if step.identify is not None:  # the rig's recording, for the student's own fit in the Rig tab
             widgets.append(self._recording_button(Path(step.identify["recording"])))
         for j, q in enumerate(step.questions):
-            widgets.append(gui.add_markdown(f"**{answer_label(j)}.** {lab_markdown(q.ask)}"))
+            widgets.append(gui.add_markdown(f"**Question {j + 1}.** {lab_markdown(q.ask)}"))
             last = run.questions.get(q.id)
             if q.kind == "choice":
                 options = ("", *q.options)
@@ -92,7 +92,7 @@ class StepView:
                 box = gui.add_dropdown(answer_label(j), options, initial_value=initial)
             else:
                 box = gui.add_text(answer_label(j), last.given if last is not None else "")
-            check = gui.add_button(f"Check {answer_label(j)}")
+            check = gui.add_button(f"Check {answer_label(j).lower()}")
             check.on_click(self.actions.checker(q.id, box))
             shown = run.feedback(q.id)
             line = gui.add_markdown(shown.markdown(run.lab.reveal) if shown is not None else "")

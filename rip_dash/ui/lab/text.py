@@ -8,8 +8,11 @@ __all__ = ["answer_label", "lab_markdown", "plain"]
 
 
 def answer_label(j: int) -> str:
-    """The label of the ``j``-th (0-based) question's answer box in a step: ``"Q1"``."""
-    return f"Q{j + 1}"
+    """The label of the ``j``-th (0-based) question's answer box in a step: ``"Answer 1"``.
+
+    Not ``"Q1"``: the paper's weight matrices are Q1-Q4, which the labs ask about.
+    """
+    return f"Answer {j + 1}"
 
 
 def plain(text: str) -> str:
