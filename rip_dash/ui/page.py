@@ -94,6 +94,7 @@ def build_page(
     rig: Callable[[], tuple[str, int]],
     use: Callable[[str, PlantParams], None],
     flush: Callable[[], None],
+    lab: bool = False,
 ) -> Page:
     """Lay the page out on ``gui`` and build the parts that live in it.
 
@@ -117,6 +118,9 @@ def build_page(
         The Rig tab's view of the session (:class:`~rip_dash.ui.rig.rig_view.RigView`).
     flush : callable
         Sends buffered messages now.
+    lab : bool
+        A lab starts in this page (``serve --lab``): the Playback folder starts closed, so the
+        Lab tab's step is in view on a projector's 1024 x 768 (it started 480 px down).
 
     Returns
     -------
@@ -127,7 +131,7 @@ def build_page(
     gui.main_panel.set_width(DESKTOP_LEFT)
     gui.add_markdown(TITLE)
     status = gui.add_markdown("computing…")
-    with gui.add_folder("Playback"):
+    with gui.add_folder("Playback", expand_by_default=not lab):
         playback = PlaybackPanel(gui, duration, dispatch)
     tabs = gui.add_tab_group()
     panel = ControlPanel(

@@ -111,6 +111,7 @@ class Session:
             rig=lambda: (self.setup.preset, self.setup.counts),
             use=lambda label, params: self.actions.use_plant(label, params, self.setup.counts),
             flush=flush,
+            lab=lab is not None and lab.start is not None,
         )
         self.playback, self.tabs, self.panel = page.playback, page.tabs, page.panel
         self.export, self.view, self.rig_view = page.export, page.view, page.rig_view
