@@ -23,6 +23,7 @@ import viser
 
 from rip_dash.params import PlantParams
 from rip_dash.ui.analysis.analysis_views import TABS as ANALYSIS_TABS
+from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.panel.files import ExportPanel
 from rip_dash.ui.panel.panel import ControlPanel
 from rip_dash.ui.playback.player import PlaybackPanel
@@ -89,7 +90,6 @@ def build_page(
     params: PlantParams,
     dispatch: Callable[..., Any],
     on_change: Callable[[str, bool], None],
-    on_reset: Callable[[], None],
     plant: Callable[[], tuple[PlantParams, str]],
     rig: Callable[[], tuple[str, int]],
     use: Callable[[str, PlantParams], None],
@@ -109,11 +109,10 @@ def build_page(
     params : PlantParams
         The initial preset's plant.
     dispatch : callable
-        ``dispatch(action_id, event=None)``: the session's actions (buttons, uploads).
+        ``dispatch(action_id, event=None)``: the session's actions (buttons, uploads, the
+        "Reset to the preset's defaults" button).
     on_change : callable
         ``on_change(name, by_user)`` for a changed control.
-    on_reset : callable
-        The "Reset to the preset's defaults" button.
     plant, rig, use : callable
         The Rig tab's view of the session (:class:`~rip_dash.ui.rig.rig_view.RigView`).
     flush : callable
@@ -135,8 +134,9 @@ def build_page(
         playback = PlaybackPanel(gui, duration, dispatch)
     tabs = gui.add_tab_group()
     panel = ControlPanel(
-        gui, tabs, defaults, preset=preset, params=params, on_change=on_change, on_reset=on_reset
-    )
+        gui, tabs, defaults, preset=preset, params=params, on_change=on_change,
+        on_reset=lambda: dispatch(ActionId.RESET),
+    )  # fmt: skip
     with tabs.add_tab("Export", tab_icon(viser.Icon.DOWNLOAD)):
         export = ExportPanel(gui, dispatch)
     lab_tab = tabs.add_tab("Lab", tab_icon(viser.Icon.SCHOOL))  # its panel: rip_dash.ui.lab

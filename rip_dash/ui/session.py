@@ -106,7 +106,6 @@ class Session:
             params=self.setup.params,
             dispatch=self.dispatch,
             on_change=self._on_change,
-            on_reset=lambda: self.dispatch(ActionId.RESET),
             plant=lambda: (self.plant, self.values()["model"]),
             rig=lambda: (self.setup.preset, self.setup.counts),
             use=lambda label, params: self.actions.use_plant(label, params, self.setup.counts),
