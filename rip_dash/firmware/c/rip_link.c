@@ -1,0 +1,159 @@
+/* rip_link.c: see rip_link.h. */
+#include <string.h>
+#include "rip_link.h"
+
+/* CRC-16/CCITT-FALSE a nibble at a time: 32 bytes of table, for small RAMs. */
+static const uint16_t rip_crc_nibble[16] = {
+    0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50a5, 0x60c6, 0x70e7,
+    0x8108, 0x9129, 0xa14a, 0xb16b, 0xc18c, 0xd1ad, 0xe1ce, 0xf1ef};
+
+uint16_t rip_crc16(const uint8_t *data, uint32_t n, uint16_t crc)
+{
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        crc = (uint16_t)((crc << 4) ^ rip_crc_nibble[((crc >> 12) ^ (data[i] >> 4)) & 15u]);
+        crc = (uint16_t)((crc << 4) ^ rip_crc_nibble[((crc >> 12) ^ (data[i] & 15u)) & 15u]);
+    }
+    return crc;
+}
+
+uint32_t rip_cobs_encode(const uint8_t *in, uint32_t n, uint8_t *out)
+{
+    uint32_t i = 0, j, k, o = 0;
+    for (;;) {
+        j = i;
+        while (j < n && in[j] != 0 && j - i < 254u) j++;
+        out[o++] = (uint8_t)(j - i + 1u);
+        for (k = i; k < j; k++) out[o++] = in[k];
+        if (j >= n) return o;
+        i = (j - i == 254u) ? j : j + 1u; /* a full block stands for no zero */
+    }
+}
+
+int32_t rip_cobs_decode(const uint8_t *in, uint32_t n, uint8_t *out, uint32_t cap)
+{
+    uint32_t i = 0, o = 0, end, k;
+    while (i < n) {
+        uint8_t code = in[i];
+        end = i + code;
+        if (code == 0 || end > n) return -1;
+        for (k = i + 1u; k < end; k++) {
+            if (in[k] == 0 || o >= cap) return -1;
+            out[o++] = in[k];
+        }
+        i = end;
+        if (code != 255u && i < n) {
+            if (o >= cap) return -1;
+            out[o++] = 0;
+        }
+    }
+    return (int32_t)o;
+}
+
+uint32_t rip_frame_encode(uint8_t version, uint8_t type, uint16_t seq, uint32_t t_us,
+                          const uint8_t *body, uint32_t n, uint8_t *out)
+{
+    uint8_t raw[RIP_LINK_MAX_FRAME];
+    uint32_t w;
+    if (n > RIP_LINK_MAX_BODY) return 0;
+    raw[0] = version;
+    raw[1] = type;
+    rip_put_u16(raw + 2, seq);
+    rip_put_u32(raw + 4, t_us);
+    if (n) memcpy(raw + RIP_LINK_HEADER, body, n);
+    rip_put_u16(raw + RIP_LINK_HEADER + n, rip_crc16(raw, RIP_LINK_HEADER + n, 0xFFFFu));
+    w = rip_cobs_encode(raw, RIP_LINK_HEADER + n + 2u, out);
+    out[w] = 0;
+    return w + 1u;
+}
+
+void rip_decoder_init(rip_decoder_t *dec)
+{
+    memset(dec, 0, sizeof *dec);
+}
+
+static int rip_decoder_frame(rip_decoder_t *dec, rip_frame_t *f)
+{
+    int32_t n = rip_cobs_decode(dec->buf, dec->len, dec->raw, sizeof dec->raw);
+    uint16_t crc;
+    if (n < (int32_t)RIP_LINK_MIN_FRAME || n > (int32_t)RIP_LINK_MAX_FRAME) {
+        dec->bad_frames++;
+        return 0;
+    }
+    crc = rip_get_u16(dec->raw + n - 2);
+    if (crc != rip_crc16(dec->raw, (uint32_t)n - 2u, 0xFFFFu)) {
+        dec->crc_errors++;
+        return 0;
+    }
+    dec->frames++;
+    f->version = dec->raw[0];
+    f->type = dec->raw[1];
+    f->seq = rip_get_u16(dec->raw + 2);
+    f->t_us = rip_get_u32(dec->raw + 4);
+    f->body = dec->raw + RIP_LINK_HEADER;
+    f->n = (uint32_t)n - RIP_LINK_MIN_FRAME;
+    return 1;
+}
+
+int rip_decoder_byte(rip_decoder_t *dec, uint8_t byte, rip_frame_t *f)
+{
+    int ok;
+    if (byte != 0) {
+        if (dec->overflow) return 0; /* longer than any frame: dropped up to the next 0x00 */
+        if (dec->len >= sizeof dec->buf) {
+            dec->overflow = 1;
+            dec->len = 0;
+            return 0;
+        }
+        dec->buf[dec->len++] = byte;
+        return 0;
+    }
+    if (dec->overflow) {
+        dec->overflow = 0;
+        dec->bad_frames++;
+        return 0;
+    }
+    if (dec->len == 0) return 0; /* back-to-back delimiters: a resync, not a frame */
+    ok = rip_decoder_frame(dec, f);
+    dec->len = 0;
+    return ok;
+}
+
+void rip_put_u16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)(v >> 8);
+}
+
+void rip_put_u32(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)((v >> 8) & 0xFFu);
+    p[2] = (uint8_t)((v >> 16) & 0xFFu);
+    p[3] = (uint8_t)(v >> 24);
+}
+
+void rip_put_f32(uint8_t *p, float v)
+{
+    uint32_t u;
+    memcpy(&u, &v, 4);
+    rip_put_u32(p, u);
+}
+
+uint16_t rip_get_u16(const uint8_t *p)
+{
+    return (uint16_t)(p[0] | (uint16_t)(p[1] << 8));
+}
+
+uint32_t rip_get_u32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+float rip_get_f32(const uint8_t *p)
+{
+    uint32_t u = rip_get_u32(p);
+    float v;
+    memcpy(&v, &u, 4);
+    return v;
+}
