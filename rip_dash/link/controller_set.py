@@ -1,6 +1,6 @@
 """The controller set of the rig link: a :class:`FirmwareSpec` as the bytes CTRL_PART carries.
 
-The layout is docs/protocol.md's "controller set" table: a 32-byte head (sample period [µs],
+The layout is docs/protocol.md's "controller set" table: a 28-byte head (sample period [µs],
 counts per rev, Vmax [V], the catch window [rad], ``nc`` and flags), the compensator's matrices
 row-major as float32, the reset and catch-copy bytes, and the swing-up's 11 constants. The
 device's arm-angle limit is its own, so ``spec.theta_limit`` is not sent.

@@ -37,7 +37,7 @@ typedef float rip_real;
 #define RIP_SET_BAD 1     /* malformed: length, flags, a non-finite or out-of-range field */
 #define RIP_SET_TOO_BIG 2 /* more than max_nc states */
 
-#define RIP_SET_HEAD 32u
+#define RIP_SET_HEAD 28u
 #define RIP_SET_SWING 0x01u /* flags: swing-up present */
 #define RIP_SET_COPY 0x02u  /* flags: catch_copy present */
 /* Bytes of a set with nc states and flags. */

@@ -157,3 +157,5 @@ float rip_get_f32(const uint8_t *p)
     memcpy(&v, &u, 4);
     return v;
 }
+
+uint32_t rip_decoder_size(void) { return (uint32_t)sizeof(rip_decoder_t); }

@@ -53,6 +53,7 @@ typedef struct {
 void rip_decoder_init(rip_decoder_t *dec);
 /* Take one byte; 1 when it completes a frame with a good CRC (then *f is set), else 0. */
 int rip_decoder_byte(rip_decoder_t *dec, uint8_t byte, rip_frame_t *f);
+uint32_t rip_decoder_size(void); /* sizeof(rip_decoder_t), for hosts binding the library */
 
 /* Little-endian fields. */
 void rip_put_u16(uint8_t *p, uint16_t v);
