@@ -20,9 +20,11 @@ from rip_dash.firmware.build import HostController, build_host
 from rip_dash.firmware.device import Core, Device, DeviceConfig, DeviceError, device_library
 from rip_dash.firmware.emit_c import c_files, selftest_counts
 from rip_dash.firmware.reference import Reference
+from rip_dash.firmware.sil import run_sil
 from rip_dash.firmware.spec import FirmwareSpec, SwingUp
 from rip_dash.link.controller_set import encode_set, set_parts
 from rip_dash.link.protocol import (
+    Fault,
     Frame,
     FrameDecoder,
     LinkMode,
@@ -96,6 +98,7 @@ class Host:
         self.seq = 0
         self.now = 0
         self.got: list[tuple[Msg, dict, Frame]] = []
+        self.pending = bytearray()
 
     def raw(self, data: bytes) -> None:
         self.dev.rx(data, self.now)
@@ -110,10 +113,13 @@ class Host:
         for _ in range(n):
             self.now += self.dev.config.ts_us
             u = self.dev.step(theta, alpha, self.now)
+            self.pending += self.dev.tx()  # as a UART drains it
         return u
 
     def frames(self) -> list[tuple[Msg, dict, Frame]]:
-        out = [(*unpack_body(f)[:2], f) for f in self.dec.feed(self.dev.tx())]
+        data = bytes(self.pending) + self.dev.tx()
+        self.pending.clear()
+        out = [(*unpack_body(f)[:2], f) for f in self.dec.feed(data)]
         self.got += out
         return out
 
@@ -330,3 +336,393 @@ def test_core_refuses_malformed_sets(swing: FirmwareSpec) -> None:
     nan[32:36] = struct.pack("<f", float("nan"))
     with pytest.raises(DeviceError, match="malformed"):
         Core(bytes(nan), LIMIT)
+
+
+# ---------------------------------------------------------------- the controller set
+
+
+def test_set_applied_at_the_next_sample_and_acknowledged(swing: FirmwareSpec) -> None:
+    h = Host()
+    assert h.info()["flags"] == 0
+    total, crc, parts = set_parts(encode_set(swing))
+    s_begin = h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
+    s_parts = [h.send(Msg.CTRL_PART, part, offset=off) for off, part in parts]
+    s_commit = h.send(Msg.CTRL_COMMIT)
+    assert h.answers() == [("ACK", Msg.CTRL_BEGIN, s_begin)] + [("ACK", Msg.CTRL_PART, s) for s in s_parts]
+    assert not h.dev.loaded  # not before the sample boundary
+    h.step()
+    assert h.answers() == [("ACK", Msg.CTRL_COMMIT, s_commit)]
+    assert h.dev.loaded and h.info()["flags"] == 1
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [({"ts": 0.002}, Nak.SET_TS), ({"counts_theta": 2048}, Nak.SET_COUNTS),
+     ({"counts_alpha": 8192}, Nak.SET_COUNTS), ({"vmax": 12.0}, Nak.SET_VMAX)],
+)  # fmt: skip
+def test_set_mismatch_named(swing: FirmwareSpec, change: dict, reason: Nak) -> None:
+    """A set whose sample period, counts or Vmax is not the device's is refused, saying which."""
+    h = Host()
+    bad = dataclasses_replace(swing, **change)
+    answers = h.load(encode_set(bad))
+    assert answers[-1][:2] == (reason.name, Msg.CTRL_COMMIT)
+    assert not h.dev.loaded
+    assert h.load(encode_set(swing))[-1][:2] == ("ACK", Msg.CTRL_COMMIT)  # the right one then loads
+
+
+def dataclasses_replace(spec: FirmwareSpec, **change: object) -> FirmwareSpec:
+    fields = {f: getattr(spec, f) for f in spec.__dataclass_fields__}
+    return FirmwareSpec(**{**fields, **change})
+
+
+def test_set_crc_length_size_and_malformed_refused(swing: FirmwareSpec) -> None:
+    h = Host()
+    data = encode_set(swing)
+    assert h.load(data, crc=crc16(data) ^ 1)[-1][0] == "SET_CRC"
+    total, crc, parts = set_parts(data)
+    h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
+    h.send(Msg.CTRL_PART, parts[0][1], offset=0)  # one part missing
+    h.send(Msg.CTRL_COMMIT)
+    assert h.answers()[-1][0] == "SET_CRC"
+    h.send(Msg.CTRL_BEGIN, total=2000, crc=0)
+    assert h.answers()[-1][0] == "SET_TOO_BIG"
+    small = Host(dataclasses_replace_cfg(CFG, max_nc=swing.nc - 1))
+    assert small.load(data)[0][0] == "SET_TOO_BIG"  # at CTRL_BEGIN: longer than any set it holds
+    nine = bytearray(data)
+    nine[24] = 9  # nc = 9 in a set short enough to begin: refused at the commit
+    assert h.load(bytes(nine))[-1][0] == "SET_TOO_BIG"
+    # no CTRL_BEGIN; a part past the end; a part leaving a gap; a commit with nothing begun
+    h.send(Msg.CTRL_PART, b"\x01", offset=0)
+    assert h.answers()[-1][0] == "SET_BAD"
+    h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
+    h.send(Msg.CTRL_PART, b"\x01\x02", offset=total - 1)
+    h.send(Msg.CTRL_PART, b"\x01", offset=10)
+    h.send(Msg.CTRL_COMMIT)
+    h.send(Msg.CTRL_COMMIT)
+    assert [a[0] for a in h.answers()] == ["ACK", "SET_BAD", "SET_BAD", "SET_CRC", "SET_BAD"]
+    nan = bytearray(data)
+    nan[28:32] = struct.pack("<f", float("inf"))  # Ac[0][0]
+    assert h.load(bytes(nan))[-1][0] == "SET_BAD"
+    wide = bytearray(data)
+    wide[16:20] = struct.pack("<f", 1.0)  # catch_enter > catch_exit
+    assert h.load(bytes(wide))[-1][0] == "SET_BAD"
+    assert not h.dev.loaded and h.dev.counters.naks == 11
+
+
+def dataclasses_replace_cfg(cfg: DeviceConfig, **change: object) -> DeviceConfig:
+    return DeviceConfig(**{**{f: getattr(cfg, f) for f in cfg.__dataclass_fields__}, **change})
+
+
+def test_begin_discards_the_set_in_progress_and_the_active_controller_runs(
+    balance: FirmwareSpec, lib64: Path
+) -> None:
+    h = Host(library=lib64)
+    assert h.load(encode_set(balance))[-1][0] == "ACK"
+    h.step(alpha=10, n=16)
+    h.send(Msg.ARM, what=0)
+    ref = Reference(spec32(balance))
+    us = [h.step(alpha=10)]
+    ref_us = [ref.step(0, 10)]
+    other = encode_set(dataclasses_replace(balance, Cc=balance.Cc * 2.0))
+    total, crc, parts = set_parts(other)
+    h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
+    h.send(Msg.CTRL_PART, parts[0][1], offset=0)
+    h.send(Msg.CTRL_BEGIN, total=total, crc=crc)  # the half-sent set is gone
+    h.send(Msg.CTRL_COMMIT)
+    assert h.answers()[-1][0] == "SET_CRC"
+    for _ in range(20):
+        us.append(h.step(alpha=10))
+        ref_us.append(ref.step(0, 10))
+    assert us == [float(np.float32(u)) for u in ref_us]  # the old controller, untouched
+
+
+# ---------------------------------------------------------------- arming
+
+
+def _armed_balance(spec: FirmwareSpec, library: Path | None = None, alpha: int = 10) -> Host:
+    h = Host(library=library)
+    h.send(Msg.HELLO)
+    assert h.load(encode_set(spec))[-1][0] == "ACK"
+    h.step(alpha=alpha, n=16)
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "ACK"
+    return h
+
+
+def test_arm_refusals_each_named(balance: FirmwareSpec, swing: FirmwareSpec) -> None:
+    h = Host()
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "NO_CONTROLLER"
+    h.load(encode_set(balance))
+    h.step(alpha=10, n=14)
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "NOT_AT_REST"  # 15 samples, not 16
+    for k in range(16):
+        h.step(alpha=10 + (3 if k == 8 else 0))
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "NOT_AT_REST"  # the pendulum moved by 3 counts
+    h.step(theta=5, alpha=HALF, n=16)
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "NOT_AT_REST"  # at rest, but hanging: balance only
+    h.send(Msg.ARM, what=1)
+    assert h.answers()[-1][0] == "OL_EMPTY"
+    h.send(Msg.ARM, what=7)
+    assert h.answers()[-1][0] == "SET_BAD"
+    h.load(encode_set(swing))
+    h.step(theta=5, alpha=HALF + 2, n=16)  # 2 counts of wobble is rest
+    h.step(theta=5, alpha=HALF, n=1)
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "ACK"  # a swing-up arms hanging
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "ARMED"
+    h.step(theta=5000, alpha=HALF)  # past the arm-angle limit
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "FAULTED"
+
+
+def test_armed_balance_runs_the_core_and_clamps(balance: FirmwareSpec, lib64: Path) -> None:
+    h = _armed_balance(balance, lib64)
+    ref = Reference(spec32(balance))
+    for k in range(40):
+        th, al = k // 4, 10 - k // 8
+        u = h.step(th, al)
+        assert u == float(np.float32(ref.step(th, al)))
+        tel = h.telemetry()
+        assert tel["volts"] == u and tel["mode"] == LinkMode.BALANCE and tel["faults"] == 0
+    assert abs(h.step(0, 60)) == 10.0  # beyond the linear range: clamped to the device's vmax
+    assert abs(h.telemetry()["volts"]) == 10.0
+
+
+# ---------------------------------------------------------------- faults
+
+
+def test_watchdog_latches_after_watchdog_ms_and_heartbeats_keep_it_off(balance: FirmwareSpec) -> None:
+    h = _armed_balance(balance)
+    last = h.now
+    for k in range(1000):  # 1 s of heartbeats every 20 ms
+        if k % 20 == 0:
+            h.send(Msg.HEARTBEAT)
+            last = h.now
+        h.step(alpha=10)
+    assert h.dev.faults == 0 and h.dev.mode == LinkMode.BALANCE
+    while h.dev.faults == 0:
+        u = h.step(alpha=10)
+    assert h.now - last == 101_000  # the first sample more than 100 ms after the last frame
+    assert u == 0.0 and h.dev.faults == Fault.WATCHDOG and h.dev.mode == LinkMode.FAULT
+    assert h.telemetry()["faults"] == Fault.WATCHDOG
+    idle = Host()
+    idle.step(n=500)
+    assert idle.dev.faults == 0  # not armed: no watchdog
+
+
+def test_faults_latch_until_disarm(balance: FirmwareSpec) -> None:
+    h = _armed_balance(balance)
+    assert h.step(theta=1100, alpha=10) == 0.0  # 1100 counts = 1.69 rad > 1.5
+    assert h.dev.faults == Fault.THETA_LIMIT
+    h.step(alpha=10, n=20)
+    h.send(Msg.HELLO)  # neither a reconnect, nor a new controller, nor STOP clears it
+    assert h.load(encode_set(balance))[-1][0] == "ACK"
+    h.send(Msg.STOP)
+    h.step(alpha=10, n=20)
+    tel = h.telemetry()
+    assert (tel["mode"], tel["faults"], tel["volts"]) == (LinkMode.FAULT, Fault.THETA_LIMIT, 0.0)
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "FAULTED"
+    h.send(Msg.DISARM)
+    assert h.answers()[-1][0] == "ACK"
+    h.step(alpha=10)
+    assert (h.telemetry()["mode"], h.dev.faults) == (LinkMode.OFF, 0)
+    h.send(Msg.ARM, what=0)
+    assert h.answers()[-1][0] == "ACK"  # rearmed only by an explicit ARM
+    assert h.step(alpha=10) != 0.0
+
+
+def test_missed_deadline_counted_and_faults_only_armed(balance: FirmwareSpec) -> None:
+    h = Host()
+    h.send(Msg.HELLO)
+    h.dev.missed_deadline()
+    h.step()
+    assert h.dev.faults == 0 and h.telemetry()["overruns"] == 1
+    h = _armed_balance(balance)
+    h.step(alpha=10)
+    h.dev.missed_deadline()
+    assert h.step(alpha=10) == 0.0
+    assert h.dev.faults == Fault.OVERRUN and h.telemetry()["overruns"] == 1
+
+
+def test_nonfinite_voltage_faults(balance: FirmwareSpec) -> None:
+    h = Host()
+    h.send(Msg.OL_DATA, struct.pack("<3f", 1.0, float("nan"), 2.0), index=0)
+    h.step(n=16)
+    h.send(Msg.ARM, what=1)
+    assert [h.step(), h.step(), h.step()] == [1.0, 0.0, 0.0]
+    assert h.dev.faults == Fault.NONFINITE and h.dev.mode == LinkMode.FAULT
+
+
+# ---------------------------------------------------------------- bumpless update
+
+
+def _swap(ref: Reference, spec: FirmwareSpec) -> Reference:
+    new = Reference(spec)
+    new.x, new.mode, new.started, new.turns = list(ref.x), ref.mode, ref.started, ref.turns
+    return new
+
+
+def _padded(spec: FirmwareSpec) -> FirmwareSpec:
+    """``spec`` with one more state, a decaying one nothing reads: another nc, the same law."""
+    nc = spec.nc + 1
+    grow = lambda a, shape: np.pad(a, [(0, s - n) for s, n in zip(shape, a.shape, strict=True)])  # noqa: E731
+    ac = grow(spec.Ac, (nc, nc))
+    ac[-1, -1] = 0.5
+    return dataclasses_replace(
+        spec, Ac=ac, Bc=grow(spec.Bc, (nc, 2)), Cc=grow(spec.Cc, (1, nc)), Ec=grow(spec.Ec, (nc,)),
+        Ce=grow(spec.Ce, (4, nc)), x0_gain=grow(spec.x0_gain, (nc, 2)), wrap_gain=grow(spec.wrap_gain, (nc,)),
+        reset=(*spec.reset, False), state_names=(*spec.state_names, "spare") if spec.state_names else (),
+    )  # fmt: skip
+
+
+def test_gain_update_while_armed_is_bumpless(balance: FirmwareSpec, lib64: Path) -> None:
+    """Same nc: the new gains act on the running compensator's state (the reference with its state
+    carried over); another nc: the controller restarts from rip_init."""
+    h = _armed_balance(balance, lib64)
+    ref = Reference(spec32(balance))
+    seq = [(k // 5, 10 - k // 7) for k in range(60)]
+    for th, al in seq[:30]:
+        assert h.step(th, al) == float(np.float32(ref.step(th, al)))
+    new = dataclasses_replace(balance, Cc=balance.Cc * 1.3, Dc=balance.Dc * 1.3)
+    total, crc, parts = set_parts(encode_set(new))
+    h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
+    for off, part in parts:
+        h.send(Msg.CTRL_PART, part, offset=off)
+    h.send(Msg.CTRL_COMMIT)
+    ref = _swap(ref, spec32(new))
+    for th, al in seq[30:]:
+        assert h.step(th, al) == float(np.float32(ref.step(th, al)))
+    assert h.dev.mode == LinkMode.BALANCE
+    bigger = _padded(balance)
+    assert h.load(encode_set(bigger))[-1][0] == "ACK"  # applied at that sample, armed
+    fresh = Reference(spec32(bigger))
+    fresh.step(0, 0)  # load() steps once at (0, 0): the new controller's first sample
+    for th, al in seq[:20]:
+        assert h.step(th, al) == float(np.float32(fresh.step(th, al)))
+
+
+# ---------------------------------------------------------------- open loop
+
+
+def test_open_loop_plays_in_order_and_ends(balance: FirmwareSpec) -> None:
+    h = Host(dataclasses_replace_cfg(CFG, ol_capacity=100))
+    h.send(Msg.HELLO)
+    volts = np.linspace(-12.0, 12.0, 130).astype(np.float32)
+    for i in range(0, 96, 48):
+        h.send(Msg.OL_DATA, volts[i : i + 48].tobytes(), index=i)
+    h.send(Msg.OL_DATA, volts[96:101].tobytes(), index=96)  # beyond the free space
+    h.send(Msg.OL_DATA, volts[100:104].tobytes(), index=97)  # not the next index
+    assert [a[0] for a in h.answers()] == ["ACK", "ACK", "OL_ORDER", "OL_ORDER"]
+    h.step(n=16)
+    h.send(Msg.ARM, what=1)
+    played = []
+    for k in range(96):
+        played.append(h.step())
+        if k == 40:  # streamed ahead while playing
+            h.send(Msg.OL_DATA, volts[96:130].tobytes(), index=96)
+        assert h.telemetry()["mode"] == LinkMode.OPEN_LOOP
+    played += [h.step() for _ in range(34)]
+    assert played == [float(np.clip(v, -10.0, 10.0)) for v in volts]  # in order, clamped
+    assert h.telemetry()["ol_left"] == 0
+    assert h.step() == 0.0 and h.telemetry()["mode"] == LinkMode.OFF  # the experiment is over
+    h.send(Msg.OL_DATA, volts[:4].tobytes(), index=0)  # the index starts again at 0
+    assert h.answers()[-1][0] == "ACK"
+
+
+def test_stop_and_disarm_clear_the_open_loop_buffer() -> None:
+    h = Host()
+    h.send(Msg.OL_DATA, np.full(40, 2.0, np.float32).tobytes(), index=0)
+    h.step(n=16)
+    h.send(Msg.ARM, what=1)
+    assert h.step() == 2.0
+    h.send(Msg.STOP)
+    assert h.step() == 0.0 and h.dev.ol_left == 0 and h.dev.mode == LinkMode.OFF
+    h.send(Msg.OL_DATA, np.full(4, 1.0, np.float32).tobytes(), index=0)
+    h.send(Msg.DISARM)
+    assert h.dev.ol_left == 0
+    h.send(Msg.ARM, what=1)
+    assert [a[0] for a in h.answers()][-3:] == ["ACK", "ACK", "OL_EMPTY"]
+
+
+# ---------------------------------------------------------------- hostile bytes
+
+
+def test_hostile_bytes_refused_counted_and_never_acted_on(balance: FirmwareSpec) -> None:
+    h = Host()
+    h.step(n=16)
+    rng = np.random.default_rng(1)
+    h.raw(rng.integers(0, 256, 20000, dtype=np.uint8).tobytes())
+    h.raw(b"\x00")
+    c = h.dev.counters
+    assert c.bad_frames + c.crc_errors > 50 and c.frames == 0
+    h.raw(bytes([9] * 400) + b"\x00")  # oversized
+    assert h.dev.counters.bad_frames == c.bad_frames + 1
+    arm = encode_frame(Frame(Msg.OL_DATA, 99, 0, pack_body(Msg.OL_DATA, struct.pack("<f", 1.0), index=0)))
+    h.raw(arm[:-4] + b"\x00")  # truncated
+    wrong_crc = bytearray(arm)
+    wrong_crc[-2] ^= 0x5A
+    h.raw(bytes(wrong_crc))
+    assert h.dev.ol_left == 0  # neither acted on
+    after = h.dev.counters
+    assert after.bad_frames + after.crc_errors == c.bad_frames + c.crc_errors + 3
+    h.raw(encode_frame(Frame(Msg.HELLO, 5, 0, b"", version=2)))
+    h.raw(encode_frame(Frame(0x77, 6, 0)))
+    h.raw(encode_frame(Frame(Msg.ARM, 7, 0, b"\x00\x00")))
+    h.raw(encode_frame(Frame(Msg.INFO, 8, 0, bytes(30))))  # a device's message, not a host's
+    assert h.answers() == [("VERSION", Msg.HELLO, 5), ("TYPE", 0x77, 6), ("LENGTH", Msg.ARM, 7),
+                           ("TYPE", Msg.INFO, 8)]  # fmt: skip
+    c = h.dev.counters
+    assert (c.version_errors, c.type_errors, c.length_errors, c.frames) == (1, 2, 1, 0)
+    h.step()
+    assert h.dev.tx() == b""  # the version-2 HELLO started no telemetry
+    assert h.info()["ts_us"] == 1000  # a good frame after all that is answered
+    h.seq += 5
+    h.send(Msg.HEARTBEAT)
+    assert h.dev.counters.lost == 5 and h.dev.counters.frames == 2
+
+
+def test_full_transmit_queue_drops_whole_frames() -> None:
+    h = Host()
+    h.send(Msg.HELLO)
+    for k in range(200):  # 200 telemetry frames, never drained: the queue holds 2048 bytes
+        h.dev.step(0, 0, 1000 * k)
+    got = h.frames()
+    assert 60 <= len(got) <= 64 and h.dec.bad_frames == 0 and h.dec.crc_errors == 0
+    assert h.dev.counters.tx_dropped == 201 - len(got)
+    h.step()
+    h.frames()
+    assert h.dec.lost == h.dev.counters.tx_dropped  # the host sees the drops as seq gaps
+
+
+# ---------------------------------------------------------------- in the loop
+
+
+def test_device_swings_up_and_balances_the_plant_in_the_loop(designs: Designs, swing: FirmwareSpec) -> None:
+    """The float32 device, armed over the link with heartbeats every 20 ms, closed on rip_dash's
+    plant (software in the loop): it swings the pendulum up, catches and holds it."""
+    h = Host(dataclasses_replace_cfg(CFG, theta_limit=60.0))
+    assert h.load(encode_set(swing))[-1][0] == "ACK"
+    sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING, duration=8.0)
+    state = {"k": 0}
+
+    def step(ct: int, ca: int) -> float:
+        k = state["k"]
+        state["k"] += 1
+        if k == 16:
+            state["arm"] = h.send(Msg.ARM, what=0)
+        elif k % 20 == 0:
+            h.send(Msg.HEARTBEAT)
+        return h.step(ct, ca)
+
+    run = run_sil(step, lambda: h.dev.mode, designs, sim, swing.ts)
+    assert ("ACK", Msg.ARM, state["arm"]) in h.answers()
+    assert h.dev.faults == 0
+    assert run.mode[-1] == LinkMode.BALANCE
+    tail = run.x[-1000:]
+    assert np.abs(tail[:, 1]).max() < math.radians(3.0)  # upright for the last second
