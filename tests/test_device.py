@@ -235,8 +235,7 @@ class CLink:
 
     def counts(self) -> tuple[int, int, int]:
         words = np.frombuffer(bytes(self.dec), dtype="<u4")
-        off = (255 + 255 + 2 + 1 + 3) // 4  # buf, raw, len (u16), overflow (u8), padded to u32
-        return tuple(int(v) for v in words[off : off + 3])  # frames, bad_frames, crc_errors
+        return tuple(int(v) for v in words[:3])  # rip_decoder_t starts: frames, bad_frames, crc_errors
 
 
 def test_c_link_is_the_python_link_on_random_frames() -> None:

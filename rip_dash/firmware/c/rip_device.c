@@ -4,21 +4,16 @@
 
 #define RIP_TURN_D 6.283185307179586
 
+/* Frames are encoded straight into the transmit queue (no frame buffer on the stack). */
 static void rip_queue(rip_device_t *d, uint8_t type, const uint8_t *body, uint32_t n, uint32_t now_us)
 {
-    uint8_t wire[RIP_LINK_MAX_WIRE];
-    uint32_t w = rip_frame_encode(RIP_LINK_VERSION, type, d->tx_seq, now_us, body, n, wire), i, at;
-    d->tx_seq++; /* a dropped frame shows the host a gap in seq */
-    if (w == 0 || (uint32_t)d->tx_len + w > RIP_TXQ) {
+    uint16_t seq = d->tx_seq++; /* a dropped frame shows the host a gap in seq */
+    if ((uint32_t)d->tx_len + n + RIP_LINK_MIN_FRAME + 2u > RIP_TXQ) {
         d->count.tx_dropped++;
         return;
     }
-    at = ((uint32_t)d->tx_head + d->tx_len) % RIP_TXQ;
-    for (i = 0; i < w; i++) {
-        d->txq[at] = wire[i];
-        at = at + 1u == RIP_TXQ ? 0u : at + 1u;
-    }
-    d->tx_len = (uint16_t)(d->tx_len + w);
+    d->tx_len = (uint16_t)(d->tx_len + rip_frame_encode(RIP_LINK_VERSION, type, seq, now_us, body, n,
+                                                        d->txq + d->tx_len));
 }
 
 static void rip_ack(rip_device_t *d, uint8_t of_type, uint16_t of_seq, uint32_t now_us)
@@ -356,11 +351,9 @@ void rip_device_missed_deadline(rip_device_t *d)
 
 uint32_t rip_device_tx(rip_device_t *d, uint8_t *out, uint32_t cap)
 {
-    uint32_t n = d->tx_len < cap ? d->tx_len : cap, i;
-    for (i = 0; i < n; i++) {
-        out[i] = d->txq[d->tx_head];
-        d->tx_head = (uint16_t)(d->tx_head + 1u == RIP_TXQ ? 0u : d->tx_head + 1u);
-    }
+    uint32_t n = d->tx_len < cap ? d->tx_len : cap;
+    memcpy(out, d->txq, n);
+    memmove(d->txq, d->txq + n, d->tx_len - n);
     d->tx_len = (uint16_t)(d->tx_len - n);
     return n;
 }

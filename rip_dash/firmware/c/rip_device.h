@@ -102,8 +102,8 @@ typedef struct {
     /* the last RIP_REST_N samples' counts, a ring */
     int32_t rest[RIP_REST_N][2];
     uint8_t rest_n, rest_i;
-    /* the transmit queue, a ring */
-    uint16_t tx_head, tx_len;
+    /* the transmit queue: whole frames from txq[0] */
+    uint16_t tx_len;
     uint8_t txq[RIP_TXQ];
 } rip_device_t;
 

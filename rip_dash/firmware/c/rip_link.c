@@ -53,18 +53,25 @@ int32_t rip_cobs_decode(const uint8_t *in, uint32_t n, uint8_t *out, uint32_t ca
 uint32_t rip_frame_encode(uint8_t version, uint8_t type, uint16_t seq, uint32_t t_us,
                           const uint8_t *body, uint32_t n, uint8_t *out)
 {
-    uint8_t raw[RIP_LINK_MAX_FRAME];
-    uint32_t w;
+    /* The frame is written at out + 1 and COBS-encoded in place: with at most 254 bytes there is
+     * one block per zero, each zero replaced by the length to the next (out[0] the first). */
+    uint8_t *raw = out + 1;
+    uint32_t len = RIP_LINK_HEADER + n + 2u, last = 0, i;
     if (n > RIP_LINK_MAX_BODY) return 0;
     raw[0] = version;
     raw[1] = type;
     rip_put_u16(raw + 2, seq);
     rip_put_u32(raw + 4, t_us);
-    if (n) memcpy(raw + RIP_LINK_HEADER, body, n);
+    for (i = 0; i < n; i++) raw[RIP_LINK_HEADER + i] = body[i];
     rip_put_u16(raw + RIP_LINK_HEADER + n, rip_crc16(raw, RIP_LINK_HEADER + n, 0xFFFFu));
-    w = rip_cobs_encode(raw, RIP_LINK_HEADER + n + 2u, out);
-    out[w] = 0;
-    return w + 1u;
+    for (i = 1; i <= len; i++)
+        if (out[i] == 0) {
+            out[last] = (uint8_t)(i - last);
+            last = i;
+        }
+    out[last] = (uint8_t)(len + 1u - last);
+    out[len + 1u] = 0;
+    return len + 2u;
 }
 
 void rip_decoder_init(rip_decoder_t *dec)
@@ -74,23 +81,25 @@ void rip_decoder_init(rip_decoder_t *dec)
 
 static int rip_decoder_frame(rip_decoder_t *dec, rip_frame_t *f)
 {
-    int32_t n = rip_cobs_decode(dec->buf, dec->len, dec->raw, sizeof dec->raw);
+    /* in place: COBS never writes ahead of what it reads */
+    int32_t n = rip_cobs_decode(dec->buf, dec->len, dec->buf, sizeof dec->buf);
+    const uint8_t *raw = dec->buf;
     uint16_t crc;
     if (n < (int32_t)RIP_LINK_MIN_FRAME || n > (int32_t)RIP_LINK_MAX_FRAME) {
         dec->bad_frames++;
         return 0;
     }
-    crc = rip_get_u16(dec->raw + n - 2);
-    if (crc != rip_crc16(dec->raw, (uint32_t)n - 2u, 0xFFFFu)) {
+    crc = rip_get_u16(raw + n - 2);
+    if (crc != rip_crc16(raw, (uint32_t)n - 2u, 0xFFFFu)) {
         dec->crc_errors++;
         return 0;
     }
     dec->frames++;
-    f->version = dec->raw[0];
-    f->type = dec->raw[1];
-    f->seq = rip_get_u16(dec->raw + 2);
-    f->t_us = rip_get_u32(dec->raw + 4);
-    f->body = dec->raw + RIP_LINK_HEADER;
+    f->version = raw[0];
+    f->type = raw[1];
+    f->seq = rip_get_u16(raw + 2);
+    f->t_us = rip_get_u32(raw + 4);
+    f->body = raw + RIP_LINK_HEADER;
     f->n = (uint32_t)n - RIP_LINK_MIN_FRAME;
     return 1;
 }
@@ -142,7 +151,7 @@ void rip_put_f32(uint8_t *p, float v)
 
 uint16_t rip_get_u16(const uint8_t *p)
 {
-    return (uint16_t)(p[0] | (uint16_t)(p[1] << 8));
+    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
 }
 
 uint32_t rip_get_u32(const uint8_t *p)

@@ -24,8 +24,8 @@ uint16_t rip_crc16(const uint8_t *data, uint32_t n, uint16_t crc);
 uint32_t rip_cobs_encode(const uint8_t *in, uint32_t n, uint8_t *out);
 /* Inverse of rip_cobs_encode into out (cap bytes); -1 for bytes no encoder makes or no room. */
 int32_t rip_cobs_decode(const uint8_t *in, uint32_t n, uint8_t *out, uint32_t cap);
-/* A whole frame on the wire (COBS + 0x00) into out (RIP_LINK_MAX_WIRE bytes); 0 if the body
- * is longer than RIP_LINK_MAX_BODY. */
+/* A whole frame on the wire (COBS + 0x00) into out (n + 12 bytes, at most RIP_LINK_MAX_WIRE);
+ * returns its length, n + 12, or 0 if the body is longer than RIP_LINK_MAX_BODY. */
 uint32_t rip_frame_encode(uint8_t version, uint8_t type, uint16_t seq, uint32_t t_us,
                           const uint8_t *body, uint32_t n, uint8_t *out);
 
@@ -41,13 +41,12 @@ typedef struct {
 
 /* Frames from a byte stream, one byte at a time; counts what it drops. */
 typedef struct {
-    uint8_t buf[RIP_LINK_MAX_WIRE - 1]; /* the encoded bytes up to the delimiter */
-    uint8_t raw[RIP_LINK_MAX_FRAME + 1];
-    uint16_t len;
-    uint8_t overflow;
     uint32_t frames;     /* frames with a good CRC (any version) */
     uint32_t bad_frames; /* not COBS, shorter than 10 or longer than 254 bytes */
     uint32_t crc_errors;
+    uint16_t len;
+    uint8_t overflow;
+    uint8_t buf[RIP_LINK_MAX_WIRE - 1]; /* the encoded bytes up to the delimiter, decoded in place */
 } rip_decoder_t;
 
 void rip_decoder_init(rip_decoder_t *dec);
