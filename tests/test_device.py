@@ -18,6 +18,7 @@ from rip_dash.design import Designs, EstimatorSpec
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.build import HostController, build_host
 from rip_dash.firmware.device import Core, Device, DeviceConfig, DeviceError, device_library
+from rip_dash.firmware.device_board import device_cross
 from rip_dash.firmware.emit_c import c_files, selftest_counts
 from rip_dash.firmware.reference import Reference
 from rip_dash.firmware.sil import run_sil
@@ -725,3 +726,25 @@ def test_device_swings_up_and_balances_the_plant_in_the_loop(designs: Designs, s
     assert run.mode[-1] == LinkMode.BALANCE
     tail = run.x[-1000:]
     assert np.abs(tail[:, 1]).max() < math.radians(3.0)  # upright for the last second
+
+
+def test_device_load_is_the_commit_at_once(swing: FirmwareSpec) -> None:
+    """A board's boot controller: loaded before sampling, refused with the NAK a commit gets."""
+    h = Host()
+    with pytest.raises(DeviceError, match="SET_VMAX"):
+        h.dev.load(encode_set(dataclasses_replace(swing, vmax=5.0)))
+    assert not h.dev.loaded
+    h.dev.load(encode_set(swing))
+    assert h.dev.loaded and h.info()["flags"] == 1
+
+
+# ---------------------------------------------------------------- the boards
+
+
+@pytest.mark.parametrize("target", ["cm4f", "avr"])
+def test_device_cross_compiles_with_werror(tmp_path: Path, target: str) -> None:
+    size = device_cross(target, tmp_path)
+    print(f"device firmware {target}: {size}")
+    assert 3000 < size["text"] < 20000
+    if target == "avr":
+        assert size["ram"] < 1600  # of the Uno's 2048 bytes: the Arduino core and the stack need the rest

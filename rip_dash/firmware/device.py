@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rip_dash.firmware.spec import FirmwareError
+from rip_dash.link.protocol import Nak
 
 __all__ = [
     "C_DIR",
@@ -199,6 +200,7 @@ def _load(library: Path) -> ctypes.CDLL:
         "rip_device_counters": ([vp, ctypes.POINTER(_Counters)], None),
         "rip_device_ol_left": ([vp], u32),
         "rip_device_loaded": ([vp], ctypes.c_int),
+        "rip_device_load": ([vp, ctypes.c_char_p, u32], ctypes.c_int),
         "rip_core_check": ([ctypes.c_char_p, u32, u32], ctypes.c_int),
         "rip_core_load": ([vp, ctypes.c_char_p, ctypes.c_float], None),
         "rip_core_init": ([vp], None),
@@ -274,6 +276,19 @@ class Device:
             if n == 0:
                 return b"".join(chunks)
             chunks.append(self._out.raw[:n])
+
+    def load(self, set_bytes: bytes) -> None:
+        """Load a controller set at once, as a board loads its boot controller (before sampling).
+
+        Raises
+        ------
+        DeviceError
+            The set is refused; the message names the NAK reason a CTRL_COMMIT would get.
+        """
+        data = bytes(set_bytes)
+        r = int(self._lib.rip_device_load(self._d, data, len(data)))
+        if r:
+            raise DeviceError(f"the device refuses the controller set: {Nak(r).name}")
 
     @property
     def mode(self) -> int:

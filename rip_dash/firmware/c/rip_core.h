@@ -13,7 +13,11 @@
 #include <stdint.h>
 
 #ifndef RIP_MAX_NC
+#ifdef __AVR__
+#define RIP_MAX_NC 4 /* an ATmega328P's 2 KB of RAM */
+#else
 #define RIP_MAX_NC 8 /* most compensator states a rip_params_t holds */
+#endif
 #endif
 
 #ifdef RIP_F64

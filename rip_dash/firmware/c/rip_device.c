@@ -160,25 +160,46 @@ static uint8_t rip_ctrl_part(rip_device_t *d, const uint8_t *b, uint32_t n)
     return 0;
 }
 
-static uint8_t rip_ctrl_commit(rip_device_t *d, uint16_t seq)
+/* The checks of a received set of total bytes in d->set: 0 or the NAK reason. */
+static uint8_t rip_set_check(const rip_device_t *d, uint32_t total)
 {
-    int ok;
-    float vmax;
-    if (!d->set_begun || d->set_pending) return RIP_NAK_SET_BAD;
-    d->set_begun = 0; /* a refused set is gone: the host begins again */
-    if (d->set_filled != d->set_total || rip_crc16(d->set, d->set_total, 0xFFFFu) != d->set_crc)
-        return RIP_NAK_SET_CRC;
-    ok = rip_core_check(d->set, d->set_total, d->cfg.max_nc);
+    int ok = rip_core_check(d->set, total, d->cfg.max_nc);
     if (ok == RIP_SET_TOO_BIG) return RIP_NAK_SET_TOO_BIG;
     if (ok != RIP_SET_OK) return RIP_NAK_SET_BAD;
     if (rip_get_u32(d->set) != d->cfg.ts_us) return RIP_NAK_SET_TS;
     if (rip_get_u32(d->set + 4) != d->cfg.counts_theta || rip_get_u32(d->set + 8) != d->cfg.counts_alpha)
         return RIP_NAK_SET_COUNTS;
-    vmax = rip_get_f32(d->set + 12);
-    if (vmax != d->cfg.vmax) return RIP_NAK_SET_VMAX;
+    if (rip_get_f32(d->set + 12) != d->cfg.vmax) return RIP_NAK_SET_VMAX;
+    return 0;
+}
+
+static uint8_t rip_ctrl_commit(rip_device_t *d, uint16_t seq)
+{
+    uint8_t r;
+    if (!d->set_begun || d->set_pending) return RIP_NAK_SET_BAD;
+    d->set_begun = 0; /* a refused set is gone: the host begins again */
+    if (d->set_filled != d->set_total || rip_crc16(d->set, d->set_total, 0xFFFFu) != d->set_crc)
+        return RIP_NAK_SET_CRC;
+    r = rip_set_check(d, d->set_total);
+    if (r) return r;
     d->set_begun = 1;
     d->set_pending = 1; /* applied at the next sample boundary, then ACKed */
     d->commit_seq = seq;
+    return 0;
+}
+
+int rip_device_load(rip_device_t *d, const uint8_t *set, uint32_t n)
+{
+    uint8_t r;
+    if (n > RIP_SET_MAX) return RIP_NAK_SET_TOO_BIG;
+    if (set != d->set) memcpy(d->set, set, n);
+    d->set_begun = 0;
+    d->set_pending = 0;
+    r = rip_set_check(d, n);
+    if (r) return r;
+    rip_core_load(&d->params, d->set, d->cfg.theta_limit);
+    rip_core_init(&d->core);
+    d->loaded = 1;
     return 0;
 }
 

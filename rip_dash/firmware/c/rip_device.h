@@ -18,6 +18,14 @@
 #include "rip_core.h"
 #include "rip_link.h"
 
+#ifdef __AVR__ /* an ATmega328P's 2 KB of RAM: a rip_device_t of about 1.5 KB */
+#ifndef RIP_OL_MAX
+#define RIP_OL_MAX 32
+#endif
+#ifndef RIP_TXQ
+#define RIP_TXQ 160
+#endif
+#endif
 #ifndef RIP_OL_MAX
 #define RIP_OL_MAX 4096 /* most open-loop samples the device buffers */
 #endif
@@ -111,6 +119,9 @@ void rip_device_init(rip_device_t *d, const rip_device_config_t *cfg);
 void rip_device_rx(rip_device_t *d, const uint8_t *bytes, uint32_t n, uint32_t now_us);
 float rip_device_step(rip_device_t *d, int32_t theta_counts, int32_t alpha_counts, uint32_t now_us);
 void rip_device_missed_deadline(rip_device_t *d); /* counts an overrun; armed: OVERRUN fault */
+/* Load a controller set at once (a board's boot controller, before sampling starts): 0, or the
+ * RIP_NAK_* reason it is refused for, as CTRL_COMMIT would. set may be d->set itself. */
+int rip_device_load(rip_device_t *d, const uint8_t *set, uint32_t n);
 uint32_t rip_device_tx(rip_device_t *d, uint8_t *out, uint32_t cap); /* drain queued bytes */
 int rip_device_mode(const rip_device_t *d);
 int rip_device_faults(const rip_device_t *d);
