@@ -18,7 +18,7 @@ from rip_dash.design import Designs, EstimatorSpec
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.build import HostController, build_host
 from rip_dash.firmware.device import Core, Device, DeviceConfig, DeviceError, device_library
-from rip_dash.firmware.device_board import device_cross
+from rip_dash.firmware.device_board import avr_device_run, device_cross
 from rip_dash.firmware.emit_c import c_files, selftest_counts
 from rip_dash.firmware.reference import Reference
 from rip_dash.firmware.sil import run_sil
@@ -748,3 +748,38 @@ def test_device_cross_compiles_with_werror(tmp_path: Path, target: str) -> None:
     assert 3000 < size["text"] < 20000
     if target == "avr":
         assert size["ram"] < 1600  # of the Uno's 2048 bytes: the Arduino core and the stack need the rest
+
+
+def test_atmega328p_device_answers_as_the_host_build(balance: FirmwareSpec, tmp_path: Path) -> None:
+    """The same script of host frames and encoder counts through the device on an ATmega328P
+    (simavr) and on the host's float build: the same bytes back, sample for sample (a balance
+    controller: no cosf, whose last bit differs between avr-libc and glibc)."""
+    small = dataclasses_replace_cfg(CFG, max_nc=4, ol_capacity=32)
+    seq = [0]
+
+    def frame(msg: Msg, tail: bytes = b"", **fields: int) -> bytes:
+        seq[0] += 1
+        return encode_frame(Frame(msg, seq[0], 0, pack_body(msg, tail, **fields)))
+
+    total, crc, parts = set_parts(encode_set(balance))
+    rx = [frame(Msg.HELLO), frame(Msg.CTRL_BEGIN, total=total, crc=crc)]
+    rx += [frame(Msg.CTRL_PART, part, offset=off) for off, part in parts] + [frame(Msg.CTRL_COMMIT)]
+    script = [(chunk, 0, 10) for chunk in rx] + [(b"", 0, 10)] * 14
+    script += [(frame(Msg.ARM, what=0), 0, 10)]
+    script += [(frame(Msg.HEARTBEAT) if k % 20 == 0 else b"", k // 4, 10 - k // 3) for k in range(60)]
+    script += [(frame(Msg.HELLO, tail=b"") + b"\x00garbage\x00" + frame(Msg.DISARM), 0, 0)]
+    avr = avr_device_run(script, {f: getattr(small, f) for f in small.__dataclass_fields__}, tmp_path)
+    dev = Device(small)
+    host = []
+    for k, (chunk, th, al) in enumerate(script):
+        dev.rx(chunk, k * 1000)
+        dev.step(th, al, (k + 1) * 1000)
+        host.append(dev.tx())
+    assert avr.tx == host
+    tel = [unpack_body(f)[1] for f in FrameDecoder().feed(b"".join(host)) if f.type == Msg.TELEMETRY]
+    assert sum(t["mode"] == LinkMode.BALANCE for t in tel) >= 55 and len({t["volts"] for t in tel}) > 20
+    idle, armed = avr.cycles[len(rx) : len(rx) + 14], avr.cycles[len(rx) + 16 : -1]
+    print(f"ATmega328P rip_device_step, disarmed (telemetry only): {min(idle)}..{max(idle)} cycles")
+    print(f"ATmega328P rip_device_step, balancing (nc {balance.nc}): {min(armed)}..{max(armed)} cycles, "
+          f"{max(armed) / 16:.0f} us at 16 MHz")  # fmt: skip
+    assert max(armed) < 16000  # within a 1 ms sample at 16 MHz

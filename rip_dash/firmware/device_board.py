@@ -13,7 +13,7 @@ from pathlib import Path
 from rip_dash.firmware.build import AVR_FLAGS, CM4F_FLAGS, WARN_FLAGS, BuildError, code_size, tool
 from rip_dash.firmware.device import C_DIR, C_SOURCES
 
-__all__ = ["device_cross"]
+__all__ = ["AvrDeviceRun", "avr_device_run", "device_cross"]
 
 
 def device_cross(target: str, work: Path) -> dict[str, int]:
@@ -61,3 +61,128 @@ def _cross(cc: str, args: list[str]) -> None:
     if out.returncode != 0:
         msg = " | ".join((out.stderr or out.stdout).strip().splitlines()[:6])
         raise BuildError(f"{Path(cc).name} failed: {msg}")
+
+
+_AVR_DEVICE_HARNESS = r"""
+/* rip_dash's simavr harness of the device: a script of host bytes and encoder counts, one
+ * entry per sample, through rip_device_rx and rip_device_step on an ATmega328P at 16 MHz; per
+ * sample the cycles of the step (Timer1 at clk/1, overflows counted) and the bytes the device
+ * queued, in hex on UART0. */
+#include <avr/io.h>
+#include <avr/interrupt.h>
+#include <avr/pgmspace.h>
+#include <avr/sleep.h>
+#include <stdint.h>
+#include "rip_device.h"
+#include "script.h"
+static volatile uint16_t ovf;
+ISR(TIMER1_OVF_vect) { ovf++; }
+static void tx(char ch) { while (!(UCSR0A & (1 << UDRE0))); UDR0 = ch; }
+static void hex8(uint8_t v) { tx("0123456789abcdef"[v >> 4]); tx("0123456789abcdef"[v & 15]); }
+static void hex32(uint32_t v) { hex8(v >> 24); hex8(v >> 16); hex8(v >> 8); hex8(v); }
+static uint32_t now(void) { uint16_t t, o; cli(); t = TCNT1; o = ovf;
+    if ((TIFR1 & (1 << TOV1)) && t < 0x8000) o++; sei(); return ((uint32_t)o << 16) | t; }
+static rip_device_t dev;
+int main(void)
+{
+    static const rip_device_config_t cfg = CONFIG;
+    uint16_t k, i;
+    uint8_t b[16], n, j;
+    uint32_t t0, t1, over;
+    UBRR0 = 0; UCSR0B = (1 << TXEN0);
+    TCCR1A = 0; TCCR1B = (1 << CS10); TIMSK1 = (1 << TOIE1); sei();
+    t0 = now(); t1 = now(); over = t1 - t0;
+    rip_device_init(&dev, &cfg);
+    for (k = 0; k < SCRIPT_N; k++) {
+        for (i = pgm_read_word(&rx_off[k]); i < pgm_read_word(&rx_off[k + 1]); i++) {
+            b[0] = pgm_read_byte(&rx_data[i]);
+            rip_device_rx(&dev, b, 1, (uint32_t)k * TS_US);
+        }
+        t0 = now();
+        rip_device_step(&dev, (int16_t)pgm_read_word(&th[k]), (int16_t)pgm_read_word(&al[k]),
+                        (uint32_t)(k + 1) * TS_US);
+        t1 = now();
+        tx('S'); tx(' '); hex32(t1 - t0 - over); tx('\n');
+        while ((n = (uint8_t)rip_device_tx(&dev, b, sizeof b)) != 0) {
+            tx('T'); tx(' ');
+            for (j = 0; j < n; j++) hex8(b[j]);
+            tx('\n');
+        }
+    }
+    tx('E'); tx('\n');
+    cli(); sleep_cpu();
+    return 0;
+}
+"""
+
+
+class AvrDeviceRun:
+    """Per sample of the script: the bytes the device sent and the cycles of its step."""
+
+    def __init__(self, tx: list[bytes], cycles: list[int]) -> None:
+        self.tx, self.cycles = tx, cycles
+
+
+def _c_array(name: str, ctype: str, values: list[int]) -> str:
+    body = ", ".join(str(v) for v in values) or "0"
+    return f"static const {ctype} {name}[] PROGMEM = {{{body}}};"
+
+
+def avr_device_run(
+    script: list[tuple[bytes, int, int]], config: dict[str, float | int], work: Path
+) -> AvrDeviceRun:
+    """Run the device on an ATmega328P in simavr through ``script``.
+
+    Parameters
+    ----------
+    script : list of (bytes, int, int)
+        Per sample ``k``: the host's bytes fed at ``k * ts_us`` [µs], then the encoders' counts
+        (int16 range) of the step at ``(k + 1) * ts_us``.
+    config : dict
+        ``rip_device_config_t``'s fields (:class:`rip_dash.firmware.device.DeviceConfig`'s).
+    work : Path
+        A folder for the harness and its build.
+    """
+    import re
+
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    data = b"".join(s[0] for s in script)
+    offs = [0]
+    for chunk, _, _ in script:
+        offs.append(offs[-1] + len(chunk))
+    names = ("ts_us", "counts_theta", "counts_alpha", "vmax", "theta_limit", "watchdog_ms",
+             "ol_capacity", "max_nc", "fw_major", "fw_minor")  # fmt: skip
+    init = ", ".join(
+        f"{float(config[n])!r}f" if n in ("vmax", "theta_limit") else f"{int(config[n])}u" for n in names
+    )
+    header = [
+        f"#define SCRIPT_N {len(script)}u",
+        f"#define TS_US {int(config['ts_us'])}ul",
+        f"#define CONFIG {{{init}, 0}}",
+        _c_array("rx_data", "uint8_t", list(data)),
+        _c_array("rx_off", "uint16_t", offs),
+        _c_array("th", "int16_t", [s[1] for s in script]),
+        _c_array("al", "int16_t", [s[2] for s in script]),
+    ]
+    (work / "script.h").write_text("\n".join(header) + "\n", encoding="utf-8")
+    (work / "harness.c").write_text(_AVR_DEVICE_HARNESS, encoding="utf-8")
+    elf = work / "device.elf"
+    srcs = [str(work / "harness.c"), *(str(C_DIR / s) for s in C_SOURCES)]
+    flags = ["-std=gnu99", *AVR_FLAGS, "-Wall", "-Wextra", "-Werror", f"-I{C_DIR}", f"-I{work}"]
+    _cross(tool("avr-gcc"), [*flags, "-o", str(elf), *srcs, "-lm"])
+    out = subprocess.run([tool("simavr"), "-m", "atmega328p", "-f", "16000000", str(elf)],
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    text = re.sub(r"\x1b\[[0-9;]*m", "", out.stderr + out.stdout)
+    tx: list[bytes] = []
+    cycles: list[int] = []
+    lines = [ln.strip().rstrip(".") for ln in text.splitlines()]
+    for line in lines:
+        if re.fullmatch(r"S [0-9a-f]{8}", line):
+            cycles.append(int(line[2:], 16))
+            tx.append(b"")
+        elif re.fullmatch(r"T (?:[0-9a-f]{2})+", line) and tx:
+            tx[-1] += bytes.fromhex(line[2:])
+    if len(cycles) != len(script) or "E" not in lines:
+        raise BuildError(f"simavr printed {len(cycles)} samples, not {len(script)}: {text[-300:]!r}")
+    return AvrDeviceRun(tx, cycles)

@@ -131,7 +131,7 @@ void rip_core_measure(const rip_params_t *p, int32_t theta_counts, int32_t alpha
 /* The modes (rip_dash.firmware.reference.Reference._modes). */
 static void rip_core_modes(const rip_params_t *p, rip_core_t *s, rip_real alpha)
 {
-    uint32_t i, nc = p->nc;
+    uint8_t i, nc = p->nc;
     uint8_t off = p->swing ? RIP_MODE_SWING : RIP_MODE_OFF;
     if (!s->started)
         s->mode = RIP_FABS(alpha) < (p->swing ? p->catch_enter : p->catch_exit) ? RIP_MODE_BALANCE : off;
@@ -151,10 +151,11 @@ static rip_real rip_core_swing(const rip_params_t *p, const rip_core_t *s, rip_r
 {
     rip_real xh[4], cal, e, acc;
     const rip_real *w = p->sw;
-    uint32_t i, j;
+    uint8_t i, j;
     for (i = 0; i < 4u; i++) {
         acc = 0;
-        for (j = 0; j < p->nc; j++) acc += p->Ce[i][j] * s->x[j];
+        for (j = 0; j < p->nc; j++)
+            if (p->Ce[i][j] != 0) acc += p->Ce[i][j] * s->x[j];
         acc += p->De[i][0] * y0;
         acc += p->De[i][1] * y1;
         xh[i] = acc;
@@ -172,7 +173,7 @@ static rip_real rip_core_swing(const rip_params_t *p, const rip_core_t *s, rip_r
 rip_real rip_core_step(const rip_params_t *p, rip_core_t *s, int32_t theta_counts, int32_t alpha_counts)
 {
     rip_real y0, y1, u, acc, n[RIP_MAX_NC], shift;
-    uint32_t i, j, nc = p->nc;
+    uint8_t i, j, nc = p->nc; /* 8-bit indices: cheap on an AVR */
     int32_t m;
     if (s->mode == RIP_MODE_FAULT) return 0;
     rip_core_measure(p, theta_counts, alpha_counts, &y0, &y1, &m);
@@ -198,7 +199,8 @@ rip_real rip_core_step(const rip_params_t *p, rip_core_t *s, int32_t theta_count
     s->started = 1;
     if (s->mode == RIP_MODE_BALANCE) {
         u = 0;
-        for (j = 0; j < nc; j++) u += p->C[j] * s->x[j];
+        for (j = 0; j < nc; j++)
+            if (p->C[j] != 0) u += p->C[j] * s->x[j];
         u += p->D[0] * y0;
         u += p->D[1] * y1;
     } else if (s->mode == RIP_MODE_SWING) {
@@ -215,7 +217,8 @@ rip_real rip_core_step(const rip_params_t *p, rip_core_t *s, int32_t theta_count
     if (u > p->vmax) u = p->vmax;
     for (i = 0; i < nc; i++) {
         acc = 0;
-        for (j = 0; j < nc; j++) acc += p->A[i][j] * s->x[j];
+        for (j = 0; j < nc; j++)
+            if (p->A[i][j] != 0) acc += p->A[i][j] * s->x[j];
         acc += p->B[i][0] * y0;
         acc += p->B[i][1] * y1;
         n[i] = acc + p->E[i] * u;

@@ -5,7 +5,9 @@
  * Every sum is taken in the order of rip_dash/firmware/reference.py (acc = 0; acc += a[j] x[j]
  * over the states, then the two measurements, then the commanded voltage), so the double build
  * (-DRIP_F64) gives the reference's bits and the float build (the default, for FPUs without
- * double) the generated float32 rip_controller.c's. Angles [rad], voltages [V].
+ * double) the generated float32 rip_controller.c's. A zero coefficient's product is skipped, as
+ * the generated C leaves it out (adding 0 * x changes no finite sum but the sign of a zero).
+ * Angles [rad], voltages [V].
  * C99, no allocation, no library beyond <math.h> and <stdint.h>. */
 #ifndef RIP_CORE_H
 #define RIP_CORE_H

@@ -2,17 +2,15 @@
 #include <string.h>
 #include "rip_link.h"
 
-/* CRC-16/CCITT-FALSE a nibble at a time: 32 bytes of table, for small RAMs. */
-static const uint16_t rip_crc_nibble[16] = {
-    0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50a5, 0x60c6, 0x70e7,
-    0x8108, 0x9129, 0xa14a, 0xb16b, 0xc18c, 0xd1ad, 0xe1ce, 0xf1ef};
-
+/* CRC-16/CCITT-FALSE without a table (the polynomial 0x1021's shifts, a byte at a time): no
+ * RAM, a few operations a byte on 8-bit CPUs. */
 uint16_t rip_crc16(const uint8_t *data, uint32_t n, uint16_t crc)
 {
-    uint32_t i;
-    for (i = 0; i < n; i++) {
-        crc = (uint16_t)((crc << 4) ^ rip_crc_nibble[((crc >> 12) ^ (data[i] >> 4)) & 15u]);
-        crc = (uint16_t)((crc << 4) ^ rip_crc_nibble[((crc >> 12) ^ (data[i] & 15u)) & 15u]);
+    uint8_t x;
+    while (n--) {
+        x = (uint8_t)((crc >> 8) ^ *data++);
+        x ^= (uint8_t)(x >> 4);
+        crc = (uint16_t)((crc << 8) ^ ((uint16_t)x << 12) ^ ((uint16_t)x << 5) ^ x);
     }
     return crc;
 }
@@ -56,13 +54,13 @@ uint32_t rip_frame_encode(uint8_t version, uint8_t type, uint16_t seq, uint32_t 
     /* The frame is written at out + 1 and COBS-encoded in place: with at most 254 bytes there is
      * one block per zero, each zero replaced by the length to the next (out[0] the first). */
     uint8_t *raw = out + 1;
-    uint32_t len = RIP_LINK_HEADER + n + 2u, last = 0, i;
+    uint16_t len = (uint16_t)(RIP_LINK_HEADER + n + 2u), last = 0, i;
     if (n > RIP_LINK_MAX_BODY) return 0;
     raw[0] = version;
     raw[1] = type;
     rip_put_u16(raw + 2, seq);
     rip_put_u32(raw + 4, t_us);
-    for (i = 0; i < n; i++) raw[RIP_LINK_HEADER + i] = body[i];
+    for (i = 0; i < n; i++) raw[RIP_LINK_HEADER + i] = body[i]; /* n <= 244 */
     rip_put_u16(raw + RIP_LINK_HEADER + n, rip_crc16(raw, RIP_LINK_HEADER + n, 0xFFFFu));
     for (i = 1; i <= len; i++)
         if (out[i] == 0) {
