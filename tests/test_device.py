@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import random
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +19,7 @@ import pytest
 
 from rip_dash.design import Designs, EstimatorSpec
 from rip_dash.firmware.adapter import firmware_spec
-from rip_dash.firmware.build import HostController, build_host
+from rip_dash.firmware.build import HostController, build_host, compile_arduino_sketch
 from rip_dash.firmware.device import Core, Device, DeviceConfig, DeviceError, device_library
 from rip_dash.firmware.device_board import avr_device_run, device_cross
 from rip_dash.firmware.emit_c import c_files, selftest_counts
@@ -47,6 +50,7 @@ FIVE_DEG = (0.0, math.radians(5.0), 0.0, 0.0)
 LIMIT = 1.5  # the device's arm-angle limit [rad]
 CFG = DeviceConfig(ts_us=1000, counts_theta=4096, counts_alpha=4096, vmax=10.0, theta_limit=LIMIT)
 HALF = 2048  # alpha counts of the pendulum hanging
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -783,3 +787,35 @@ def test_atmega328p_device_answers_as_the_host_build(balance: FirmwareSpec, tmp_
     print(f"ATmega328P rip_device_step, balancing (nc {balance.nc}): {min(armed)}..{max(armed)} cycles, "
           f"{max(armed) / 16:.0f} us at 16 MHz")  # fmt: skip
     assert max(armed) < 16000  # within a 1 ms sample at 16 MHz
+
+
+def test_export_arduino_link_sketch_compiles_for_uno_and_fits(tmp_path: Path) -> None:
+    """``export --format arduino --link``: the link device on an Uno, the exported controller
+    built in; its static RAM leaves the stack at least 200 of the 2048 bytes."""
+    out = tmp_path / "rip_link_uno"
+    cmd = [sys.executable, "-m", "rip_dash", "export", "--format", "arduino", "--link", "--controller", "lqr",
+           "--quantize", "--swingup", "--x0", "0,3.14159,0,0", "--theta-limit-deg", "3600",
+           "--ts-fb", "0.002", "-o", str(out)]  # fmt: skip
+    ok = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert ok.returncode == 0, ok.stderr
+    sources = {f"rip_{m}.{e}" for m in ("link", "core", "device") for e in "ch"}
+    names = {"rip_link_uno.ino", "rip_boot.h", *sources}
+    assert {p.name for p in out.iterdir()} == names
+    boot = (out / "rip_boot.h").read_text()
+    assert "#define RIP_TS_US 2000UL" in boot and "RIP_BOOT_SET_LEN 356u" in boot
+    size = compile_arduino_sketch(out, tmp_path / "build")
+    print(f"Uno link sketch: {size}, stack {2048 - size['data'] - size['bss']} bytes")
+    assert size["text"] + size["data"] < 32256 and size["data"] + size["bss"] < 2048 - 200
+
+
+@pytest.mark.parametrize(
+    ("args", "msg"),
+    [(["--format", "arduino", "--link"], "at least 2 ms"), (["--format", "c", "--link"], "--format arduino"),
+     (["--format", "arduino", "--link", "--ts-fb", "0.002", "--estimator", "observer", "--swingup",
+       "--x0", "0,3.14159,0,0", "--theta-limit-deg", "3600"], "at most 4 states")],
+)  # fmt: skip
+def test_export_link_refusals(tmp_path: Path, args: list[str], msg: str) -> None:
+    cmd = [sys.executable, "-m", "rip_dash", "export", "--controller", "lqr", "--quantize", *args,
+           "-o", str(tmp_path / "rip_sk")]  # fmt: skip
+    bad = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr

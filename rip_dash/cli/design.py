@@ -39,6 +39,10 @@ def add_firmware_options(p: argparse.ArgumentParser) -> None:
         help="arm-angle limit: beyond it 0 V and FAULT until rip_init (default 90)",
     )  # fmt: skip
     g.add_argument("--force", action="store_true", help="export a controller the scenario does not balance")
+    g.add_argument(
+        "--link", action="store_true",
+        help="arduino: the rig-link firmware (docs/protocol.md: host-armed, 1 Mbaud, ts >= 2 ms)",
+    )  # fmt: skip
 
 
 def _design_summary(inp: Inputs, d: Designs) -> str:
@@ -164,7 +168,7 @@ def _export_firmware(args: argparse.Namespace) -> int:
     written = write_firmware(
         args.format, designs, sim, Path(args.output), controller=sim.controller, preset=inp.preset,
         f32=args.float32, theta_limit_deg=args.theta_limit_deg, force=args.force,
-        estimator=estimator_spec(args),
+        estimator=estimator_spec(args), link=args.link,
     )  # fmt: skip
     for path in written:
         print(f"wrote {path}", file=sys.stderr)

@@ -240,17 +240,10 @@ def compile_arduino_sketch(sketch: Path, work: Path) -> dict[str, int]:
     warn = ["-Wall", "-Wextra", "-Werror"]
     _run([tool("avr-g++"), *common, *warn, "-std=gnu++11", "-fno-exceptions", "-c", "-o",
           str(work / "sketch.o"), str(main_cpp)])  # fmt: skip
-    _run(
-        [
-            tool("avr-gcc"),
-            *common,
-            *WARN_FLAGS,
-            "-c",
-            "-o",
-            str(work / "ctl.o"),
-            str(sketch / "rip_controller.c"),
-        ]
-    )
+    c_objs = []
+    for csrc in sorted(sketch.glob("*.c")):  # rip_controller.c, or the link firmware's sources
+        c_objs.append(work / f"sketch_{csrc.stem}.o")
+        _run([tool("avr-gcc"), *common, *WARN_FLAGS, "-c", "-o", str(c_objs[-1]), str(csrc)])
     _run(
         [
             tool("avr-g++"),
@@ -265,5 +258,5 @@ def compile_arduino_sketch(sketch: Path, work: Path) -> dict[str, int]:
     )
     elf = work / "sketch.elf"
     _run([tool("avr-gcc"), *AVR_FLAGS, "-Wl,--gc-sections", "-o", str(elf), str(work / "sketch.o"),
-          str(work / "ctl.o"), str(work / "main.o"), *map(str, objs), "-lm"])  # fmt: skip
+          *map(str, c_objs), str(work / "main.o"), *map(str, objs), "-lm"])  # fmt: skip
     return code_size(elf, "avr")

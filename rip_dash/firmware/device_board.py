@@ -2,7 +2,7 @@
 and the Arduino Uno sketch of the link.
 
 The sources are :data:`rip_dash.firmware.device.C_SOURCES`, unchanged; the headers pick the
-small-RAM sizes on AVR (``RIP_MAX_NC`` 4, ``RIP_OL_MAX`` 32, ``RIP_TXQ`` 160).
+small-RAM sizes on AVR (``RIP_MAX_NC`` 4, ``RIP_OL_MAX`` 32, ``RIP_TXQ`` 128).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def device_cross(target: str, work: Path) -> dict[str, int]:
     ----------
     target : {'cm4f', 'avr'}
         Cortex-M4F (arm-none-eabi-gcc, hard float) or ATmega328P (avr-gcc ``-Os``; the headers'
-        small-RAM sizes: ``RIP_MAX_NC`` 4, ``RIP_OL_MAX`` 32, ``RIP_TXQ`` 160), with ``-std=c99
+        small-RAM sizes: ``RIP_MAX_NC`` 4, ``RIP_OL_MAX`` 32, ``RIP_TXQ`` 128), with ``-std=c99
         -Wall -Wextra -Werror -pedantic`` as :mod:`rip_dash.firmware.build` builds the controller.
     work : Path
         A folder for the objects.

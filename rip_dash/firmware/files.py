@@ -30,11 +30,27 @@ def _provenance(spec: FirmwareSpec, sim: SimSpec, preset: str) -> list[str]:
 
 
 def firmware_files(
-    fmt: str, spec: FirmwareSpec, sim: SimSpec, preset: str, *, f32: bool = False, name: str = "rip_sketch"
+    fmt: str,
+    spec: FirmwareSpec,
+    sim: SimSpec,
+    preset: str,
+    *,
+    f32: bool = False,
+    name: str = "rip_sketch",
+    link: bool = False,
 ) -> dict[str, str]:
-    """The files of ``fmt`` ('c' or 'arduino'), by name; an Arduino sketch is ``name.ino`` + the C."""
+    """The files of ``fmt`` ('c' or 'arduino'), by name; an Arduino sketch is ``name.ino`` + the C.
+
+    ``link``: the Arduino sketch of the rig link (:mod:`rip_dash.firmware.arduino_link`) instead.
+    """  # fmt: skip
     if fmt not in FIRMWARE_FORMATS:
         raise FirmwareError(f"unknown firmware format {fmt!r}; choose one of: {', '.join(FIRMWARE_FORMATS)}")
+    if link:
+        if fmt != "arduino":
+            raise FirmwareError("--link is the Arduino sketch of the rig link: use it with --format arduino")
+        from rip_dash.firmware.arduino_link import link_sketch_files
+
+        return link_sketch_files(spec, name)
     files = c_files(spec, f32=f32 or fmt == "arduino", provenance=_provenance(spec, sim, preset))
     if fmt == "arduino":
         files[f"{name}.ino"] = sketch_ino(spec, name)
@@ -53,6 +69,7 @@ def write_firmware(
     theta_limit_deg: float = 90.0,
     force: bool = False,
     estimator: EstimatorSpec | None = None,
+    link: bool = False,
 ) -> list[Path]:
     """Write the firmware of ``controller`` into the folder ``out`` (made if missing).
 
@@ -78,6 +95,9 @@ def write_firmware(
     estimator : EstimatorSpec, optional
         The state feedback's estimator (:func:`rip_dash.firmware.adapter.firmware_estimator`:
         default the scenario's, else ``'derivative'``; ``'true'`` is refused).
+    link : bool
+        With ``arduino``: the rig link's sketch (the device of docs/protocol.md, this
+        controller built in), not the standalone one.
 
     Returns
     -------
@@ -115,7 +135,7 @@ def write_firmware(
                 f"the simulated run turns the arm to {reach:.0f} deg, beyond --theta-limit-deg "
                 f"{theta_limit_deg:g}: the firmware would fault; raise the limit or --force"
             )
-    files = firmware_files(fmt, spec, sim, preset, f32=f32, name=name)
+    files = firmware_files(fmt, spec, sim, preset, f32=f32, name=name, link=link)
     written = []
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -23,7 +23,7 @@
 #define RIP_OL_MAX 32
 #endif
 #ifndef RIP_TXQ
-#define RIP_TXQ 160
+#define RIP_TXQ 128
 #endif
 #endif
 #ifndef RIP_OL_MAX

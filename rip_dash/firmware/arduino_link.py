@@ -1,0 +1,238 @@
+"""The Arduino Uno sketch of the rig link (``rip-dash export --format arduino --link``).
+
+The sketch is the link's device (``rip_dash/firmware/c``, the same C the emulator runs) on an
+Uno: it samples both encoders every ``ts``, runs ``rip_device_step``, drives the motor with its
+voltage and streams telemetry; the host (``rip-dash rig``, the dashboard's *Live rig* tab) loads
+controllers, arms and disarms it over the serial port. The exported controller is built in as
+the boot controller (``INFO`` flags bit 0), so a host may arm it without sending one.
+
+Why a flag and not always: the link device arms only on a host's ``ARM`` and faults when the
+host's heartbeats stop, so it cannot run on its own; the plain sketch (issue 16) still balances
+a rig with no computer attached.
+
+Why 1,000,000 baud: the Uno's UART divides its 16 MHz clock, ``16 MHz / (8 (UBRR + 1))`` with
+U2X, so 921,600 baud is not reachable (UBRR 1 gives 1,000,000: 8.5 % off 921,600, beyond the
+UART's tolerance of about 2 %) while 1,000,000 is exact; the Uno's USB bridge (ATmega16U2)
+and pyserial on Linux take it. Telemetry at 500 Hz is then 16 % of the line.
+
+Why at least 2 ms: measured in simavr (tests/test_device.py), a balancing step with its
+telemetry takes about 0.74 ms at 16 MHz with 4 states, a swing-up step more, and the serial
+interrupts take their share; at 1 kHz a step would overrun (the device then latches OVERRUN,
+which is safe, but the rig cannot run). The Uno holds controllers of at most 4 states and 32
+open-loop samples (its 2 KB of RAM).
+"""
+
+from __future__ import annotations
+
+import math
+
+from rip_dash.firmware.device import C_DIR, C_SOURCES
+from rip_dash.firmware.spec import FirmwareError, FirmwareSpec
+from rip_dash.link.controller_set import encode_set
+
+__all__ = ["UNO_BAUD", "UNO_MAX_NC", "UNO_MIN_TS", "link_sketch_files", "link_sketch_ino"]
+
+#: The Uno's link speed [baud] (module docstring: why not 921,600).
+UNO_BAUD = 1_000_000
+#: The shortest sample period the Uno runs the link at [s], and the most states it holds.
+UNO_MIN_TS = 0.002
+UNO_MAX_NC = 4
+_HEADERS = ("rip_link.h", "rip_core.h", "rip_device.h")
+
+_TEMPLATE = r"""/* __NAME__.ino: rip-dash's rig-link firmware on an Arduino Uno (ATmega328P, 16 MHz).
+ * The device of rip-dash's docs/protocol.md: every RIP_TS_US it reads both encoders, runs the
+ * loaded controller when a host has armed it (0 V otherwise), drives the motor and sends
+ * telemetry at __BAUD__ baud 8N1. Safety is the device's: the clamp at RIP_VMAX, the arm-angle
+ * limit, the heartbeat watchdog, faults latched until the host's DISARM; it never arms by itself.
+ * Built-in controller: '__CTRL__' (rip_boot.h). Boot with the pendulum hanging at rest and the
+ * arm at theta = 0. LED: on while armed, off otherwise; blinking while a fault is latched. */
+#include <avr/pgmspace.h>
+#include <string.h>
+#include "rip_device.h"
+#include "rip_boot.h"
+
+/* ---------------- the rig: pins, directions and PWM scale (edit here only) ---------------- */
+#define ENC_THETA_A_BIT 0 /* A0 = PC0: arm encoder channel A (x4 decoding on PCINT1) */
+#define ENC_THETA_B_BIT 1 /* A1 = PC1: arm encoder channel B */
+#define ENC_ALPHA_A_BIT 2 /* A2 = PC2: pendulum encoder channel A */
+#define ENC_ALPHA_B_BIT 3 /* A3 = PC3: pendulum encoder channel B */
+#define THETA_DIRECTION 1 /* -1 if turning the arm towards +theta counts down */
+#define ALPHA_DIRECTION 1 /* -1 if the pendulum's count decreases for alpha increasing */
+#define MOTOR_PWM_PIN 11  /* OC2A (Timer2): |V| as PWM duty */
+#define MOTOR_DIR_PIN 12  /* HIGH for V > 0 */
+#define MOTOR_ENABLE_PIN 8 /* HIGH enables the driver */
+#define SUPPLY_VOLTS __SUPPLY__ /* driver supply [V]: PWM 255 applies this voltage */
+#define PWM_PER_VOLT (255.0f / SUPPLY_VOLTS) /* [1/V] */
+#define LED_PIN 13
+#define LINK_BAUD __BAUD__UL /* 16 MHz / 16: exact; 921600 is not reachable from 16 MHz */
+/* ----------------------------------------------------------------------------------------- */
+
+#define ENC_MASK ((uint8_t)((1 << ENC_THETA_A_BIT) | (1 << ENC_THETA_B_BIT) | \
+                             (1 << ENC_ALPHA_A_BIT) | (1 << ENC_ALPHA_B_BIT)))
+#define TIMER1_PRESCALE __PRESCALE__UL
+#define TIMER1_TOP ((uint16_t)(F_CPU / TIMER1_PRESCALE * (RIP_TS_US / 1e6) + 0.5) - 1)
+
+static rip_device_t dev;
+static const rip_device_config_t cfg = {RIP_TS_US, RIP_COUNTS_THETA, RIP_COUNTS_ALPHA, RIP_VMAX,
+    RIP_THETA_LIMIT, RIP_WATCHDOG_MS, RIP_OL_MAX, RIP_MAX_NC, RIP_FW_MAJOR, RIP_FW_MINOR, 0};
+static volatile int32_t theta_counts = 0;
+static volatile int32_t alpha_counts = RIP_COUNTS_ALPHA / 2; /* hanging = pi */
+static volatile uint8_t enc_last = 0;
+static volatile uint16_t ticks = 0;
+static uint16_t ticks_done = 0;
+static const int8_t QUAD[16] = {0, -1, 1, 0, 1, 0, 0, -1, -1, 0, 0, 1, 0, 1, -1, 0};
+
+ISR(PCINT1_vect)
+{
+    uint8_t p = PINC;
+    uint8_t th = (uint8_t)((((p >> ENC_THETA_A_BIT) & 1) << 1) | ((p >> ENC_THETA_B_BIT) & 1));
+    uint8_t al = (uint8_t)((((p >> ENC_ALPHA_A_BIT) & 1) << 1) | ((p >> ENC_ALPHA_B_BIT) & 1));
+    theta_counts += THETA_DIRECTION * QUAD[((enc_last & 3) << 2) | th];
+    alpha_counts += ALPHA_DIRECTION * QUAD[(enc_last & 12) | al];
+    enc_last = (uint8_t)((al << 2) | th);
+}
+
+ISR(TIMER1_COMPA_vect) { ticks++; }
+
+static void motor(float v)
+{
+    float duty = (v < 0 ? -v : v) * PWM_PER_VOLT;
+    digitalWrite(MOTOR_DIR_PIN, v > 0 ? HIGH : LOW);
+    analogWrite(MOTOR_PWM_PIN, duty > 255.0f ? 255 : (int)(duty + 0.5f));
+}
+
+/* The host's bytes into the device, the device's out to the host, as the UART allows. */
+static void link_io(void)
+{
+    uint8_t buf[16];
+    uint8_t n = 0;
+    int room;
+    while (n < sizeof buf && Serial.available() > 0) buf[n++] = (uint8_t)Serial.read();
+    if (n) rip_device_rx(&dev, buf, n, micros());
+    while ((room = Serial.availableForWrite()) > 0) {
+        uint32_t k = rip_device_tx(&dev, buf, room < (int)sizeof buf ? (uint32_t)room : sizeof buf);
+        if (k == 0) break;
+        Serial.write(buf, k);
+    }
+}
+
+void setup()
+{
+    pinMode(MOTOR_ENABLE_PIN, OUTPUT);
+    digitalWrite(MOTOR_ENABLE_PIN, LOW);
+    pinMode(MOTOR_PWM_PIN, OUTPUT);
+    pinMode(MOTOR_DIR_PIN, OUTPUT);
+    pinMode(LED_PIN, OUTPUT);
+    analogWrite(MOTOR_PWM_PIN, 0);
+    Serial.begin(LINK_BAUD);
+    rip_device_init(&dev, &cfg);
+    memcpy_P(dev.set, RIP_BOOT_SET, RIP_BOOT_SET_LEN); /* the built-in controller, from flash */
+    (void)rip_device_load(&dev, dev.set, RIP_BOOT_SET_LEN); /* refused: INFO says none loaded */
+    DDRC &= (uint8_t)~ENC_MASK;
+    PORTC |= ENC_MASK;
+    PCMSK1 = ENC_MASK;
+    PCICR |= (1 << PCIE1);
+    noInterrupts();
+    TCCR1A = 0;
+    TCCR1B = (uint8_t)((1 << WGM12) | __CS_BITS__); /* CTC, top OCR1A */
+    OCR1A = TIMER1_TOP;
+    TCNT1 = 0;
+    TIMSK1 |= (1 << OCIE1A);
+    interrupts();
+    digitalWrite(MOTOR_ENABLE_PIN, HIGH);
+}
+
+void loop()
+{
+    uint16_t now;
+    int32_t th, al;
+    float v;
+    int mode;
+    do { /* serve the link while waiting for the tick */
+        link_io();
+        noInterrupts();
+        now = ticks;
+        interrupts();
+    } while (now == ticks_done);
+    if ((uint16_t)(now - ticks_done) > 1) rip_device_missed_deadline(&dev); /* a sample was missed */
+    noInterrupts();
+    th = theta_counts;
+    al = alpha_counts;
+    interrupts();
+    v = rip_device_step(&dev, th, al, micros());
+    motor(v);
+    mode = rip_device_mode(&dev);
+    digitalWrite(LED_PIN, mode == RIP_MODE_FAULT ? ((now >> 7) & 1) : (mode != RIP_MODE_OFF));
+    ticks_done = now;
+}
+"""
+
+
+def _boot_header(spec: FirmwareSpec, watchdog_ms: int) -> str:
+    data = encode_set(spec)
+    rows = [", ".join(f"0x{b:02x}" for b in data[i : i + 16]) for i in range(0, len(data), 16)]
+    body = ",\n    ".join(rows)
+    return "\n".join([
+        f"/* rip_boot.h: the device constants and the built-in controller '{spec.name}' of the link",
+        " * firmware (generated by rip-dash). The constants are the device's INFO: a host's controller",
+        " * must match RIP_TS_US, the counts and RIP_VMAX or it is refused. */",
+        "#ifndef RIP_BOOT_H",
+        "#define RIP_BOOT_H",
+        "#include <avr/pgmspace.h>",
+        f"#define RIP_TS_US {round(spec.ts * 1e6)}UL /* sample period [us] */",
+        f"#define RIP_COUNTS_THETA {spec.counts_theta}UL /* arm encoder [counts/rev] */",
+        f"#define RIP_COUNTS_ALPHA {spec.counts_alpha}UL /* pendulum encoder [counts/rev], 0 upright */",
+        f"#define RIP_VMAX {float(spec.vmax)!r}f /* the clamp [V] */",
+        f"#define RIP_THETA_LIMIT {float(spec.theta_limit)!r}f /* arm-angle limit [rad]"
+        f" ({math.degrees(spec.theta_limit):g} deg) */",
+        f"#define RIP_WATCHDOG_MS {int(watchdog_ms)}u /* no valid frame this long while armed: fault [ms] */",
+        "#define RIP_FW_MAJOR 1u",
+        "#define RIP_FW_MINOR 0u",
+        f"#define RIP_BOOT_SET_LEN {len(data)}u /* bytes of the controller set (docs/protocol.md) */",
+        f"static const uint8_t RIP_BOOT_SET[RIP_BOOT_SET_LEN] PROGMEM = {{\n    {body}\n}};",
+        "#endif /* RIP_BOOT_H */",
+        "",
+    ])  # fmt: skip
+
+
+def link_sketch_ino(spec: FirmwareSpec, name: str, supply_volts: float | None = None) -> str:
+    """The ``.ino`` text of the link firmware for ``spec``'s rig constants.
+
+    Raises
+    ------
+    FirmwareError
+        A sample period shorter than :data:`UNO_MIN_TS` or not a whole number of µs, more than
+        :data:`UNO_MAX_NC` states, or a period Timer1 cannot count.
+    """
+    ts_us = spec.ts * 1e6
+    if abs(ts_us - round(ts_us)) > 1e-6 * ts_us:
+        raise FirmwareError(f"the sample period {spec.ts:g} s is not a whole number of microseconds")
+    if spec.ts < UNO_MIN_TS - 1e-12:
+        raise FirmwareError(
+            f"the Uno runs the link at a sample period of at least {UNO_MIN_TS * 1e3:g} ms, not "
+            f"{spec.ts * 1e3:g} ms (a step with telemetry takes about 0.74 ms): design at --ts-fb 0.002"
+        )
+    if spec.nc > UNO_MAX_NC:
+        raise FirmwareError(f"the Uno holds controllers of at most {UNO_MAX_NC} states, not {spec.nc}")
+    supply = spec.vmax if supply_volts is None else float(supply_volts)
+    timer = [(p, b) for p, b in ((8, "(1 << CS11)"), (64, "(1 << CS11) | (1 << CS10)"), (256, "(1 << CS12)"))
+             if 16e6 / p * spec.ts <= 65536]  # fmt: skip
+    if not timer:
+        raise FirmwareError(f"the sample period {spec.ts:g} s is too long for Timer1 (at most 1.04 s)")
+    prescale, bits = timer[0]
+    subs = {"__NAME__": name, "__CTRL__": spec.name, "__SUPPLY__": f"{float(supply)!r}f",
+            "__PRESCALE__": str(prescale), "__CS_BITS__": bits, "__BAUD__": str(UNO_BAUD)}  # fmt: skip
+    text = _TEMPLATE
+    for key, value in subs.items():
+        text = text.replace(key, value)
+    return text
+
+
+def link_sketch_files(spec: FirmwareSpec, name: str, watchdog_ms: int = 100) -> dict[str, str]:
+    """The sketch folder's files: ``name.ino``, ``rip_boot.h`` and the device's C sources."""
+    if not 1 <= int(watchdog_ms) <= 65535:
+        raise FirmwareError(f"watchdog_ms must be in [1, 65535], not {watchdog_ms!r}")
+    files = {f"{name}.ino": link_sketch_ino(spec, name), "rip_boot.h": _boot_header(spec, watchdog_ms)}
+    for src in (*C_SOURCES, *_HEADERS):
+        files[src] = (C_DIR / src).read_text(encoding="utf-8")
+    return files
