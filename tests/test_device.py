@@ -516,7 +516,8 @@ def test_watchdog_latches_after_watchdog_ms_and_heartbeats_keep_it_off(balance: 
     assert h.telemetry()["faults"] == Fault.WATCHDOG
     idle = Host()
     idle.step(n=500)
-    assert idle.dev.faults == 0  # not armed: no watchdog
+    idle.step(theta=5000)
+    assert idle.dev.faults == 0  # not armed: no watchdog, and the arm limit is the armed output's
 
 
 def test_faults_latch_until_disarm(balance: FirmwareSpec) -> None:
