@@ -16,7 +16,7 @@ UART's tolerance of about 2 %) while 1,000,000 is exact; the Uno's USB bridge (A
 and pyserial on Linux take it. Telemetry at 500 Hz is then 16 % of the line.
 
 Why at least 2 ms: measured in simavr (tests/test_device.py), a balancing step with its
-telemetry takes about 0.74 ms at 16 MHz with 4 states, a swing-up step more, and the serial
+telemetry takes about 0.65 ms at 16 MHz with 4 states, a swing-up step 1.2 ms, and the serial
 interrupts take their share; at 1 kHz a step would overrun (the device then latches OVERRUN,
 which is safe, but the rig cannot run). The Uno holds controllers of at most 4 states and 32
 open-loop samples (its 2 KB of RAM).
@@ -210,7 +210,7 @@ def link_sketch_ino(spec: FirmwareSpec, name: str, supply_volts: float | None = 
     if spec.ts < UNO_MIN_TS - 1e-12:
         raise FirmwareError(
             f"the Uno runs the link at a sample period of at least {UNO_MIN_TS * 1e3:g} ms, not "
-            f"{spec.ts * 1e3:g} ms (a step with telemetry takes about 0.74 ms): design at --ts-fb 0.002"
+            f"{spec.ts * 1e3:g} ms (a swing-up step and its telemetry take 1.2 ms): design at --ts-fb 0.002"
         )
     if spec.nc > UNO_MAX_NC:
         raise FirmwareError(f"the Uno holds controllers of at most {UNO_MAX_NC} states, not {spec.nc}")

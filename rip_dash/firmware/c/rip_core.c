@@ -75,6 +75,24 @@ static rip_real *rip_set_target(rip_params_t *p, uint32_t k, uint32_t r, uint32_
     }
 }
 
+static uint8_t rip_mask(const rip_real *row, uint32_t n)
+{
+    uint8_t m = 0, j;
+    for (j = 0; j < n; j++)
+        if (row[j] != 0) m = (uint8_t)(m | (1u << j));
+    return m;
+}
+
+/* acc + sum of row[j] x[j] over the nonzero coefficients (mask), j ascending: the reference's
+ * order; a zero coefficient's product changes no finite sum but the sign of a zero. */
+static rip_real rip_dot(rip_real acc, const rip_real *row, uint8_t mask, const rip_real *x)
+{
+    uint8_t j;
+    for (j = 0; mask; j++, mask = (uint8_t)(mask >> 1))
+        if (mask & 1u) acc += row[j] * x[j];
+    return acc;
+}
+
 void rip_core_load(rip_params_t *p, const uint8_t *set, float theta_limit)
 {
     uint32_t nc = set[24], k, r, c, rows, cols, pos = RIP_SET_HEAD;
@@ -102,6 +120,16 @@ void rip_core_load(rip_params_t *p, const uint8_t *set, float theta_limit)
     for (r = 0; r < nc; r++) p->catch_copy[r] = p->copy ? (int8_t)set[pos + r] : (int8_t)-1;
     pos += p->copy ? nc : 0u;
     for (k = 0; k < 11u; k++) p->sw[k] = p->swing ? (rip_real)rip_get_f32(set + pos + 4u * k) : 0;
+    p->C_nz = rip_mask(p->C, nc);
+    p->D_nz = rip_mask(p->D, 2u);
+    for (r = 0; r < nc; r++) {
+        p->A_nz[r] = rip_mask(p->A[r], nc);
+        p->B_nz[r] = rip_mask(p->B[r], 2u);
+    }
+    for (r = 0; r < 4u; r++) {
+        p->Ce_nz[r] = rip_mask(p->Ce[r], nc);
+        p->De_nz[r] = rip_mask(p->De[r], 2u);
+    }
 }
 
 void rip_core_init(rip_core_t *s)
@@ -147,19 +175,12 @@ static void rip_core_modes(const rip_params_t *p, rip_core_t *s, rip_real alpha)
 }
 
 /* The energy swing-up on the state estimate (rip_dash.kernel.swing_law) [V]. */
-static rip_real rip_core_swing(const rip_params_t *p, const rip_core_t *s, rip_real y0, rip_real y1)
+static rip_real rip_core_swing(const rip_params_t *p, const rip_core_t *s, const rip_real *y)
 {
     rip_real xh[4], cal, e, acc;
     const rip_real *w = p->sw;
-    uint8_t i, j;
-    for (i = 0; i < 4u; i++) {
-        acc = 0;
-        for (j = 0; j < p->nc; j++)
-            if (p->Ce[i][j] != 0) acc += p->Ce[i][j] * s->x[j];
-        acc += p->De[i][0] * y0;
-        acc += p->De[i][1] * y1;
-        xh[i] = acc;
-    }
+    uint8_t i;
+    for (i = 0; i < 4u; i++) xh[i] = rip_dot(rip_dot(0, p->Ce[i], p->Ce_nz[i], s->x), p->De[i], p->De_nz[i], y);
     cal = RIP_COS(xh[1]);
     e = (rip_real)0.5 * w[0] * xh[3] * xh[3] - w[1] * cal * xh[2] * xh[3] +
         (rip_real)0.5 * w[2] * xh[2] * xh[2] + w[3] * (cal - (rip_real)1.0); /* [J] */
@@ -172,39 +193,30 @@ static rip_real rip_core_swing(const rip_params_t *p, const rip_core_t *s, rip_r
 
 rip_real rip_core_step(const rip_params_t *p, rip_core_t *s, int32_t theta_counts, int32_t alpha_counts)
 {
-    rip_real y0, y1, u, acc, n[RIP_MAX_NC], shift;
-    uint8_t i, j, nc = p->nc; /* 8-bit indices: cheap on an AVR */
+    rip_real y[2], u, n[RIP_MAX_NC], shift;
+    uint8_t i, nc = p->nc; /* 8-bit indices: cheap on an AVR */
     int32_t m;
     if (s->mode == RIP_MODE_FAULT) return 0;
-    rip_core_measure(p, theta_counts, alpha_counts, &y0, &y1, &m);
-    if (RIP_FABS(y0) > p->theta_limit) {
+    rip_core_measure(p, theta_counts, alpha_counts, &y[0], &y[1], &m);
+    if (RIP_FABS(y[0]) > p->theta_limit) {
         s->mode = RIP_MODE_FAULT;
         s->why = RIP_WHY_THETA;
         return 0;
     }
     if (!s->started) { /* the state at rest at the first measurement */
-        for (i = 0; i < nc; i++) {
-            acc = 0;
-            acc += p->G[i][0] * y0;
-            acc += p->G[i][1] * y1;
-            s->x[i] = acc;
-        }
+        for (i = 0; i < nc; i++) s->x[i] = rip_dot(0, p->G[i], 3u, y);
         s->turns = m;
     } else if (m != s->turns) { /* alpha's wrap changed: states carrying alpha follow */
         shift = RIP_TURN * (rip_real)(m - s->turns);
         for (i = 0; i < nc; i++) s->x[i] = s->x[i] + p->W[i] * shift;
         s->turns = m;
     }
-    rip_core_modes(p, s, y1);
+    rip_core_modes(p, s, y[1]);
     s->started = 1;
     if (s->mode == RIP_MODE_BALANCE) {
-        u = 0;
-        for (j = 0; j < nc; j++)
-            if (p->C[j] != 0) u += p->C[j] * s->x[j];
-        u += p->D[0] * y0;
-        u += p->D[1] * y1;
+        u = rip_dot(rip_dot(0, p->C, p->C_nz, s->x), p->D, p->D_nz, y);
     } else if (s->mode == RIP_MODE_SWING) {
-        u = rip_core_swing(p, s, y0, y1);
+        u = rip_core_swing(p, s, y);
     } else {
         u = 0;
     }
@@ -215,14 +227,7 @@ rip_real rip_core_step(const rip_params_t *p, rip_core_t *s, int32_t theta_count
     }
     if (u < -p->vmax) u = -p->vmax;
     if (u > p->vmax) u = p->vmax;
-    for (i = 0; i < nc; i++) {
-        acc = 0;
-        for (j = 0; j < nc; j++)
-            if (p->A[i][j] != 0) acc += p->A[i][j] * s->x[j];
-        acc += p->B[i][0] * y0;
-        acc += p->B[i][1] * y1;
-        n[i] = acc + p->E[i] * u;
-    }
+    for (i = 0; i < nc; i++) n[i] = rip_dot(rip_dot(0, p->A[i], p->A_nz[i], s->x), p->B[i], p->B_nz[i], y) + p->E[i] * u;
     for (i = 0; i < nc; i++) s->x[i] = n[i];
     return u;
 }

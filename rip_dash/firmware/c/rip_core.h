@@ -14,7 +14,7 @@
 
 #include <stdint.h>
 
-#ifndef RIP_MAX_NC
+#ifndef RIP_MAX_NC /* at most 8: the nonzero masks are bytes */
 #ifdef __AVR__
 #define RIP_MAX_NC 4 /* an ATmega328P's 2 KB of RAM */
 #else
@@ -70,6 +70,8 @@ typedef struct {
     uint8_t reset[RIP_MAX_NC];
     int8_t catch_copy[RIP_MAX_NC];
     rip_real sw[11]; /* c, b, mr2, d, mu, Er, amax, kc, kd, a_m, b_m (SI units) */
+    /* bit j of a row's mask: its coefficient j is not zero (the step skips zero products) */
+    uint8_t A_nz[RIP_MAX_NC], B_nz[RIP_MAX_NC], C_nz, D_nz, Ce_nz[4], De_nz[4];
 } rip_params_t;
 
 typedef struct {
