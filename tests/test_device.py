@@ -20,7 +20,7 @@ import pytest
 from rip_dash.design import Designs, EstimatorSpec
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.build import HostController, build_host, compile_arduino_sketch
-from rip_dash.firmware.device import Core, Device, DeviceConfig, DeviceError, device_library
+from rip_dash.firmware.device import C_DIR, C_SOURCES, Core, Device, DeviceConfig, DeviceError, device_library
 from rip_dash.firmware.device_board import avr_device_run, device_cross
 from rip_dash.firmware.emit_c import c_files, selftest_counts
 from rip_dash.firmware.reference import Reference
@@ -820,3 +820,19 @@ def test_export_link_refusals(tmp_path: Path, args: list[str], msg: str) -> None
            "-o", str(tmp_path / "rip_sk")]  # fmt: skip
     bad = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_device_survives_random_frames_under_sanitizers(tmp_path: Path) -> None:
+    """A C fuzz driver (tests/data/device_fuzz.c) under -fsanitize=address,undefined, both
+    precisions: random valid-CRC frames of every type, junk, random controllers armed."""
+    for flag in ([], ["-DRIP_F64"]):
+        exe = tmp_path / f"fuzz{len(flag)}"
+        san = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+        srcs = [str(ROOT / "tests" / "data" / "device_fuzz.c"), *(str(C_DIR / s) for s in C_SOURCES)]
+        cmd = ["gcc", "-std=gnu99", *flag, "-g", "-O1", *san, f"-I{C_DIR}", *srcs, "-lm", "-o", str(exe)]
+        subprocess.run(cmd, check=True, capture_output=True)
+        run = subprocess.run([str(exe), "300000"], capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr[-2000:]
+        armed = int(run.stdout.split()[1])
+        frames, bad, crc = (int(run.stdout.split()[i]) for i in (4, 6, 8))
+        assert armed > 30 and frames > 10000 and bad > 1000 and crc > 10, run.stdout
