@@ -24,6 +24,8 @@ Commands
     The LQR for several Q (and R) side by side (:mod:`~rip_dash.cli.compare`).
 ``lab``
     Guided labs: ``list``, ``check`` and ``grade`` (:mod:`~rip_dash.cli.lab`, :mod:`rip_dash.lab`).
+``emulate``
+    A rig emulator: the plant in real time behind the link protocol (:mod:`rip_dash.emulator`).
 ``serve``
     The browser dashboard (:mod:`rip_dash.ui`, imported only here).
 
@@ -53,6 +55,7 @@ import sys
 from rip_dash import __version__
 from rip_dash.cli.compare import add_compare_command
 from rip_dash.cli.design import add_firmware_options, cmd_design, cmd_export
+from rip_dash.cli.emulate import add_emulate_command
 from rip_dash.cli.identify import add_identify_command
 from rip_dash.cli.lab import add_lab_command
 from rip_dash.cli.options import (
@@ -156,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_command(sub)
     add_compare_command(sub)
     add_lab_command(sub)
+    add_emulate_command(sub)
     return parser
 
 
@@ -193,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             raise UsageError(
                 "choose a command: design, simulate, export, identify, robustness, roa, qmap, report, "
-                "compare, lab or serve (see rip-dash --help)"
+                "compare, lab, emulate or serve (see rip-dash --help)"
             )
         return int(args.func(args))
     except SystemExit as exc:  # --help and --version

@@ -1,0 +1,99 @@
+"""A raw host for the link tests: frames to and from an emulator's port (a pty path or tcp://)."""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import time
+import tty
+
+from rip_dash.link.protocol import Frame, FrameDecoder, Msg, encode_frame, pack_body, unpack_body
+
+
+class RawHost:
+    """Opens ``port``, sends frames with its own ``seq``, collects the frames that come back."""
+
+    def __init__(self, port: str, timeout: float = 5.0) -> None:
+        self.decoder = FrameDecoder()
+        self.frames: list[Frame] = []
+        self.seq = 0
+        self._sock: socket.socket | None = None
+        self._fd = -1
+        end = time.monotonic() + timeout
+        if port.startswith("tcp://"):
+            host, p = port[len("tcp://") :].rsplit(":", 1)
+            self._sock = socket.create_connection((host, int(p)), timeout=timeout)
+            self._sock.setblocking(False)
+        else:
+            while True:
+                try:
+                    self._fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+                    break
+                except OSError:
+                    if time.monotonic() > end:
+                        raise
+                    time.sleep(0.01)
+            tty.setraw(self._fd)
+
+    def fileno(self) -> int:
+        return self._sock.fileno() if self._sock is not None else self._fd
+
+    def write(self, data: bytes) -> None:
+        if self._sock is not None:
+            self._send_all(data)
+        else:
+            os.write(self._fd, data)
+
+    def _send_all(self, data: bytes) -> None:
+        assert self._sock is not None
+        view = memoryview(data)
+        while view:
+            select.select([], [self._sock], [], 1.0)
+            n = self._sock.send(view)
+            view = view[n:]
+
+    def send(self, msg: Msg, tail: bytes = b"", **fields: int | float) -> int:
+        """Send one message; return its seq."""
+        seq = self.seq
+        body = pack_body(msg, tail, **fields)
+        self.write(encode_frame(Frame(int(msg), seq, 0, body)))
+        self.seq = (self.seq + 1) & 0xFFFF
+        return seq
+
+    def read(self, duration: float) -> list[Frame]:
+        """Frames that arrive within ``duration`` [s] (also appended to :attr:`frames`)."""
+        got: list[Frame] = []
+        end = time.monotonic() + duration
+        while (left := end - time.monotonic()) > 0:
+            r, _, _ = select.select([self.fileno()], [], [], left)
+            if not r:
+                break
+            try:
+                data = self._sock.recv(65536) if self._sock is not None else os.read(self._fd, 65536)
+            except (BlockingIOError, InterruptedError):
+                continue
+            if not data:
+                break
+            got += self.decoder.feed(data)
+        self.frames += got
+        return got
+
+    def wait_for(self, msg: Msg, timeout: float = 2.0, **match: int) -> dict:
+        """The fields of the first frame of type ``msg`` (whose fields equal ``match``)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for f in self.read(0.02):
+                if f.type == msg:
+                    fields = unpack_body(f)[1]
+                    if all(fields[k] == v for k, v in match.items()):
+                        return fields
+        raise AssertionError(f"no {msg.name} {match or ''} within {timeout} s")
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1

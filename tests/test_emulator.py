@@ -1,0 +1,258 @@
+"""rip-dash emulate: the plant against the simulator's, the log, the transports, the CLI."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from link_host import RawHost
+
+from rip_dash.emulator import EmulatorError, spawn
+from rip_dash.emulator.log import LOG_COLUMNS
+from rip_dash.emulator.plant import NOISE_BLOCK, Plant, PlantConfig
+from rip_dash.emulator.rig import Emulator, EmulatorConfig
+from rip_dash.emulator.serve import Corruptor
+from rip_dash.link.protocol import Msg
+from rip_dash.params import load_preset
+from rip_dash.recording import read_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+@pytest.fixture(autouse=True)
+def _worktree_first(monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", _env()["PYTHONPATH"])  # spawn's subprocess imports this tree
+
+
+def _voltages(n: int, seed: int = 3) -> np.ndarray:
+    """Piecewise-constant voltages of a few volts, changing every 50 samples."""
+    rng = np.random.default_rng(seed)
+    return np.repeat(rng.uniform(-3.0, 3.0, size=n // 50 + 1), 50)[:n]
+
+
+def _drive(plant: Plant, volts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    X, U, C = np.zeros((volts.size, 4)), np.zeros(volts.size), np.zeros((volts.size, 2), dtype=np.int64)
+    for k, v in enumerate(volts):
+        X[k], C[k] = plant.state, plant.counts()
+        U[k] = plant.step(v)
+    return X, U, C
+
+
+@pytest.mark.parametrize(
+    ("preset", "model", "tc"),
+    [("paper", "paper", 0.0), ("qube-servo-2", "full", 0.0), ("paper", "full", 0.02)],
+)
+def test_the_plant_is_software_in_the_loop_bit_for_bit(preset, model, tc):
+    """Noise (past one block of draws), quantisation, delay and friction: run_sil's own loop."""
+    from rip_dash.design import design_all
+    from rip_dash.firmware.sil import run_sil
+    from rip_dash.simulate import SimSpec
+
+    params = load_preset(preset).replace(Tc=tc)
+    n = NOISE_BLOCK + 904
+    volts = _voltages(n)
+    x0 = (0.1, math.pi - 0.3, 0.0, 1.0)
+    cfg = PlantConfig(params=params, model=model, ts=0.001, counts_theta=2048, counts_alpha=2048,
+                      noise_std=2e-3, delay=2, seed=11, x0=x0)  # fmt: skip
+    X, U, C = _drive(Plant(cfg), volts)
+    seen: list[tuple[int, int]] = []
+
+    def step(ct: int, ca: int) -> float:
+        seen.append((ct, ca))
+        return float(volts[len(seen) - 1])
+
+    sim = SimSpec(controller="none", model=model, x0=x0, duration=(n - 1) * 0.001, quantize=True,
+                  counts=2048, noise_std=2e-3, seed=11, delay=0.002)  # fmt: skip
+    run = run_sil(step, lambda: 0, design_all(params), sim, 0.001)
+    assert run.samples == n
+    assert np.array_equal(run.x, X)
+    assert np.array_equal(run.u, U)
+    assert np.array_equal(np.array(seen), C)
+    assert U[0] == U[1] == 0.0 and U[2] == volts[0]  # the delay line
+
+
+def test_the_plant_follows_the_simulator_and_the_replay():
+    """V = 0 against the compiled closed loop, and voltages against identify's replay, to 1e-12."""
+    from rip_dash.identify import replay
+    from rip_dash.recording import Recording
+    from rip_dash.simulate import SimSpec, simulate_plant
+
+    params = load_preset("paper")
+    x0 = (0.0, 2.0, 0.5, -1.0)
+    res = simulate_plant(params, SimSpec(controller="none", x0=x0, duration=2.0))
+    X, _, _ = _drive(Plant(PlantConfig(params=params, x0=x0)), np.zeros(res.x.shape[0]))
+    assert np.max(np.abs(X - res.x)) < 1e-12
+    volts = _voltages(3000)
+    X, U, _ = _drive(Plant(PlantConfig(params=params, x0=x0)), volts)
+    rec = Recording(t=np.arange(volts.size) * 0.001, theta=X[:, 0], alpha=X[:, 1], u=U)
+    assert np.max(np.abs(replay(params, rec, x0) - X)) < 1e-12
+
+
+def test_the_log_is_a_recording_of_the_plant(tmp_path):
+    log = tmp_path / "run.csv"
+    x0 = (0.0, math.pi - 0.2, 0.0, 0.0)
+    cfg = EmulatorConfig(
+        plant=PlantConfig(params=load_preset("paper"), x0=x0, noise_std=1e-3, seed=4),
+        port="tcp://127.0.0.1:0", log=log, duration=0.3, realtime=False,
+    )  # fmt: skip
+    stats = Emulator(cfg).run()
+    assert stats.samples == 300
+    rec = read_recording(log)
+    assert rec.n == 300 and np.allclose(np.diff(rec.t), 0.001, atol=1e-12)
+    header = log.read_text().splitlines()[0].split(",")
+    assert tuple(header) == LOG_COLUMNS
+    data = np.loadtxt(log, delimiter=",", skiprows=1)
+    col = {name: data[:, i] for i, name in enumerate(LOG_COLUMNS)}
+    X, _, C = _drive(Plant(cfg.plant), np.zeros(300))  # nobody armed it: 0 V
+    assert np.array_equal(col["theta_true"], X[:, 0]) and np.array_equal(col["alpha_dot"], X[:, 3])
+    assert np.array_equal(col["alpha"], C[:, 1] * (2 * math.pi / 4096))
+    assert np.all(col["u"] == 0) and np.all(col["host"] == 0) and np.all(col["mode"] == 0)
+    assert np.ptp(col["alpha_true"]) > 0.01  # it swings: the log is of a moving plant
+
+
+def _hello(host: RawHost) -> dict:
+    host.send(Msg.HELLO)
+    return host.wait_for(Msg.INFO)
+
+
+@pytest.mark.parametrize("port", ["pty", "tcp://127.0.0.1:0"])
+def test_pty_and_tcp_serve_info_telemetry_and_a_second_host(port):
+    with spawn(preset="qube-servo-2", port=port) as served:
+        assert served.startswith("/dev/") if port == "pty" else served.startswith("tcp://127.0.0.1:")
+        assert not served.endswith(":0")
+        for _ in range(2):  # the second host comes after the first has left
+            host = RawHost(served)
+            try:
+                info = _hello(host)
+                assert (info["ts_us"], info["counts_theta"], info["counts_alpha"]) == (1000, 2048, 2048)
+                assert info["vmax"] == 15.0 and info["watchdog_ms"] == 100
+                tel = [f for f in host.read(0.3) if f.type == Msg.TELEMETRY]
+                assert len(tel) > 150  # about 300 at 1 kHz
+                assert host.decoder.crc_errors == 0 and host.decoder.bad_frames == 0
+            finally:
+                host.close()
+            time.sleep(0.05)
+
+
+def test_a_second_tcp_client_waits_until_the_first_leaves():
+    with spawn(port="tcp://127.0.0.1:0") as served:
+        first = RawHost(served)
+        _hello(first)
+        second = RawHost(served)
+        second.send(Msg.HELLO)
+        assert not second.read(0.3)  # queued, not served
+        first.close()
+        assert second.wait_for(Msg.INFO, timeout=2.0)["ts_us"] == 1000
+        second.close()
+
+
+def test_sigterm_flushes_the_log_and_exits_0(tmp_path):
+    log = tmp_path / "log.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rip_dash", "emulate", "--port", "tcp://127.0.0.1:0", "--log", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(),
+    )  # fmt: skip
+    try:
+        line = proc.stdout.readline().decode()
+        assert line.startswith("serving tcp://127.0.0.1:")
+        time.sleep(0.5)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    rows = log.read_text().splitlines()
+    assert len(rows) - 1 > 300 and len(rows[-1].split(",")) == len(LOG_COLUMNS)  # no half row
+    assert f"{len(rows) - 1} samples" in err.decode()
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["--port", "tcp://10.0.0.1:5000"], "--port"),
+        (["--port", "ttyS0"], "--port"),
+        (["--corrupt", "2"], "--corrupt"),
+        (["--ts", "0"], "sample period"),
+        (["--ts", "0.0015005"], "microseconds"),
+        (["--delay", "0.0015"], "--delay"),
+        (["--preset", "nope"], "nope"),
+        (["--params", "/nonexistent/p.json"], "cannot read"),
+        (["--watchdog-ms", "0"], "--watchdog-ms"),
+        (["--x0", "1,2,3"], "--x0"),
+        (["--theta-limit", "-1"], "--theta-limit"),
+        (["--duration", "0"], "--duration"),
+        (["--noise", "-1"], "noise"),
+        (["--log", "/nonexistent/dir/log.csv"], "cannot write the log"),
+        (["--late-limit", "0.0001"], "--late-limit"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, says, capsys):
+    from rip_dash.cli import main
+
+    assert main(["emulate", "--port", "tcp://127.0.0.1:0", *argv]) == 2
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert out == "" and len(lines) == 1 and lines[0].startswith("rip-dash: error:") and says in lines[0]
+
+
+def test_bad_input_from_the_command_line_is_exit_2():
+    proc = subprocess.run(
+        [sys.executable, "-m", "rip_dash", "emulate", "--corrupt", "-0.5"],
+        capture_output=True, text=True, env=_env(), timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == [
+        "rip-dash: error: --corrupt must be a probability in [0, 1], got -0.5"
+    ]
+
+
+def test_a_busy_tcp_port_is_exit_2():
+    with spawn(port="tcp://127.0.0.1:0") as served:
+        proc = subprocess.run(
+            [sys.executable, "-m", "rip_dash", "emulate", "--port", served],
+            capture_output=True, text=True, env=_env(), timeout=60,
+        )  # fmt: skip
+    assert proc.returncode == 2 and "cannot listen" in proc.stderr
+
+
+def test_spawn_says_why_the_emulator_did_not_start():
+    with pytest.raises(EmulatorError, match=r"exited before it served.*--corrupt"), spawn(corrupt=5.0):
+        pass
+
+
+def test_the_corruption_is_seeded_and_flips_at_its_rate():
+    data = bytes(range(256)) * 400
+    a, b = Corruptor(0.01, 7), Corruptor(0.01, 7)
+    out = a(data)
+    assert out == b(data) and out != Corruptor(0.01, 8)(data)
+    diff = np.frombuffer(out, np.uint8) != np.frombuffer(data, np.uint8)
+    assert a.flipped == diff.sum() and 0.008 < diff.mean() < 0.012
+    assert Corruptor(0.0, 7)(data) == data
+
+
+def test_corrupted_bytes_are_counted_by_the_host_and_telemetry_goes_on():
+    with spawn(port="tcp://127.0.0.1:0", corrupt=0.01, seed=5) as served:
+        host = RawHost(served)
+        for _ in range(20):  # a HELLO may be corrupted on its way in
+            host.send(Msg.HELLO)
+            if any(f.type == Msg.INFO for f in host.read(0.1)):
+                break
+        frames = host.read(1.0)
+        host.close()
+    tel = [f for f in frames if f.type == Msg.TELEMETRY]
+    errors = host.decoder.crc_errors + host.decoder.bad_frames
+    # 32 wire bytes a frame: about 27 % of frames have a flipped byte, and all of those are dropped
+    assert len(tel) > 400 and errors > 0.1 * len(tel)
+    assert host.decoder.lost >= errors * 0.8  # each dropped frame leaves a gap in seq
