@@ -168,11 +168,14 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+    c = stats.device
     print(
         f"rip-dash emulate: {stats.samples} samples ({stats.samples * config.plant.ts:.3f} s), "
         f"{stats.missed} missed deadlines (latest {stats.worst_late * 1e3:.2f} ms"
         f"{', real-time priority' if stats.realtime else ''}), {stats.hosts} host(s), "
-        f"{stats.bytes_in} bytes in, {stats.bytes_out} out, {stats.flipped} flipped",
+        f"{stats.bytes_in} bytes in, {stats.bytes_out} out, {stats.flipped} flipped; device: "
+        f"{c.frames} frames, {c.crc_errors} CRC errors, {c.bad_frames} bad frames, {c.lost} lost, "
+        f"{c.naks} NAKs",
         file=sys.stderr,
         flush=True,
     )

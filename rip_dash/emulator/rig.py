@@ -39,12 +39,12 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from rip_dash.emulator.errors import EmulatorError
 from rip_dash.emulator.log import SampleLog
 from rip_dash.emulator.plant import Plant, PlantConfig
 from rip_dash.emulator.serve import Corruptor, Transport, open_transport
+from rip_dash.firmware.device import Device, DeviceConfig, DeviceCounters
 
 __all__ = [
     "DEFAULT_LATE_LIMIT",
@@ -149,30 +149,27 @@ def _realtime_priority(wanted: bool) -> Iterator[bool]:
         os.sched_setscheduler(0, before[0], before[1])
 
 
-def make_device(config: EmulatorConfig) -> Any:
-    """The firmware's device for ``config`` (``rip_dash.firmware.device.Device``, built for the
-    host; a Python stand-in while that module is not there)."""
+def make_device(config: EmulatorConfig) -> Device:
+    """The firmware's device for ``config``: its own C, built for the host
+    (:class:`rip_dash.firmware.device.Device`), with the plant's period, counts and Vmax."""
     p = config.plant
-    fields_ = {
-        "ts_us": p.ts_us,
-        "counts_theta": p.counts_theta,
-        "counts_alpha": p.counts_alpha,
-        "vmax": p.params.Vmax,
-        "theta_limit": config.theta_limit,
-        "watchdog_ms": config.watchdog_ms,
-    }
-    try:
-        from rip_dash.firmware.device import Device, DeviceConfig
-    except ImportError:
-        from rip_dash.emulator.standin import StandInConfig as DeviceConfig
-        from rip_dash.emulator.standin import StandInDevice as Device
-    return Device(DeviceConfig(**fields_))
+    return Device(
+        DeviceConfig(
+            ts_us=p.ts_us,
+            counts_theta=p.counts_theta,
+            counts_alpha=p.counts_alpha,
+            vmax=p.params.Vmax,
+            theta_limit=config.theta_limit,
+            watchdog_ms=config.watchdog_ms,
+        )
+    )
 
 
 @dataclass
 class EmulatorStats:
     """What a run did: samples, missed deadlines, the latest sample [s], whether it ran at a
-    real-time priority, hosts served, bytes in and out, bytes flipped by the corruption."""
+    real-time priority, hosts served, bytes in and out, bytes flipped by the corruption, and what
+    the device counted (frames, CRC errors...) at the end."""
 
     samples: int = 0
     missed: int = 0
@@ -182,6 +179,7 @@ class EmulatorStats:
     bytes_in: int = 0
     bytes_out: int = 0
     flipped: int = 0
+    device: DeviceCounters | None = None
 
 
 class Emulator:
@@ -192,7 +190,9 @@ class Emulator:
     are on time. :attr:`port` is the port to print.
     """
 
-    def __init__(self, config: EmulatorConfig, *, transport: Transport | None = None, device: Any = None):
+    def __init__(
+        self, config: EmulatorConfig, *, transport: Transport | None = None, device: Device | None = None
+    ) -> None:
         self.config = config
         self.plant = Plant(config.plant)
         Plant(config.plant).step(0.0)  # compile or load the integrator now
@@ -279,6 +279,7 @@ class Emulator:
                 self._sample(k)
                 self.stats.hosts = self.transport.connects
         self.stats.flipped = self._corrupt_in.flipped + self._corrupt_out.flipped
+        self.stats.device = self.device.counters
         return self.stats
 
     def close(self) -> None:
