@@ -97,3 +97,44 @@ class RawHost:
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
+
+
+def request(
+    host: RawHost, msg: Msg, tail: bytes = b"", retries: int = 1, wait: float = 0.2, **fields
+) -> dict:
+    """Send ``msg`` until it is ACKed or NAKed (``retries`` sends, ``wait`` [s] each, heartbeats
+    meanwhile); the answer's fields with ``"answer"`` the Msg. A NAK ``ARMED`` to a resent ARM
+    means an earlier copy was acted on."""
+    for _ in range(retries):
+        seq = host.send(msg, tail, **fields)
+        end = time.monotonic() + wait
+        while time.monotonic() < end:
+            for f in host.read(0.02):
+                if f.type in (Msg.ACK, Msg.NAK):
+                    m, got, _ = unpack_body(f)
+                    if got["of_seq"] == seq:
+                        return {"answer": m, **got}
+            host.send(Msg.HEARTBEAT)
+    raise AssertionError(f"no answer to {msg.name} in {retries} tries")
+
+
+def load_controller(host: RawHost, data: bytes, part: int = 200, retries: int = 1) -> dict:
+    """Send a controller set (``encode_set``'s bytes) in parts and commit; the commit's answer."""
+    from rip_dash.link.protocol import crc16
+
+    ans = request(host, Msg.CTRL_BEGIN, retries=retries, total=len(data), crc=crc16(data))
+    assert ans["answer"] == Msg.ACK, ans
+    for off in range(0, len(data), part):
+        ans = request(host, Msg.CTRL_PART, data[off : off + part], retries=retries, offset=off)
+        assert ans["answer"] == Msg.ACK, ans
+    return request(host, Msg.CTRL_COMMIT, retries=retries)
+
+
+def heartbeat_for(host: RawHost, duration: float) -> list[Frame]:
+    """Send HEARTBEAT every 20 ms for ``duration`` [s]; the frames that came meanwhile."""
+    got: list[Frame] = []
+    end = time.monotonic() + duration
+    while time.monotonic() < end:
+        host.send(Msg.HEARTBEAT)
+        got += host.read(0.02)
+    return got

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from link_host import RawHost
+from link_host import RawHost, heartbeat_for, load_controller, request
 
 from rip_dash.emulator import EmulatorError, spawn
 from rip_dash.emulator.log import LOG_COLUMNS
@@ -256,3 +256,97 @@ def test_corrupted_bytes_are_counted_by_the_host_and_telemetry_goes_on():
     # 32 wire bytes a frame: about 27 % of frames have a flipped byte, and all of those are dropped
     assert len(tel) > 400 and errors > 0.1 * len(tel)
     assert host.decoder.lost >= errors * 0.8  # each dropped frame leaves a gap in seq
+
+
+# ------------------------------------------------ with the firmware's device, armed over the link
+
+HANGING = (0.0, math.pi, 0.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def swingup_set() -> bytes:
+    """The paper plant's LQR with swing-up, for a 1 ms, 4096-count, 10 V device, as set bytes."""
+    from rip_dash.design import design_all
+    from rip_dash.firmware.adapter import firmware_spec
+    from rip_dash.link.controller_set import encode_set
+    from rip_dash.simulate import SimSpec
+
+    sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING, duration=8.0)
+    return encode_set(firmware_spec(design_all(load_preset("paper")), sim, "lqr"))
+
+
+def _log_columns(path: Path) -> dict[str, np.ndarray]:
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    return {name: data[:, i] for i, name in enumerate(LOG_COLUMNS)}
+
+
+def _arm_and_balance(host: RawHost, data: bytes, retries: int = 1, part: int = 200) -> None:
+    """Load the set, arm it at rest, heartbeat until the device has balanced for 1 s."""
+    from rip_dash.link.protocol import LinkMode, unpack_body
+
+    assert load_controller(host, data, part=part, retries=retries)["answer"] == Msg.ACK
+    heartbeat_for(host, 0.1)  # 16 samples at rest
+    ans = request(host, Msg.ARM, retries=retries, what=0)
+    assert ans["answer"] == Msg.ACK or ans["reason"] == 15, ans  # 15: ARMED, an earlier copy armed it
+    end, balanced_since = time.monotonic() + 15.0, None
+    while time.monotonic() < end:
+        tel = [unpack_body(f)[1] for f in heartbeat_for(host, 0.05) if f.type == Msg.TELEMETRY]
+        modes = {t["mode"] for t in tel}
+        assert LinkMode.FAULT not in modes and LinkMode.OFF not in modes, tel[-1]
+        if modes == {LinkMode.BALANCE}:
+            balanced_since = balanced_since or time.monotonic()
+            if time.monotonic() - balanced_since > 1.0:
+                return
+        else:
+            balanced_since = None
+    raise AssertionError("the emulated rig did not swing up and balance within 15 s")
+
+
+def test_a_host_killed_mid_balance_leaves_0_v_within_the_watchdog_and_a_sample(tmp_path, swingup_set):
+    from rip_dash.link.protocol import Fault, LinkMode
+
+    log = tmp_path / "killed.csv"
+    with spawn(port="tcp://127.0.0.1:0", log=log) as served:
+        host = RawHost(served)
+        _hello(host)
+        _arm_and_balance(host, swingup_set)
+        host.close()  # the host dies: no DISARM, no more heartbeats
+        time.sleep(0.5)
+    col = _log_columns(log)
+    t, u, mode = col["t"], col["u"], col["mode"]
+    was = np.flatnonzero(col["host"] == 1)
+    t_gone = t[was[-1] + 1]  # the first sample that saw the host gone (its last frame came before)
+    before = (t > t_gone - 0.5) & (t < t_gone)
+    assert np.all(mode[before] == LinkMode.BALANCE) and np.any(u[before] != 0)  # it was balancing
+    tripped = t[np.flatnonzero(mode == LinkMode.FAULT)[0]]
+    assert t_gone + 0.1 - 0.025 <= tripped <= t_gone + 0.1 + 0.001  # heartbeats every 20 ms
+    assert np.all(u[t >= t_gone + 0.1 + 0.001] == 0.0)
+    assert np.all(col["faults"][t >= tripped].astype(int) & Fault.WATCHDOG)
+
+
+def test_one_percent_corruption_is_counted_on_both_sides_and_control_goes_on(tmp_path, swingup_set):
+    from rip_dash.link.protocol import LinkMode
+
+    log, err = tmp_path / "corrupt.csv", tmp_path / "stderr.txt"
+    with spawn(port="tcp://127.0.0.1:0", log=log, corrupt=0.01, seed=2, stderr=err) as served:
+        host = RawHost(served)
+        for _ in range(50):  # a HELLO or its INFO may be corrupted
+            host.send(Msg.HELLO)
+            if any(f.type == Msg.INFO for f in host.read(0.05)):
+                break
+        _arm_and_balance(host, swingup_set, retries=40, part=40)
+        frames = heartbeat_for(host, 2.0)
+        request(host, Msg.DISARM, retries=40)
+        host.close()
+    tel = [f for f in frames if f.type == Msg.TELEMETRY]
+    assert len(tel) > 1000  # 2 s at 1 kHz, less the corrupted ones
+    assert host.decoder.crc_errors + host.decoder.bad_frames > 100
+    summary = err.read_text().strip().splitlines()[-1]
+    crc, bad = (int(summary.split(f" {what}")[0].rsplit(" ", 1)[1]) for what in ("CRC errors", "bad frames"))
+    assert crc + bad > 10, summary  # the device counted the host's corrupted frames too
+    col = _log_columns(log)
+    armed = np.flatnonzero(col["mode"] != LinkMode.OFF)
+    modes = col["mode"][armed[0] : armed[-1] + 1]
+    assert set(modes) == {LinkMode.SWING, LinkMode.BALANCE} and np.all(col["faults"] == 0)
+    caught = np.flatnonzero(modes == LinkMode.BALANCE)[0]
+    assert np.all(modes[caught:] == LinkMode.BALANCE)  # no corrupted frame stopped the balance

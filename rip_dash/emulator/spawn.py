@@ -83,6 +83,7 @@ def spawn(
     duration: float | None = None,
     args: Sequence[str] = (),
     timeout: float = 60.0,
+    stderr: str | Path | None = None,
 ) -> Iterator[str]:
     """Start ``python -m rip_dash emulate`` and yield the port it serves; stop it on exit.
 
@@ -103,6 +104,9 @@ def spawn(
     timeout : float
         Seconds to wait for the ``serving`` line (the first start compiles the plant and builds the
         device: several seconds).
+    stderr : path, optional
+        A file for the emulator's stderr (its exit summary: samples, missed deadlines, the device's
+        frames, CRC errors, bad frames, lost, NAKs); default a temporary file.
 
     Yields
     ------
@@ -115,11 +119,11 @@ def spawn(
         The emulator refused its options (its one-line error) or did not serve within ``timeout``.
 
     The subprocess gets SIGTERM on exit (it flushes its log and exits 0), and is killed if it has
-    not ended within 10 s. Its stderr goes to a temporary file, quoted in an error.
+    not ended within 10 s. Its stderr's last line is quoted in an error.
     """
     argv = [sys.executable, "-m", "rip_dash", "emulate"]
     argv += _flags(preset, params_file, port, log, corrupt, seed, x0, duration) + list(args)
-    with tempfile.TemporaryFile() as err:
+    with open(stderr, "w+b") if stderr is not None else tempfile.TemporaryFile() as err:
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL)
         try:
             try:
