@@ -123,11 +123,18 @@ def load_controller(host: RawHost, data: bytes, part: int = 200, retries: int = 
     from rip_dash.link.protocol import crc16
 
     ans = request(host, Msg.CTRL_BEGIN, retries=retries, total=len(data), crc=crc16(data))
-    assert ans["answer"] == Msg.ACK, ans
+    assert ans["answer"] == Msg.ACK, ("begin", ans)
     for off in range(0, len(data), part):
         ans = request(host, Msg.CTRL_PART, data[off : off + part], retries=retries, offset=off)
-        assert ans["answer"] == Msg.ACK, ans
-    return request(host, Msg.CTRL_COMMIT, retries=retries)
+        assert ans["answer"] == Msg.ACK, (off, ans)
+    ans = request(host, Msg.CTRL_COMMIT, retries=retries)
+    if ans["answer"] == Msg.NAK and retries > 1:  # a resent commit: was an earlier copy applied?
+        for _ in range(retries):
+            host.send(Msg.HELLO)
+            infos = [f for f in host.read(0.1) if f.type == Msg.INFO]
+            if infos:
+                return {"answer": Msg.ACK if unpack_body(infos[0])[1]["flags"] & 1 else Msg.NAK}
+    return ans
 
 
 def heartbeat_for(host: RawHost, duration: float) -> list[Frame]:

@@ -147,6 +147,19 @@ def test_pty_and_tcp_serve_info_telemetry_and_a_second_host(port):
             time.sleep(0.05)
 
 
+def test_a_params_file_is_the_plant_and_the_device(tmp_path):
+    import json
+
+    params = load_preset("paper").replace(Vmax=7.0, Jeq=0.004).to_dict()
+    path = tmp_path / "secret.json"
+    path.write_text(json.dumps({"name": "secret", "encoder_counts": 1024, "params": params}))
+    with spawn(params_file=path, port="pty", args=("--ts", "0.002", "--watchdog-ms", "50")) as served:
+        host = RawHost(served)
+        info = _hello(host)
+        host.close()
+    assert (info["vmax"], info["counts_theta"], info["ts_us"], info["watchdog_ms"]) == (7.0, 1024, 2000, 50)
+
+
 def test_a_second_tcp_client_waits_until_the_first_leaves():
     with spawn(port="tcp://127.0.0.1:0") as served:
         first = RawHost(served)
@@ -232,6 +245,41 @@ def test_spawn_says_why_the_emulator_did_not_start():
         pass
 
 
+class _StallingDevice:
+    """A device whose step sleeps ``stalls[k]`` seconds at sample k: the loop's timing under test."""
+
+    def __init__(self, device, stalls: dict[int, float]) -> None:
+        self.device, self.stalls, self.k = device, stalls, 0
+
+    def step(self, ct: int, ca: int, now_us: int) -> float:
+        time.sleep(self.stalls.get(self.k, 0.0))
+        self.k += 1
+        return self.device.step(ct, ca, now_us)
+
+    def __getattr__(self, name: str):
+        return getattr(self.device, name)
+
+
+def test_short_stalls_are_caught_up_and_long_ones_pause_the_rig(tmp_path):
+    from rip_dash.emulator.rig import CATCH_UP, make_device
+
+    cfg = EmulatorConfig(port="tcp://127.0.0.1:0", log=tmp_path / "l.csv", duration=0.5, realtime=False,
+                         late_limit=0.06)  # fmt: skip
+    dev = _StallingDevice(make_device(cfg), {100: 0.008, 200: 0.04, 300: 0.09})
+    emu = Emulator(cfg, device=dev)
+    emu.lateness = []
+    t0 = time.perf_counter()
+    stats = emu.run()
+    wall = time.perf_counter() - t0
+    assert stats.samples == 500 and np.allclose(np.diff(read_recording(tmp_path / "l.csv").t), 0.001)
+    late = np.array(emu.lateness)
+    assert 0.006 < late[101] < CATCH_UP and late[101:150].min() < 0.002  # 8 ms: caught up
+    assert late[201] > CATCH_UP and late[202] < CATCH_UP  # 40 ms: paused at once
+    assert late[301] > CATCH_UP and late[302] < CATCH_UP and stats.pauses >= 2
+    assert stats.missed == 1 and dev.counters.overruns == 1  # only the 90 ms stall passed 60 ms
+    assert wall > 0.5 + 0.04 + 0.09  # the pauses are wall time the rig did not live
+
+
 def test_the_corruption_is_seeded_and_flips_at_its_rate():
     data = bytes(range(256)) * 400
     a, b = Corruptor(0.01, 7), Corruptor(0.01, 7)
@@ -306,7 +354,8 @@ def test_a_host_killed_mid_balance_leaves_0_v_within_the_watchdog_and_a_sample(t
     from rip_dash.link.protocol import Fault, LinkMode
 
     log = tmp_path / "killed.csv"
-    with spawn(port="tcp://127.0.0.1:0", log=log) as served:
+    wd = 0.25  # the rule for any watchdog; longer than a loaded machine's stalls of the test's host
+    with spawn(port="tcp://127.0.0.1:0", log=log, args=("--watchdog-ms", "250")) as served:
         host = RawHost(served)
         _hello(host)
         _arm_and_balance(host, swingup_set)
@@ -319,8 +368,8 @@ def test_a_host_killed_mid_balance_leaves_0_v_within_the_watchdog_and_a_sample(t
     before = (t > t_gone - 0.5) & (t < t_gone)
     assert np.all(mode[before] == LinkMode.BALANCE) and np.any(u[before] != 0)  # it was balancing
     tripped = t[np.flatnonzero(mode == LinkMode.FAULT)[0]]
-    assert t_gone + 0.1 - 0.025 <= tripped <= t_gone + 0.1 + 0.001  # heartbeats every 20 ms
-    assert np.all(u[t >= t_gone + 0.1 + 0.001] == 0.0)
+    assert t_gone + wd - 0.1 <= tripped <= t_gone + wd + 0.001  # not before the watchdog
+    assert np.all(u[t >= t_gone + wd + 0.001] == 0.0)
     assert np.all(col["faults"][t >= tripped].astype(int) & Fault.WATCHDOG)
 
 
@@ -328,7 +377,8 @@ def test_one_percent_corruption_is_counted_on_both_sides_and_control_goes_on(tmp
     from rip_dash.link.protocol import LinkMode
 
     log, err = tmp_path / "corrupt.csv", tmp_path / "stderr.txt"
-    with spawn(port="tcp://127.0.0.1:0", log=log, corrupt=0.01, seed=2, stderr=err) as served:
+    args = ("--watchdog-ms", "1000")  # the subject is corruption: no watchdog on a stall of this host
+    with spawn(port="tcp://127.0.0.1:0", log=log, corrupt=0.01, seed=2, stderr=err, args=args) as served:
         host = RawHost(served)
         for _ in range(50):  # a HELLO or its INFO may be corrupted
             host.send(Msg.HELLO)

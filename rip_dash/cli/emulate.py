@@ -92,7 +92,7 @@ def add_emulate_command(sub: Any) -> None:
         metavar="S",
         type=number,
         default=None,
-        help="a sample later than S [s] is a missed deadline (armed: an OVERRUN fault); default 0.01 "
+        help="a sample later than S [s] is a missed deadline (armed: an OVERRUN fault); default 0.25 "
         "or one period",
     )
     add_option(
@@ -171,7 +171,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     c = stats.device
     print(
         f"rip-dash emulate: {stats.samples} samples ({stats.samples * config.plant.ts:.3f} s), "
-        f"{stats.missed} missed deadlines (latest {stats.worst_late * 1e3:.2f} ms"
+        f"{stats.missed} missed deadlines, {stats.pauses} pauses (latest {stats.worst_late * 1e3:.2f} ms"
         f"{', real-time priority' if stats.realtime else ''}), {stats.hosts} host(s), "
         f"{stats.bytes_in} bytes in, {stats.bytes_out} out, {stats.flipped} flipped; device: "
         f"{c.frames} frames, {c.crc_errors} CRC errors, {c.bad_frames} bad frames, {c.lost} lost, "

@@ -14,13 +14,14 @@ board's timer as its sample interrupt sees it, so telemetry times are uniform), 
 arrive before sample ``k`` are stamped with the real time of their arrival but no later than
 ``k * ts_us``, so the device's clock never runs backwards.
 
-The plant's time is the sample count, not the wall clock: a late sample runs (and the loop
-catches up), so the emulated rig's physics and its device see exactly one sample per period
-however the host machine schedules the loop; only the link's delivery is late. A sample that
-starts more than ``late_limit`` after its deadline counts ``missed_deadline()`` (armed, the device
-latches ``OVERRUN``: the emulator is too late for the link to be trusted), once per stall: the
-samples that catch up after it are late too, and are not counted again. After a stall of more
-than :data:`MAX_CATCH_UP` (a suspended machine) the clock is moved on instead: the rig pauses.
+The plant's time is the sample count, not the wall clock. A sample up to :data:`CATCH_UP` late
+still runs and the loop catches up, so the rig's physics and its device see one sample per period
+however the machine schedules the loop (the host gets a short burst of telemetry). After a longer
+stall the clock moves on instead (``t0`` advances by the stall): the rig and its device's clock
+pause, so a stall of the emulator is never seen by the device as silence from the host (its
+watchdog) or as time passing. A sample more than ``late_limit`` late counts
+``missed_deadline()`` (armed, the device latches ``OVERRUN``), once per stall: the emulator did not
+keep real time, and the rig it shows was frozen that long.
 
 The loop asks for a real-time priority (``SCHED_FIFO``, :data:`FIFO_PRIORITY`) where the system
 grants it (``realtime``); measured on a loaded 2-core machine (load 2.3 to 3.2, 10 s at 1 kHz):
@@ -47,22 +48,23 @@ from rip_dash.emulator.serve import Corruptor, Transport, open_transport
 from rip_dash.firmware.device import Device, DeviceConfig, DeviceCounters
 
 __all__ = [
+    "CATCH_UP",
     "DEFAULT_LATE_LIMIT",
     "DEFAULT_THETA_LIMIT",
     "FIFO_PRIORITY",
-    "MAX_CATCH_UP",
     "Emulator",
     "EmulatorConfig",
     "EmulatorStats",
     "make_device",
 ]
 
-#: The lateness of a sample [s] beyond which the device is told it missed its deadline: ten periods
-#: at 1 kHz. A desktop's scheduler is late by a period several times a minute under load, which is
-#: the emulator's own timing, not the firmware's; 10 ms is a tenth of the default watchdog.
-DEFAULT_LATE_LIMIT = 0.01
-#: A stall [s] after which the clock moves on rather than catching up.
-MAX_CATCH_UP = 1.0
+#: The lateness of a sample [s] beyond which the device is told it missed its deadline. A desktop's
+#: scheduler is more than a period late many times a minute under load, and stalls of 100 ms were
+#: measured here (docs/emulator.md): the emulator's own timing, not the firmware's, which pausing
+#: hides from the device. Only a stall the host must have noticed as a frozen rig faults it.
+DEFAULT_LATE_LIMIT = 0.25
+#: The most a sample may be late [s] and be caught up; beyond it the clock moves on (a pause).
+CATCH_UP = 0.02
 #: ``SCHED_FIFO`` priority of the loop, where the system grants one (1 is the lowest).
 FIFO_PRIORITY = 10
 
@@ -167,12 +169,14 @@ def make_device(config: EmulatorConfig) -> Device:
 
 @dataclass
 class EmulatorStats:
-    """What a run did: samples, missed deadlines, the latest sample [s], whether it ran at a
+    """What a run did: samples, missed deadlines, pauses (stalls past :data:`CATCH_UP`), the
+    latest sample [s], whether it ran at a
     real-time priority, hosts served, bytes in and out, bytes flipped by the corruption, and what
     the device counted (frames, CRC errors...) at the end."""
 
     samples: int = 0
     missed: int = 0
+    pauses: int = 0
     worst_late: float = 0.0
     realtime: bool = False
     hosts: int = 0
@@ -207,6 +211,8 @@ class Emulator:
             self.transport.close()
             raise
         self.stats = EmulatorStats()
+        #: set to a list to have :meth:`run` append each sample's lateness [s] (benchmarks)
+        self.lateness: list[float] | None = None
         self._t0 = 0.0
 
     def _receive(self, stamp_us: int) -> None:
@@ -273,9 +279,12 @@ class Emulator:
                     self.stats.missed += 1
                     self.device.missed_deadline()
                 behind = late > p.ts and (behind or late > limit)
-                if late > MAX_CATCH_UP:  # the machine stopped (suspended?): the rig pauses
+                if late > CATCH_UP:  # a stall: the rig pauses rather than race through it
                     self._t0 += late
+                    self.stats.pauses += 1
                 self.stats.worst_late = max(self.stats.worst_late, late)
+                if self.lateness is not None:
+                    self.lateness.append(late)
                 self._sample(k)
                 self.stats.hosts = self.transport.connects
         self.stats.flipped = self._corrupt_in.flipped + self._corrupt_out.flipped
