@@ -5,15 +5,21 @@
  * Every sum is taken in the order of rip_dash/firmware/reference.py (acc = 0; acc += a[j] x[j]
  * over the states, then the two measurements, then the commanded voltage), so the double build
  * (-DRIP_F64) gives the reference's bits and the float build (the default, for FPUs without
- * double) the generated float32 rip_controller.c's. Angles [rad], voltages [V].
+ * double) the generated float32 rip_controller.c's. A zero coefficient's product is skipped, as
+ * the generated C leaves it out (adding 0 * x changes no finite sum but the sign of a zero).
+ * Angles [rad], voltages [V].
  * C99, no allocation, no library beyond <math.h> and <stdint.h>. */
 #ifndef RIP_CORE_H
 #define RIP_CORE_H
 
 #include <stdint.h>
 
-#ifndef RIP_MAX_NC
+#ifndef RIP_MAX_NC /* at most 8: the nonzero masks are bytes */
+#ifdef __AVR__
+#define RIP_MAX_NC 4 /* an ATmega328P's 2 KB of RAM */
+#else
 #define RIP_MAX_NC 8 /* most compensator states a rip_params_t holds */
+#endif
 #endif
 
 #ifdef RIP_F64
@@ -64,6 +70,8 @@ typedef struct {
     uint8_t reset[RIP_MAX_NC];
     int8_t catch_copy[RIP_MAX_NC];
     rip_real sw[11]; /* c, b, mr2, d, mu, Er, amax, kc, kd, a_m, b_m (SI units) */
+    /* bit j of a row's mask: its coefficient j is not zero (the step skips zero products) */
+    uint8_t A_nz[RIP_MAX_NC], B_nz[RIP_MAX_NC], C_nz, D_nz, Ce_nz[4], De_nz[4];
 } rip_params_t;
 
 typedef struct {
