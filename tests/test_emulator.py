@@ -133,6 +133,14 @@ def test_pty_and_tcp_serve_info_telemetry_and_a_second_host(port):
     with spawn(preset="qube-servo-2", port=port) as served:
         assert served.startswith("/dev/") if port == "pty" else served.startswith("tcp://127.0.0.1:")
         assert not served.endswith(":0")
+        if port == "pty":  # raw: a host that sets nothing gets no echo, no line editing, no CR/LF mapping
+            import termios
+
+            fd = os.open(served, os.O_RDWR | os.O_NOCTTY)
+            iflag, oflag, _, lflag = termios.tcgetattr(fd)[:4]
+            os.close(fd)
+            assert lflag & (termios.ECHO | termios.ICANON | termios.ISIG) == 0
+            assert iflag & (termios.ICRNL | termios.IXON) == 0 and oflag & termios.OPOST == 0
         for _ in range(2):  # the second host comes after the first has left
             host = RawHost(served)
             try:
@@ -400,3 +408,54 @@ def test_one_percent_corruption_is_counted_on_both_sides_and_control_goes_on(tmp
     assert set(modes) == {LinkMode.SWING, LinkMode.BALANCE} and np.all(col["faults"] == 0)
     caught = np.flatnonzero(modes == LinkMode.BALANCE)[0]
     assert np.all(modes[caught:] == LinkMode.BALANCE)  # no corrupted frame stopped the balance
+
+
+def _play_open_loop(host: RawHost, volts: np.ndarray, capacity: int = 256) -> None:
+    """Stream ``volts`` with OL_DATA (48 a frame), arm open loop, keep the buffer filled, wait the end."""
+    from rip_dash.link.protocol import LinkMode, unpack_body
+
+    sent, ol_left, armed = 0, 0, False
+    end = time.monotonic() + volts.size * 0.001 + 10.0
+    while time.monotonic() < end:
+        while sent < volts.size and ol_left + 48 <= capacity - 16:
+            chunk = volts[sent : sent + 48].astype("<f4").tobytes()
+            assert request(host, Msg.OL_DATA, chunk, index=sent)["answer"] == Msg.ACK
+            sent, ol_left = min(sent + 48, volts.size), ol_left + min(48, volts.size - sent)
+        if not armed:
+            heartbeat_for(host, 0.05)
+            assert request(host, Msg.ARM, what=1)["answer"] == Msg.ACK
+            armed = True
+        tel = [unpack_body(f)[1] for f in heartbeat_for(host, 0.02) if f.type == Msg.TELEMETRY]
+        if tel:
+            ol_left = tel[-1]["ol_left"]
+            if sent == volts.size and tel[-1]["mode"] == LinkMode.OFF:
+                return
+            assert tel[-1]["mode"] == LinkMode.OPEN_LOOP, tel[-1]
+    raise AssertionError("the open-loop experiment did not end")
+
+
+def test_identify_fits_the_secret_plant_from_the_emulators_log(tmp_path):
+    """An open-loop experiment played over the link: the log's angles and voltages are the plant's."""
+    import json
+
+    from rip_dash.identify import identify
+    from rip_dash.link.protocol import LinkMode
+    from rip_dash.recording import Recording
+
+    paper = load_preset("paper")
+    secret = paper.replace(Jeq=paper.Jeq * 1.15, Beq=paper.Beq * 0.85)
+    path, log = tmp_path / "secret.json", tmp_path / "ol.csv"
+    path.write_text(json.dumps({"params": secret.to_dict()}))
+    volts = np.repeat(np.tile([1.5, -1.5], 6), 200)  # steps of +-1.5 V, 0.2 s each: 2.4 s
+    with spawn(params_file=path, log=log, args=("--watchdog-ms", "1000")) as served:
+        host = RawHost(served)
+        _hello(host)
+        _play_open_loop(host, volts)
+        host.close()
+    col = _log_columns(log)
+    k = np.flatnonzero(col["mode"] == LinkMode.OPEN_LOOP)
+    assert k.size == volts.size and np.array_equal(col["u"][k], volts.astype(np.float32))
+    rows = slice(k[0], k[-1] + 1)
+    rec = Recording(t=col["t"][rows], theta=col["theta"][rows], alpha=col["alpha"][rows], u=col["u"][rows])
+    res = identify(rec, ("Jeq", "Beq"), paper)
+    assert abs(res.fitted["Jeq"] / secret.Jeq - 1) < 0.02 and abs(res.fitted["Beq"] / secret.Beq - 1) < 0.02
