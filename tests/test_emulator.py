@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -460,3 +461,20 @@ def test_identify_fits_the_secret_plant_from_the_emulators_log(tmp_path):
     rec = Recording(t=col["t"][rows], theta=col["theta"][rows], alpha=col["alpha"][rows], u=col["u"][rows])
     res = identify(rec, ("Jeq", "Beq"), paper)
     assert abs(res.fitted["Jeq"] / secret.Jeq - 1) < 0.02 and abs(res.fitted["Beq"] / secret.Beq - 1) < 0.02
+
+
+def test_an_emulator_does_not_outlive_the_process_that_spawned_it():
+    code = (
+        "import os; from rip_dash.emulator import spawn\n"
+        "with spawn() as port:\n"
+        "    print(port, flush=True); os._exit(0)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120
+    )
+    port = proc.stdout.strip()
+    assert port.startswith("tcp://127.0.0.1:"), proc.stderr
+    time.sleep(1.0)
+    host, p = port[len("tcp://") :].rsplit(":", 1)
+    with pytest.raises(ConnectionRefusedError):
+        socket.create_connection((host, int(p)), timeout=2).close()

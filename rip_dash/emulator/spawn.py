@@ -46,6 +46,17 @@ def _flags(
     return argv
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies (Linux ``PR_SET_PDEATHSIG``), so a
+    killed test run leaves no emulator behind; elsewhere nothing."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _serving_line(proc: subprocess.Popen, timeout: float) -> str:
     """The port of the child's first stdout line ``serving PORT``; EmulatorError if none comes."""
     assert proc.stdout is not None
@@ -119,12 +130,16 @@ def spawn(
         The emulator refused its options (its one-line error) or did not serve within ``timeout``.
 
     The subprocess gets SIGTERM on exit (it flushes its log and exits 0), and is killed if it has
-    not ended within 10 s. Its stderr's last line is quoted in an error.
+    not ended within 10 s; on Linux it also gets SIGTERM if the thread that spawned it dies first
+    (so a killed test run leaves no emulator behind). Its stderr's last line is quoted in an error.
     """
     argv = [sys.executable, "-m", "rip_dash", "emulate"]
     argv += _flags(preset, params_file, port, log, corrupt, seed, x0, duration) + list(args)
     with open(stderr, "w+b") if stderr is not None else tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        )  # fmt: skip
         try:
             try:
                 served = _serving_line(proc, timeout)
