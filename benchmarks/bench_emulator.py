@@ -1,12 +1,13 @@
 """The emulator's timing: how late its samples run, with and without the real-time priority.
 
 Runs ``rip-dash emulate``'s loop in this process for ``--seconds`` at 1 kHz with a host streaming
-telemetry over TCP (a thread that sends HELLO and a heartbeat every 20 ms and reads everything),
+telemetry over TCP (another process that sends HELLO and a heartbeat every 20 ms and reads
+everything),
 alternating the normal scheduler and ``SCHED_FIFO`` ``--repeat`` times, and reports per run the
 lateness of the samples (p50, p99, p99.9, max [µs]), the samples more than 1 ms late, the missed
-deadlines (later than the 10 ms limit, once per stall) and the loop's CPU share (process time over
-wall time, the host thread included). The ratio line compares the two schedulers measured in the
-same run.
+deadlines (later than the default limit, once per stall), the pauses (stalls past 20 ms) and the
+loop's CPU: its process time over wall time, and per sample [µs]. The ratio line compares the
+two schedulers measured in the same run.
 
     PYTHONPATH=$PWD python benchmarks/bench_emulator.py --seconds 10 --repeat 2
 """
@@ -14,8 +15,10 @@ same run.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import multiprocessing.sharedctypes
+import multiprocessing.synchronize
 import socket
-import threading
 import time
 
 import numpy as np
@@ -25,7 +28,10 @@ from rip_dash.emulator.rig import Emulator, EmulatorConfig
 from rip_dash.link.protocol import Frame, FrameDecoder, Msg, encode_frame
 
 
-def _host(port: str, stop: threading.Event, decoder: FrameDecoder) -> None:
+def _host(
+    port: str, stop: multiprocessing.synchronize.Event, frames: multiprocessing.sharedctypes.Synchronized
+) -> None:
+    decoder = FrameDecoder()
     host, p = port[len("tcp://") :].rsplit(":", 1)
     s = socket.create_connection((host, int(p)))
     s.settimeout(0.02)
@@ -41,6 +47,7 @@ def _host(port: str, stop: threading.Event, decoder: FrameDecoder) -> None:
             except TimeoutError:
                 break
     s.close()
+    frames.value = decoder.frames
 
 
 def run(seconds: float, realtime: bool) -> dict[str, float]:
@@ -48,18 +55,21 @@ def run(seconds: float, realtime: bool) -> dict[str, float]:
                                   realtime=realtime))  # fmt: skip
     lates: list[float] = []
     emu.lateness = lates
-    stop, dec = threading.Event(), FrameDecoder()
-    th = threading.Thread(target=_host, args=(emu.port, stop, dec), daemon=True)
+    stop, frames = multiprocessing.Event(), multiprocessing.Value("q", 0)
+    th = multiprocessing.Process(target=_host, args=(emu.port, stop, frames), daemon=True)
     th.start()
     c0, w0 = time.process_time(), time.perf_counter()
     stats = emu.run()
-    cpu = (time.process_time() - c0) / (time.perf_counter() - w0)
+    cpu_s, wall = time.process_time() - c0, time.perf_counter() - w0
+    cpu = cpu_s / wall
     stop.set()
     th.join()
     a = np.array(lates) * 1e6
     p50, p99, p999, mx = np.percentile(a, [50, 99, 99.9, 100])
     return {"p50": p50, "p99": p99, "p99.9": p999, "max": mx, "over_1ms": float((a > 1000).sum()),
-            "missed": stats.missed, "cpu": cpu, "frames": dec.frames, "granted": stats.realtime}  # fmt: skip
+            "missed": stats.missed, "pauses": stats.pauses, "cpu": cpu, "frames": frames.value,
+            "us_per_sample": cpu_s / max(stats.samples, 1) * 1e6,
+            "granted": stats.realtime}  # fmt: skip
 
 
 def main() -> None:
@@ -75,7 +85,8 @@ def main() -> None:
             print(
                 f"{'SCHED_FIFO' if rt else 'normal    '} granted={r['granted']!s:5} late p50 {r['p50']:6.0f} "
                 f"p99 {r['p99']:7.0f} p99.9 {r['p99.9']:7.0f} max {r['max']:7.0f} us; >1 ms: "
-                f"{r['over_1ms']:5.0f}; missed {r['missed']:.0f}; CPU {100 * r['cpu']:4.1f} %; "
+                f"{r['over_1ms']:5.0f}; missed {r['missed']:.0f}, pauses {r['pauses']:.0f}; CPU "
+                f"{100 * r['cpu']:4.1f} % ({r['us_per_sample']:.0f} us a sample); "
                 f"telemetry frames {r['frames']:.0f}",
                 flush=True,
             )
