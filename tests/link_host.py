@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import termios
 import time
 import tty
 
@@ -34,7 +35,7 @@ class RawHost:
                     if time.monotonic() > end:
                         raise
                     time.sleep(0.01)
-            tty.setraw(self._fd)
+            tty.setraw(self._fd, termios.TCSANOW)  # not TCSAFLUSH: a host sees what is queued
 
     def fileno(self) -> int:
         return self._sock.fileno() if self._sock is not None else self._fd

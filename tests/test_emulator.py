@@ -142,18 +142,24 @@ def test_pty_and_tcp_serve_info_telemetry_and_a_second_host(port):
             os.close(fd)
             assert lflag & (termios.ECHO | termios.ICANON | termios.ISIG) == 0
             assert iflag & (termios.ICRNL | termios.IXON) == 0 and oflag & termios.OPOST == 0
+        last_t = None
         for _ in range(2):  # the second host comes after the first has left
             host = RawHost(served)
             try:
+                first = host.read(0.05) or host.read(0.5)
+                if last_t is not None:  # nothing the first host left unread: all sent after it left
+                    assert first and (first[0].t_us - last_t) & 0xFFFFFFFF > 250_000
                 info = _hello(host)
                 assert (info["ts_us"], info["counts_theta"], info["counts_alpha"]) == (1000, 2048, 2048)
                 assert info["vmax"] == 15.0 and info["watchdog_ms"] == 100
                 tel = [f for f in host.read(0.3) if f.type == Msg.TELEMETRY]
                 assert len(tel) > 150  # about 300 at 1 kHz
                 assert host.decoder.crc_errors == 0 and host.decoder.bad_frames == 0
+                last_t = tel[-1].t_us
+                time.sleep(0.1)  # then leaves with 0.1 s of telemetry unread
             finally:
                 host.close()
-            time.sleep(0.05)
+            time.sleep(0.3)
 
 
 def test_a_params_file_is_the_plant_and_the_device(tmp_path):

@@ -5,8 +5,8 @@ Both transports are non-blocking and hold one host at a time:
 * :class:`PtyTransport` (``--port pty``): ``os.openpty`` in raw mode; the host opens the slave's
   path (``/dev/pts/N``) as a serial port. The emulator does not keep the slave open itself, so it
   sees when the host has it open (reading the master fails with ``EIO`` when nobody has), drops
-  what it would send to nobody (a UART with no listener) and serves the next host that opens the
-  path.
+  what it would send to nobody (a UART with no listener), flushes what the last host left unread,
+  and serves the next host that opens the path.
 * :class:`TcpTransport` (``--port tcp://127.0.0.1:PORT``, 0 for any free port): one client at a
   time; a second client waits in the listen queue until the first leaves, then is served
   (a reconnecting host). Only 127.0.0.1 / localhost is served.
@@ -115,6 +115,18 @@ class PtyTransport(Transport):
         if not self.connected:
             self.connected, self.connects = True, self.connects + 1
         return data
+
+    def _hang_up(self) -> None:
+        if self.connected:  # drop what the host left unread, or the next host would read it first
+            try:
+                fd = os.open(self.name, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+                try:
+                    termios.tcflush(fd, termios.TCIFLUSH)
+                finally:
+                    os.close(fd)
+            except OSError:
+                pass
+        super()._hang_up()
 
     def wait_fd(self) -> int | None:
         return self._master if self.connected else None  # with no host the master is always readable
