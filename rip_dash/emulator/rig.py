@@ -210,6 +210,8 @@ class Emulator:
         except EmulatorError:
             self.transport.close()
             raise
+        gc.collect()  # here, before the port is printed: it takes 0.1 to 0.5 s
+        gc.freeze()  # what start-up made is never collected: no long collection in the loop
         self.stats = EmulatorStats()
         #: set to a list to have :meth:`run` append each sample's lateness [s] (benchmarks)
         self.lateness: list[float] | None = None
@@ -266,8 +268,6 @@ class Emulator:
         n = None if self.config.duration is None else max(1, round(self.config.duration / p.ts))
         limit = self.config.late_limit
         behind = False  # in a stall already counted, until a sample is on time again
-        gc.collect()
-        gc.freeze()  # what start-up made is never collected: no long collection in the loop
         with contextlib.ExitStack() as stack:
             stack.callback(self.close)
             self.stats.realtime = stack.enter_context(_realtime_priority(self.config.realtime))
