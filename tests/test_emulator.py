@@ -293,7 +293,7 @@ def test_short_stalls_are_caught_up_and_long_ones_pause_the_rig(tmp_path):
     assert late[201] > CATCH_UP and late[202] < CATCH_UP  # 40 ms: paused at once
     assert late[301] > CATCH_UP and late[302] < CATCH_UP and stats.pauses >= 2
     assert stats.missed == 1 and dev.counters.overruns == 1  # only the 90 ms stall passed 60 ms
-    assert wall > 0.5 + 0.04 + 0.09  # the pauses are wall time the rig did not live
+    assert wall > 0.5 + 0.035 + 0.085  # the pauses (each a stall less a period) the rig did not live
 
 
 def test_the_corruption_is_seeded_and_flips_at_its_rate():
