@@ -484,3 +484,15 @@ def test_an_emulator_does_not_outlive_the_process_that_spawned_it():
     host, p = port[len("tcp://") :].rsplit(":", 1)
     with pytest.raises(ConnectionRefusedError):
         socket.create_connection((host, int(p)), timeout=2).close()
+
+
+def test_an_export_file_brings_its_scenarios_counts(tmp_path, capsys):
+    from rip_dash.cli import main
+
+    path = tmp_path / "export.json"
+    assert main(["export", "--format", "json", "--preset", "qube-servo-2", "-o", str(path)]) == 0
+    with spawn(params_file=path) as served:
+        host = RawHost(served)
+        info = _hello(host)
+        host.close()
+    assert (info["counts_theta"], info["counts_alpha"], info["vmax"]) == (2048, 2048, 15.0)

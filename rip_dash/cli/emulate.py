@@ -113,12 +113,12 @@ def _plant_config(args: argparse.Namespace) -> Any:
     if args.params is not None:
         inp = read_params_file(args.params)
         params = inp.params
-        if inp.sim is not None:
-            model = inp.sim.model
         try:
-            counts = preset_info(args.params).encoder_counts
+            counts = preset_info(args.params).encoder_counts  # a preset file's encoder_counts
         except ValueError:
             counts = DEFAULT_ENCODER_COUNTS
+        if inp.sim is not None:  # an export: its scenario's model and counts
+            model, counts = inp.sim.model, inp.sim.counts
     else:
         name = args.preset if args.preset is not None else "paper"
         params, counts = load_preset(name), preset_info(name).encoder_counts
