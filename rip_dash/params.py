@@ -303,6 +303,12 @@ class PresetInfo:
         file, a name of :data:`rip_dash.design.estimator_spec.ESTIMATORS`, checked where it
         is used): ``'true'`` (the exact state, the paper's idealisation) when the file does
         not say; the rig presets name ``'kalman'``.
+    filter_hz : float
+        The cutoff of its filtered derivative [Hz] (``"filter_hz"`` in the file, > 0; 10,
+        Quanser's, when the file does not say): the derivative estimator's, and the swing-up's
+        with the observer and the Kalman filter. ``qube-servo-2`` says 25: its small pendulum
+        swings up with no estimator at 10 or 15 Hz, and with every one from 25 Hz
+        (``tests/test_rigs.py``).
     """
 
     name: str
@@ -311,6 +317,7 @@ class PresetInfo:
     encoder_counts: int
     params: PlantParams
     estimator: str = "true"
+    filter_hz: float = 10.0
 
 
 def preset_info(name_or_path: str | Path = "paper") -> PresetInfo:
@@ -330,6 +337,9 @@ def preset_info(name_or_path: str | Path = "paper") -> PresetInfo:
     estimator = meta.get("estimator", "true")
     if not isinstance(estimator, str):
         raise ParamError(f"preset {label!r}: estimator must be a name, got {estimator!r}")
+    filter_hz = meta.get("filter_hz", 10.0)
+    if isinstance(filter_hz, bool) or not isinstance(filter_hz, int | float) or not 0 < filter_hz < math.inf:
+        raise ParamError(f"preset {label!r}: filter_hz must be a number of Hz > 0, got {filter_hz!r}")
     source = meta.get("source", ())
     if isinstance(source, dict):
         source = (source,)
@@ -340,6 +350,7 @@ def preset_info(name_or_path: str | Path = "paper") -> PresetInfo:
         encoder_counts=counts,
         params=params,
         estimator=estimator,
+        filter_hz=float(filter_hz),
     )
 
 

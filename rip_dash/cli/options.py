@@ -530,8 +530,9 @@ def read_inputs(args: argparse.Namespace) -> Inputs:
 
 
 def sim_spec(args: argparse.Namespace, base: SimSpec | None, preset: str) -> SimSpec:
-    """The scenario: ``base`` (or the defaults, with a built-in preset's encoder counts and
-    estimator) and the options (``--estimator`` and its inputs among them, where the command has them)."""
+    """The scenario: ``base`` (or the defaults, with a built-in preset's encoder counts,
+    estimator and derivative cutoff) and the options (``--estimator`` and its inputs among them,
+    where the command has them)."""
     from rip_dash.simulate import SimSpec  # numba kernel: only when needed
 
     changes = {
@@ -542,7 +543,7 @@ def sim_spec(args: argparse.Namespace, base: SimSpec | None, preset: str) -> Sim
     if base is None:
         if preset in PRESETS:
             info = preset_info(preset)
-            base = SimSpec(counts=info.encoder_counts, estimator=info.estimator)
+            base = SimSpec(counts=info.encoder_counts, estimator=info.estimator, filter_hz=info.filter_hz)
         else:
             base = SimSpec()
     spec = base

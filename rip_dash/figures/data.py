@@ -20,7 +20,16 @@ from rip_dash.design import Designs
 if TYPE_CHECKING:  # the simulator loads numba: not needed to read a result
     from rip_dash.simulate import SimResult
 
-__all__ = ["COLORS", "LABELS", "STORED_STYLES", "bode_data", "locus_data", "s_plane_data", "signal_of"]
+__all__ = [
+    "COLORS",
+    "LABELS",
+    "STORED_STYLES",
+    "bode_data",
+    "locus_data",
+    "rate_estimate",
+    "s_plane_data",
+    "signal_of",
+]
 
 #: Line and marker colours per controller: the registry's (:data:`rip_dash.controllers.COLOURS`).
 COLORS: dict[str, str] = COLOURS
@@ -40,7 +49,8 @@ STORED_STYLES: tuple[tuple[str, tuple[int, ...]], ...] = (
 
 
 def signal_of(run: SimResult, key: str) -> np.ndarray:
-    """One signal of a run in display units.
+    """One signal of a run in display units: ``alpha``, ``theta`` [deg], ``V`` [V], and the
+    pendulum's rate ``alpha_dot`` and its estimate ``alpha_dot_hat`` [rad/s].
 
     ``alpha`` is shifted by a whole number of turns so that it ends within
     (-180, 180] degrees: a swing-up then reads as a continuous curve from
@@ -48,11 +58,28 @@ def signal_of(run: SimResult, key: str) -> np.ndarray:
     """
     if key == "V":
         return run.u
+    if key == "alpha_dot":
+        return run.x[:, 3]
+    if key == "alpha_dot_hat":
+        return rate_estimate(run)[:, 1]
     if key == "theta":
         return np.degrees(run.x[:, 0])
     alpha = run.x[:, 1]
     turns = np.round(alpha[-1] / (2.0 * math.pi)) if alpha.size else 0.0
     return np.degrees(alpha - 2.0 * math.pi * turns)
+
+
+def rate_estimate(run: SimResult) -> np.ndarray:
+    """The rates the run's controller used, ``[theta_dot_hat, alpha_dot_hat]`` per sample [rad/s].
+
+    The simulation's ``rate_estimate`` (its estimator's output; the exact rates with the
+    ``'true'`` estimator), or NaN where a result has none (a run from before the kernel
+    recorded it).
+    """
+    est = getattr(run, "rate_estimate", None)
+    if est is None:
+        return np.full((run.t.size, 2), np.nan)
+    return np.asarray(est, dtype=float)
 
 
 def _aligned(groups: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:

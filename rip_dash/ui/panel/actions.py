@@ -33,6 +33,7 @@ from rip_dash.ui.panel.files import (
 )
 from rip_dash.ui.panel.panel import ControlPanel
 from rip_dash.ui.panel.values import (
+    DEFAULT_FILTER_HZ,
     check_value,
     control_ranges,
     default_values,
@@ -76,6 +77,8 @@ class Setup:
     params: PlantParams  # the preset's (or a loaded file's) plant; Vmax comes from the widgets
     tap: tuple[float, float] | None = None  # (time [s], size [rad/s]) of a tap on the pendulum
     counts: int = DEFAULT_ENCODER_COUNTS  # the preset's (or a loaded file's) encoder counts/rev
+    estimator: str = "true"  # the preset's (or a loaded file's) estimator, which a reset restores
+    filter_hz: float = DEFAULT_FILTER_HZ  # and its derivative filter's cutoff [Hz]
 
 
 class Actions:
@@ -151,10 +154,15 @@ class Actions:
             }
         )
         panel.report_rejections_to(show_error)
-        if setup.preset in PRESETS:  # the starting preset's encoders and slider ranges
-            setup.counts = preset_info(setup.preset).encoder_counts
-            if panel.values().get("counts") != setup.counts:
-                panel.apply({"counts": setup.counts})
+        if setup.preset in PRESETS:  # the starting preset's encoders, estimator and slider ranges
+            info = preset_info(setup.preset)
+            setup.counts, setup.estimator = info.encoder_counts, info.estimator
+            setup.filter_hz = info.filter_hz
+            now = panel.values()
+            start = {"counts": setup.counts, "estimator": setup.estimator, "filter_hz": setup.filter_hz}
+            changes = {k: v for k, v in start.items() if now.get(k) != v}
+            if changes:
+                panel.apply(changes)
         self._follow_plant(setup.params)
 
     def dispatch(self, action: str, event: Any = None) -> bool:
@@ -200,7 +208,8 @@ class Actions:
     def reset(self) -> None:
         """Every input back to the defaults of the current plant (the preset's or a loaded file's)."""
         try:
-            self.panel.apply(default_values(self.setup.params, self.setup.counts))
+            s = self.setup
+            self.panel.apply(default_values(s.params, s.counts, estimator=s.estimator, filter_hz=s.filter_hz))
         except RipDashError as exc:  # a plant whose swing-up defaults cannot be computed
             self._show_error(str(exc))
 
@@ -236,23 +245,30 @@ class Actions:
         except RipDashError as exc:
             self._show_error(str(exc))
             return
-        self.use_plant(name, info.params, info.encoder_counts)
+        self.use_plant(name, info.params, info.encoder_counts, estimator=(info.estimator, info.filter_hz))
 
-    def use_plant(self, label: str, params: PlantParams, counts: int) -> bool:
+    def use_plant(
+        self, label: str, params: PlantParams, counts: int, *, estimator: tuple[str, float] | None = None
+    ) -> bool:
         """Make ``params`` the session's plant as choosing a preset does (the Rig tab's fitted plant).
 
         The rig is redrawn; the plant's inputs (the Plant folder), its design defaults (every
         controller redesigned on it, the swing-up scaled to it) and its encoders ``counts``
         are applied, the slider ranges follow it; the scenario and the loop's sampling stay.
-        ``label`` names it in the page and in exports. False (and a message) if its design
-        defaults cannot be computed.
+        ``label`` names it in the page and in exports. A built-in preset also gives its
+        ``estimator``, ``(name, filter_hz [Hz])`` (:class:`rip_dash.params.PresetInfo`), which
+        the Estimator folder takes; a fitted or loaded plant leaves the estimator as it is.
+        False (and a message) if its design defaults cannot be computed.
         """
+        name, hz = estimator if estimator is not None else (None, None)
         try:
-            values = preset_values(params, counts)
+            values = preset_values(params, counts, estimator=name, filter_hz=hz)
         except RipDashError as exc:
             self._show_error(str(exc))
             return False
         self.setup.preset, self.setup.params, self.setup.counts = label, params, counts
+        if name is not None and hz is not None:
+            self.setup.estimator, self.setup.filter_hz = name, hz
         self.panel.show_plant(label, params, self._offer(label, params, counts))
         self.rig.set_lengths(params.r, params.L)
         self.panel.apply(values)
@@ -282,6 +298,7 @@ class Actions:
         try:
             self.setup.preset, self.setup.params, self.setup.tap = preset, params, None
             self.setup.counts = sim.counts
+            self.setup.estimator, self.setup.filter_hz = sim.estimator_name, sim.filter_hz
             self.panel.show_plant(preset, params, self._offer(preset, params, sim.counts))
             self.rig.set_lengths(params.r, params.L)
             self.panel.apply(values_from_specs(params, design, sim))

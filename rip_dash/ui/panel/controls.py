@@ -19,6 +19,7 @@ from typing import Literal
 
 from rip_dash.controllers import LABELS
 from rip_dash.design import MAX_DELAY_SAMPLES, DesignSpec
+from rip_dash.design.estimator_spec import ESTIMATORS
 from rip_dash.simulate import SimSpec
 
 __all__ = [
@@ -26,6 +27,8 @@ __all__ = [
     "CONTROLS",
     "CONTROL_BY_NAME",
     "DESIGN_FIELDS",
+    "ESTIMATOR_CHOICES",
+    "ESTIMATOR_INPUTS",
     "PLANT_CONTROLS",
     "SCALED_CONTROLS",
     "SCENARIOS",
@@ -36,6 +39,15 @@ __all__ = [
 
 #: The stabilisers compared, in display order, with their display names (the registry's).
 CONTROLLERS: dict[str, str] = dict(LABELS)
+
+#: The estimators offered, in display order (the engine's names).
+ESTIMATOR_CHOICES: tuple[str, ...] = ESTIMATORS
+#: Which estimator reads each estimator control (the others hide it).
+ESTIMATOR_INPUTS: dict[str, frozenset[str]] = {
+    "filter_hz": frozenset({"derivative", "observer", "kalman"}),
+    "observer_speed": frozenset({"observer"}),
+    "process_noise": frozenset({"kalman"}),
+}
 
 #: Scenario names shown in the page.
 SCENARIOS: dict[str, str] = {
@@ -291,6 +303,42 @@ CONTROLS: tuple[Control, ...] = (
         "their gains then act on the last d commanded voltages too.",
         "Sampling",
         integer=True,
+    ),
+    # the estimator of the FSF/LQR state (its choice is a dropdown of the panel)
+    Control(
+        "filter_hz",
+        "f_c (derivative filter) [Hz]",
+        1.0,
+        100.0,
+        0.5,
+        "Cutoff of the filtered derivative of the measured angles: the derivative estimator's, and the "
+        "swing-up's with the observer and the Kalman filter (and the PID's on quantised encoders).",
+        "Estimator",
+        target="sim",
+    ),
+    Control(
+        "observer_speed",
+        "observer speed [× closed loop]",
+        0.5,
+        10.0,
+        0.1,
+        "How many times faster than the closed-loop poles the observer's poles are (z_obs = z_cl^speed).",
+        "Estimator",
+        target="sim",
+    ),
+    Control(
+        "process_noise",
+        "Q_w (process noise) [V²]",
+        -6.0,
+        2.0,
+        0.05,
+        "Variance of the input disturbance the Kalman filter assumes, per sample; must be > 0. Larger: "
+        "the filter trusts the encoders more (faster, noisier estimate).",
+        "Estimator",
+        "log",
+        target="sim",
+        minimum=0.0,
+        exclusive_minimum=True,
     ),
     # scenario
     Control("theta0", "θ0 [°]", -90.0, 90.0, 0.5, "Initial arm angle.", "Scenario", target="x0", scale=_DEG),

@@ -30,7 +30,15 @@ from typing import Any
 import viser
 
 from rip_dash.params import PRESETS, PlantParams
-from rip_dash.ui.panel.controls import CONTROL_BY_NAME, CONTROLLERS, SCENARIOS, Control
+from rip_dash.ui.panel.controls import (
+    CONTROL_BY_NAME,
+    CONTROLLERS,
+    ESTIMATOR_CHOICES,
+    ESTIMATOR_INPUTS,
+    SCENARIOS,
+    Control,
+)
+from rip_dash.ui.panel.values import measurement_noise_markdown
 from rip_dash.ui.panel.weight_box import NORMALISE_AFTER, WeightBox, fit_slider
 from rip_dash.ui.web.layout import tab_icon
 
@@ -44,7 +52,7 @@ _SHOWN_CHARS = 40  # a refused dropdown value is quoted at most this long in the
 
 #: The tabs of the left panel built here, and the folders of controls in each.
 TABS: tuple[tuple[str, Any, tuple[str, ...]], ...] = (
-    ("Design", viser.Icon.ADJUSTMENTS, ("FSF", "LQR", "PID", "Sampling")),
+    ("Design", viser.Icon.ADJUSTMENTS, ("FSF", "LQR", "PID", "Sampling", "Estimator")),
     ("Swing-up", viser.Icon.ROTATE, ()),
     ("Scenario", viser.Icon.PLAYER_PLAY, ()),
 )
@@ -116,6 +124,9 @@ class ControlPanel:
                 if label == "Design":
                     for folder in folders:
                         with gui.add_folder(folder):
+                            if folder == "Estimator":
+                                self._build_estimator(defaults)
+                                continue
                             self._build_controls(folder, defaults)
                             if folder == "Sampling":
                                 self.discrete = gui.add_checkbox(
@@ -158,6 +169,20 @@ class ControlPanel:
             )
         handle.on_update(lambda e: self._changed(name, e))
         self.inputs[name] = handle
+
+    def _build_estimator(self, defaults: Mapping[str, Any]) -> None:
+        """The Estimator folder: the choice, the inputs the chosen one reads, its measurement noise."""
+        self.estimator = self._add_choice(
+            "estimator",
+            ESTIMATOR_CHOICES,
+            str(defaults.get("estimator", "true")),
+            hint="What gives the FSF/LQR its state: true (the exact state, a simulation's idealisation), "
+            "derivative (the angles' filtered derivatives), observer (Luenberger) or kalman (steady-state "
+            "Kalman filter), each from the measured angles at T_fb.",
+        )
+        self._build_controls("Estimator", defaults)
+        self.noise_md = self.gui.add_markdown(measurement_noise_markdown(defaults))
+        self._show_estimator(self._choices["estimator"])
 
     def _build_scenario(
         self, defaults: Mapping[str, Any], preset: str, params: PlantParams, on_reset: Callable[[], None]
@@ -212,6 +237,7 @@ class ControlPanel:
             for name, handle in self.inputs.items():
                 values[name] = self.weights[name].value if name in self.weights else handle.value
             values["model"] = self._choices["model"]
+            values["estimator"] = self._choices["estimator"]
             values["quantize"] = self.quantize.value
             values["discrete"] = self.discrete.value
             values["uniform_rod"] = self.uniform_rod.value
@@ -255,6 +281,11 @@ class ControlPanel:
                     handle.value = float(value)
             if "model" in values:
                 self.model.value = values["model"]
+            if "estimator" in values:
+                self.estimator.value = values["estimator"]
+                self._show_estimator(values["estimator"])
+            if {"counts", "noise_std"} & values.keys():
+                self._show_noise()
             if "quantize" in values:
                 self.quantize.value = bool(values["quantize"])
             if "discrete" in values:
@@ -327,7 +358,25 @@ class ControlPanel:
             counts = self.inputs["counts"].value
             if isinstance(counts, int | float) and math.isfinite(counts) and counts == round(counts):
                 self.quantize.label = encoder_label(counts)
+        if name in ("counts", "noise_std"):
+            self._show_noise()
         self._on_change(name, event.client is not None)
+
+    def _show_estimator(self, name: str) -> None:
+        """Show the inputs estimator ``name`` reads, and hide the others."""
+        with self._lock:
+            for control, readers in ESTIMATOR_INPUTS.items():
+                if control in self.weights:
+                    self.weights[control].visible = name in readers
+                elif control in self.inputs:
+                    self.inputs[control].visible = name in readers
+            self.noise_md.visible = name == "kalman"
+
+    def _show_noise(self) -> None:
+        """The Kalman filter's measurement noise for the current encoders and noise σ (read-only)."""
+        with self._lock:
+            values = {n: self.inputs[n].value for n in ("counts", "noise_std") if n in self.inputs}
+            self.noise_md.content = measurement_noise_markdown(values)
 
     def _on_rod(self, event: Any) -> None:
         with self._lock:
@@ -379,7 +428,10 @@ class ControlPanel:
                 self._choices[name] = value
         if message is not None:
             self._reject(" ".join(message.split()))
-        elif changed or event.client is None:
+            return
+        if name == "estimator":
+            self._show_estimator(value)
+        if changed or event.client is None:
             self._on_change(name, event.client is not None)
 
     def _set_weight(self, name: str, value: float) -> None:

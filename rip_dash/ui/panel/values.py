@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from rip_dash.design import DesignSpec, default_design
+from rip_dash.design.estimator_spec import EstimatorSpec
+from rip_dash.design.estimators import measurement_variance
 from rip_dash.errors import RipDashError
 from rip_dash.params import DEFAULT_ENCODER_COUNTS, PlantParams, suggested_range
 from rip_dash.simulate import SimSpec
@@ -35,54 +37,84 @@ from rip_dash.ui.panel.controls import (
 )
 
 __all__ = [
+    "DEFAULT_FILTER_HZ",
     "ControlValueError",
     "check_value",
     "control_ranges",
     "default_values",
+    "measurement_noise_markdown",
     "preset_values",
     "specs_from_values",
     "values_from_specs",
 ]
 
 _X0_NAMES = ("theta0", "alpha0", "thetadot0", "alphadot0")
+#: The derivative filter's cutoff unless a preset says [Hz] (the engine's default).
+DEFAULT_FILTER_HZ: float = EstimatorSpec().filter_hz
 
 
-def default_values(params: PlantParams | None = None, counts: int = DEFAULT_ENCODER_COUNTS) -> dict[str, Any]:
+def default_values(
+    params: PlantParams | None = None,
+    counts: int = DEFAULT_ENCODER_COUNTS,
+    *,
+    estimator: str = "true",
+    filter_hz: float = DEFAULT_FILTER_HZ,
+) -> dict[str, Any]:
     """Values of every control for the engine's defaults and ``params``.
 
     The design inputs are :func:`rip_dash.design.default_design` of the plant (the
-    swing-up scaled to it), the encoder resolution ``counts`` [counts/rev].
+    swing-up scaled to it), the encoder resolution ``counts`` [counts/rev], the
+    estimator ``estimator`` (a preset's: :attr:`rip_dash.params.PresetInfo.estimator`)
+    with the derivative filter's cutoff ``filter_hz`` [Hz] and the engine's other
+    estimator defaults.
 
     Returns
     -------
     dict
         ``{control name: value in displayed units}`` plus the non-numeric
-        choices ``scenario``, ``model``, ``quantize``, ``discrete``,
+        choices ``scenario``, ``model``, ``estimator``, ``quantize``, ``discrete``,
         ``uniform_rod`` and ``show_*``.
 
     Raises
     ------
     DesignError
         If the plant is so extreme that its swing-up defaults cannot be computed.
+    SimError
+        An unknown ``estimator`` or a ``filter_hz`` that is not > 0.
     """
     params = PlantParams() if params is None else params
-    values = values_from_specs(params, default_design(params), SimSpec(counts=counts))
+    sim = SimSpec(counts=counts, estimator=estimator, filter_hz=filter_hz)
+    values = values_from_specs(params, default_design(params), sim)
     values["tap"] = 3.0
     for key in CONTROLLERS:
         values[f"show_{key}"] = True
     return values
 
 
-def preset_values(params: PlantParams, counts: int = DEFAULT_ENCODER_COUNTS) -> dict[str, Any]:
-    """What choosing a plant changes: its parameters, its design defaults and its encoders.
+def preset_values(
+    params: PlantParams,
+    counts: int = DEFAULT_ENCODER_COUNTS,
+    *,
+    estimator: str | None = None,
+    filter_hz: float | None = None,
+) -> dict[str, Any]:
+    """What choosing a plant changes: its parameters, its design defaults and its encoders,
+    and a preset's own ``estimator`` and derivative cutoff ``filter_hz`` [Hz] when given.
 
-    The scenario (initial state, duration, noise, model, the encoders and gains toggles)
-    and the loop's sampling (``ts_fb``, ``delay_samples``: the user's controller, not the
-    plant) are left as they are.
+    The scenario (initial state, duration, noise, model, the encoders and gains toggles),
+    the loop's sampling (``ts_fb``, ``delay_samples``: the user's controller, not the
+    plant) and, unless given, the estimator are left as they are.
     """
-    values = default_values(params, counts)
+    values = default_values(
+        params,
+        counts,
+        estimator="true" if estimator is None else estimator,
+        filter_hz=DEFAULT_FILTER_HZ if filter_hz is None else filter_hz,
+    )
     keep = {c.name for c in CONTROLS if c.target in ("design", "plant") and c.folder != "Sampling"}
     keep |= {"uniform_rod", "counts"}
+    keep |= {"estimator"} if estimator is not None else set()
+    keep |= {"filter_hz"} if filter_hz is not None else set()
     return {k: v for k, v in values.items() if k in keep}
 
 
@@ -159,6 +191,9 @@ def values_from_specs(params: PlantParams, design: DesignSpec, sim: SimSpec) -> 
     values["model"] = sim.model
     values["quantize"] = bool(sim.quantize)
     values["scenario"] = "swingup" if sim.swingup else "balance"
+    values["estimator"] = sim.estimator_name  # None's own choice made explicit: the same run
+    for name in ("filter_hz", "observer_speed", "process_noise"):
+        values[name] = float(getattr(sim, name))
     return {k: v for k, v in values.items() if k in CONTROL_BY_NAME or not isinstance(v, float)}
 
 
@@ -239,5 +274,30 @@ def specs_from_values(
         sim_changes["noise_std"] = float(values.get("noise_std", 0.0)) * CONTROL_BY_NAME["noise_std"].scale
     if "quantize" in SIM_FIELDS:
         sim_changes["quantize"] = bool(values.get("quantize", False))
+    sim_changes["estimator"] = values.get("estimator")  # absent: None, the loop before estimators
+    for name in ("filter_hz", "observer_speed", "process_noise"):
+        if name in values:
+            sim_changes[name] = float(values[name])
     sim = SimSpec().replace(**sim_changes)
     return plant, design, sim
+
+
+def measurement_noise_markdown(values: Mapping[str, Any]) -> str:
+    """The Kalman filter's measurement noise for these control values, one read-only line.
+
+    It is derived, not chosen: per angle ``r = quantum^2 / 12 + noise^2`` [rad^2] for the
+    encoders' ``counts`` (whether or not the run quantises) and the noise σ
+    (:func:`rip_dash.design.estimators.measurement_variance`, the engine's own figure).
+    """
+    try:
+        given = values.get("counts", DEFAULT_ENCODER_COUNTS)
+        counts = int(round(check_value(CONTROL_BY_NAME["counts"], given)))
+        noise = check_value(CONTROL_BY_NAME["noise_std"], values.get("noise_std", 0.0))
+        r = measurement_variance(counts, noise * CONTROL_BY_NAME["noise_std"].scale)
+    except RipDashError as exc:
+        return f"**Measurement noise** (derived): — ({exc})"
+    return (
+        f"**Measurement noise** (derived, per angle): r = {r:.3g} rad², "
+        f"σ = {math.degrees(math.sqrt(r)):.3g}° "
+        f"(encoders {counts}/rev, noise σ {noise:g}°)"
+    )

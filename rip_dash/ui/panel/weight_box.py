@@ -135,6 +135,16 @@ class WeightBox:
         self.text.disabled = disabled
         self.slider.disabled = disabled
 
+    @property
+    def visible(self) -> bool:
+        """Whether the box and its slider are shown."""
+        return bool(self.text.visible)
+
+    @visible.setter
+    def visible(self, visible: bool) -> None:
+        self.text.visible = visible
+        self.slider.visible = visible
+
     def close(self) -> None:
         """Cancel a pending rewrite or report (the tab has gone); later typing starts none."""
         with self._lock:

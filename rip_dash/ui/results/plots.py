@@ -21,11 +21,14 @@ from rip_dash.ui.panel.controls import CONTROLLERS
 
 __all__ = [
     "COLORS",
+    "ESTIMATE_TITLE",
     "MAX_POINTS",
     "SIGNALS",
     "RunSignals",
     "bode_data",
     "bode_series",
+    "estimate_data",
+    "estimate_series",
     "locus_data",
     "locus_series",
     "nice_range",
@@ -194,6 +197,40 @@ def time_series(
             {"label": label, "stroke": color, "width": 1.5, "dash": dash, "points": {"show": False}}
         )
     return tuple(series)
+
+
+#: The estimate plot: the state-feedback controllers, each as its true and estimated alpha_dot.
+ESTIMATE_TITLE = "Pendulum rate α̇: true (solid) and estimated (dashed) [rad/s]"
+
+
+def estimate_series() -> tuple[dict[str, Any], ...]:
+    """uPlot series of the estimate plot: per FSF/LQR run, ``α̇`` solid then its estimate dashed."""
+    series: list[dict[str, Any]] = [{"label": "t [s]"}]
+    for c in STATE_FEEDBACK:
+        name = CONTROLLERS[c]
+        series.append({"label": f"{name} α̇", "stroke": COLORS[c], "width": 2, "points": {"show": False}})
+        series.append(
+            {
+                "label": f"{name} α̇ estimate",
+                "stroke": COLORS[c],
+                "width": 1.5,
+                "dash": (5, 3),
+                "points": {"show": False},
+            }
+        )
+    return tuple(series)
+
+
+def estimate_data(
+    t: np.ndarray, runs: Mapping[str, SimResult | None]
+) -> tuple[tuple[np.ndarray, ...], tuple[float, float]]:
+    """``(t, FSF α̇, FSF estimate, LQR α̇, LQR estimate)`` on the grid ``t`` [rad/s] and its
+    :func:`nice_range`; a controller absent from ``runs`` (hidden, not simulated) is NaN."""
+    columns: list[np.ndarray] = [t]
+    for c in STATE_FEEDBACK:
+        for key in ("alpha_dot", "alpha_dot_hat"):
+            columns.append(_on_grid(t, runs.get(c), key))
+    return tuple(columns), nice_range(columns[1:])
 
 
 def time_axes(key: str) -> tuple[dict[str, Any], ...]:

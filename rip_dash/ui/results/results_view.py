@@ -102,6 +102,16 @@ class ResponsesView:
                 legend={"live": False},
             )
         gui.add_markdown("Dashed, faded: the setting before your last change.")
+        #: the estimator's view: true and estimated alpha_dot of the FSF and LQR runs
+        self.estimate = gui.add_uplot(
+            plots.estimate_data(t, {})[0],
+            plots.estimate_series(),
+            title=plots.ESTIMATE_TITLE,
+            axes=({"label": "t [s]"}, {"label": "α̇ [rad/s]", "size": 50}),
+            scales={"x": {"time": False}},
+            aspect=2.2,
+            legend={"live": False},
+        )
 
     def show_runs(
         self,
@@ -125,6 +135,9 @@ class ResponsesView:
             put(handle, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
             put(handle, "data", data)
         self._stored = stored
+        data, y_range = plots.estimate_data(t, shown)
+        put(self.estimate, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
+        put(self.estimate, "data", data)
 
 
 class AnalysisView:
