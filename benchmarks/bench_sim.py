@@ -196,15 +196,20 @@ def kernel_before_after(record: np.ndarray, controller: str, repeat: int) -> dic
     def buffers():
         return np.empty((n + 1, 4)), np.empty(n + 1), np.empty(n + 1, dtype=np.int8), np.empty(MAX_CATCHES)
 
+    R = np.empty((n + 1, 2))  # the new kernel also records the estimated rates
+
+    def after(rec, noise, X, U, M, C, friction):
+        return closed_loop(rec, noise, X, U, M, R, C, friction)
+
     outs = {}
-    for name, fn, rec in (("before", _kernel_before.closed_loop, old), ("after", closed_loop, record)):
+    for name, fn, rec in (("before", _kernel_before.closed_loop, old), ("after", after, record)):
         X, U, M, C = buffers()
         m, _, _ = fn(rec, noise, X, U, M, C, None)  # compiles (or loads from numba's cache)
         outs[name] = (X[:m], U[:m])
     diff = max(float(np.max(np.abs(outs["before"][i] - outs["after"][i]))) for i in (0, 1))
     times: dict[str, list[float]] = {"before": [], "after": []}
     X, U, M, C = buffers()
-    runs = (("before", _kernel_before.closed_loop, old), ("after", closed_loop, record))
+    runs = (("before", _kernel_before.closed_loop, old), ("after", after, record))
     for i in range(repeat):
         for name, fn, rec in runs if i % 2 == 0 else runs[::-1]:
             t0 = time.perf_counter()

@@ -256,7 +256,7 @@ def restart(cs, xc, cphase, off_last, alw, alm):
 
 
 @njit(**_PART)
-def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw):
+def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, est1):
     """The compensator's sample, every ``comp_every`` samples (``V`` held between them).
 
     The mode's voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates
@@ -265,8 +265,10 @@ def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw):
     state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]`` estimate (``xn``
     scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the filter at ``y[0]``
     and the initial rates); ``off_last`` is ``wrap(alpha) - alpha`` at its last sample, whose
-    change by a turn shifts the state (:mod:`rip_dash.design.compensator`).
-    Returns ``(V, cphase, off_last)``.
+    change by a turn shifts the state (:mod:`rip_dash.design.compensator`). ``est0, est1`` are
+    the rates [rad/s] the controller read at its last sample (the compensator's estimate, or in
+    a swing on the filter the filter's), held between its samples.
+    Returns ``(V, cphase, off_last, est0, est1)``.
     """
     nc, f = cs.comp_n, MAX_COMP_STATES
     if k == 0:
@@ -300,10 +302,11 @@ def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw):
             V = 0.0
         V = min(max(V, -cs.Vmax), cs.Vmax)
         compensator_update(xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_E, thm, alw, V - u)
+        est0, est1 = r0, r1
     cphase += 1
     if cphase == cs.comp_every:
         cphase = 0
-    return V, cphase, off_last
+    return V, cphase, off_last, est0, est1
 
 
 @njit(**_PART)
@@ -363,14 +366,17 @@ def diverged(thd, ald):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
-def closed_loop(record, noise, X, U, M, catches, friction):
+def closed_loop(record, noise, X, U, M, R, catches, friction):
     """Integrate the closed loop described by ``record[0]`` (a :data:`KERNEL_RECORD`).
 
     ``noise`` (n + 1, 2) is added to the measured angles, or (1, 2): none. ``friction``
     is the record's ``Tc`` [N m] when it is > 0, else ``None``: numba compiles the kernel
     once per case and prunes the branch not taken, so a frictionless run pays nothing for
     the stick/slip switch (``rip_dash.model.stick_slip_step``). Writes
-    ``X, U, M`` (n + 1 rows) and ``catches``; returns (samples written, status, catches).
+    ``X, U, M`` (n + 1 rows), ``R`` (n + 1, 2) the rates the controller estimated
+    ``[theta_dot_hat, alpha_dot_hat]`` [rad/s] (the compensator's estimate as last read, or
+    :func:`measure`'s rates: exact, or the filtered derivative) and ``catches``; returns
+    (samples written, status, catches).
     The controller is the record's compensator (``comp``, a :class:`Comp`: the PID, or state
     feedback on an estimator), or state feedback on the exact state (``Comp.NONE``, ``law``
     a :class:`rip_dash.controllers.Law`), with the swing-up, the catch and saturation.
@@ -401,6 +407,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     beta = cs.rate_beta
     thm_prev, alm_prev = th, al  # measurement memory
     vth, val = thd, ald
+    est0, est1 = thd, ald  # the compensator's estimated rates, held between its samples
     V = 0.0
     ncatch = 0
     mode = initial_mode(law, al, swing, cin, cout)
@@ -428,7 +435,9 @@ def closed_loop(record, noise, X, U, M, catches, friction):
                 fphase = 0  # the exact-state law starts afresh
                 cphase, off_last = restart(cs, xc, cphase, off_last, alw, alm)
         if comp == Comp.ALWAYS or (comp == Comp.BALANCE and mode == Mode.BALANCE):
-            V, cphase, off_last = compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw)
+            V, cphase, off_last, est0, est1 = compensated(
+                cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, est1
+            )
         elif mode == Mode.BALANCE:  # Law.STATE_FEEDBACK on the exact rates
             V, fphase = state_feedback_law(
                 V, k, thm, alw, vth, val, K, Kpast, npast, hist, nhist, fb_every, fphase
@@ -441,6 +450,10 @@ def closed_loop(record, noise, X, U, M, catches, friction):
         V = min(max(V, -vmax), vmax)
         Va = delay_line(k, V, hist, nhist, delay)  # applied
         X[k, 0], X[k, 1], X[k, 2], X[k, 3] = th, al, thd, ald
+        if comp == Comp.ALWAYS:  # the estimator's rates, as the controller last read them
+            R[k, 0], R[k, 1] = est0, est1
+        else:  # the rates of measure(): exact, or the filtered derivative the law reads
+            R[k, 0], R[k, 1] = vth, val
         U[k] = Va
         M[k] = mode
         if k == n:

@@ -325,7 +325,11 @@ class SimResult:
     before); ``mode[k]`` is a
     :class:`Mode` value (it indexes :data:`MODE_NAMES`). ``status`` is ``'ok'``
     or ``'diverged'`` (the run then ends early, at the last finite state).
-    ``balanced`` says whether the run ends in balance mode.
+    ``balanced`` says whether the run ends in balance mode. ``rate_estimate[k]`` is the
+    controller's estimate of ``[theta_dot, alpha_dot]`` at ``t[k]`` [rad/s]: its estimator's
+    (as last read, held between the controller's samples), the filtered derivative where that
+    is what the law reads (the PID, the swing-up of ``observer`` and ``kalman``), or the exact
+    rates (``'true'``, unquantised).
     """
 
     t: np.ndarray  # (N,) [s]
@@ -335,6 +339,7 @@ class SimResult:
     status: str
     catch_times: tuple[float, ...]
     spec: SimSpec
+    rate_estimate: np.ndarray  # (N, 2) [rad/s]
 
     @property
     def balanced(self) -> bool:
@@ -686,12 +691,13 @@ def run_kernel(record: np.ndarray, spec: SimSpec) -> SimResult:
     X = np.empty((n + 1, 4))
     U = np.empty(n + 1)
     M = np.empty(n + 1, dtype=np.int8)
+    R = np.empty((n + 1, 2))
     catches = np.empty(MAX_CATCHES)
     Tc = float(record["Tc"][0])
     # the ahead-of-time kernel (no numba) when built, else numba's, loaded by the first run
     from rip_dash.kernel_aot import closed_loop
 
-    m, status, ncatch = closed_loop(record, noise, X, U, M, catches, Tc if Tc > 0.0 else None)
+    m, status, ncatch = closed_loop(record, noise, X, U, M, R, catches, Tc if Tc > 0.0 else None)
     return SimResult(
         t=np.arange(m) * dt,
         x=X[:m],
@@ -700,6 +706,7 @@ def run_kernel(record: np.ndarray, spec: SimSpec) -> SimResult:
         status="ok" if status == Status.OK else "diverged",
         catch_times=tuple(catches[: min(ncatch, MAX_CATCHES)]),
         spec=spec,
+        rate_estimate=R[:m],
     )
 
 

@@ -83,13 +83,14 @@ def _one(records, j, noise, noisy, F, I, alpha_tol, rate_tol, band, tail):
     X = np.empty((n + 1, 4))
     U = np.empty(n + 1)
     M = np.empty(n + 1, dtype=np.int8)
+    R = np.empty((n + 1, 2))  # the estimated rates (unread here)
     catches = np.empty(MAX_CATCHES)
     nz = noise[j, : n + 1] if noisy[j] else noise[j, :1]
     tc = rec[0].Tc  # as run_kernel: the friction case is chosen by type (None: no stick/slip)
     if tc > 0.0:
-        m, status, _ = closed_loop(rec, nz, X, U, M, catches, tc)
+        m, status, _ = closed_loop(rec, nz, X, U, M, R, catches, tc)
     else:
-        m, status, _ = closed_loop(rec, nz, X, U, M, catches, None)
+        m, status, _ = closed_loop(rec, nz, X, U, M, R, catches, None)
     peak = 0.0
     catch_t = math.nan
     for k in range(m):
