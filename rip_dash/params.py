@@ -308,7 +308,7 @@ class PresetInfo:
         Quanser's, when the file does not say): the derivative estimator's, and the swing-up's
         with the observer and the Kalman filter. ``qube-servo-2`` says 25: its small pendulum
         swings up with no estimator at 10 or 15 Hz, and with every one from 25 Hz
-        (``tests/test_rigs.py``).
+        (``tests/test_estimator_presets.py``).
     """
 
     name: str

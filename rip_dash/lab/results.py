@@ -67,6 +67,10 @@ SIM_NAMES: tuple[str, ...] = (
     "delay",
     "counts",
     "discrete",
+    "estimator",
+    "filter_hz",
+    "observer_speed",
+    "process_noise",
 )
 #: Command-line option names that differ from the export's: ``--r`` is the LQR's R, ``--noise``.
 ALIASES: dict[str, str] = {"r": "R", "noise": "noise_std"}

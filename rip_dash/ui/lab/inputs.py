@@ -49,7 +49,7 @@ _WIDGETS: dict[str, tuple[str, ...]] = {
     "swingup": ("scenario",),
     "params": (*PLANT_CONTROLS, "uniform_rod", "preset"),
 }
-_CHOICES = ("scenario", "preset", "model", "quantize", "discrete", "uniform_rod")
+_CHOICES = ("scenario", "preset", "model", "estimator", "quantize", "discrete", "uniform_rod")
 
 
 def step_state(lab: Lab, k: int) -> tuple[str, Any, Any, Any]:

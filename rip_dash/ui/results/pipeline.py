@@ -28,6 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from typing import Any, Protocol
 
+from rip_dash.controllers import STATE_FEEDBACK
 from rip_dash.errors import RipDashError
 from rip_dash.params import PlantParams
 from rip_dash.simulate import SimResult, SimSpec
@@ -39,13 +40,28 @@ from rip_dash.ui.results.results_view import ResultsView
 from rip_dash.ui.results.state import Results
 from rip_dash.ui.web.worker import Worker
 
-__all__ = ["INTERNAL_ERROR", "POSE_QUIET", "Comparison", "Inputs", "Pipeline", "RunFollower"]
+__all__ = ["INTERNAL_ERROR", "POSE_QUIET", "Comparison", "Inputs", "Pipeline", "RunFollower", "refused_loop"]
 
 POSE_QUIET = 0.07
 """Results wait until no scene message was sent for this long [s] (see the module's docstring)."""
 
 INTERNAL_ERROR = "internal error while recomputing (see the server log)"
 """The status line when a cycle raised something other than bad input."""
+
+
+def refused_loop(results: Results) -> str | None:
+    """Why the engine refused to simulate a state-feedback controller (FSF, LQR), or None.
+
+    The FSF/LQR loop is what the Sampling and Estimator folders set: an estimator the engine
+    cannot design (an observer whose poles alias past Nyquist, an unobservable plant) or a
+    delay it cannot carry is bad input, shown as one line with the last good results kept, as
+    any other bad value. A PID that cannot take the scenario's delay stays a warning beside
+    the other runs (:func:`rip_dash.evaluation.compute`).
+    """
+    for key in STATE_FEEDBACK:
+        if key not in results.runs and key in results.problems:
+            return results.problems[key]
+    return None
 
 
 class Inputs(Protocol):
@@ -169,6 +185,10 @@ class Pipeline:
             results = self._compute(plant, design, sim, tap=tap)
         except RipDashError as exc:
             self.show_error(str(exc))
+            return
+        refused = refused_loop(results)
+        if refused is not None:  # bad input to the FSF/LQR loop (its estimator): keep the last good
+            self.show_error(refused)
             return
         self.error = None
         comparison = self._comparison()
