@@ -62,7 +62,7 @@ def test_default_values_reproduce_engine_defaults() -> None:
 
     params, design, sim = cv.specs_from_values(cv.default_values(), PlantParams())
     assert design == DesignSpec()
-    assert sim == SimSpec()
+    assert sim == SimSpec(estimator="true")  # the Estimator folder names the paper's: the same run
     assert params == PlantParams()
 
 

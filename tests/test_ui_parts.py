@@ -397,7 +397,7 @@ def test_a_stopped_pipeline_ends_its_wait_for_a_quiet_scene_and_publishes_nothin
 
     def compute(*args, **kwargs):
         computed.set()
-        return SimpleNamespace()
+        return SimpleNamespace(runs={}, problems={})  # what a cycle reads before its wait
 
     pipeline = Pipeline(
         _FakeInputs(),

@@ -42,8 +42,7 @@ if TYPE_CHECKING:
     from rip_dash.design import Compensator, Designs
     from rip_dash.simulate import SimSpec
 
-__all__ = [
-    "SWING_ON_FILTER",
+__all__ = [  # and SWING_ON_FILTER, the simulation's (module __getattr__)
     "compensator_fields",
     "firmware_compensator",
     "firmware_estimator",
@@ -51,11 +50,18 @@ __all__ = [
 ]
 
 _TURN = 2.0 * math.pi
-#: Estimators whose swing-up reads a filtered derivative (``filter_hz``) running beside them, and
-#: which restart from its state at each catch: the model-based ones, whose upright linearisation
-#: misleads the swing (measured: on its own estimates the observer never caught, on the paper
-#: preset nor in the kernel branch's 12 rig cases). The kernel branch's ``SWING_ON_FILTER``.
-SWING_ON_FILTER: frozenset[str] = frozenset({"observer", "kalman"})
+
+
+def __getattr__(name: str) -> Any:
+    """``SWING_ON_FILTER`` is the simulation's (:data:`rip_dash.simulate.SWING_ON_FILTER`): the
+    estimators whose swing-up reads a filtered derivative (``filter_hz``) running beside them,
+    and which restart from its state at each catch. Looked up when asked for, so importing the
+    adapter (``rip-dash export``) does not load the numba kernel."""
+    if name == "SWING_ON_FILTER":
+        from rip_dash.simulate import SWING_ON_FILTER
+
+        return SWING_ON_FILTER
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def firmware_estimator(sim: SimSpec, spec: EstimatorSpec | None = None) -> EstimatorSpec:
@@ -251,7 +257,7 @@ def firmware_spec(
     """
     from rip_dash.design.compensator import state_feedback_compensator
     from rip_dash.design.estimators import estimator as design_estimator
-    from rip_dash.simulate import kernel_constants
+    from rip_dash.simulate import SWING_ON_FILTER, kernel_constants
 
     if not (math.isfinite(theta_limit_deg) and 0 < theta_limit_deg <= 3600):
         raise FirmwareError(f"--theta-limit-deg must be in (0, 3600], not {theta_limit_deg!r}")

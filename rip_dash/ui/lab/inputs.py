@@ -71,6 +71,8 @@ def shown_already(panel: Any, plant: Any, preset: str, params: Any, design: Any,
     would only resend every widget's value: a tab's connect in a lab's first step)."""
     if panel.preset_name != preset:
         return False
+    if sim.estimator is None:  # the panel names the estimator None resolves to: the same run
+        sim = sim.replace(estimator=sim.estimator_name)
     try:
         return specs_from_values(panel.values(), plant) == (params, design, sim)
     except RipDashError:  # a value the engine refuses: apply the step's
