@@ -92,8 +92,10 @@ class RunCache:
     the same as before, and so is every run of a tab that still shows the defaults.
     A run is a pure function of what :func:`rip_dash.simulate.simulate` hands its
     kernel: the plant, the scenario (controller included), the controller's own
-    gain vector (FSF, LQR) and the PID and swing-up constants, so those are the key;
-    no other part of the designs (another controller's gains, analysis data) enters.
+    gain vectors (FSF, LQR: the continuous one, whose poles an estimator is designed from,
+    and the discrete one when the scenario runs it) and the sample period ``ts_fb`` they
+    run at, and the PID and swing-up constants, so those are the key; no other part of
+    the designs (another controller's gains, analysis data) enters.
     ``tests/test_load.py`` checks cached against fresh results.
     """
 
@@ -108,13 +110,15 @@ class RunCache:
     def key(designs: Designs, sim: SimSpec) -> tuple[Any, ...]:
         pid, su = designs.pid, designs.swingup
         info = REGISTRY.get(sim.controller)
-        gains = (
-            getattr(designs, info.design).K if info is not None and info.law is Law.STATE_FEEDBACK else None
-        )
+        gains: tuple[Any, ...] = ()
+        if info is not None and info.law is Law.STATE_FEEDBACK:
+            gains = (designs.spec.ts_fb, np.asarray(getattr(designs, info.design).K, dtype=float).tobytes())
+            if sim.discrete and designs.discrete is not None and info.discrete is not None:
+                gains += (np.asarray(getattr(designs.discrete, info.discrete).K, dtype=float).tobytes(),)
         return (
             designs.params,
             sim,
-            None if gains is None else np.asarray(gains, dtype=float).tobytes(),
+            gains,
             (pid.ts, pid.Ki, pid.za, pid.zb, pid.Ko, pid.zc),
             tuple(getattr(su, f.name) for f in fields(su) if not isinstance(getattr(su, f.name), np.ndarray)),
         )

@@ -230,3 +230,23 @@ def test_the_estimate_plot_follows_each_cycle(session: Session) -> None:
     lqr = session.results.runs["lqr"]
     assert np.allclose(after[4], np.interp(after[0], lqr.t, lqr.rate_estimate[:, 1]), equal_nan=True)
     assert not np.allclose(after[3], after[4])  # the derivative of quantised angles is not the rate
+
+
+def test_a_run_at_another_sample_period_is_not_served_from_the_cache() -> None:
+    """The run cache's key holds ``ts_fb`` and the discrete gains: the continuous FSF gains are the
+    same at 10 and 20 ms, their runs are not (the observer at 10x is refused at 20 ms only)."""
+    from rip_dash.design import design_all
+    from rip_dash.simulate import simulate
+
+    params = load_preset("paper")
+    base = cv.default_values(params) | {"estimator": "observer", "observer_speed": 10.0}
+    at_10 = compute(*cv.specs_from_values(base | {"ts_fb": 10.0}, params))
+    assert "fsf" in at_10.runs
+    at_20 = compute(*cv.specs_from_values(base | {"ts_fb": 20.0}, params))
+    assert "fsf" not in at_20.runs and "Nyquist" in at_20.problems["fsf"]
+    for discrete in (False, True):
+        values = cv.default_values(params) | {"discrete": discrete, "delay_samples": 1.0}
+        for ts in (10.0, 20.0):
+            plant, design, sim = cv.specs_from_values(values | {"ts_fb": ts}, params)
+            fresh = simulate(design_all(plant, design), sim.replace(controller="lqr"))
+            assert np.array_equal(compute(plant, design, sim).runs["lqr"].x, fresh.x), (discrete, ts)
