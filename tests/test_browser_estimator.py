@@ -43,7 +43,7 @@ def page(browser: Browser, app: DashApp) -> Iterator[Page]:
         "() => window.__viserTestpoints && window.__viserTestpoints.rendererInfo.render.frame > 0",
         timeout=60_000,
     )
-    p.get_by_text("Pendulum rate α̇").first.wait_for()
+    p.get_by_text("Pendulum angle α [°]").first.wait_for()
     p.get_by_role("button", name="Pause").click()  # the test needs no animation
     yield p
     p.close()
@@ -78,8 +78,10 @@ def _plot_changes(page: Page, before: object) -> object:
 
 
 def test_kalman_estimate_plotted_and_a_refused_observer_keeps_the_last_good(page: Page) -> None:
-    assert not page.evaluate(_ESTIMATED_JS)  # 'true' on the paper preset: the estimate is the rate
+    # 'true' on the paper preset: the estimate would be the rate itself, and the plot is hidden
+    expect(page.get_by_text("Pendulum rate α̇")).to_be_hidden()
     _choose(page, "estimator", "kalman")
+    expect(page.get_by_text("Pendulum rate α̇").first).to_be_visible()
     expect(page.get_by_text("Measurement noise").first).to_be_visible()
     page.wait_for_function(_ESTIMATED_JS, timeout=60_000)
     # an observer ten times faster than the FSF's poles, at 20 ms: past the Nyquist frequency

@@ -137,13 +137,14 @@ def test_a_refused_fsf_or_lqr_loop_is_bad_input_but_a_refused_pid_is_not() -> No
 def test_the_folder_shows_the_inputs_of_the_chosen_estimator(session: Session) -> None:
     panel = session.panel
     assert session.values()["estimator"] == "true" and session.results.sim.estimator == "true"
+    assert not session.view.responses.estimate.visible  # no estimate to show: nothing sent
     for choice in ("true", "derivative", "observer", "kalman"):
         panel.estimator.value = choice  # as the dropdown does
         for name, readers in ESTIMATOR_INPUTS.items():
             assert _shown(session, name) == (choice in readers), (choice, name)
         assert panel.noise_md.visible == (choice == "kalman")
     assert session.wait_idle(60)
-    assert session.results.sim.estimator == "kalman"
+    assert session.results.sim.estimator == "kalman" and session.view.responses.estimate.visible
     _change(session, {"noise_std": 0.2})
     r = measurement_variance(int(session.values()["counts"]), math.radians(0.2))
     assert f"r = {r:.3g} rad²" in panel.noise_md.content

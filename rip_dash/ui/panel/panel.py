@@ -10,7 +10,11 @@ The Scenario tab's Plant folder edits the model effects ``lp`` and ``Jp`` (shown
 as the uniform rod's ``L/2`` and ``m L^2/12``, and not editable, while "uniform
 rod" is ticked: the plant then has them absent), ``Bp`` and ``Tc``; the Design
 tab's Sampling folder the FSF/LQR sample period, the discrete design's delay
-and which gains the simulation uses.
+and which gains the simulation uses; its Estimator folder what gives the FSF/LQR its
+state (the ``estimator`` dropdown, :data:`~rip_dash.ui.panel.controls.ESTIMATOR_CHOICES`)
+and the inputs the chosen estimator reads (the others hidden,
+:data:`~rip_dash.ui.panel.controls.ESTIMATOR_INPUTS`), with the Kalman filter's derived
+measurement noise as a read-only line (:func:`~rip_dash.ui.panel.values.measurement_noise_markdown`).
 
 The Q and R weights span decades (and so do Jp, Bp and Tc). Each is a
 :class:`~rip_dash.ui.panel.weight_box.WeightBox`: a text box (scientific notation
@@ -84,7 +88,7 @@ class ControlPanel:
         Its plant (for the plant line).
     on_change : callable
         ``on_change(name, by_user)`` after any input changed: ``name`` is a
-        control name, ``"scenario"``, ``"preset"``, ``"model"``, ``"quantize"``,
+        control name, ``"scenario"``, ``"preset"``, ``"model"``, ``"estimator"``, ``"quantize"``,
         ``"discrete"``, ``"uniform_rod"`` or ``"show_<key>"``; ``by_user`` is False
         for changes made from Python. A dropdown value that is not one of its
         options never gets here: it is put back, and its message goes where

@@ -102,7 +102,9 @@ class ResponsesView:
                 legend={"live": False},
             )
         gui.add_markdown("Dashed, faded: the setting before your last change.")
-        #: the estimator's view: true and estimated alpha_dot of the FSF and LQR runs
+        #: the estimator's view: true and estimated alpha_dot of the FSF and LQR runs, shown (and
+        #: sent) only when an estimator gives an estimate: with 'true' it is the rate itself, and
+        #: the classroom's paper preset would pay its 15 kB on every change for nothing
         self.estimate = gui.add_uplot(
             plots.estimate_data(t, {})[0],
             plots.estimate_series(),
@@ -111,6 +113,7 @@ class ResponsesView:
             scales={"x": {"time": False}},
             aspect=2.2,
             legend={"live": False},
+            visible=False,
         )
 
     def show_runs(
@@ -135,9 +138,12 @@ class ResponsesView:
             put(handle, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
             put(handle, "data", data)
         self._stored = stored
-        data, y_range = plots.estimate_data(t, shown)
-        put(self.estimate, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
-        put(self.estimate, "data", data)
+        estimated = results.sim.estimator_name != "true"
+        if estimated:
+            data, y_range = plots.estimate_data(t, shown)
+            put(self.estimate, "scales", {"x": {"time": False}, "y": {"auto": False, "range": y_range}})
+            put(self.estimate, "data", data)
+        put(self.estimate, "visible", estimated)
 
 
 class AnalysisView:
