@@ -6,7 +6,8 @@ redesigned and re-simulated, its estimator redesigned for the new closed loop); 
 changes alternate between four sessions, one per estimator, so all see the same machine load.
 The report is the median process CPU and wall time [ms] per change of each, their ratio to
 ``true`` (the dashboard's loop before the folder on this preset, exact rates), and the bytes of
-the estimate plot's data per change (sent beside the three response plots').
+the estimate plot's data per change (sent beside the three response plots'; none with ``true``,
+where the plot is hidden).
 
     PYTHONPATH=$PWD python benchmarks/bench_estimator_ui.py [--changes 30] [--rounds 3]
 """
@@ -43,7 +44,8 @@ def _block(s: Session, values: itertools.count, changes: int) -> tuple[list[floa
         cpu.append((time.process_time() - c0) * 1e3)
         wall.append((time.perf_counter() - w0) * 1e3)
         assert s.error is None, s.error
-    data = sum(col.nbytes for col in s.view.responses.estimate.data)
+    plot = s.view.responses.estimate  # hidden, and not sent, with 'true'
+    data = sum(col.nbytes for col in plot.data) if plot.visible else 0
     return cpu, wall, data
 
 
