@@ -251,3 +251,14 @@ def test_a_run_at_another_sample_period_is_not_served_from_the_cache() -> None:
             plant, design, sim = cv.specs_from_values(values | {"ts_fb": ts}, params)
             fresh = simulate(design_all(plant, design), sim.replace(controller="lqr"))
             assert np.array_equal(compute(plant, design, sim).runs["lqr"].x, fresh.x), (discrete, ts)
+
+
+def test_the_report_draws_the_estimate_when_there_is_one() -> None:
+    from rip_dash.report.build import build_report
+
+    params = load_preset("paper")
+    kalman = build_report(params, None, SimSpec(estimator="kalman", quantize=True), sweeps=False)
+    assert 'id="fig-estimate"' in kalman or "id=fig-estimate" in kalman
+    assert "<code>kalman</code> estimator" in kalman
+    exact = build_report(params, None, SimSpec(estimator="true"), sweeps=False)
+    assert "fig-estimate" not in exact and "estimator" not in exact.split("id=responses")[1].split("<ul>")[0]

@@ -32,6 +32,7 @@ __all__ = [
     "MAX_POINTS",
     "bode_figure",
     "comparison_figure",
+    "estimate_figure",
     "locus_figure",
     "poles_figure",
     "responses_figure",
@@ -95,6 +96,44 @@ def responses_figure(runs: Mapping[str, SimResult]) -> go.Figure:
                 col=1,
             )
     return _response_layout(fig)
+
+
+def estimate_figure(runs: Mapping[str, SimResult]) -> go.Figure:
+    """The pendulum's rate ``alpha_dot`` [rad/s] against time, true (solid) and as the controller's
+    estimator gave it (dashed, the run's ``rate_estimate``), for each state-feedback run.
+
+    Parameters
+    ----------
+    runs : mapping of str to SimResult
+        Runs by controller key; those of :data:`rip_dash.controllers.STATE_FEEDBACK` are drawn.
+    """
+    fig = go.Figure()
+    for key in STATE_FEEDBACK:
+        run = runs.get(key)
+        if run is None:
+            continue
+        stride = max(1, math.ceil(run.t.size / MAX_POINTS))
+        t = run.t[::stride]
+        for signal, dash, what in (("alpha_dot", "solid", "α̇"), ("alpha_dot_hat", "dash", "α̇ estimate")):
+            fig.add_trace(
+                go.Scatter(
+                    x=t,
+                    y=signal_of(run, signal)[::stride],
+                    mode="lines",
+                    name=f"{LABELS.get(key, key)} {what}",
+                    line={"color": COLORS.get(key), "width": 1.8 if dash == "solid" else 1.4, "dash": dash},
+                )
+            )
+    fig.update_xaxes(title_text="t [s]")
+    fig.update_yaxes(title_text="α̇ [rad/s]")
+    fig.update_layout(
+        template=_TEMPLATE,
+        height=300,
+        margin={"l": 60, "r": 20, "t": 30, "b": 50},
+        hovermode="x unified",
+        legend={"orientation": "h", "y": 1.1},
+    )
+    return fig
 
 
 def comparison_figure(runs: Mapping[str, SimResult]) -> go.Figure:

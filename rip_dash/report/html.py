@@ -214,6 +214,8 @@ def scenario_text(sim: SimSpec) -> str:
         parts.append(f"angle noise σ = {sim.noise_std:g} rad (seed {sim.seed})")
     if sim.quantize:
         parts.append(f"encoders of {sim.counts} counts/rev")
+    if sim.estimator_name != "true":
+        parts.append(f"the FSF/LQR on the <code>{_e(sim.estimator_name)}</code> estimator")
     if sim.delay > 0:
         parts.append(f"a delay of {sim.delay:g} s")
     if sim.impulse_time is not None and sim.impulse != 0:
@@ -323,13 +325,21 @@ def heading(version: str, made: str, sections: Mapping[str, str] = SECTIONS) -> 
 
 def responses_section(runs: Mapping[str, SimResult], problems: Mapping[str, str], sim: SimSpec) -> str:
     """How each run ended and its alpha, theta and V against time."""
-    from rip_dash.figures.design import responses_figure
+    from rip_dash.figures.design import estimate_figure, responses_figure
 
     items = [f"<li>{LABELS[k]}: {_e(run.message)}</li>" for k, run in runs.items()]
     items += [f"<li class=warn>{LABELS[k]}: {_e(text)}</li>" for k, text in problems.items()]
+    estimated = sim.estimator_name != "true" and any(k in runs for k in STATE_FEEDBACK)
     return (
         f"<h2 id=responses>Responses</h2><p>Each controller on the nonlinear model: {scenario_text(sim)}.</p>"
-        f"<ul>{''.join(items)}</ul>" + (figure_html(responses_figure(runs), "fig-responses") if runs else "")
+        f"<ul>{''.join(items)}</ul>"
+        + (figure_html(responses_figure(runs), "fig-responses") if runs else "")
+        + (
+            f"<p>The FSF/LQR's estimate of α̇ ({_e(sim.estimator_name)}) against the true rate.</p>"
+            + figure_html(estimate_figure(runs), "fig-estimate")
+            if estimated
+            else ""
+        )
     )
 
 
