@@ -22,6 +22,8 @@ command -v avr-gcc >/dev/null 2>&1 || missing+=(gcc-avr)
 [ -f /usr/lib/avr/include/avr/io.h ] || missing+=(avr-libc)
 command -v simavr >/dev/null 2>&1 || missing+=(simavr)
 [ -d /usr/share/arduino/hardware/arduino/avr/cores/arduino ] || missing+=(arduino-core-avr)
+# tests/test_device.py: the Uno link sketch on a simulated ATmega328P with its UART on a pty
+[ -f /usr/include/simavr/parts/uart_pty.h ] || missing+=(libsimavr-dev)
 if [ ${#missing[@]} -gt 0 ]; then
     sudo=""
     [ "$(id -u)" -eq 0 ] || sudo="sudo"

@@ -6,22 +6,33 @@ rule."""
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import math
 import os
 import random
+import select
 import struct
 import subprocess
 import sys
+import time
+import tty
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rip_dash.design import Designs, EstimatorSpec
+from rip_dash.design import Designs, EstimatorSpec, design_all
+from rip_dash.design.spec import DesignSpec
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.build import HostController, build_host, compile_arduino_sketch
 from rip_dash.firmware.device import C_DIR, C_SOURCES, Core, Device, DeviceConfig, DeviceError, device_library
-from rip_dash.firmware.device_board import avr_device_run, device_cross
+from rip_dash.firmware.device_board import (
+    avr_device_run,
+    device_cross,
+    simavr_runner,
+    simavr_serve,
+    uno_link_elf,
+)
 from rip_dash.firmware.emit_c import c_files, selftest_counts
 from rip_dash.firmware.reference import Reference
 from rip_dash.firmware.sil import run_sil
@@ -43,6 +54,7 @@ from rip_dash.link.protocol import (
     pack_body,
     unpack_body,
 )
+from rip_dash.params import PlantParams
 from rip_dash.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
@@ -56,6 +68,11 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def lib64() -> Path:
     return device_library(f32=False)
+
+
+@pytest.fixture(scope="module")
+def designs_2ms(paper: PlantParams) -> Designs:
+    return design_all(paper, DesignSpec(ts_fb=0.002))
 
 
 @pytest.fixture(scope="module")
@@ -836,3 +853,75 @@ def test_device_survives_random_frames_under_sanitizers(tmp_path: Path) -> None:
         armed = int(run.stdout.split()[1])
         frames, bad, crc = (int(run.stdout.split()[i]) for i in (4, 6, 8))
         assert armed > 30 and frames > 10000 and bad > 1000 and crc > 10, run.stdout
+
+
+class PtyHost:
+    """The host's side of a pty: frames out with a seq, frames in collected."""
+
+    def __init__(self, port: str) -> None:
+        self.fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.fd)
+        self.dec, self.seq, self.got = FrameDecoder(), 0, []
+
+    def send(self, msg: Msg, tail: bytes = b"", **fields: int) -> int:
+        self.seq += 1
+        os.write(self.fd, encode_frame(Frame(msg, self.seq, 0, pack_body(msg, tail, **fields))))
+        return self.seq
+
+    def until(self, pred, timeout: float = 10.0, heartbeat: bool = False) -> list[tuple[Msg, dict, Frame]]:
+        """Read until ``pred(msg, fields)`` holds for a frame; every frame read since the call."""
+        start, t_hb, seen = time.monotonic(), 0.0, []
+        while time.monotonic() - start < timeout:
+            if heartbeat and time.monotonic() - t_hb > 0.02:
+                self.send(Msg.HEARTBEAT)
+                t_hb = time.monotonic()
+            r, _, _ = select.select([self.fd], [], [], 0.01)
+            if r:
+                for f in self.dec.feed(os.read(self.fd, 4096)):
+                    msg, fields, _ = unpack_body(f)
+                    seen.append((msg, fields, f))
+                    if pred(msg, fields):
+                        return seen
+        raise AssertionError(f"no such frame within {timeout} s ({len(seen)} frames)")
+
+
+def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: Path) -> None:
+    """The Uno link sketch (Arduino core and all) on a simulated ATmega328P, its UART on a pty:
+    INFO with the built-in controller, a set loaded, armed (swing-up from hanging), the watchdog
+    at 100 ms of device time after the host falls silent, DISARM; ``rig info`` when present."""
+    sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING)
+    spec = firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
+    elf, runner = uno_link_elf(spec, tmp_path / "uno"), simavr_runner(tmp_path / "runner")
+    with simavr_serve(elf, runner) as port:
+        h = PtyHost(port)
+        h.send(Msg.HELLO)
+        info = h.until(lambda m, f: m is Msg.INFO)[-1][1]
+        assert (info["ts_us"], info["flags"], info["max_nc"], info["ol_capacity"]) == (2000, 1, 4, 32)
+        total, crc, parts = set_parts(encode_set(spec))
+        h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
+        for off, part in parts:  # a 212-byte frame through the Uno's 64-byte serial buffer
+            h.send(Msg.CTRL_PART, part, offset=off)
+            h.until(lambda m, f: m is Msg.ACK and f["of_type"] == Msg.CTRL_PART)
+        commit = h.send(Msg.CTRL_COMMIT)
+        h.until(lambda m, f: m is Msg.ACK and f["of_seq"] == commit)
+        h.until(lambda m, f: m is Msg.TELEMETRY and f["ack_seq"] == commit)
+        arm = h.send(Msg.ARM, what=0)
+        assert h.until(lambda m, f: m in (Msg.ACK, Msg.NAK) and f["of_seq"] == arm)[-1][0] is Msg.ACK
+        seen = h.until(lambda m, f: m is Msg.TELEMETRY and f["mode"] == LinkMode.SWING and f["volts"] != 0,
+                       heartbeat=True)  # fmt: skip
+        last = h.send(Msg.HEARTBEAT)  # then silence
+        seen = h.until(lambda m, f: m is Msg.TELEMETRY and f["faults"] != 0, timeout=20.0)
+        tel = [(f, fr.t_us) for m, f, fr in seen if m is Msg.TELEMETRY]
+        heard = next(t for f, t in tel if f["ack_seq"] == last)  # the first sample after it arrived
+        fault, t_fault = tel[-1]
+        assert fault["faults"] == Fault.WATCHDOG and fault["mode"] == LinkMode.FAULT and fault["volts"] == 0.0
+        assert 100_000 - 2000 <= t_fault - heard <= 100_000 + 2 * 2000  # device time, sample-quantised
+        dis = h.send(Msg.DISARM)
+        h.until(lambda m, f: m is Msg.TELEMETRY and f["ack_seq"] == dis and f["faults"] == 0)
+        assert h.dec.crc_errors == 0 and h.dec.bad_frames == 0
+        os.close(h.fd)
+        if importlib.util.find_spec("rip_dash.cli.rig") is not None:  # the hostlink branch's command
+            cmd = [sys.executable, "-m", "rip_dash", "rig", "info", "--port", port, "--json"]
+            env = {**os.environ, "PYTHONPATH": str(ROOT)}
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
+            assert out.returncode == 0 and '"ts_us": 2000' in out.stdout, out.stderr

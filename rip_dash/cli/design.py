@@ -41,7 +41,7 @@ def add_firmware_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--force", action="store_true", help="export a controller the scenario does not balance")
     g.add_argument(
         "--link", action="store_true",
-        help="arduino: the rig-link firmware (docs/protocol.md: host-armed, 1 Mbaud, ts >= 2 ms)",
+        help="arduino: the rig-link firmware (docs/protocol.md: host-armed, 250000 baud, ts >= 2 ms)",
     )  # fmt: skip
 
 

@@ -10,10 +10,17 @@ Why a flag and not always: the link device arms only on a host's ``ARM`` and fau
 host's heartbeats stop, so it cannot run on its own; the plain sketch (issue 16) still balances
 a rig with no computer attached.
 
-Why 1,000,000 baud: the Uno's UART divides its 16 MHz clock, ``16 MHz / (8 (UBRR + 1))`` with
-U2X, so 921,600 baud is not reachable (UBRR 1 gives 1,000,000: 8.5 % off 921,600, beyond the
-UART's tolerance of about 2 %) while 1,000,000 is exact; the Uno's USB bridge (ATmega16U2)
-and pyserial on Linux take it. Telemetry at 500 Hz is then 16 % of the line.
+Why 250,000 baud: the Uno's UART divides its 16 MHz clock, ``16 MHz / (8 (UBRR + 1))`` with
+U2X, so 921,600 baud is not reachable (the nearest, 1,000,000, is 8.5 % off: beyond a UART's
+tolerance of about 2 %); 1,000,000, 500,000 and 250,000 are exact. Measured on the simulated
+Uno (simavr, tests/test_device.py), its 64-byte serial receive buffer overflows at 1,000,000
+baud on a 200-byte CTRL_PART even when disarmed, and at 500,000 while a swing-up step runs
+(1.2 ms, with the serial interrupts taking their share); at 250,000 the parts arrive disarmed.
+The 500 Hz telemetry (32 bytes a sample) is then 64 % of the line. While swinging up, a 200-byte
+part can still be lost (measured; 48-byte parts arrive), and applying a set at the sample
+boundary on top of a 1.2 ms swing-up step overruns the 2 ms period (measured: the device latches
+OVERRUN and stops, which is safe): on an Uno, load controllers before arming or while balancing
+(a 0.65 ms step). The Uno's USB bridge (ATmega16U2) and pyserial take 250,000 baud.
 
 Why at least 2 ms: measured in simavr (tests/test_device.py), a balancing step with its
 telemetry takes about 0.65 ms at 16 MHz with 4 states, a swing-up step 1.2 ms, and the serial
@@ -32,8 +39,8 @@ from rip_dash.link.controller_set import encode_set
 
 __all__ = ["UNO_BAUD", "UNO_MAX_NC", "UNO_MIN_TS", "link_sketch_files", "link_sketch_ino"]
 
-#: The Uno's link speed [baud] (module docstring: why not 921,600).
-UNO_BAUD = 1_000_000
+#: The Uno's link speed [baud] (module docstring: why not 921,600, nor 1,000,000).
+UNO_BAUD = 250_000
 #: The shortest sample period the Uno runs the link at [s], and the most states it holds.
 UNO_MIN_TS = 0.002
 UNO_MAX_NC = 4
@@ -64,7 +71,7 @@ _TEMPLATE = r"""/* __NAME__.ino: rip-dash's rig-link firmware on an Arduino Uno 
 #define SUPPLY_VOLTS __SUPPLY__ /* driver supply [V]: PWM 255 applies this voltage */
 #define PWM_PER_VOLT (255.0f / SUPPLY_VOLTS) /* [1/V] */
 #define LED_PIN 13
-#define LINK_BAUD __BAUD__UL /* 16 MHz / 16: exact; 921600 is not reachable from 16 MHz */
+#define LINK_BAUD __BAUD__UL /* exact from 16 MHz (921600 is not): see rip_dash/firmware/arduino_link.py */
 /* ----------------------------------------------------------------------------------------- */
 
 #define ENC_MASK ((uint8_t)((1 << ENC_THETA_A_BIT) | (1 << ENC_THETA_B_BIT) | \
@@ -104,7 +111,7 @@ static void motor(float v)
 /* The host's bytes into the device, the device's out to the host, as the UART allows. */
 static void link_io(void)
 {
-    uint8_t buf[16];
+    uint8_t buf[32];
     uint8_t n = 0;
     int room;
     while (n < sizeof buf && Serial.available() > 0) buf[n++] = (uint8_t)Serial.read();

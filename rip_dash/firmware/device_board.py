@@ -1,5 +1,5 @@
 """The device firmware on the boards: cross builds with their sizes, an ATmega328P run in simavr,
-and the Arduino Uno sketch of the link.
+and the Uno link sketch on a simulated ATmega328P with its UART on a pty (:func:`simavr_serve`).
 
 The sources are :data:`rip_dash.firmware.device.C_SOURCES`, unchanged; the headers pick the
 small-RAM sizes on AVR (``RIP_MAX_NC`` 4, ``RIP_OL_MAX`` 32, ``RIP_TXQ`` 128).
@@ -7,13 +7,20 @@ small-RAM sizes on AVR (``RIP_MAX_NC`` 4, ``RIP_OL_MAX`` 32, ``RIP_TXQ`` 128).
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
+import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rip_dash.firmware.build import AVR_FLAGS, CM4F_FLAGS, WARN_FLAGS, BuildError, code_size, tool
 from rip_dash.firmware.device import C_DIR, C_SOURCES
 
-__all__ = ["AvrDeviceRun", "avr_device_run", "device_cross"]
+if TYPE_CHECKING:
+    from rip_dash.firmware.spec import FirmwareSpec
+
+__all__ = ["AvrDeviceRun", "avr_device_run", "device_cross", "simavr_runner", "simavr_serve", "uno_link_elf"]
 
 
 def device_cross(target: str, work: Path) -> dict[str, int]:
@@ -186,3 +193,98 @@ def avr_device_run(
     if len(cycles) != len(script) or "E" not in lines:
         raise BuildError(f"simavr printed {len(cycles)} samples, not {len(script)}: {text[-300:]!r}")
     return AvrDeviceRun(tx, cycles)
+
+
+_SIMAVR_RUNNER = r"""
+/* rip_dash's simavr runner: an ATmega328P at 16 MHz running an ELF, its UART0 on a pty
+ * (simavr's uart_pty part); prints 'serving PTY' and runs until SIGTERM or the program ends. */
+#include <signal.h>
+#include <stdio.h>
+#include "sim_avr.h"
+#include "sim_elf.h"
+#include "uart_pty.h"
+static volatile sig_atomic_t stop = 0;
+static void on_signal(int s) { (void)s; stop = 1; }
+int main(int argc, char **argv)
+{
+    elf_firmware_t f = {{0}};
+    avr_t *avr;
+    uart_pty_t pty;
+    int state;
+    if (argc < 2 || elf_read_firmware(argv[1], &f) != 0) return 2;
+    avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) return 2;
+    avr_init(avr);
+    f.frequency = 16000000;
+    avr_load_firmware(avr, &f);
+    uart_pty_init(avr, &pty);
+    uart_pty_connect(&pty, '0');
+    printf("serving %s\n", pty.pty.slavename);
+    fflush(stdout);
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+    do state = avr_run(avr); while (!stop && state != cpu_Done && state != cpu_Crashed);
+    uart_pty_stop(&pty);
+    return 0;
+}
+"""
+_SIMAVR_INCLUDE = Path("/usr/include/simavr")
+
+
+def simavr_runner(work: Path) -> Path:
+    """Build the simavr runner (the ATmega328P with its UART on a pty) into ``work``.
+
+    Needs Debian's ``libsimavr-dev`` (headers, ``libsimavr``, ``libsimavrparts``).
+    """
+    if not (_SIMAVR_INCLUDE / "parts" / "uart_pty.h").exists():
+        raise BuildError("simavr's headers not found: apt-get install libsimavr-dev")
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "runner.c").write_text(_SIMAVR_RUNNER, encoding="utf-8")
+    exe = work / "rip_simavr_runner"
+    inc = [f"-I{_SIMAVR_INCLUDE}", f"-I{_SIMAVR_INCLUDE / 'parts'}"]
+    libs = ["-lsimavrparts", "-lsimavr", "-lpthread", "-lutil"]
+    _cross(tool("gcc"), ["-O2", *inc, str(work / "runner.c"), *libs, "-o", str(exe)])
+    return exe
+
+
+def uno_link_elf(spec: FirmwareSpec, work: Path) -> Path:
+    """The Uno link sketch of ``spec`` (``export --format arduino --link``) built into an ELF."""
+    from rip_dash.firmware.arduino_link import link_sketch_files
+    from rip_dash.firmware.build import compile_arduino_sketch
+
+    sketch = Path(work) / "rip_link_uno"
+    sketch.mkdir(parents=True, exist_ok=True)
+    for name, text in link_sketch_files(spec, sketch.name).items():
+        (sketch / name).write_text(text, encoding="utf-8")
+    compile_arduino_sketch(sketch, Path(work) / "build")
+    return Path(work) / "build" / "sketch.elf"
+
+
+@contextlib.contextmanager
+def simavr_serve(elf: Path, runner: Path, timeout: float = 20.0) -> Iterator[str]:
+    """Run ``elf`` on a simulated ATmega328P with its UART on a pty; yield the pty's path.
+
+    The simulation runs slower than real time (about a fifth on one core): the device's clock
+    is the simulated one, so its watchdog and sample period are in simulated time.
+    """
+    proc = subprocess.Popen([str(runner), str(elf)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + timeout
+        assert proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                raise BuildError("the simavr runner ended before serving its UART")
+            if line.startswith("serving "):
+                yield line.split()[1]
+                return
+        raise BuildError(f"the simavr runner served no pty within {timeout:g} s")
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

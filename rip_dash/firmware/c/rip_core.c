@@ -1,5 +1,6 @@
 /* rip_core.c: see rip_core.h. */
 #include <math.h>
+#include <string.h>
 #include "rip_core.h"
 #include "rip_link.h"
 
@@ -60,27 +61,22 @@ int rip_core_check(const uint8_t *set, uint32_t n, uint32_t max_nc)
     return RIP_SET_OK;
 }
 
-static rip_real *rip_set_target(rip_params_t *p, uint32_t k, uint32_t r, uint32_t c)
+/* Where element (r, c) of the set's array k goes, and the mask it marks when not zero. */
+static rip_real *rip_set_target(rip_params_t *p, uint32_t k, uint32_t r, uint32_t c, uint8_t **mask,
+                                uint8_t *bit)
 {
+    *bit = (uint8_t)(1u << c);
     switch (k) {
-    case 0: return &p->A[r][c];
-    case 1: return &p->B[r][c];
-    case 2: return &p->C[r];
-    case 3: return &p->D[c];
-    case 4: return &p->E[r];
-    case 5: return &p->Ce[r][c];
-    case 6: return &p->De[r][c];
-    case 7: return &p->G[r][c];
-    default: return &p->W[r];
+    case 0: *mask = &p->A_nz[r]; return &p->A[r][c];
+    case 1: *mask = &p->B_nz[r]; return &p->B[r][c];
+    case 2: *mask = &p->C_nz; *bit = (uint8_t)(1u << r); return &p->C[r];
+    case 3: *mask = &p->D_nz; return &p->D[c];
+    case 4: *mask = 0; return &p->E[r];
+    case 5: *mask = &p->Ce_nz[r]; return &p->Ce[r][c];
+    case 6: *mask = &p->De_nz[r]; return &p->De[r][c];
+    case 7: *mask = 0; return &p->G[r][c];
+    default: *mask = 0; return &p->W[r];
     }
-}
-
-static uint8_t rip_mask(const rip_real *row, uint32_t n)
-{
-    uint8_t m = 0, j;
-    for (j = 0; j < n; j++)
-        if (row[j] != 0) m = (uint8_t)(m | (1u << j));
-    return m;
 }
 
 /* acc + sum of row[j] x[j] over the nonzero coefficients (mask), j ascending: the reference's
@@ -93,9 +89,13 @@ static rip_real rip_dot(rip_real acc, const rip_real *row, uint8_t mask, const r
     return acc;
 }
 
+
+/* The masks come from the floats' bits (not zero: any bit but the sign's), integer work only:
+ * a set is loaded at a sample boundary, inside a board's sample period. */
 void rip_core_load(rip_params_t *p, const uint8_t *set, float theta_limit)
 {
     uint32_t nc = set[24], k, r, c, rows, cols, pos = RIP_SET_HEAD;
+    uint8_t *mask, bit;
     p->ts_us = rip_get_u32(set);
     p->counts_theta = rip_get_u32(set + 4);
     p->counts_alpha = rip_get_u32(set + 8);
@@ -109,27 +109,25 @@ void rip_core_load(rip_params_t *p, const uint8_t *set, float theta_limit)
     p->nc = (uint8_t)nc;
     p->swing = (uint8_t)((set[25] & RIP_SET_SWING) != 0u);
     p->copy = (uint8_t)((set[25] & RIP_SET_COPY) != 0u);
+    memset(p->A_nz, 0, sizeof p->A_nz);
+    memset(p->B_nz, 0, sizeof p->B_nz);
+    memset(p->Ce_nz, 0, sizeof p->Ce_nz);
+    memset(p->De_nz, 0, sizeof p->De_nz);
+    p->C_nz = p->D_nz = 0;
     for (k = 0; k < 9u; k++) {
         rows = rip_set_shape[k][0] ? rip_set_shape[k][0] : nc;
         cols = rip_set_shape[k][1] ? rip_set_shape[k][1] : nc;
         for (r = 0; r < rows; r++)
-            for (c = 0; c < cols; c++, pos += 4u) *rip_set_target(p, k, r, c) = (rip_real)rip_get_f32(set + pos);
+            for (c = 0; c < cols; c++, pos += 4u) {
+                *rip_set_target(p, k, r, c, &mask, &bit) = (rip_real)rip_get_f32(set + pos);
+                if (mask && (rip_get_u32(set + pos) & 0x7FFFFFFFul)) *mask = (uint8_t)(*mask | bit);
+            }
     }
     for (r = 0; r < nc; r++) p->reset[r] = set[pos + r];
     pos += nc;
     for (r = 0; r < nc; r++) p->catch_copy[r] = p->copy ? (int8_t)set[pos + r] : (int8_t)-1;
     pos += p->copy ? nc : 0u;
     for (k = 0; k < 11u; k++) p->sw[k] = p->swing ? (rip_real)rip_get_f32(set + pos + 4u * k) : 0;
-    p->C_nz = rip_mask(p->C, nc);
-    p->D_nz = rip_mask(p->D, 2u);
-    for (r = 0; r < nc; r++) {
-        p->A_nz[r] = rip_mask(p->A[r], nc);
-        p->B_nz[r] = rip_mask(p->B[r], 2u);
-    }
-    for (r = 0; r < 4u; r++) {
-        p->Ce_nz[r] = rip_mask(p->Ce[r], nc);
-        p->De_nz[r] = rip_mask(p->De[r], 2u);
-    }
 }
 
 void rip_core_init(rip_core_t *s)

@@ -3,6 +3,11 @@
 #include "rip_device.h"
 
 #define RIP_TURN_D 6.283185307179586
+#ifdef __GNUC__ /* keep the per-byte path of rip_device_rx small: a frame's work is called */
+#define RIP_NOINLINE __attribute__((noinline))
+#else
+#define RIP_NOINLINE
+#endif
 
 /* Frames are encoded straight into the transmit queue (no frame buffer on the stack). */
 static void rip_queue(rip_device_t *d, uint8_t type, const uint8_t *body, uint32_t n, uint32_t now_us)
@@ -262,7 +267,7 @@ static void rip_dispatch(rip_device_t *d, const rip_frame_t *f, uint32_t now_us)
     else rip_ack(d, f->type, f->seq, now_us);
 }
 
-static void rip_frame(rip_device_t *d, const rip_frame_t *f, uint32_t now_us)
+static RIP_NOINLINE void rip_frame(rip_device_t *d, const rip_frame_t *f, uint32_t now_us)
 {
     int ok;
     uint16_t gap;
@@ -298,8 +303,15 @@ void rip_device_rx(rip_device_t *d, const uint8_t *bytes, uint32_t n, uint32_t n
 {
     rip_frame_t f;
     uint32_t i;
-    for (i = 0; i < n; i++)
-        if (rip_decoder_byte(&d->dec, bytes[i], &f)) rip_frame(d, &f, now_us);
+    rip_decoder_t *dec = &d->dec;
+    for (i = 0; i < n; i++) {
+        uint8_t b = bytes[i];
+        if (b != 0 && !dec->overflow && dec->len < sizeof dec->buf) {
+            dec->buf[dec->len++] = b; /* the common case, inline: an Uno's serial rate */
+            continue;
+        }
+        if (rip_decoder_byte(dec, b, &f)) rip_frame(d, &f, now_us);
+    }
     d->count.bad_frames = d->dec.bad_frames;
     d->count.crc_errors = d->dec.crc_errors;
 }

@@ -77,6 +77,9 @@ void rip_decoder_init(rip_decoder_t *dec)
     memset(dec, 0, sizeof *dec);
 }
 
+#ifdef __GNUC__ /* keep rip_decoder_byte's per-byte path small: a frame's work is called */
+__attribute__((noinline))
+#endif
 static int rip_decoder_frame(rip_decoder_t *dec, rip_frame_t *f)
 {
     /* in place: COBS never writes ahead of what it reads */
