@@ -111,7 +111,7 @@ static void motor(float v)
 /* The host's bytes into the device, the device's out to the host, as the UART allows. */
 static void link_io(void)
 {
-    uint8_t buf[32];
+    uint8_t buf[16]; /* on the stack: the Uno has about 240 bytes of it */
     uint8_t n = 0;
     int room;
     while (n < sizeof buf && Serial.available() > 0) buf[n++] = (uint8_t)Serial.read();
