@@ -8,8 +8,9 @@ time, the metrics, identification residuals and the rig plots): an angle ``a`` m
 it. Like any ``a - 2 pi n`` in floating point, a result next to ``+-pi`` may fall outside by
 the rounding of ``2 pi n`` (a few units in the last place for ``|a|`` of tens of turns).
 
-:func:`wrap` is compiled (numba fuses its multiply-add into one FMA); :func:`wrap_array` runs
-the same compiled function over an array, so the two agree to the last bit. This module
+:func:`wrap` is compiled without fast-math (no FMA: ``a + 2 pi m`` rounds the product, as the
+exported firmware's C does); :func:`wrap_array` runs the same compiled function over an
+array, so the two agree to the last bit. This module
 imports nothing from rip_dash but, when used, ``njit`` from :mod:`rip_dash.numba_start` and
 :mod:`rip_dash.kernel_aot` (which import nothing from rip_dash at their import): it sits at
 the bottom of the import flow.
@@ -28,14 +29,18 @@ TURN = 2.0 * math.pi  # one turn [rad]
 #: this module costs no numba, so :func:`wrap_array` run by the ahead-of-time module
 #: (:mod:`rip_dash.kernel_aot`) keeps ``rip-dash simulate`` free of it.
 _COMPILED = ("wrap", "wrap_deg", "wrap_into")
-_OPTIONS = {"cache": True, "error_model": "numpy", "nogil": True}
+#: ``fastmath=False`` stated, not left unset: numba gives an unset option the fast-math flags of
+#: the first compiled caller (flag inheritance), so the bits of ``wrap`` depended on which
+#: function compiled it first (measured: an FMA under the old fast-math kernel, none alone).
+_OPTIONS = {"cache": True, "error_model": "numpy", "nogil": True, "fastmath": False}
 
 
 def _wrap(a):
     """``a`` [rad] wrapped to ``(-pi, pi]`` [rad]; compiled (callable from numba and Python).
 
-    Not inlined into its callers at numba's level, so their ``fastmath`` flags never reach it:
-    the result is the same bits whichever kernel calls it. No type annotations: with them
+    Not inlined into its callers at numba's level and compiled with ``fastmath=False`` stated,
+    so their ``fastmath`` flags never reach it: the result is the same bits whichever kernel
+    calls it. No type annotations: with them
     the 10 s swing-up run of ``benchmarks/bench_sim.py`` measured 7 % slower.
     """
     if -math.pi < a <= math.pi:

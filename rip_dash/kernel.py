@@ -34,8 +34,10 @@ structured record, :data:`~rip_dash.kernel_record.KERNEL_RECORD` (its contract, 
 by :func:`rip_dash.simulate.kernel_constants`; laws and modes are the IntEnums
 :class:`rip_dash.controllers.Law` and :class:`Mode`. The loop is made of parts, each a
 numba function inlined into it (:func:`measure`, :func:`catch`, the laws
-:func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, :func:`delay_line`,
-:func:`integrate`), so each part reads on its own and the compiled loop is one function.
+:func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, the compensator's
+:func:`compensated`, :func:`delay_line`), so each part reads on its own and the compiled
+loop is one function, in IEEE arithmetic: its controller is the exported firmware's, sum for
+sum. The plant, :func:`integrate`, is compiled apart with the model's fast-math flags.
 Nothing is allocated or looked up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
 carried from step to step and to RK4's stages by exact angle-addition with
 Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
@@ -48,7 +50,7 @@ import math
 
 import numpy as np
 
-from rip_dash.angles import wrap
+from rip_dash.angles import TURN, wrap
 from rip_dash.controllers import Law
 from rip_dash.kernel_record import (
     CONTROLLERS,
@@ -95,6 +97,7 @@ __all__ = [
     "compensator_update",
     "delay_line",
     "diverged",
+    "filtered_rate",
     "initial_mode",
     "integrate",
     "measure",
@@ -103,17 +106,20 @@ __all__ = [
     "restart",
     "state_feedback_law",
     "swing_law",
+    "wrap_turns",
 ]
 
 
 # The parts of the loop. Each is inlined into closed_loop at numba's level
 # (inline="always"), so the compiled loop is the one it was when these were written out in
-# its body: the same operations on the same numbers, under the loop's fastmath flags (whose
-# reassociation may order a sum differently: runs agree with that loop to 1e-12, the stored
-# reference trajectories of tests/test_simulate.py).
+# its body, under the loop's flags: IEEE arithmetic, no fast-math (no reassociation, no FMA),
+# so the controller's sums are the exported firmware's, in its order
+# (rip_dash.firmware.reference), and the C in the loop gives `simulate`'s trajectory bit for
+# bit. The plant alone is fast-math: :func:`integrate` is compiled on its own (inline="never")
+# with the model's FASTMATH flags, the function the software-in-the-loop plant also calls.
 # The noise and the catch times stay in the loop, not in the parts: those two arrays passed
 # into a part added reference counting to every sample (measured: 14 % slower on the 10 s run).
-_PART = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "inline": "always"}
+_PART = {"cache": True, "fastmath": False, "error_model": "numpy", "inline": "always"}
 
 
 @njit(**_PART)
@@ -215,79 +221,111 @@ def compensator_output(x, n, C, D, RC, RD, y0, y1):
     """``u = C x + D y`` [V] and the estimated rates ``RC x + RD y`` [rad/s] of the compensator.
 
     ``x`` its state (the first ``n`` entries used), ``y = [y0, y1]`` the measured angles [rad].
+    Each sum in the firmware's order (:mod:`rip_dash.firmware.reference`: from 0, over the
+    states, then the two measurements), so the exported C and the kernel give the same bits.
     Returns ``(u, rate_theta, rate_alpha)``.
     """
-    u = D[0] * y0 + D[1] * y1
-    r0 = RD[0, 0] * y0 + RD[0, 1] * y1
-    r1 = RD[1, 0] * y0 + RD[1, 1] * y1
+    u = r0 = r1 = 0.0
     for i in range(n):
         u += C[i] * x[i]
         r0 += RC[0, i] * x[i]
         r1 += RC[1, i] * x[i]
+    u += D[0] * y0
+    u += D[1] * y1
+    r0 += RD[0, 0] * y0
+    r0 += RD[0, 1] * y1
+    r1 += RD[1, 0] * y0
+    r1 += RD[1, 1] * y1
     return u, r0, r1
 
 
 @njit(**_PART)
-def compensator_update(x, xn, n, A, B, E, y0, y1, dv):
-    """``x <- A x + B y + E dv`` in place (``xn`` scratch): ``dv`` the voltage sent less its ``u`` [V]."""
+def compensator_update(x, xn, n, A, B, E, y0, y1, v):
+    """``x <- A x + B y + E v`` in place (``xn`` scratch), ``v`` the saturated voltage commanded [V].
+
+    ``A, B`` are the firmware's (the compensator's own output unfolded, ``Ac - E Cc``,
+    ``Bc - E Dc``: :func:`rip_dash.simulate.kernel_constants`), each row summed in the
+    firmware's order (states, measurements, then ``E v``).
+    """
     for i in range(n):
-        s = B[i, 0] * y0 + B[i, 1] * y1 + E[i] * dv
+        s = 0.0
         for j in range(n):
             s += A[i, j] * x[j]
-        xn[i] = s
+        s += B[i, 0] * y0
+        s += B[i, 1] * y1
+        xn[i] = s + E[i] * v
     for i in range(n):
         x[i] = xn[i]
 
 
 @njit(**_PART)
-def restart(cs, xc, cphase, off_last, alw, alm):
+def filtered_rate(v, y, y_prev, beta, g):
+    """The filtered derivative's next rate ``beta v + g (y - y_prev)`` [rad/s], summed as the
+    firmware's derivative filter is (its ``Ce, De`` rows ``[-g, beta]``, ``[g]``)."""
+    return (-g * y_prev + beta * v) + g * y
+
+
+@njit(**_PART)
+def wrap_turns(a):
+    """``a`` [rad] wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`'s bits) and its whole
+    turns ``m`` (a float), ``wrapped = a + 2 pi m``: the firmware's ``measure``."""
+    if -math.pi < a <= math.pi:
+        return a, 0.0
+    m = float(math.floor((math.pi - a) / TURN))
+    return a + TURN * m, m
+
+
+@njit(**_PART)
+def restart(cs, xc, cphase, turns_last, turns):
     """At a catch: the PID's compensator starts afresh from rest (a transfer function switched on);
     an estimator whose swing-up read the filtered derivative (``swing_on_filter``) starts from
-    the filter's last estimate (:func:`compensated`). Returns ``(cphase, off_last)``.
+    the filter's last estimate (:func:`compensated`). Returns ``(cphase, turns_last)``.
     """
     if cs.comp == Comp.BALANCE:
         for i in range(cs.comp_n):
             xc[i] = 0.0
-        return 0, alw - alm
+        return 0, turns
     if cs.comp == Comp.ALWAYS and cs.swing_on_filter:
         f = MAX_COMP_STATES
         xc[0], xc[1], xc[2], xc[3] = xc[f], xc[f + 1], xc[f + 2], xc[f + 3]
-    return cphase, off_last
+    return cphase, turns_last
 
 
 @njit(**_PART)
-def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, est1):
+def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est0, est1):
     """The compensator's sample, every ``comp_every`` samples (``V`` held between them).
 
-    The mode's voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates
-    (or, ``swing_on_filter``, on the filtered derivative at the compensator's own period),
-    0 V off; saturated, and heard by the compensator (``x + E (v - u)``). ``xc`` holds its
-    state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]`` estimate (``xn``
-    scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the filter at ``y[0]``
-    and the initial rates); ``off_last`` is ``wrap(alpha) - alpha`` at its last sample, whose
-    change by a turn shifts the state (:mod:`rip_dash.design.compensator`). ``est0, est1`` are
-    the rates [rad/s] the controller read at its last sample (the compensator's estimate, or in
-    a swing on the filter the filter's), held between its samples.
-    Returns ``(V, cphase, off_last, est0, est1)``.
+    The firmware's ``rip_step`` (:mod:`rip_dash.firmware.reference`), sum for sum. The mode's
+    voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates (or,
+    ``swing_on_filter``, on the filtered derivative at the compensator's own period), 0 V off;
+    saturated, and heard by the compensator (``x <- A x + B y + E v``, ``v`` that voltage).
+    ``xc`` holds its state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]``
+    estimate (``xn`` scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the
+    filter at ``y[0]`` and the initial rates); ``turns`` are alpha's whole turns
+    (:func:`wrap_turns`) and ``turns_last`` those at its last sample: a change shifts the
+    state by ``comp_shift * 2 pi`` a turn (:mod:`rip_dash.design.compensator`). ``est0, est1``
+    are the rates [rad/s] the controller read at its last sample (the compensator's estimate,
+    or in a swing on the filter the filter's), held between its samples.
+    Returns ``(V, cphase, turns_last, est0, est1)``.
     """
     nc, f = cs.comp_n, MAX_COMP_STATES
     if k == 0:
         for i in range(nc):
             xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
         xc[f], xc[f + 1], xc[f + 2], xc[f + 3] = thm, alw, cs.x0[2], cs.x0[3]
-        off_last = alw - alm
+        turns_last = turns
     if cphase == 0:
-        off = alw - alm
-        if off != off_last:  # alpha's wrap moved by a turn: the state follows
+        if turns != turns_last:  # alpha's wrap moved by a turn: the state follows
+            shift = TURN * (turns - turns_last)
             for i in range(nc):
-                xc[i] += (off - off_last) * cs.comp_shift[i]
-            xc[f + 1] += off - off_last
-            off_last = off
+                xc[i] = xc[i] + cs.comp_shift[i] * shift
+            xc[f + 1] = xc[f + 1] + shift
+            turns_last = turns
         u, r0, r1 = compensator_output(xc, nc, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw)
         if cs.swing_on_filter:  # the filtered derivative at this period: v = beta v + g (y - y_prev)
             if k > 0:
-                xc[f + 2] = cs.swing_beta * xc[f + 2] + cs.swing_gain * (thm - xc[f])
-                xc[f + 3] = cs.swing_beta * xc[f + 3] + cs.swing_gain * (alw - xc[f + 1])
+                xc[f + 2] = filtered_rate(xc[f + 2], thm, xc[f], cs.swing_beta, cs.swing_gain)
+                xc[f + 3] = filtered_rate(xc[f + 3], alw, xc[f + 1], cs.swing_beta, cs.swing_gain)
             xc[f], xc[f + 1] = thm, alw
         if mode == Mode.BALANCE:
             V = u
@@ -301,12 +339,12 @@ def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, e
         else:
             V = 0.0
         V = min(max(V, -cs.Vmax), cs.Vmax)
-        compensator_update(xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_E, thm, alw, V - u)
+        compensator_update(xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_E, thm, alw, V)
         est0, est1 = r0, r1
     cphase += 1
     if cphase == cs.comp_every:
         cphase = 0
-    return V, cphase, off_last, est0, est1
+    return V, cphase, turns_last, est0, est1
 
 
 @njit(**_PART)
@@ -331,13 +369,14 @@ def delay_line(k, V, hist, nhist, delay):
     return V
 
 
-@njit(**_PART)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="never")
 def integrate(mid, th, al, thd, ald, s_al, c_al, Va, h, nsub, pc, friction):
     """One sample period, ``nsub`` classical RK4 steps of ``h`` [s], the applied ``Va`` held.
 
     With ``friction`` (``Tc`` [N m]) Karnopp's stick/slip step; ``None``: none (numba prunes
     the branch, so a frictionless kernel has no switch). Returns the new
-    ``(th, al, thd, ald, s_al, c_al)``.
+    ``(th, al, thd, ald, s_al, c_al)``. The one part not inlined: it keeps the model's
+    fast-math flags inside the IEEE loop (the note on the parts, above).
     """
     for _ in range(nsub):
         if friction is None:
@@ -365,7 +404,7 @@ def diverged(thd, ald):
     return False
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
+@njit(cache=True, fastmath=False, error_model="numpy", nogil=True)
 def closed_loop(record, noise, X, U, M, R, catches, friction):
     """Integrate the closed loop described by ``record[0]`` (a :data:`KERNEL_RECORD`).
 
@@ -396,7 +435,7 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
     xc = np.zeros(MAX_COMP_STATES + 4)  # the compensator's state and the swing filter's, and scratch
     xn = np.zeros(MAX_COMP_STATES)
     cphase = 0  # samples since the compensator's last sample
-    off_last = 0.0  # wrap(alpha) - alpha at the compensator's last sample [rad]
+    turns_last = 0.0  # alpha's whole turns at the compensator's last sample (wrap_turns)
     # commanded voltages of the last nhist samples, a ring indexed by k % nhist: the delay
     # line (applied at k: made at k - delay) and the augmented law's past inputs
     nhist = max(delay, npast * fb_every) + 1
@@ -425,7 +464,7 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
         thm, alm, vth, val, thm_prev, alm_prev = measure(
             k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val, filt
         )
-        alw = wrap(alm)
+        alw, turns = wrap_turns(alm)
         if law != Law.OFF:
             mode, caught = catch(mode, alw, cin, cout, swing)
             if caught:
@@ -433,10 +472,10 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
                     catches[ncatch] = k * dt
                 ncatch += 1
                 fphase = 0  # the exact-state law starts afresh
-                cphase, off_last = restart(cs, xc, cphase, off_last, alw, alm)
+                cphase, turns_last = restart(cs, xc, cphase, turns_last, turns)
         if comp == Comp.ALWAYS or (comp == Comp.BALANCE and mode == Mode.BALANCE):
-            V, cphase, off_last, est0, est1 = compensated(
-                cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, est1
+            V, cphase, turns_last, est0, est1 = compensated(
+                cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est0, est1
             )
         elif mode == Mode.BALANCE:  # Law.STATE_FEEDBACK on the exact rates
             V, fphase = state_feedback_law(

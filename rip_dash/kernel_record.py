@@ -150,8 +150,9 @@ KERNEL_RECORD = np.dtype(
         ("n_past", np.int64),  # how many: u = -K x - K_past[:n] [u(k-n), ..., u(k-1)] (per fb sample)
         ("delay_steps", np.int64),  # samples from measuring to applying: V applied at k is made at k - this
         # the controller as one discrete compensator (rip_dash.design.compensator), from
-        # y = [theta, wrap(alpha)] to the voltage: x[j+1] = A x + B y + E (v - u), u = C x + D y,
-        # at every comp_every samples; its first comp_n entries used (Comp says when it runs)
+        # y = [theta, wrap(alpha)] to the voltage: x[j+1] = A x + B y + E v, u = C x + D y, v the
+        # saturated voltage sent (A, B the firmware's: Ac - E Cc, Bc - E Dc, the design's own output
+        # unfolded), at every comp_every samples; its first comp_n entries used (Comp says when it runs)
         ("comp", np.int64),  # a Comp
         ("comp_n", np.int64),  # its states, at most MAX_COMP_STATES
         ("comp_every", np.int64),  # samples per compensator sample
@@ -160,7 +161,7 @@ KERNEL_RECORD = np.dtype(
         ("comp_C", np.float64, (MAX_COMP_STATES,)),  # [V]
         ("comp_D", np.float64, (2,)),  # [V/rad]
         ("comp_E", np.float64, (MAX_COMP_STATES,)),  # its own output heard: v the voltage sent [1/V]
-        ("comp_shift", np.float64, (MAX_COMP_STATES,)),  # added per radian that alpha's wrap offset moves
+        ("comp_shift", np.float64, (MAX_COMP_STATES,)),  # times 2 pi, added per whole turn of alpha's wrap
         ("comp_x0", np.float64, (MAX_COMP_STATES,)),  # x[0] = comp_x0 + comp_x0_y y[0]
         ("comp_x0_y", np.float64, (MAX_COMP_STATES, 2)),
         ("comp_rate_C", np.float64, (2, MAX_COMP_STATES)),  # the estimated rates [rad/s]

@@ -539,12 +539,23 @@ def _padded(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def _comp_matrices(comp: Compensator) -> dict[str, Any]:
-    """The record fields of a compensator's matrices (padded to :data:`MAX_COMP_STATES`)."""
+    """The record fields of a compensator's matrices (padded to :data:`MAX_COMP_STATES`).
+
+    ``comp_A, comp_B`` are the firmware's (:func:`rip_dash.firmware.adapter.compensator_fields`,
+    the same operations): its own output unfolded, ``Ac - Ec Cc`` and ``Bc - Ec Dc`` in the rows
+    that hear the voltage, so the kernel's ``A x + B y + E v`` (``v`` the saturated voltage
+    sent) is the exported C's, bit for bit.
+    """
     m = MAX_COMP_STATES
+    Ec = np.asarray(comp.Ec, dtype=float)
+    hears = Ec != 0.0
+    Ac, Bc = np.array(comp.Ac, dtype=float), np.array(comp.Bc, dtype=float)
+    Ac[hears] -= np.outer(Ec[hears], comp.Cc[0])
+    Bc[hears] -= np.outer(Ec[hears], comp.Dc[0])
     return {
         "comp_n": comp.n_states,
-        "comp_A": _padded(comp.Ac, (m, m)),
-        "comp_B": _padded(comp.Bc, (m, 2)),
+        "comp_A": _padded(Ac, (m, m)),
+        "comp_B": _padded(Bc, (m, 2)),
         "comp_C": _padded(comp.Cc[0], (m,)),
         "comp_D": comp.Dc[0],
         "comp_E": _padded(comp.Ec, (m,)),

@@ -16,6 +16,7 @@ from rip_dash.angles import wrap
 from rip_dash.design import default_design, design_all
 from rip_dash.design.compensator import compensator
 from rip_dash.evaluation import RunCache
+from rip_dash.firmware.adapter import compensator_fields
 from rip_dash.kernel_record import Comp
 from rip_dash.params import preset_info
 from rip_dash.simulate import SimError, SimSpec, kernel_constants, simulate
@@ -117,7 +118,11 @@ def test_the_record_carries_the_compensator(qube):
     est = spec.replace(estimator="kalman").estimator_spec
     comp = compensator(designs, "lqr", est, discrete=True, counts=2048)
     assert rec["comp"] == Comp.ALWAYS and rec["comp_every"] == 5 and rec["comp_n"] == comp.n_states == 5
-    np.testing.assert_array_equal(rec["comp_A"][:5, :5], comp.Ac)
+    fw = compensator_fields(comp)  # the kernel's update is the firmware's: its output unfolded
+    np.testing.assert_array_equal(rec["comp_A"][:5, :5], fw["Ac"])
+    np.testing.assert_array_equal(rec["comp_B"][:5], fw["Bc"])
+    np.testing.assert_array_equal(rec["comp_E"][:5], comp.Ec)
+    assert not np.array_equal(fw["Ac"], comp.Ac)  # the delay state hears the voltage
     np.testing.assert_array_equal(rec["comp_C"][:5], comp.Cc[0])
     assert not rec["comp_A"][5:].any() and bool(rec["swing_on_filter"])
     assert kernel_constants(designs.params, spec.replace(estimator="true"), designs)[0]["comp"] == Comp.NONE

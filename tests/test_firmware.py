@@ -174,20 +174,18 @@ def test_sil_plant_is_the_kernels_plant(designs: Designs) -> None:
 def test_sil_swingup_and_catch_matches_simulate(designs: Designs, tmp_path: Path, controller: str) -> None:
     """The C controller (float64) in the loop against ``rip-dash simulate`` of the same law.
 
-    The plant is the kernel's, bit for bit (the replay test), but the voltages agree only to a few
-    units in the last place (the compensator's sum order is not the kernel's fastmath one, with
-    its FMAs). Between count changes the controller sees no difference, so the unstable upright
-    pendulum grows it at its open-loop rate: measured 6e-15 rad at 2 s, 7e-11 rad at 5 s, a few
-    counts (3e-3 rad) at 10 s (benchmarks/bench_firmware.py). The modes, the catch sample and
-    the balanced ending are the same; the C and the Python reference agree bit for bit.
+    The plant is the kernel's, bit for bit (the replay test), and so are the voltages: the
+    kernel's controller runs without fast-math and sums in the firmware's order. The kernel
+    used to sum under fast-math (reassociated, with FMAs): a few units in the last place,
+    which the unstable upright pendulum grew to 7e-11 rad at 5 s and a few counts (3e-3 rad)
+    at 10 s. The modes, the catch sample and the balanced ending are the same; the C and the
+    Python reference agree bit for bit.
     """
     sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=10.0)
     spec, sil, run = _sil_pair(designs, sim, tmp_path)
     assert run.balanced and run.catch_times
     np.testing.assert_array_equal(sil.mode, run.mode)  # same catch sample, same modes throughout
-    err = np.abs(sil.x[:, :2] - run.x[:, :2]).max(axis=1)
-    assert err[: int(2.0 / sim.dt)].max() < 1e-12
-    assert err.max() < 0.05
+    assert np.abs(sil.x[:, :2] - run.x[:, :2]).max() <= 1e-9  # measured: the same bits
     ref = Reference(spec)
     sil_ref = run_sil(ref.step, lambda: ref.mode, designs, sim, spec.ts)
     np.testing.assert_array_equal(sil_ref.x, sil.x)
@@ -201,12 +199,12 @@ def test_sil_balance_float32_and_delay_and_pid(
     _, sil32, _ = _sil_pair(designs, sim, tmp_path / "b", f32=True)
     assert np.all(sil32.mode == MODE_BALANCE) and np.all(sil64.mode == MODE_BALANCE)
     assert np.abs(sil32.x[-2000:, 1]).max() < math.radians(1.0)  # float32 balances as well
-    assert np.abs(sil64.x[:1000, :2] - run.x[:1000, :2]).max() < 1e-11  # measured 7e-14
+    assert np.abs(sil64.x[:, :2] - run.x[:, :2]).max() <= 1e-9  # 10 s; measured: the same bits
     # the PID cascade at its own period (10 ms on 1 ms samples)
     simp = SimSpec(controller="pid", quantize=True, x0=FIVE_DEG, duration=10.0)
     _, silp, runp = _sil_pair(designs_pid, simp, tmp_path / "p")
     assert runp.balanced and np.all(silp.mode == MODE_BALANCE)
-    assert np.abs(silp.x[:1000, :2] - runp.x[:1000, :2]).max() < 1e-10  # measured 4e-13
+    assert np.abs(silp.x[:, :2] - runp.x[:, :2]).max() <= 1e-9  # 10 s; measured: the same bits
     # the delay-augmented discrete LQR (its past voltages are compensator states fed by Ec)
     qube = load_preset("qube-servo-2")
     dq = design_all(qube, designs.spec.replace(delay_samples=1))
@@ -214,7 +212,7 @@ def test_sil_balance_float32_and_delay_and_pid(
                    discrete=True, delay=0.001)  # fmt: skip
     _, sild, rund = _sil_pair(dq, simd, tmp_path / "d")
     assert rund.balanced and np.all(sild.mode == MODE_BALANCE)
-    assert np.abs(sild.x[:500, :2] - rund.x[:500, :2]).max() < 1e-10
+    assert np.abs(sild.x[:, :2] - rund.x[:, :2]).max() <= 1e-9  # 5 s; measured: the same bits
 
 
 # ---- cross toolchains ----
@@ -482,24 +480,27 @@ def test_sil_every_estimator_float32_balances_from_five_degrees(
     assert err < 0.05  # float32 rounding grows on the unstable upright as any perturbation does
 
 
-@pytest.mark.skipif(
-    "estimator" not in SimSpec.__dataclass_fields__,
-    reason="waits for the kernel branch: SimSpec.estimator (rip-dash simulate with an estimator)",
-)
-@pytest.mark.parametrize(("controller", "est"), SIL_CASES[:-1])
+@pytest.mark.parametrize(("controller", "est"), SIL_CASES)
 def test_sil_every_estimator_matches_simulate(
-    designs: Designs, tmp_path: Path, controller: str, est: str
+    designs: Designs, designs_pid: Designs, tmp_path: Path, controller: str, est: str | None
 ) -> None:
-    """The C in the loop against ``rip-dash simulate`` of the same controller and estimator: the
-    plant is the kernel's bit for bit; the sums are in another order (see
-    test_sil_swingup_and_catch_matches_simulate for what that does over 10 s)."""
-    sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=10.0)
-    run = simulate(designs, sim.replace(estimator=est))
-    _, sil_c, _ = _sil_runs(designs, sim, est, tmp_path)
+    """The C (float64) in the loop against ``rip-dash simulate`` of the same controller and
+    estimator, to 1e-9 rad over the whole 10 s, through the swing-up and catch (the PID balances
+    from 5 deg, at its own 10 ms period), with measurement noise: the plant is the kernel's bit
+    for bit and the kernel's controller sums what the firmware sums, in its order, without
+    fast-math (rip_dash.kernel). Measured: the same bits at every sample, every case."""
+    d = designs_pid if controller == "pid" else designs
+    swing = controller != "pid"
+    sim = SimSpec(controller=controller, quantize=True, swingup=swing, x0=HANGING if swing else FIVE_DEG,
+                  duration=10.0, noise_std=5e-4, seed=2)  # fmt: skip
+    run = simulate(d, sim.replace(estimator=est))
+    _, sil_c, _ = _sil_runs(d, sim, est, tmp_path)
+    assert sil_c.samples == run.t.size == 10001
     np.testing.assert_array_equal(sil_c.mode, run.mode)
-    err = np.abs(sil_c.x[:, :2] - run.x[:, :2]).max(axis=1)
-    assert err[: int(2.0 / sim.dt)].max() < 1e-9
-    assert err.max() < 0.05
+    err = np.abs(sil_c.x[:, :2] - run.x[:, :2]).max()
+    print(f"{controller} {est}: C in the loop against simulate, max {err:.1e} rad over 10 s")
+    assert err <= 1e-9
+    assert run.balanced and (not swing or (run.mode == MODE_SWING).any())
 
 
 # ---- export --estimator: the options and bad input ----
