@@ -37,7 +37,9 @@ numba function inlined into it (:func:`measure`, :func:`catch`, the laws
 :func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, the compensator's
 :func:`compensated`, :func:`delay_line`), so each part reads on its own and the compiled
 loop is one function, in IEEE arithmetic: its controller is the exported firmware's, sum for
-sum. The plant, :func:`integrate`, is compiled apart with the model's fast-math flags.
+sum. The plant too runs without fast-math (the model's ``FASTMATH`` flags are its own
+functions' when compiled alone; inlined, they take the loop's), so the software-in-the-loop
+plant, which calls :func:`integrate`, is this one by construction.
 Nothing is allocated or looked up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
 carried from step to step and to RK4's stages by exact angle-addition with
 Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
@@ -70,7 +72,7 @@ from rip_dash.kernel_record import (
     Status,
     packer,
 )
-from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
+from rip_dash.model import PlantCoefficients, rk4_step, stick_slip_step
 from rip_dash.numba_start import njit
 
 __all__ = [
@@ -94,6 +96,7 @@ __all__ = [
     "closed_loop",
     "compensated",
     "compensator_output",
+    "compensator_sums",
     "compensator_update",
     "delay_line",
     "diverged",
@@ -115,8 +118,8 @@ __all__ = [
 # its body, under the loop's flags: IEEE arithmetic, no fast-math (no reassociation, no FMA),
 # so the controller's sums are the exported firmware's, in its order
 # (rip_dash.firmware.reference), and the C in the loop gives `simulate`'s trajectory bit for
-# bit. The plant alone is fast-math: :func:`integrate` is compiled on its own (inline="never")
-# with the model's FASTMATH flags, the function the software-in-the-loop plant also calls.
+# bit. The plant as well: measured on benchmarks/bench_sim.py, the IEEE plant inlined costs no
+# more than the fast-math one (and a fast-math plant called out of line cost 7 % more).
 # The noise and the catch times stay in the loop, not in the parts: those two arrays passed
 # into a part added reference counting to every sample (measured: 14 % slower on the 10 s run).
 _PART = {"cache": True, "fastmath": False, "error_model": "numpy", "inline": "always"}
@@ -217,19 +220,32 @@ def pid_law(V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every):
 
 
 @njit(**_PART)
-def compensator_output(x, n, C, D, RC, RD, y0, y1):
-    """``u = C x + D y`` [V] and the estimated rates ``RC x + RD y`` [rad/s] of the compensator.
-
-    ``x`` its state (the first ``n`` entries used), ``y = [y0, y1]`` the measured angles [rad].
-    Each sum in the firmware's order (:mod:`rip_dash.firmware.reference`: from 0, over the
-    states, then the two measurements), so the exported C and the kernel give the same bits.
-    Returns ``(u, rate_theta, rate_alpha)``.
-    """
+def compensator_sums(x, xn, m, A, B, C, D, RC, RD, y0, y1):
+    """:func:`compensator_output` over ``m`` states, ``m`` a constant where it is inlined (4 or
+    :data:`MAX_COMP_STATES`) so the compiler unrolls the sums: the states beyond the
+    compensator's are zeros with zero gains, and adding ``0 * 0`` leaves a sum's bits alone."""
     u = r0 = r1 = 0.0
-    for i in range(n):
-        u += C[i] * x[i]
-        r0 += RC[0, i] * x[i]
-        r1 += RC[1, i] * x[i]
+    for g in range(0, m, 4):  # rows g..g+3, side by side (padded rows are zeros, never read back)
+        s0 = s1 = s2 = s3 = 0.0
+        for j in range(m):
+            xj = x[j]
+            if g == 0:
+                u += C[j] * xj
+                r0 += RC[0, j] * xj
+                r1 += RC[1, j] * xj
+            s0 += A[g, j] * xj
+            s1 += A[g + 1, j] * xj
+            s2 += A[g + 2, j] * xj
+            s3 += A[g + 3, j] * xj
+        s0 += B[g, 0] * y0
+        s1 += B[g + 1, 0] * y0
+        s2 += B[g + 2, 0] * y0
+        s3 += B[g + 3, 0] * y0
+        s0 += B[g, 1] * y1
+        s1 += B[g + 1, 1] * y1
+        s2 += B[g + 2, 1] * y1
+        s3 += B[g + 3, 1] * y1
+        xn[g], xn[g + 1], xn[g + 2], xn[g + 3] = s0, s1, s2, s3
     u += D[0] * y0
     u += D[1] * y1
     r0 += RD[0, 0] * y0
@@ -240,22 +256,33 @@ def compensator_output(x, n, C, D, RC, RD, y0, y1):
 
 
 @njit(**_PART)
-def compensator_update(x, xn, n, A, B, E, y0, y1, v):
-    """``x <- A x + B y + E v`` in place (``xn`` scratch), ``v`` the saturated voltage commanded [V].
+def compensator_output(x, xn, n, A, B, C, D, RC, RD, y0, y1):
+    """``u = C x + D y`` [V], the estimated rates ``RC x + RD y`` [rad/s], and ``xn = A x + B y``.
+
+    ``x`` the compensator's state (the first ``n`` entries used, the others 0; the record's
+    matrices are padded with zeros to :data:`MAX_COMP_STATES`), ``y = [y0, y1]`` the measured
+    angles [rad]; ``xn`` (scratch) receives the update's sums before ``E v``
+    (:func:`compensator_update`). Each sum in the firmware's order
+    (:mod:`rip_dash.firmware.reference`: from 0, over the states, then the two measurements),
+    so the exported C and the kernel give the same bits. Without fast-math each sum is a
+    chain: the rows run side by side in one pass, so the chains overlap.
+    Returns ``(u, rate_theta, rate_alpha)``.
+    """
+    if n <= 4:
+        return compensator_sums(x, xn, 4, A, B, C, D, RC, RD, y0, y1)
+    return compensator_sums(x, xn, MAX_COMP_STATES, A, B, C, D, RC, RD, y0, y1)
+
+
+@njit(**_PART)
+def compensator_update(x, xn, n, E, v):
+    """``x <- (A x + B y) + E v`` in place, ``xn`` holding ``A x + B y`` (:func:`compensator_output`)
+    and ``v`` the saturated voltage commanded [V].
 
     ``A, B`` are the firmware's (the compensator's own output unfolded, ``Ac - E Cc``,
-    ``Bc - E Dc``: :func:`rip_dash.simulate.kernel_constants`), each row summed in the
-    firmware's order (states, measurements, then ``E v``).
+    ``Bc - E Dc``: :func:`rip_dash.simulate.kernel_constants`), so this is its update.
     """
     for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += A[i, j] * x[j]
-        s += B[i, 0] * y0
-        s += B[i, 1] * y1
-        xn[i] = s + E[i] * v
-    for i in range(n):
-        x[i] = xn[i]
+        x[i] = xn[i] + E[i] * v
 
 
 @njit(**_PART)
@@ -321,7 +348,9 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
                 xc[i] = xc[i] + cs.comp_shift[i] * shift
             xc[f + 1] = xc[f + 1] + shift
             turns_last = turns
-        u, r0, r1 = compensator_output(xc, nc, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw)
+        u, r0, r1 = compensator_output(
+            xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw
+        )
         if cs.swing_on_filter:  # the filtered derivative at this period: v = beta v + g (y - y_prev)
             if k > 0:
                 xc[f + 2] = filtered_rate(xc[f + 2], thm, xc[f], cs.swing_beta, cs.swing_gain)
@@ -339,7 +368,7 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
         else:
             V = 0.0
         V = min(max(V, -cs.Vmax), cs.Vmax)
-        compensator_update(xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_E, thm, alw, V)
+        compensator_update(xc, xn, nc, cs.comp_E, V)
         est0, est1 = r0, r1
     cphase += 1
     if cphase == cs.comp_every:
@@ -369,14 +398,13 @@ def delay_line(k, V, hist, nhist, delay):
     return V
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="never")
+@njit(**_PART)
 def integrate(mid, th, al, thd, ald, s_al, c_al, Va, h, nsub, pc, friction):
     """One sample period, ``nsub`` classical RK4 steps of ``h`` [s], the applied ``Va`` held.
 
     With ``friction`` (``Tc`` [N m]) Karnopp's stick/slip step; ``None``: none (numba prunes
     the branch, so a frictionless kernel has no switch). Returns the new
-    ``(th, al, thd, ald, s_al, c_al)``. The one part not inlined: it keeps the model's
-    fast-math flags inside the IEEE loop (the note on the parts, above).
+    ``(th, al, thd, ald, s_al, c_al)``.
     """
     for _ in range(nsub):
         if friction is None:
