@@ -470,14 +470,35 @@ def test_sil_every_estimator_c_float64_is_the_reference(
 def test_sil_every_estimator_float32_balances_from_five_degrees(
     designs: Designs, designs_pid: Designs, tmp_path: Path, controller: str, est: str | None
 ) -> None:
+    """The float32 build in the loop against the float64 reference: within 1e-4 rad until the
+    two first read different encoder counts, and balanced to the end.
+
+    1e-4 rad over the whole 10 s is out of reach in principle, whatever the float32 arithmetic:
+    its voltages differ from the float64 ones by float32 rounding (about 1e-7 relative, from
+    the first sample), the state difference grows (measured 2e-6 to 2.5e-5 rad), and as soon
+    as an angle passes an encoder boundary closer than that difference the two runs read
+    counts one apart, a one-count step (1.5e-3 rad here) into the law; from then on they are
+    two realisations of the same quantised limit cycle. The counts convert to radians as the
+    float64 build's (``counts * step``; step rounded to float32 is 3e-8 relative, no count).
+    Measured (paper preset, 4096 counts): first count flip at 0.18 to 0.79 s, 1e-4 left at
+    0.32 to 1.38 s, max over 10 s 3.9e-3 (FSF observer) to 2.5e-2 rad (PID); asserted: 1e-4
+    up to the first count flip, 0.05 rad over the run (twice the largest measured).
+    """
     d = designs_pid if controller == "pid" else designs
     sim = SimSpec(controller=controller, quantize=True, x0=FIVE_DEG, duration=10.0)
-    _, sil32, sil_ref = _sil_runs(d, sim, est, tmp_path, f32=True)
+    spec, sil32, sil_ref = _sil_runs(d, sim, est, tmp_path, f32=True)
     assert sil32.samples == 10001 and np.all(sil32.mode == MODE_BALANCE)
     assert np.abs(sil32.x[-2000:, 1]).max() < math.radians(1.0)
-    err = np.abs(sil32.x[:, :2] - sil_ref.x[:, :2]).max()
-    print(f"{controller} {est}: float32 against float64, max {err:.2e} rad over 10 s")
-    assert err < 0.05  # float32 rounding grows on the unstable upright as any perturbation does
+    err = np.abs(sil32.x[:, :2] - sil_ref.x[:, :2]).max(axis=1)
+    q, every = 2.0 * math.pi / sim.counts, int(round(spec.ts / sim.dt))
+    counts32, counts64 = (np.floor(s.x[::every, :2] / q + 0.5) for s in (sil32, sil_ref))
+    flips = np.flatnonzero((counts32 != counts64).any(axis=1))
+    first = flips[0] * every if flips.size else err.size
+    print(f"{controller} {est}: float32 against float64, first count flip at {first * sim.dt:.3f} s, "
+          f"{err[:first].max():.1e} rad before it, max {err.max():.2e} rad over 10 s")  # fmt: skip
+    assert first > int(0.1 / sim.dt)  # measured: 0.18 s at the earliest
+    assert err[:first].max() <= 1e-4  # measured: at most 2.5e-5 rad
+    assert err.max() < 0.05
 
 
 @pytest.mark.parametrize(("controller", "est"), SIL_CASES)
