@@ -216,13 +216,16 @@ def kernel_before_after(record: np.ndarray, controller: str, repeat: int) -> dic
             fn(rec, noise, X, U, M, C, None)
             times[name].append(time.perf_counter() - t0)
     before, after = statistics.median(times["before"]), statistics.median(times["after"])
-    return {"before": before, "after": after, "ratio": after / before, "max_diff": diff}
+    # the minima too: the least disturbed runs, the figure to read on a loaded (shared) machine
+    low = min(times["after"]) / min(times["before"])
+    return {"before": before, "after": after, "ratio": after / before, "min_ratio": low, "max_diff": diff}
 
 
 def print_before_after(ba: dict[str, float], repeat: int) -> None:
     print(
         f"kernel before issue 16 {ba['before'] * 1e3:.3f} ms, after {ba['after'] * 1e3:.3f} ms"
-        f" (after/before {ba['ratio']:.3f}, medians of {repeat} interleaved);"
+        f" (after/before {ba['ratio']:.3f}, medians of {repeat} interleaved; of the minima"
+        f" {ba['min_ratio']:.3f});"
         f" trajectories differ by at most {ba['max_diff']:.1e}"
     )
 
@@ -263,7 +266,8 @@ def main() -> None:
     assert simulate(d, quant).balanced, "the quantised Kalman run must swing up and balance"
     bq = kernel_before_after(kernel_constants(d.params, quant, d), spec.controller, args.repeat)
     split |= {"kalman_before_ms": bq["before"] * 1e3, "kalman_after_ms": bq["after"] * 1e3}
-    split |= {"kalman_after_over_before": bq["ratio"]}
+    split |= {"kalman_after_over_before": bq["ratio"], "kalman_min_ratio": bq["min_ratio"]}
+    split |= {"kernel_min_ratio": ba["min_ratio"]}
     if args.sim_only:
         print(f"simulate(): {t_ours * 1e3:.3f} ms; run_kernel() on a built record: {t_kernel * 1e3:.3f} ms")
         print(f"kernel_constants() alone: {t_record * 1e6:.1f} us (medians of {args.repeat})")
@@ -271,7 +275,7 @@ def main() -> None:
         print(
             f"quantised: before (filtered derivative in the loop) {bq['before'] * 1e3:.3f} ms, after "
             f"(the Kalman filter as the compensator) {bq['after'] * 1e3:.3f} ms "
-            f"(after/before {bq['ratio']:.3f})"
+            f"(after/before {bq['ratio']:.3f}; of the minima {bq['min_ratio']:.3f})"
         )
         sims = {"sim_ms": t_ours * 1e3, "kernel_ms": t_kernel * 1e3, "record_us": t_record * 1e6}
         print(json.dumps(sims | split))
