@@ -34,8 +34,12 @@ structured record, :data:`~rip_dash.kernel_record.KERNEL_RECORD` (its contract, 
 by :func:`rip_dash.simulate.kernel_constants`; laws and modes are the IntEnums
 :class:`rip_dash.controllers.Law` and :class:`Mode`. The loop is made of parts, each a
 numba function inlined into it (:func:`measure`, :func:`catch`, the laws
-:func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, :func:`delay_line`,
-:func:`integrate`), so each part reads on its own and the compiled loop is one function.
+:func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, the compensator's
+:func:`compensated`, :func:`delay_line`), so each part reads on its own and the compiled
+loop is one function, in IEEE arithmetic: its controller is the exported firmware's, sum for
+sum. The plant too runs without fast-math (the model's ``FASTMATH`` flags are its own
+functions' when compiled alone; inlined, they take the loop's), so the software-in-the-loop
+plant, which calls :func:`integrate`, is this one by construction.
 Nothing is allocated or looked up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
 carried from step to step and to RK4's stages by exact angle-addition with
 Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
@@ -48,7 +52,7 @@ import math
 
 import numpy as np
 
-from rip_dash.angles import wrap
+from rip_dash.angles import TURN, wrap
 from rip_dash.controllers import Law
 from rip_dash.kernel_record import (
     CONTROLLERS,
@@ -68,7 +72,7 @@ from rip_dash.kernel_record import (
     Status,
     packer,
 )
-from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
+from rip_dash.model import PlantCoefficients, rk4_step, stick_slip_step
 from rip_dash.numba_start import njit
 
 __all__ = [
@@ -92,9 +96,11 @@ __all__ = [
     "closed_loop",
     "compensated",
     "compensator_output",
+    "compensator_sums",
     "compensator_update",
     "delay_line",
     "diverged",
+    "filtered_rate",
     "initial_mode",
     "integrate",
     "measure",
@@ -103,17 +109,20 @@ __all__ = [
     "restart",
     "state_feedback_law",
     "swing_law",
+    "wrap_turns",
 ]
 
 
 # The parts of the loop. Each is inlined into closed_loop at numba's level
 # (inline="always"), so the compiled loop is the one it was when these were written out in
-# its body: the same operations on the same numbers, under the loop's fastmath flags (whose
-# reassociation may order a sum differently: runs agree with that loop to 1e-12, the stored
-# reference trajectories of tests/test_simulate.py).
+# its body, under the loop's flags: IEEE arithmetic, no fast-math (no reassociation, no FMA),
+# so the controller's sums are the exported firmware's, in its order
+# (rip_dash.firmware.reference), and the C in the loop gives `simulate`'s trajectory bit for
+# bit. The plant as well: measured on benchmarks/bench_sim.py, the IEEE plant inlined costs no
+# more than the fast-math one (and a fast-math plant called out of line cost 7 % more).
 # The noise and the catch times stay in the loop, not in the parts: those two arrays passed
 # into a part added reference counting to every sample (measured: 14 % slower on the 10 s run).
-_PART = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "inline": "always"}
+_PART = {"cache": True, "fastmath": False, "error_model": "numpy", "inline": "always"}
 
 
 @njit(**_PART)
@@ -211,83 +220,141 @@ def pid_law(V, alw, thm, u1p, a1, a2, t1, phase, Ki, s1, p1, Ko, zc, pid_every):
 
 
 @njit(**_PART)
-def compensator_output(x, n, C, D, RC, RD, y0, y1):
-    """``u = C x + D y`` [V] and the estimated rates ``RC x + RD y`` [rad/s] of the compensator.
-
-    ``x`` its state (the first ``n`` entries used), ``y = [y0, y1]`` the measured angles [rad].
-    Returns ``(u, rate_theta, rate_alpha)``.
-    """
-    u = D[0] * y0 + D[1] * y1
-    r0 = RD[0, 0] * y0 + RD[0, 1] * y1
-    r1 = RD[1, 0] * y0 + RD[1, 1] * y1
-    for i in range(n):
-        u += C[i] * x[i]
-        r0 += RC[0, i] * x[i]
-        r1 += RC[1, i] * x[i]
+def compensator_sums(x, xn, m, A, B, C, D, RC, RD, y0, y1):
+    """:func:`compensator_output` over ``m`` states, ``m`` a constant where it is inlined (4 or
+    :data:`MAX_COMP_STATES`) so the compiler unrolls the sums: the states beyond the
+    compensator's are zeros with zero gains, and adding ``0 * 0`` leaves a sum's bits alone."""
+    u = r0 = r1 = 0.0
+    for g in range(0, m, 4):  # rows g..g+3, side by side (padded rows are zeros, never read back)
+        s0 = s1 = s2 = s3 = 0.0
+        for j in range(m):
+            xj = x[j]
+            if g == 0:
+                u += C[j] * xj
+                r0 += RC[0, j] * xj
+                r1 += RC[1, j] * xj
+            s0 += A[g, j] * xj
+            s1 += A[g + 1, j] * xj
+            s2 += A[g + 2, j] * xj
+            s3 += A[g + 3, j] * xj
+        s0 += B[g, 0] * y0
+        s1 += B[g + 1, 0] * y0
+        s2 += B[g + 2, 0] * y0
+        s3 += B[g + 3, 0] * y0
+        s0 += B[g, 1] * y1
+        s1 += B[g + 1, 1] * y1
+        s2 += B[g + 2, 1] * y1
+        s3 += B[g + 3, 1] * y1
+        xn[g], xn[g + 1], xn[g + 2], xn[g + 3] = s0, s1, s2, s3
+    u += D[0] * y0
+    u += D[1] * y1
+    r0 += RD[0, 0] * y0
+    r0 += RD[0, 1] * y1
+    r1 += RD[1, 0] * y0
+    r1 += RD[1, 1] * y1
     return u, r0, r1
 
 
 @njit(**_PART)
-def compensator_update(x, xn, n, A, B, E, y0, y1, dv):
-    """``x <- A x + B y + E dv`` in place (``xn`` scratch): ``dv`` the voltage sent less its ``u`` [V]."""
-    for i in range(n):
-        s = B[i, 0] * y0 + B[i, 1] * y1 + E[i] * dv
-        for j in range(n):
-            s += A[i, j] * x[j]
-        xn[i] = s
-    for i in range(n):
-        x[i] = xn[i]
+def compensator_output(x, xn, n, A, B, C, D, RC, RD, y0, y1):
+    """``u = C x + D y`` [V], the estimated rates ``RC x + RD y`` [rad/s], and ``xn = A x + B y``.
+
+    ``x`` the compensator's state (the first ``n`` entries used, the others 0; the record's
+    matrices are padded with zeros to :data:`MAX_COMP_STATES`), ``y = [y0, y1]`` the measured
+    angles [rad]; ``xn`` (scratch) receives the update's sums before ``E v``
+    (:func:`compensator_update`). Each sum in the firmware's order
+    (:mod:`rip_dash.firmware.reference`: from 0, over the states, then the two measurements),
+    so the exported C and the kernel give the same bits. Without fast-math each sum is a
+    chain: the rows run side by side in one pass, so the chains overlap.
+    Returns ``(u, rate_theta, rate_alpha)``.
+    """
+    if n <= 4:
+        return compensator_sums(x, xn, 4, A, B, C, D, RC, RD, y0, y1)
+    return compensator_sums(x, xn, MAX_COMP_STATES, A, B, C, D, RC, RD, y0, y1)
 
 
 @njit(**_PART)
-def restart(cs, xc, cphase, off_last, alw, alm):
+def compensator_update(x, xn, n, E, v):
+    """``x <- (A x + B y) + E v`` in place, ``xn`` holding ``A x + B y`` (:func:`compensator_output`)
+    and ``v`` the saturated voltage commanded [V].
+
+    ``A, B`` are the firmware's (the compensator's own output unfolded, ``Ac - E Cc``,
+    ``Bc - E Dc``: :func:`rip_dash.simulate.kernel_constants`), so this is its update.
+    """
+    for i in range(n):
+        x[i] = xn[i] + E[i] * v
+
+
+@njit(**_PART)
+def filtered_rate(v, y, y_prev, beta, g):
+    """The filtered derivative's next rate ``beta v + g (y - y_prev)`` [rad/s], summed as the
+    firmware's derivative filter is (its ``Ce, De`` rows ``[-g, beta]``, ``[g]``)."""
+    return (-g * y_prev + beta * v) + g * y
+
+
+@njit(**_PART)
+def wrap_turns(a):
+    """``a`` [rad] wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`'s bits) and its whole
+    turns ``m`` (a float), ``wrapped = a + 2 pi m``: the firmware's ``measure``."""
+    if -math.pi < a <= math.pi:
+        return a, 0.0
+    m = float(math.floor((math.pi - a) / TURN))
+    return a + TURN * m, m
+
+
+@njit(**_PART)
+def restart(cs, xc, cphase, turns_last, turns):
     """At a catch: the PID's compensator starts afresh from rest (a transfer function switched on);
     an estimator whose swing-up read the filtered derivative (``swing_on_filter``) starts from
-    the filter's last estimate (:func:`compensated`). Returns ``(cphase, off_last)``.
+    the filter's last estimate (:func:`compensated`). Returns ``(cphase, turns_last)``.
     """
     if cs.comp == Comp.BALANCE:
         for i in range(cs.comp_n):
             xc[i] = 0.0
-        return 0, alw - alm
+        return 0, turns
     if cs.comp == Comp.ALWAYS and cs.swing_on_filter:
         f = MAX_COMP_STATES
         xc[0], xc[1], xc[2], xc[3] = xc[f], xc[f + 1], xc[f + 2], xc[f + 3]
-    return cphase, off_last
+    return cphase, turns_last
 
 
 @njit(**_PART)
-def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, est1):
+def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est0, est1):
     """The compensator's sample, every ``comp_every`` samples (``V`` held between them).
 
-    The mode's voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates
-    (or, ``swing_on_filter``, on the filtered derivative at the compensator's own period),
-    0 V off; saturated, and heard by the compensator (``x + E (v - u)``). ``xc`` holds its
-    state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]`` estimate (``xn``
-    scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the filter at ``y[0]``
-    and the initial rates); ``off_last`` is ``wrap(alpha) - alpha`` at its last sample, whose
-    change by a turn shifts the state (:mod:`rip_dash.design.compensator`). ``est0, est1`` are
-    the rates [rad/s] the controller read at its last sample (the compensator's estimate, or in
-    a swing on the filter the filter's), held between its samples.
-    Returns ``(V, cphase, off_last, est0, est1)``.
+    The firmware's ``rip_step`` (:mod:`rip_dash.firmware.reference`), sum for sum. The mode's
+    voltage: the compensator's ``u`` in balance, the swing-up on its estimated rates (or,
+    ``swing_on_filter``, on the filtered derivative at the compensator's own period), 0 V off;
+    saturated, and heard by the compensator (``x <- A x + B y + E v``, ``v`` that voltage).
+    ``xc`` holds its state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]``
+    estimate (``xn`` scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the
+    filter at ``y[0]`` and the initial rates); ``turns`` are alpha's whole turns
+    (:func:`wrap_turns`) and ``turns_last`` those at its last sample: a change shifts the
+    state by ``comp_shift * 2 pi`` a turn (:mod:`rip_dash.design.compensator`). ``est0, est1``
+    are the rates [rad/s] the controller read at its last sample (the compensator's estimate,
+    or in a swing on the filter the filter's), held between its samples.
+    Returns ``(V, cphase, turns_last, est0, est1)``.
     """
     nc, f = cs.comp_n, MAX_COMP_STATES
     if k == 0:
         for i in range(nc):
             xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
         xc[f], xc[f + 1], xc[f + 2], xc[f + 3] = thm, alw, cs.x0[2], cs.x0[3]
-        off_last = alw - alm
+        turns_last = turns
     if cphase == 0:
-        off = alw - alm
-        if off != off_last:  # alpha's wrap moved by a turn: the state follows
+        if turns != turns_last:  # alpha's wrap moved by a turn: the state follows
+            shift = TURN * (turns - turns_last)
             for i in range(nc):
-                xc[i] += (off - off_last) * cs.comp_shift[i]
-            xc[f + 1] += off - off_last
-            off_last = off
-        u, r0, r1 = compensator_output(xc, nc, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw)
+                xc[i] = xc[i] + cs.comp_shift[i] * shift
+            xc[f + 1] = xc[f + 1] + shift
+            turns_last = turns
+        u, r0, r1 = compensator_output(
+            xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw
+        )
         if cs.swing_on_filter:  # the filtered derivative at this period: v = beta v + g (y - y_prev)
             if k > 0:
-                xc[f + 2] = cs.swing_beta * xc[f + 2] + cs.swing_gain * (thm - xc[f])
-                xc[f + 3] = cs.swing_beta * xc[f + 3] + cs.swing_gain * (alw - xc[f + 1])
+                xc[f + 2] = filtered_rate(xc[f + 2], thm, xc[f], cs.swing_beta, cs.swing_gain)
+                xc[f + 3] = filtered_rate(xc[f + 3], alw, xc[f + 1], cs.swing_beta, cs.swing_gain)
             xc[f], xc[f + 1] = thm, alw
         if mode == Mode.BALANCE:
             V = u
@@ -301,12 +368,12 @@ def compensated(cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, e
         else:
             V = 0.0
         V = min(max(V, -cs.Vmax), cs.Vmax)
-        compensator_update(xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_E, thm, alw, V - u)
+        compensator_update(xc, xn, nc, cs.comp_E, V)
         est0, est1 = r0, r1
     cphase += 1
     if cphase == cs.comp_every:
         cphase = 0
-    return V, cphase, off_last, est0, est1
+    return V, cphase, turns_last, est0, est1
 
 
 @njit(**_PART)
@@ -365,7 +432,7 @@ def diverged(thd, ald):
     return False
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
+@njit(cache=True, fastmath=False, error_model="numpy", nogil=True)
 def closed_loop(record, noise, X, U, M, R, catches, friction):
     """Integrate the closed loop described by ``record[0]`` (a :data:`KERNEL_RECORD`).
 
@@ -396,7 +463,7 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
     xc = np.zeros(MAX_COMP_STATES + 4)  # the compensator's state and the swing filter's, and scratch
     xn = np.zeros(MAX_COMP_STATES)
     cphase = 0  # samples since the compensator's last sample
-    off_last = 0.0  # wrap(alpha) - alpha at the compensator's last sample [rad]
+    turns_last = 0.0  # alpha's whole turns at the compensator's last sample (wrap_turns)
     # commanded voltages of the last nhist samples, a ring indexed by k % nhist: the delay
     # line (applied at k: made at k - delay) and the augmented law's past inputs
     nhist = max(delay, npast * fb_every) + 1
@@ -425,7 +492,7 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
         thm, alm, vth, val, thm_prev, alm_prev = measure(
             k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val, filt
         )
-        alw = wrap(alm)
+        alw, turns = wrap_turns(alm)
         if law != Law.OFF:
             mode, caught = catch(mode, alw, cin, cout, swing)
             if caught:
@@ -433,10 +500,10 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
                     catches[ncatch] = k * dt
                 ncatch += 1
                 fphase = 0  # the exact-state law starts afresh
-                cphase, off_last = restart(cs, xc, cphase, off_last, alw, alm)
+                cphase, turns_last = restart(cs, xc, cphase, turns_last, turns)
         if comp == Comp.ALWAYS or (comp == Comp.BALANCE and mode == Mode.BALANCE):
-            V, cphase, off_last, est0, est1 = compensated(
-                cs, k, mode, V, xc, xn, cphase, off_last, thm, alm, alw, est0, est1
+            V, cphase, turns_last, est0, est1 = compensated(
+                cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est0, est1
             )
         elif mode == Mode.BALANCE:  # Law.STATE_FEEDBACK on the exact rates
             V, fphase = state_feedback_law(
