@@ -501,6 +501,34 @@ def test_sil_every_estimator_float32_balances_from_five_degrees(
     assert err.max() < 0.05
 
 
+#: A fine encoder, 2^24 counts per rev (0.37 µrad a count: the most a float32 holds exactly at
+#: 1 rev): with it a count flip is a 0.37 µrad step, so what the float32 build changes shows.
+FINE_COUNTS = 2**24
+
+
+@pytest.mark.parametrize(("controller", "est"), SIL_CASES)
+def test_sil_every_estimator_float32_is_within_1e4_rad_on_a_fine_encoder(
+    designs: Designs, designs_pid: Designs, tmp_path: Path, controller: str, est: str | None
+) -> None:
+    """Issue 16's float32 floor, the arithmetic on its own: balanced from 5 deg for 10 s, the
+    float32 build within 1e-4 rad of the float64 run over the whole run. On the rig's encoder
+    the runs part at the first count flip (the test above: a one-count step is 1.5e-3 rad);
+    with 2^24 counts a flip is 15 bits finer than 1e-4 rad, so the float32 rounding itself,
+    which the stable loop does not amplify, is what is measured. With measurement noise as on a
+    rig (the same draws in both runs): without it the Kalman filter's measurement variance is a
+    fine count's (1e-14 rad^2), its gain near a pure differentiator's, and float32 rounding of
+    its matrices alone moved the run by 2e-4 rad (measured). Measured with it: 3.0e-7 (LQR
+    derivative) to 5.0e-6 rad (PID) over 10 s, 20 times inside the floor."""
+    d = designs_pid if controller == "pid" else designs
+    sim = SimSpec(controller=controller, quantize=True, counts=FINE_COUNTS, x0=FIVE_DEG, duration=10.0,
+                  noise_std=5e-4, seed=3)  # fmt: skip
+    _, sil32, sil_ref = _sil_runs(d, sim, est, tmp_path, f32=True)
+    assert sil32.samples == 10001 and np.all(sil32.mode == MODE_BALANCE)
+    err = np.abs(sil32.x[:, :2] - sil_ref.x[:, :2]).max()
+    print(f"{controller} {est}: float32 against float64 on 2^24 counts, max {err:.2e} rad over 10 s")
+    assert err <= 1e-4
+
+
 @pytest.mark.parametrize(("controller", "est"), SIL_CASES)
 def test_sil_every_estimator_matches_simulate(
     designs: Designs, designs_pid: Designs, tmp_path: Path, controller: str, est: str | None
