@@ -52,7 +52,9 @@ def test_aot_equals_jit_bit_for_bit(aot_dir, monkeypatch):
     monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
     _fresh_state(monkeypatch)
     exports = kernel_aot.load()["closed_loop"]
-    assert len(exports) == 2  # friction None and float: numba's two compilations
+    # friction None and float, and any other record layout an earlier test compiled (a test of
+    # test_simulate reorders the record's fields: a third signature when it runs first)
+    assert len(exports) >= 2
     calls = []
     for i, (keys, func) in enumerate(exports):
         exports[i] = (keys, lambda *a, f=func: calls.append(1) or f(*a))
