@@ -1,0 +1,881 @@
+"""The host's side of the rig link: :class:`RigLink` talks to one device (docs/protocol.md).
+
+A :class:`RigLink` opens a serial port with pyserial (a device path, a pty, ``socket://H:P`` or
+``tcp://H:P``, which it reads as ``socket://H:P``), starts a reader thread that decodes every
+frame, and a heartbeat thread that sends ``HEARTBEAT`` every 20 ms while the port is open (the
+device's watchdog latches a fault after ``watchdog_ms`` of silence, 100 ms by default). It says
+``HELLO`` and keeps the device's ``INFO`` as :attr:`RigLink.info`.
+
+Commands (:meth:`~RigLink.arm`, :meth:`~RigLink.send_controller`, ...) wait for the device's
+``ACK`` or ``NAK`` (``timeout``, 2 s by default) and raise :class:`LinkError` with one line in
+words for a refusal, a silent device or a version mismatch. Telemetry arrives once per sample:
+:attr:`~RigLink.latest` holds the last one, :meth:`~RigLink.subscribe` calls a function with
+each one on the reader thread, :meth:`~RigLink.recorder` collects them into arrays or a
+:class:`rip_dash.recording.Recording`.
+
+If the port goes away (the device was unplugged, the emulator's TCP connection dropped), the
+reader reopens it every 0.2 s until :meth:`~RigLink.close`, then says ``HELLO`` again. It never
+re-arms: the device comes back in whatever mode it is in (``OFF``, or ``FAULT`` after its
+watchdog fired), and arming stays the user's explicit command.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections import OrderedDict, deque
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from rip_dash.errors import RipDashError
+from rip_dash.link.controller_set import encode_set, set_parts
+from rip_dash.link.protocol import (
+    MAX_OL_SAMPLES,
+    VERSION,
+    Fault,
+    Frame,
+    FrameDecoder,
+    LinkMode,
+    Msg,
+    Nak,
+    ProtocolError,
+    encode_frame,
+    pack_body,
+    unpack_body,
+)
+
+__all__ = [
+    "NAK_WORDS",
+    "DeviceInfo",
+    "LinkError",
+    "LinkRefused",
+    "LinkStats",
+    "Recorder",
+    "RigLink",
+    "Telemetry",
+    "serial_url",
+]
+
+#: How often the host sends HEARTBEAT [s] (docs/protocol.md: at least every 20 ms).
+HEARTBEAT_S = 0.02
+#: How often a lost port is tried again [s].
+REOPEN_S = 0.2
+
+#: Each NAK reason in words, for :class:`LinkError`.
+NAK_WORDS: dict[int, str] = {
+    Nak.VERSION: "the device speaks another protocol version",
+    Nak.TYPE: "the device does not know the message type",
+    Nak.LENGTH: "the message's length does not fit its type",
+    Nak.NO_CONTROLLER: "no controller is loaded (send one first)",
+    Nak.NOT_AT_REST: "the rig is not at rest (both encoders must hold still over 16 samples; to balance "
+    "without a swing-up the pendulum must also be within the catch window of upright)",
+    Nak.FAULTED: "a fault is latched (disarm first)",
+    Nak.SET_CRC: "the controller set's CRC or length is not the one announced",
+    Nak.SET_TS: "its sample period is not the device's",
+    Nak.SET_COUNTS: "its encoder counts per rev are not the device's",
+    Nak.SET_VMAX: "its Vmax is not the device's",
+    Nak.SET_TOO_BIG: "it has more states than the device holds",
+    Nak.SET_BAD: "the controller set is malformed",
+    Nak.OL_ORDER: "open-loop data out of order or beyond the buffer's free space",
+    Nak.OL_EMPTY: "the open-loop buffer is empty",
+    Nak.ARMED: "the rig is already armed",
+}
+
+
+class LinkError(RipDashError):
+    """The link failed: a missing port, a silent device, a version mismatch, a refusal (one line)."""
+
+
+class LinkRefused(LinkError):
+    """The device answered a command with ``NAK``; ``reason`` is the :class:`Nak` code."""
+
+    def __init__(self, message: str, reason: int) -> None:
+        super().__init__(message)
+        self.reason = int(reason)
+
+
+def serial_url(port: str) -> str:
+    """The pyserial URL of ``port``: ``tcp://H:P`` becomes ``socket://H:P``, anything else as is."""
+    if not isinstance(port, str) or not port.strip():
+        raise LinkError("give the rig's port: a device (/dev/ttyACM0, COM3), a pty path or tcp://HOST:PORT")
+    port = port.strip()
+    return "socket://" + port[len("tcp://") :] if port.startswith("tcp://") else port
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceInfo:
+    """The device's ``INFO``: what it is and the constants a controller must match.
+
+    Attributes
+    ----------
+    fw_major, fw_minor : int
+        Firmware version.
+    flags : int
+        Bit 0: a controller is loaded.
+    ts_us : int
+        Sample period [µs].
+    counts_theta, counts_alpha : int
+        Encoder counts per revolution of the arm and the pendulum.
+    vmax : float
+        The device's voltage clamp [V].
+    theta_limit : float
+        The device's arm-angle limit [rad].
+    watchdog_ms : int
+        Silence from the host after which the armed device faults [ms].
+    max_nc : int
+        Most compensator states a controller may have.
+    ol_capacity : int
+        The open-loop buffer's length [samples].
+    """
+
+    fw_major: int
+    fw_minor: int
+    flags: int
+    ts_us: int
+    counts_theta: int
+    counts_alpha: int
+    vmax: float
+    theta_limit: float
+    watchdog_ms: int
+    max_nc: int
+    ol_capacity: int
+
+    @property
+    def ts(self) -> float:
+        """Sample period [s]."""
+        return self.ts_us * 1e-6
+
+    @property
+    def controller_loaded(self) -> bool:
+        """Whether the device holds a controller."""
+        return bool(self.flags & 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields, plus ``ts`` [s] and ``controller_loaded``, for JSON."""
+        out = asdict(self)
+        out.update(ts=self.ts, controller_loaded=self.controller_loaded, protocol_version=VERSION)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """One ``TELEMETRY`` frame, with the counts turned into angles.
+
+    Attributes
+    ----------
+    t : float
+        The device's clock at the sample [s] (unwrapped across the 2^32 µs wrap).
+    theta, alpha : float
+        Arm and pendulum angle [rad] (``counts * 2 pi / counts_per_rev``; alpha 0 upright, not
+        wrapped: hanging is ``+-pi``).
+    volts : float
+        Voltage applied from this sample on [V].
+    mode : LinkMode
+        The device's mode.
+    faults : Fault
+        Latched fault bits.
+    overruns : int
+        Missed sample deadlines, counted by the device.
+    ol_left : int
+        Open-loop samples still buffered.
+    ack_seq : int
+        ``seq`` of the last valid frame the device received from the host.
+    theta_counts, alpha_counts : int
+        The raw encoder counts.
+    seq : int
+        The frame's own ``seq``.
+    received : float
+        The host's ``time.perf_counter()`` when the frame was decoded [s].
+    """
+
+    t: float
+    theta: float
+    alpha: float
+    volts: float
+    mode: LinkMode
+    faults: Fault
+    overruns: int
+    ol_left: int
+    ack_seq: int
+    theta_counts: int
+    alpha_counts: int
+    seq: int
+    received: float
+
+
+@dataclass(frozen=True, slots=True)
+class LinkStats:
+    """The link's counters.
+
+    Attributes
+    ----------
+    frames_per_s : float
+        Telemetry frames received over the last second [1/s].
+    frames, telemetry : int
+        Valid frames, and telemetry frames, received since the link opened.
+    crc_errors, bad_frames, version_errors : int
+        Frames dropped by the host's decoder (wrong CRC; bad COBS or length; another version).
+    lost : int
+        Gaps in the device's ``seq``: frames it sent that never arrived.
+    overruns : int
+        The device's count of missed sample deadlines (latest telemetry).
+    rtt_p50, rtt_p99 : float
+        Round trip [s], command sent to the first telemetry that acknowledges it (``ack_seq``),
+        over the last 20,000 commands and heartbeats (nan before the first).
+    rtt_count : int
+        Round trips measured.
+    reconnects : int
+        Times the port was lost and reopened.
+    callback_errors : int
+        Exceptions raised by subscribed callbacks (swallowed, so the reader goes on).
+    """
+
+    frames_per_s: float
+    frames: int
+    telemetry: int
+    crc_errors: int
+    bad_frames: int
+    version_errors: int
+    lost: int
+    overruns: int
+    rtt_p50: float
+    rtt_p99: float
+    rtt_count: int
+    reconnects: int
+    callback_errors: int
+
+
+class _Waiter:
+    """One answer awaited by a caller: an ACK or NAK to a seq, or INFO."""
+
+    __slots__ = ("answer", "error", "event", "telemetry_count")
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.answer: tuple[Msg, dict[str, Any]] | None = None
+        self.error: LinkError | None = None
+        self.telemetry_count = 0
+
+    def resolve(self, answer: tuple[Msg, dict[str, Any]] | None, error: LinkError | None = None) -> None:
+        self.answer, self.error = answer, error
+        self.event.set()
+
+
+def _no_delay(ser: Any) -> None:
+    """TCP_NODELAY on a ``socket://`` port: without it Nagle's algorithm holds each small frame
+    for the peer's delayed ACK (measured: a 40 ms round trip instead of 1 ms, and heartbeats late
+    enough to trip a 100 ms watchdog). pyserial keeps the socket as ``_socket`` and sets nothing."""
+    sock = getattr(ser, "_socket", None)
+    if isinstance(sock, socket.socket):
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+class RigLink:
+    """A connection to one rig (docs/protocol.md): reader, heartbeat, commands, telemetry.
+
+    Parameters
+    ----------
+    port : str
+        A serial device (``/dev/ttyACM0``, ``COM3``), a pty path, ``tcp://HOST:PORT`` or any
+        pyserial URL.
+    timeout : float
+        How long a command waits for its answer [s], > 0 (``HELLO`` included).
+    baudrate : int
+        Serial speed [bit/s] (a pty, a socket and USB CDC ignore it).
+
+    Raises
+    ------
+    LinkError
+        The port cannot be opened, the device does not answer ``HELLO`` within ``timeout``, or
+        it speaks another protocol version.
+
+    Examples
+    --------
+    >>> with RigLink("tcp://127.0.0.1:5555") as link:  # doctest: +SKIP
+    ...     print(link.info.ts, link.latest.alpha)
+    """
+
+    def __init__(self, port: str, *, timeout: float = 2.0, baudrate: int = 921600) -> None:
+        if not (isinstance(timeout, int | float) and math.isfinite(timeout) and timeout > 0):
+            raise LinkError(f"the link's timeout must be a number of seconds > 0, not {timeout!r}")
+        self.port = str(port)
+        self.timeout = float(timeout)
+        self.baudrate = int(baudrate)
+        self._url = serial_url(port)
+        self._wlock = threading.Lock()  # the port's writes and the host's seq
+        self._cond = threading.Condition()  # telemetry arrivals
+        self._closed = threading.Event()
+        self._connected = threading.Event()
+        self._seq = 0
+        self._pending: dict[int, _Waiter] = {}
+        self._info_waiters: list[_Waiter] = []
+        self._sent: OrderedDict[int, float] = OrderedDict()  # host seq -> perf_counter when sent
+        self._rtt: deque[float] = deque(maxlen=20000)
+        self._arrivals: deque[float] = deque(maxlen=5000)
+        self._subs: list[Callable[[Telemetry], None]] = []
+        self._latest: Telemetry | None = None
+        self._telemetry = 0
+        self._reconnects = 0
+        self._callback_errors = 0
+        self._peer_version: int | None = None
+        self._old = FrameDecoder()  # the counts of earlier connections' decoders
+        self._decoder = FrameDecoder()
+        self._clock = (0, 0)  # (last t_us, wraps) of the device's clock
+        self.info: DeviceInfo | None = None
+        self._ser = self._open()
+        self._connected.set()
+        self._reader = threading.Thread(target=self._read_loop, name=f"riglink-read {port}", daemon=True)
+        self._beater = threading.Thread(target=self._beat_loop, name=f"riglink-beat {port}", daemon=True)
+        self._reader.start()
+        self._beater.start()
+        try:
+            self.info = self.hello()
+        except BaseException:
+            self.close()
+            raise
+
+    # --- the port -------------------------------------------------------------------------------
+
+    def _open(self) -> Any:
+        import serial
+
+        try:
+            ser = serial.serial_for_url(
+                self._url, baudrate=self.baudrate, timeout=0.05, write_timeout=self.timeout
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open the rig's port {self.port}: {_one_line(exc)}") from None
+        _no_delay(ser)
+        return ser
+
+    def _write(self, msg: Msg, body: bytes = b"", waiter: _Waiter | None = None) -> int:
+        """Send one frame; register ``waiter`` for its answer first. Returns its seq."""
+        with self._wlock:
+            seq = self._seq
+            self._seq = (seq + 1) & 0xFFFF
+            t_us = int(time.monotonic() * 1e6) & 0xFFFFFFFF
+            data = encode_frame(Frame(int(msg), seq, t_us, body))
+            if waiter is not None:
+                self._pending[seq] = waiter
+            self._sent[seq] = time.perf_counter()
+            while len(self._sent) > 1024:
+                self._sent.popitem(last=False)
+            try:
+                self._ser.write(data)
+            except Exception as exc:  # pyserial raises several types on a lost port
+                self._pending.pop(seq, None)
+                raise LinkError(f"the link to {self.port} is down: {_one_line(exc)}") from None
+        return seq
+
+    def _read_loop(self) -> None:
+        while not self._closed.is_set():
+            ser = self._ser
+            try:
+                data = ser.read(ser.in_waiting or 1)
+            except Exception:  # a lost port: SerialException, OSError, TypeError
+                if self._closed.is_set():
+                    return
+                self._lost()
+                continue
+            if data:
+                now = time.perf_counter()
+                for frame in self._decoder.feed(data):
+                    self._dispatch(frame, now)
+
+    def _lost(self) -> None:
+        """The port went away: fail what waits, reopen it until closed, say HELLO again."""
+        self._connected.clear()
+        self._fail_all(LinkError(f"the link to {self.port} was lost"))
+        try:
+            self._ser.close()
+        except Exception:  # closing a dead port may raise anything
+            pass
+        while not self._closed.wait(REOPEN_S):
+            try:
+                ser = self._open()
+            except LinkError:
+                continue
+            self._accumulate_counts()
+            self._ser = ser
+            self._reconnects += 1
+            self._connected.set()
+            try:
+                self._write(Msg.HELLO)  # INFO updates self.info; nothing re-arms
+            except LinkError:
+                continue
+            return
+
+    def _accumulate_counts(self) -> None:
+        old, dec = self._old, self._decoder
+        for name in ("bad_frames", "crc_errors", "version_errors", "lost", "frames"):
+            setattr(old, name, getattr(old, name) + getattr(dec, name))
+        self._decoder = FrameDecoder()
+        self._clock = (0, 0)
+
+    def _fail_all(self, error: LinkError) -> None:
+        with self._wlock:
+            waiters = [*self._pending.values(), *self._info_waiters]
+            self._pending.clear()
+            self._info_waiters.clear()
+        for w in waiters:
+            w.resolve(None, error)
+
+    def _beat_loop(self) -> None:
+        next_beat = time.monotonic()
+        while True:
+            next_beat += HEARTBEAT_S
+            now = time.monotonic()
+            if next_beat < now:  # late (a busy machine): beat now, and keep the rhythm from here
+                next_beat = now
+            if self._closed.wait(next_beat - now):
+                return
+            if self._connected.is_set():
+                try:
+                    self._write(Msg.HEARTBEAT)
+                except LinkError:
+                    pass  # the reader notices the lost port and reopens it
+
+    # --- what arrives ---------------------------------------------------------------------------
+
+    def _dispatch(self, frame: Frame, now: float) -> None:
+        if frame.version != VERSION:
+            self._peer_version = frame.version
+            self._fail_all(self._version_error())
+            return
+        try:
+            msg, fields, _ = unpack_body(frame)
+        except ProtocolError:
+            return  # an unknown type or length from the device: counted by nobody, acted on never
+        if msg is Msg.TELEMETRY:
+            self._on_telemetry(frame, fields, now)
+        elif msg is Msg.INFO:
+            fields.pop("reserved")
+            info = DeviceInfo(**fields)
+            self.info = info
+            with self._wlock:
+                waiters, self._info_waiters = self._info_waiters, []
+            for w in waiters:
+                w.resolve((msg, fields))
+        elif msg in (Msg.ACK, Msg.NAK):
+            with self._wlock:
+                w = self._pending.pop(fields["of_seq"], None)
+            if w is not None:
+                w.telemetry_count = self._telemetry
+                w.resolve((msg, fields))
+
+    def _version_error(self) -> LinkError:
+        return LinkError(
+            f"version mismatch: the device at {self.port} speaks protocol version {self._peer_version}, "
+            f"rip_dash speaks version {VERSION} (update the firmware or rip_dash)"
+        )
+
+    def _device_time(self, t_us: int) -> float:
+        last, wraps = self._clock
+        if t_us < last and last - t_us > 1 << 31:
+            wraps += 1
+        self._clock = (t_us, wraps)
+        return (t_us + (wraps << 32)) * 1e-6
+
+    def _on_telemetry(self, frame: Frame, f: dict[str, Any], now: float) -> None:
+        info = self.info
+        ct, ca = (info.counts_theta, info.counts_alpha) if info is not None else (4096, 4096)
+        tel = Telemetry(
+            t=self._device_time(frame.t_us),
+            theta=f["theta_counts"] * (2.0 * math.pi / ct),
+            alpha=f["alpha_counts"] * (2.0 * math.pi / ca),
+            volts=f["volts"],
+            mode=_mode(f["mode"]),
+            faults=Fault(f["faults"] & 0x0F),
+            overruns=f["overruns"],
+            ol_left=f["ol_left"],
+            ack_seq=f["ack_seq"],
+            theta_counts=f["theta_counts"],
+            alpha_counts=f["alpha_counts"],
+            seq=frame.seq,
+            received=now,
+        )
+        last = self._latest
+        if last is None or last.ack_seq != tel.ack_seq:
+            sent = self._sent.get(tel.ack_seq)
+            if sent is not None:
+                self._rtt.append(now - sent)
+                self._sent.pop(tel.ack_seq, None)
+        self._arrivals.append(now)
+        with self._cond:
+            self._latest = tel
+            self._telemetry += 1
+            self._cond.notify_all()
+        for callback in list(self._subs):
+            try:
+                callback(tel)
+            except Exception:  # a subscriber's bug must not stop the reader
+                self._callback_errors += 1
+
+    # --- requests -------------------------------------------------------------------------------
+
+    def _wait(self, waiter: _Waiter, what: str) -> tuple[Msg, dict[str, Any]]:
+        if not waiter.event.wait(self.timeout):
+            with self._wlock:
+                for key, w in list(self._pending.items()):
+                    if w is waiter:
+                        del self._pending[key]
+                if waiter in self._info_waiters:
+                    self._info_waiters.remove(waiter)
+            if self._peer_version is not None:
+                raise self._version_error()
+            raise LinkError(f"no answer from the rig at {self.port} within {self.timeout:g} s to {what}")
+        if waiter.error is not None:
+            raise waiter.error
+        assert waiter.answer is not None
+        return waiter.answer
+
+    def _request(self, msg: Msg, body: bytes = b"", what: str = "") -> _Waiter:
+        """Send ``msg``, wait for ACK; LinkError on a NAK (its reason in words) or silence."""
+        if self._closed.is_set():
+            raise LinkError(f"the link to {self.port} is closed")
+        waiter = _Waiter()
+        self._write(msg, body, waiter)
+        answer, fields = self._wait(waiter, what or msg.name)
+        if answer is Msg.NAK:
+            reason = fields["reason"]
+            words = NAK_WORDS.get(reason, f"reason {reason}")
+            raise LinkRefused(f"the rig refused {what or msg.name}: {words}", reason)
+        return waiter
+
+    def hello(self) -> DeviceInfo:
+        """Say ``HELLO``; the device's :class:`DeviceInfo` (also kept as :attr:`info`)."""
+        waiter = _Waiter()
+        with self._wlock:
+            self._info_waiters.append(waiter)
+        self._write(Msg.HELLO)
+        self._wait(waiter, "HELLO")
+        assert self.info is not None
+        return self.info
+
+    def arm(self) -> None:
+        """Arm the loaded controller. LinkError: refused (the reason in words) or no answer."""
+        self._request(Msg.ARM, pack_body(Msg.ARM, what=0), "to arm")
+
+    def arm_open_loop(self) -> None:
+        """Play the open-loop buffer (see :meth:`play_open_loop`). LinkError if refused."""
+        self._arm_open_loop()
+
+    def _arm_open_loop(self) -> _Waiter:
+        return self._request(Msg.ARM, pack_body(Msg.ARM, what=1), "to arm open loop")
+
+    def disarm(self) -> None:
+        """0 V, faults cleared, buffer cleared, mode OFF (always accepted)."""
+        self._request(Msg.DISARM, b"", "DISARM")
+
+    def stop(self) -> None:
+        """0 V and the open-loop buffer cleared; a latched fault stays (always accepted)."""
+        self._request(Msg.STOP, b"", "STOP")
+
+    def send_controller(self, spec: Any) -> None:
+        """Load the controller of a :class:`~rip_dash.firmware.spec.FirmwareSpec` onto the device.
+
+        The set (rip_dash.link.controller_set) goes in parts; the commit is acknowledged once
+        the device applied it at a sample boundary (while armed, bumpless when the number of
+        states is unchanged).
+
+        Raises
+        ------
+        LinkError
+            The device refused it: the field that does not match its INFO, named with both
+            values; too many states; a malformed set; or no answer.
+        """
+        try:
+            data = encode_set(spec)
+        except ProtocolError as exc:
+            raise LinkError(f"cannot send the controller: {exc}") from None
+        total, crc, parts = set_parts(data)
+        try:
+            self._request(Msg.CTRL_BEGIN, pack_body(Msg.CTRL_BEGIN, total=total, crc=crc), "the controller")
+            for offset, part in parts:
+                body = pack_body(Msg.CTRL_PART, part, offset=offset)
+                self._request(Msg.CTRL_PART, body, "the controller")
+            self._request(Msg.CTRL_COMMIT, b"", "the controller")
+        except LinkRefused as exc:
+            raise LinkError(self._set_refusal(exc.reason, spec)) from None
+
+    def _set_refusal(self, reason: int, spec: Any) -> str:
+        info = self.info
+        head = f"the rig refused the controller {getattr(spec, 'name', '')!r}"
+        if info is not None and reason == Nak.SET_TS:
+            return f"{head}: its sample period is {spec.ts * 1e6:g} µs, the device's {info.ts_us} µs"
+        if info is not None and reason == Nak.SET_COUNTS:
+            return (
+                f"{head}: its encoder counts per rev are {spec.counts_theta} (arm) and {spec.counts_alpha} "
+                f"(pendulum), the device's {info.counts_theta} and {info.counts_alpha}"
+            )
+        if info is not None and reason == Nak.SET_VMAX:
+            return f"{head}: its Vmax is {spec.vmax:g} V, the device's {info.vmax:g} V"
+        if info is not None and reason == Nak.SET_TOO_BIG:
+            return f"{head}: it has {spec.nc} states, the device holds at most {info.max_nc}"
+        return f"{head}: {NAK_WORDS.get(reason, f'reason {reason}')}"
+
+    # --- telemetry ------------------------------------------------------------------------------
+
+    @property
+    def latest(self) -> Telemetry | None:
+        """The last telemetry received (None before the first)."""
+        return self._latest
+
+    @property
+    def connected(self) -> bool:
+        """Whether the port is open (False while a lost port is being reopened)."""
+        return self._connected.is_set() and not self._closed.is_set()
+
+    def wait_connected(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for the port to be open; whether it is."""
+        return self._connected.wait(timeout) and not self._closed.is_set()
+
+    def wait_telemetry(self, after: int | None = None, timeout: float | None = None) -> Telemetry:
+        """The first telemetry after the ``after``-th one (default: the next one from now).
+
+        Raises LinkError when none comes within ``timeout`` (default: the link's).
+        """
+        timeout = self.timeout if timeout is None else timeout
+        with self._cond:
+            count = self._telemetry if after is None else after
+            if not self._cond.wait_for(lambda: self._telemetry > count, timeout):
+                raise LinkError(f"no telemetry from the rig at {self.port} within {timeout:g} s")
+            assert self._latest is not None
+            return self._latest
+
+    def _next_telemetry(self, after: int) -> tuple[Telemetry, int]:
+        """The telemetry after the ``after``-th, and its number."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._telemetry > after, self.timeout):
+                raise LinkError(f"no telemetry from the rig at {self.port} within {self.timeout:g} s")
+            assert self._latest is not None
+            return self._latest, self._telemetry
+
+    @property
+    def telemetry_count(self) -> int:
+        """Telemetry frames received so far."""
+        return self._telemetry
+
+    def subscribe(self, callback: Callable[[Telemetry], None]) -> None:
+        """Call ``callback(telemetry)`` on the reader thread for each frame (keep it short)."""
+        self._subs.append(callback)
+
+    def unsubscribe(self, callback: Callable[[Telemetry], None]) -> None:
+        """Stop calling ``callback`` (no error if it was not subscribed)."""
+        try:
+            self._subs.remove(callback)
+        except ValueError:
+            pass
+
+    @property
+    def stats(self) -> LinkStats:
+        """The link's counters now (:class:`LinkStats`)."""
+        dec, old = self._decoder, self._old
+        now = time.perf_counter()
+        recent = sum(1 for t in list(self._arrivals) if now - t <= 1.0)
+        rtt = np.array(self._rtt, dtype=float)
+        p50, p99 = np.percentile(rtt, [50, 99]) if rtt.size else (math.nan, math.nan)
+        last = self._latest
+        return LinkStats(
+            frames_per_s=float(recent),
+            frames=dec.frames + old.frames,
+            telemetry=self._telemetry,
+            crc_errors=dec.crc_errors + old.crc_errors,
+            bad_frames=dec.bad_frames + old.bad_frames,
+            version_errors=dec.version_errors + old.version_errors,
+            lost=dec.lost + old.lost,
+            overruns=last.overruns if last is not None else 0,
+            rtt_p50=float(p50),
+            rtt_p99=float(p99),
+            rtt_count=int(rtt.size),
+            reconnects=self._reconnects,
+            callback_errors=self._callback_errors,
+        )
+
+    def recorder(self) -> Recorder:
+        """A :class:`Recorder` collecting telemetry from now on (stop it, or use ``with``)."""
+        return Recorder(self)
+
+    # --- open loop ------------------------------------------------------------------------------
+
+    def play_open_loop(self, volts: Sequence[float]) -> None:
+        """Play ``volts`` [V], one per sample, open loop, and return when the device is done.
+
+        The device must be disarmed (``OFF``; a latched fault is refused by the device) and at
+        rest. The sequence goes in ``OL_DATA`` frames of up to 48 voltages: the buffer is
+        filled, the device armed open loop, then the rest is streamed as the device consumes
+        it, a frame as soon as one fits, so ``ol_left`` stays within 48 samples of the buffer's
+        capacity. Returns once the device is back to ``OFF``.
+
+        Raises
+        ------
+        LinkError
+            Non-finite or empty voltages; the rig armed, not at rest, faulted; the buffer ran dry
+            (the host fell behind); a fault during the experiment; no answer.
+        """
+        v = np.asarray(volts, dtype=float).ravel()
+        if v.size == 0 or not np.all(np.isfinite(v)):
+            raise LinkError("the open-loop voltages must be a non-empty sequence of finite numbers [V]")
+        info = self.info
+        assert info is not None
+        now = self.latest if self.latest is not None else self.wait_telemetry()
+        if now.mode not in (LinkMode.OFF, LinkMode.FAULT):
+            raise LinkError(f"the rig is armed ({now.mode.name}): disarm it before an open-loop experiment")
+        self.stop()  # the buffer empty, the next index 0
+        cap, n = info.ol_capacity, v.size
+        sent, left, seen = 0, 0, False
+        count: int | None = None  # the telemetry seen last, once armed
+        deadline = time.monotonic() + n * info.ts + 10.0 * self.timeout
+        while time.monotonic() < deadline:
+            while sent < n and cap - left >= min(MAX_OL_SAMPLES, n - sent):
+                k = min(MAX_OL_SAMPLES, n - sent, cap - left)
+                tail = v[sent : sent + k].astype("<f4").tobytes()
+                w = self._request(Msg.OL_DATA, pack_body(Msg.OL_DATA, tail, index=sent), "open-loop data")
+                sent += k
+                tel, count_now = self._next_telemetry(w.telemetry_count)
+                left = tel.ol_left
+                if count is not None:
+                    count = count_now
+            if count is None:
+                count = self._arm_open_loop().telemetry_count
+            tel, count = self._next_telemetry(count)
+            left = tel.ol_left
+            if tel.mode is LinkMode.OPEN_LOOP:
+                seen = True
+            elif seen or tel.faults:
+                self._check_end(tel, sent, n)
+                return
+        raise LinkError(f"the open-loop experiment on {self.port} did not end in time")
+
+    def _check_end(self, tel: Telemetry, sent: int, n: int) -> None:
+        if tel.faults:
+            raise LinkError(f"the open-loop experiment stopped on a fault: {_fault_words(tel.faults)}")
+        if sent < n:
+            raise LinkError(
+                f"the open-loop buffer ran dry after {sent} of {n} samples: the host fell behind the rig"
+            )
+
+    # --- closing --------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop the threads and close the port (heartbeats stop: an armed device will fault)."""
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        self._fail_all(LinkError(f"the link to {self.port} is closed"))
+        for thread in (self._beater, self._reader):
+            if thread.is_alive() and thread is not threading.current_thread():
+                thread.join(timeout=1.0)
+        try:
+            self._ser.close()
+        except Exception:  # the same
+            pass
+
+    def __enter__(self) -> RigLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Recorder:
+    """Telemetry collected from a :class:`RigLink`, from its creation until :meth:`stop`.
+
+    Use it as a context manager, or call :meth:`stop`; then read :meth:`arrays`,
+    :meth:`recording` or :meth:`write_csv`. ``start``/``stop`` arguments select samples by
+    index (Python slice semantics).
+    """
+
+    #: The CSV columns of :meth:`write_csv`: a recording ``rip-dash identify`` reads, plus the rest.
+    CSV_COLUMNS = ("t", "theta", "alpha", "u", "mode", "faults", "theta_counts", "alpha_counts")
+
+    def __init__(self, link: RigLink) -> None:
+        self._link = link
+        self._samples: list[Telemetry] = []
+        self._callback = self._samples.append
+        self._on = True
+        link.subscribe(self._callback)
+
+    def stop(self) -> None:
+        """Stop collecting (idempotent)."""
+        if self._on:
+            self._link.unsubscribe(self._callback)
+            self._on = False
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+    @property
+    def samples(self) -> list[Telemetry]:
+        """The telemetry collected so far (a copy)."""
+        return list(self._samples)
+
+    def arrays(self, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
+        """The samples as arrays: ``t`` [s, device clock], ``theta``, ``alpha`` [rad], ``volts`` [V],
+        ``mode``, ``faults``, ``overruns``, ``ol_left``, ``theta_counts``, ``alpha_counts``, ``seq``,
+        ``received`` [s, host clock]."""
+        rows = self._samples[start:stop]
+        names = ("t", "theta", "alpha", "volts", "received")
+        out = {k: np.array([getattr(r, k) for r in rows], dtype=float) for k in names}
+        for k in ("mode", "faults", "overruns", "ol_left", "theta_counts", "alpha_counts", "seq"):
+            out[k] = np.array([int(getattr(r, k)) for r in rows], dtype=np.int64)
+        return out
+
+    def recording(self, name: str = "rig", start: int = 0, stop: int | None = None) -> Any:
+        """A :class:`rip_dash.recording.Recording` of the samples (``t`` from 0).
+
+        Raises RecordingError for fewer than its minimum of rows or a clock that is not increasing.
+        """
+        from rip_dash.recording import Recording
+
+        a = self.arrays(start, stop)
+        t0 = a["t"][0] if a["t"].size else 0.0
+        return Recording(t=a["t"] - t0, theta=a["theta"], alpha=a["alpha"], u=a["volts"], name=name)
+
+    def write_csv(self, path: Any, start: int = 0, stop: int | None = None) -> int:
+        """Write the samples as CSV (:data:`CSV_COLUMNS`; ``t`` from 0); the number of rows.
+
+        ``u[k]`` is the voltage applied from sample ``k`` on, as :mod:`rip_dash.recording` reads it.
+        Raises LinkError if the file cannot be written.
+        """
+        a = self.arrays(start, stop)
+        t0 = a["t"][0] if a["t"].size else 0.0
+        lines = [",".join(self.CSV_COLUMNS)]
+        for k in range(a["t"].size):
+            lines.append(
+                f"{a['t'][k] - t0:.6f},{a['theta'][k]:.9g},{a['alpha'][k]:.9g},{a['volts'][k]:.7g},"
+                f"{a['mode'][k]},{a['faults'][k]},{a['theta_counts'][k]},{a['alpha_counts'][k]}"
+            )
+        try:
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write("\n".join(lines) + "\n")
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot write {str(path)!r}: {getattr(exc, 'strerror', None) or exc}") from None
+        return a["t"].size
+
+
+def _mode(value: int) -> LinkMode | int:
+    try:
+        return LinkMode(value)
+    except ValueError:  # a newer device's mode: shown as its number
+        return value
+
+
+def _fault_words(faults: int) -> str:
+    names = [f.name for f in Fault if faults & f]
+    return ", ".join(n for n in names if n) or "none"
