@@ -24,6 +24,8 @@ Commands
     The LQR for several Q (and R) side by side (:mod:`~rip_dash.cli.compare`).
 ``lab``
     Guided labs: ``list``, ``check`` and ``grade`` (:mod:`~rip_dash.cli.lab`, :mod:`rip_dash.lab`).
+``rig``
+    A rig over the serial link: ``info``, ``record`` and ``run`` (:mod:`~rip_dash.cli.rig`).
 ``serve``
     The browser dashboard (:mod:`rip_dash.ui`, imported only here).
 
@@ -66,6 +68,7 @@ from rip_dash.cli.options import (
     integer,
 )
 from rip_dash.cli.report import add_report_command
+from rip_dash.cli.rig import add_rig_command
 from rip_dash.cli.serve import add_class_options, cmd_serve
 from rip_dash.cli.simulate import cmd_simulate
 from rip_dash.cli.sweeps import add_sweep_commands
@@ -156,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_command(sub)
     add_compare_command(sub)
     add_lab_command(sub)
+    add_rig_command(sub)
     return parser
 
 
@@ -193,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             raise UsageError(
                 "choose a command: design, simulate, export, identify, robustness, roa, qmap, report, "
-                "compare, lab or serve (see rip-dash --help)"
+                "compare, lab, rig or serve (see rip-dash --help)"
             )
         return int(args.func(args))
     except SystemExit as exc:  # --help and --version

@@ -22,6 +22,7 @@ watchdog fired), and arming stays the user's explicit command.
 from __future__ import annotations
 
 import math
+import select
 import socket
 import threading
 import time
@@ -266,6 +267,17 @@ class _Waiter:
         self.event.set()
 
 
+def _read_some(ser: Any) -> bytes:
+    """The bytes that arrived, waiting up to 50 ms for the first (the port is non-blocking).
+
+    ``ser.read(ser.in_waiting or 1)`` reads one byte at a time from a ``socket://`` port
+    (pyserial's ``in_waiting`` there is 0 or 1), too slow for 32 kB/s of telemetry; a blocking
+    ``read(n)`` waits for all ``n`` bytes or the timeout. So: select on the port, then read all.
+    """
+    ready, _, _ = select.select([ser.fileno()], [], [], 0.05)
+    return ser.read(1 << 16) if ready else b""
+
+
 def _no_delay(ser: Any) -> None:
     """TCP_NODELAY on a ``socket://`` port: without it Nagle's algorithm holds each small frame
     for the peer's delayed ACK (measured: a 40 ms round trip instead of 1 ms, and heartbeats late
@@ -350,7 +362,7 @@ class RigLink:
 
         try:
             ser = serial.serial_for_url(
-                self._url, baudrate=self.baudrate, timeout=0.05, write_timeout=self.timeout
+                self._url, baudrate=self.baudrate, timeout=0, write_timeout=self.timeout
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open the rig's port {self.port}: {_one_line(exc)}") from None
@@ -380,7 +392,7 @@ class RigLink:
         while not self._closed.is_set():
             ser = self._ser
             try:
-                data = ser.read(ser.in_waiting or 1)
+                data = _read_some(ser)
             except Exception:  # a lost port: SerialException, OSError, TypeError
                 if self._closed.is_set():
                     return
