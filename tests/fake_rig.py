@@ -10,10 +10,12 @@ speak another version, refuse to arm, or refuse a controller set.
 
 from __future__ import annotations
 
+import os
 import socket
 import struct
 import threading
 import time
+import tty
 from dataclasses import dataclass, field
 
 from rip_dash.link.controller_set import decode_set
@@ -48,13 +50,21 @@ class FakeConfig:
 
 
 class FakeRig:
-    """A TCP server on 127.0.0.1 (``port``), one client at a time, a device behind it."""
+    """A TCP server on 127.0.0.1 (``url``), one client at a time, a device behind it; or, with
+    ``pty=True``, the device behind a pseudo-terminal whose path is ``url``."""
 
-    def __init__(self, config: FakeConfig | None = None) -> None:
+    def __init__(self, config: FakeConfig | None = None, *, pty: bool = False) -> None:
         self.cfg = config or FakeConfig()
-        self.srv = socket.create_server(("127.0.0.1", 0))
-        self.port = self.srv.getsockname()[1]
-        self.url = f"tcp://127.0.0.1:{self.port}"
+        self.pty = pty
+        if pty:
+            self.master, slave = os.openpty()
+            tty.setraw(slave)
+            self.url = os.ttyname(slave)
+            self._slave = slave
+        else:
+            self.srv = socket.create_server(("127.0.0.1", 0))
+            self.port = self.srv.getsockname()[1]
+            self.url = f"tcp://127.0.0.1:{self.port}"
         self.mode = LinkMode.OFF
         self.faults = 0
         self.loaded = False
@@ -71,18 +81,19 @@ class FakeRig:
         self.set_buf = bytearray()
         self.set_head = (0, 0)
         self.played: list[float] = []
-        threading.Thread(target=self._serve, daemon=True).start()
+        serve = self._serve_pty if pty else self._serve
+        threading.Thread(target=serve, daemon=True).start()
         threading.Thread(target=self._tick, daemon=True).start()
 
     # --- the wire -----------------------------------------------------------------------------
     def _send(self, msg: Msg, body: bytes = b"") -> None:
-        conn = self.conn
-        if conn is None:
-            return
         frame = Frame(int(msg), self.seq, int(time.monotonic() * 1e6) & 0xFFFFFFFF, body, self.cfg.version)
         self.seq = (self.seq + 1) & 0xFFFF
         try:
-            conn.sendall(encode_frame(frame))
+            if self.pty:
+                os.write(self.master, encode_frame(frame))
+            elif self.conn is not None:
+                self.conn.sendall(encode_frame(frame))
         except OSError:
             pass
 
@@ -98,12 +109,27 @@ class FakeRig:
 
     def close(self) -> None:
         self.stop_event.set()
+        if self.pty:
+            os.close(self.master)
+            os.close(self._slave)
+            return
         self.drop_client()
         try:
             self.srv.shutdown(socket.SHUT_RDWR)  # wakes the accept() (a bare close() would not)
         except OSError:
             pass
         self.srv.close()
+
+    def _serve_pty(self) -> None:
+        dec = FrameDecoder()
+        while not self.stop_event.is_set():
+            try:
+                data = os.read(self.master, 4096)
+            except OSError:
+                return
+            for f in dec.feed(data):
+                with self.lock:
+                    self._on_frame(f)
 
     def _serve(self) -> None:
         while not self.stop_event.is_set():

@@ -226,3 +226,16 @@ def test_reconnect_says_hello_and_never_rearms(rig: FakeRig) -> None:
         link.close()
     with pytest.raises(LinkError, match="closed"):
         link.arm()
+
+
+def test_a_pty_serves_like_tcp() -> None:
+    """A pseudo-terminal (the emulator's default, and what a USB serial port looks like)."""
+    rig = FakeRig(pty=True)
+    try:
+        with RigLink(rig.url) as link:
+            assert link.info is not None and link.info.ts_us == 1000
+            link.play_open_loop(np.linspace(-1.0, 1.0, 300))
+            np.testing.assert_array_equal(rig.played, np.linspace(-1.0, 1.0, 300).astype(np.float32))
+            assert _until(lambda: link.stats.rtt_count >= 3)
+    finally:
+        rig.close()

@@ -278,6 +278,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             try:
                 faults = _run_for(link, args.duration)
             finally:
+                rec.stop()  # the run ends here: its last sample is still armed
                 link.disarm()
         if args.output:
             rec.write_csv(args.output, max(0, start - PRE_SAMPLES))
