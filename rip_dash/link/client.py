@@ -713,6 +713,12 @@ class RigLink:
             callback_errors=self._callback_errors,
         )
 
+    def rtt_samples(self, clear: bool = False) -> list[float]:
+        """The round trips measured [s] (the last 20,000), oldest first; ``clear`` removes them."""
+        rtt = self._rtt
+        out = [rtt.popleft() for _ in range(len(rtt))] if clear else list(rtt)
+        return out
+
     def recorder(self) -> Recorder:
         """A :class:`Recorder` collecting telemetry from now on (stop it, or use ``with``)."""
         return Recorder(self)
