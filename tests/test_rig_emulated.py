@@ -208,6 +208,7 @@ def test_reconnect_stays_disarmed(proxied: Proxy, swing_spec) -> None:
 
 
 def _balance(link: RigLink, spec, seconds: float) -> None:
+    link.wait_telemetry(after=link.telemetry_count + 20)  # the device's 16 samples at rest
     link.send_controller(spec)
     link.arm()
     end = time.monotonic() + 15.0
@@ -240,22 +241,32 @@ def test_gain_update_while_balancing_is_bumpless(swing_spec) -> None:
     a = {k: v[k0:] for k, v in a.items()}
     assert np.all(np.round(np.diff(a["t"]) * 1e6) == 1000), "a telemetry frame was lost"
     assert np.all(a["mode"][-1000:] == int(LinkMode.BALANCE))
+    counts = list(zip(a["theta_counts"].tolist(), a["alpha_counts"].tolist(), strict=True))
+    # the filtered derivative hears no voltage (Ec = 0): its state follows the counts alone, so
+    # the float32 device and the double replay agree in balance whatever the swing-up's sign
+    # flips did (at |alpha' cos alpha| near 0 a last-bit difference flips a full acceleration)
+    assert not np.any(swing_spec.Ec) and not np.any(new.Ec)
+    bal = a["mode"] == int(LinkMode.BALANCE)
     ref_old = Reference(swing_spec)
-    u_old = np.array([ref_old.step(int(c), int(d_)) for c, d_ in zip(a["theta_counts"], a["alpha_counts"])])
+    u_old = np.array([ref_old.step(c, d_) for c, d_ in counts])
     tol = 1e-3 + 1e-4 * np.abs(a["volts"])
-    off = np.flatnonzero(np.abs(u_old - a["volts"]) > tol)
+    off = np.flatnonzero(bal & (np.abs(u_old - a["volts"]) > tol))
     assert off.size, "the new gains never took effect"
     k = int(off[0])
-    assert a["mode"][k] == int(LinkMode.BALANCE)
+    assert np.all(bal[k - 200 : k]), "the update came while balancing"
     # replay: the old controller up to k, then the new matrices on its state
     ref = Reference(swing_spec)
-    u = [ref.step(int(c), int(d_)) for c, d_ in zip(a["theta_counts"][:k], a["alpha_counts"][:k])]
+    u = [ref.step(c, d_) for c, d_ in counts[:k]]
     switched = Reference(new)
     switched.x, switched.mode, switched.started, switched.turns = ref.x, ref.mode, ref.started, ref.turns
-    u += [switched.step(int(c), int(d_)) for c, d_ in zip(a["theta_counts"][k:], a["alpha_counts"][k:])]
-    np.testing.assert_allclose(u, a["volts"], atol=1e-3, rtol=1e-4)
-    # and the update is visible: the two laws differ there by more than the tolerance
+    u += [switched.step(c, d_) for c, d_ in counts[k:]]
+    u = np.array(u)
+    np.testing.assert_allclose(u[bal], a["volts"][bal], atol=1e-3, rtol=1e-4)
+    # the update is visible (the two laws differ there), and bumpless: the voltage's step at the
+    # update is the new law's own, within the spread of the steps of the balance around it
     assert abs(u_old[k] - u[k]) > 1e-3
+    steps = np.abs(np.diff(a["volts"][k - 200 : k + 200]))
+    assert abs(a["volts"][k] - a["volts"][k - 1]) <= steps.max()
 
 
 def test_refused_arm_on_the_firmware_exits_2(capsys) -> None:

@@ -123,10 +123,12 @@ def _open(args: argparse.Namespace) -> RigLink:
 
 
 def _ready(link: RigLink) -> None:
-    """A latched fault is cleared (said on stderr); an armed rig is refused."""
+    """A latched fault is cleared (said on stderr); an armed rig is refused. Returns after 20
+    samples of telemetry: the device arms only after 16 samples at rest, so a command that arms
+    right after connecting to a device that just started would be refused."""
     from rip_dash.link.protocol import LinkMode
 
-    tel = link.wait_telemetry()
+    tel = link.wait_telemetry(after=link.telemetry_count + 20)
     if tel.mode is LinkMode.FAULT:
         names = ", ".join(f.name or "" for f in type(tel.faults) if tel.faults & f) or "none"
         print(f"rip-dash rig: clearing the latched fault(s) {names} (DISARM)", file=sys.stderr)
