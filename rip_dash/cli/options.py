@@ -464,7 +464,9 @@ def read_params_file(path: str) -> Inputs:
         except RipDashError as exc:
             raise UsageError(f"{path}: {exc}") from None
         has_sim = data.get("sim") is not None or data.get("model") is not None
-        return Inputs(state.preset, state.params, state.design, state.sim if has_sim else None)
+        # a preset file (identify -o) has no design: its plant's own defaults, as for a bare mapping
+        design = state.design if data.get("design") is not None else None
+        return Inputs(state.preset, state.params, design, state.sim if has_sim else None)
     try:
         params = load_preset(path)  # a bare {name: value} mapping
     except RipDashError as exc:
