@@ -175,9 +175,13 @@ def test_send_controller_then_arm(rig: FakeRig, link: RigLink, spec) -> None:
     ],
     ids=["ts", "counts", "vmax"],
 )
-def test_refused_controller_names_the_field(link: RigLink, spec, change, words) -> None:
+@pytest.mark.parametrize("check", [True, False], ids=["host-check", "device-check"])
+def test_refused_controller_names_the_field(rig: FakeRig, link: RigLink, spec, change, words, check) -> None:
+    """The same words whether the host's check or the device's NAK refuses it."""
     with pytest.raises(LinkError, match=r"^the rig refused the controller 'lqr': " + words):
-        link.send_controller(dataclasses.replace(spec, **change))
+        link.send_controller(dataclasses.replace(spec, **change), check=check)
+    assert (int(Msg.CTRL_COMMIT) in rig.cfg.received) is not check  # the device was asked, or not
+    assert not rig.loaded
 
 
 def test_missing_port() -> None:

@@ -9,6 +9,7 @@ time (issue 17, "Proven on the emulator").
 * A gain update while balancing: the device's voltage after the update is the new gains' own
   output on the kept compensator state (replayed sample by sample with
   rip_dash.firmware.reference), so nothing steps beyond what the new gains produce.
+* 1 % of the bytes corrupted: CRC errors counted, the set still sent, control continues.
 * A refused arm over the real firmware exits 2 in one line.
 """
 
@@ -267,6 +268,20 @@ def test_gain_update_while_balancing_is_bumpless(swing_spec) -> None:
     assert abs(u_old[k] - u[k]) > 1e-3
     steps = np.abs(np.diff(a["volts"][k - 200 : k + 200]))
     assert abs(a["volts"][k] - a["volts"][k - 1]) <= steps.max()
+
+
+def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
+    """1 % of the bytes flipped both ways: the host counts CRC errors and bad frames, the
+    controller set still goes through (parts and commit sent again when an answer is lost), and
+    the rig swings up, catches and balances with no fault (the heartbeats get through)."""
+    with spawn(preset="paper", corrupt=0.01, seed=5) as port, RigLink(port) as link:
+        _balance(link, swing_spec, 2.0)
+        s = link.stats
+        tel = link.wait_telemetry()
+        assert tel.mode is LinkMode.BALANCE and not tel.faults
+        assert s.crc_errors + s.bad_frames > 50 and s.lost > 0  # about a quarter of 32-byte frames
+        assert s.telemetry > 1000
+        link.disarm()
 
 
 def test_refused_arm_on_the_firmware_exits_2(capsys) -> None:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from rip_dash.errors import RipDashError
-from rip_dash.link.controller_set import encode_set, set_parts
+from rip_dash.link.controller_set import encode_set
 from rip_dash.link.protocol import (
     MAX_OL_SAMPLES,
     VERSION,
@@ -45,6 +45,7 @@ from rip_dash.link.protocol import (
     Msg,
     Nak,
     ProtocolError,
+    crc16,
     encode_frame,
     pack_body,
     unpack_body,
@@ -66,6 +67,13 @@ __all__ = [
 HEARTBEAT_S = 0.02
 #: How often a lost port is tried again [s].
 REOPEN_S = 0.2
+#: How long an idempotent command waits for its answer before it is sent again [s] (an answer
+#: takes about a millisecond, a commit's up to one sample period).
+RESEND_S = 0.05
+#: Bytes of the controller set per CTRL_PART (the protocol allows 1 to 200). Smaller than the
+#: most, so a part gets through a noisy line: with 1 % of bytes flipped a 200-byte part and its
+#: ACK arrive intact 1 time in 9, a 64-byte one 2 times in 5 (measured: 200 failed within 2 s).
+PART_BYTES = 64
 
 #: Each NAK reason in words, for :class:`LinkError`.
 NAK_WORDS: dict[int, str] = {
@@ -534,14 +542,30 @@ class RigLink:
 
     # --- requests -------------------------------------------------------------------------------
 
-    def _wait(self, waiter: _Waiter, what: str) -> tuple[Msg, dict[str, Any]]:
-        if not waiter.event.wait(self.timeout):
-            with self._wlock:
-                for key, w in list(self._pending.items()):
-                    if w is waiter:
-                        del self._pending[key]
-                if waiter in self._info_waiters:
-                    self._info_waiters.remove(waiter)
+    def _wait(
+        self, waiter: _Waiter, what: str, resend: Callable[[], object] | None = None
+    ) -> tuple[Msg, dict[str, Any]]:
+        """The answer ``waiter`` gets within the timeout; ``resend`` is called every
+        :data:`RESEND_S` of silence (a lost frame or a lost answer on a noisy line)."""
+        end = time.monotonic() + self.timeout
+        while not waiter.event.is_set():
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            if waiter.event.wait(min(left, RESEND_S) if resend is not None else left):
+                break
+            if resend is not None and end - time.monotonic() > 0 and not self._closed.is_set():
+                try:
+                    resend()
+                except LinkError:
+                    pass  # the port is being reopened: the next try or the timeout tells
+        with self._wlock:  # the seqs it was sent under, answered or not
+            for key, w in list(self._pending.items()):
+                if w is waiter:
+                    del self._pending[key]
+            if waiter in self._info_waiters:
+                self._info_waiters.remove(waiter)
+        if not waiter.event.is_set():
             if self._peer_version is not None:
                 raise self._version_error()
             raise LinkError(f"no answer from the rig at {self.port} within {self.timeout:g} s to {what}")
@@ -550,74 +574,115 @@ class RigLink:
         assert waiter.answer is not None
         return waiter.answer
 
-    def _request(self, msg: Msg, body: bytes = b"", what: str = "") -> _Waiter:
-        """Send ``msg``, wait for ACK; LinkError on a NAK (its reason in words) or silence."""
+    def _request(
+        self, msg: Msg, body: bytes = b"", what: str = "", *, resend: bool = False, done_if: int = 0
+    ) -> _Waiter:
+        """Send ``msg``, wait for ACK; LinkError on a NAK (its reason in words) or silence.
+
+        ``resend``: sent again (a new seq, the same waiter) every :data:`RESEND_S` without an
+        answer, for messages a second copy cannot harm (HELLO, DISARM, STOP, CTRL_BEGIN,
+        CTRL_PART). ``done_if``: a NAK reason that, answering a *repeated* copy, means the first
+        copy arrived and its ACK was lost: ``ARMED`` for ARM, ``SET_BAD`` for CTRL_COMMIT (the
+        device takes one commit per set), so those two can be repeated too.
+        """
         if self._closed.is_set():
             raise LinkError(f"the link to {self.port} is closed")
         waiter = _Waiter()
-        self._write(msg, body, waiter)
-        answer, fields = self._wait(waiter, what or msg.name)
+        sent = [self._write(msg, body, waiter)]
+        again = (lambda: sent.append(self._write(msg, body, waiter))) if resend else None
+        answer, fields = self._wait(waiter, what or msg.name, again)
         if answer is Msg.NAK:
             reason = fields["reason"]
+            if done_if and reason == done_if and fields["of_seq"] != sent[0]:
+                return waiter
             words = NAK_WORDS.get(reason, f"reason {reason}")
             raise LinkRefused(f"the rig refused {what or msg.name}: {words}", reason)
         return waiter
 
     def hello(self) -> DeviceInfo:
-        """Say ``HELLO``; the device's :class:`DeviceInfo` (also kept as :attr:`info`)."""
+        """Say ``HELLO`` (again every :data:`RESEND_S` until INFO comes, up to the timeout); the
+        device's :class:`DeviceInfo` (also kept as :attr:`info`)."""
         waiter = _Waiter()
         with self._wlock:
             self._info_waiters.append(waiter)
         self._write(Msg.HELLO)
-        self._wait(waiter, "HELLO")
+        self._wait(waiter, "HELLO", lambda: self._write(Msg.HELLO))
         assert self.info is not None
         return self.info
 
     def arm(self) -> None:
         """Arm the loaded controller. LinkError: refused (the reason in words) or no answer."""
-        self._request(Msg.ARM, pack_body(Msg.ARM, what=0), "to arm")
+        self._request(Msg.ARM, pack_body(Msg.ARM, what=0), "to arm", resend=True, done_if=Nak.ARMED)
 
     def arm_open_loop(self) -> None:
         """Play the open-loop buffer (see :meth:`play_open_loop`). LinkError if refused."""
         self._arm_open_loop()
 
     def _arm_open_loop(self) -> _Waiter:
-        return self._request(Msg.ARM, pack_body(Msg.ARM, what=1), "to arm open loop")
+        body = pack_body(Msg.ARM, what=1)
+        return self._request(Msg.ARM, body, "to arm open loop", resend=True, done_if=Nak.ARMED)
 
     def disarm(self) -> None:
         """0 V, faults cleared, buffer cleared, mode OFF (always accepted)."""
-        self._request(Msg.DISARM, b"", "DISARM")
+        self._request(Msg.DISARM, b"", "DISARM", resend=True)
 
     def stop(self) -> None:
         """0 V and the open-loop buffer cleared; a latched fault stays (always accepted)."""
-        self._request(Msg.STOP, b"", "STOP")
+        self._request(Msg.STOP, b"", "STOP", resend=True)
 
-    def send_controller(self, spec: Any) -> None:
+    def send_controller(self, spec: Any, *, check: bool = True) -> None:
         """Load the controller of a :class:`~rip_dash.firmware.spec.FirmwareSpec` onto the device.
 
         The set (rip_dash.link.controller_set) goes in parts; the commit is acknowledged once
         the device applied it at a sample boundary (while armed, bumpless when the number of
-        states is unchanged).
+        states is unchanged). ``check`` first compares the set's sample period, counts, Vmax and
+        size with :attr:`info` (the device checks them again, whatever the host says; ``False``
+        leaves it to the device alone).
+
+        On a noisy line every part and the commit are sent again after :data:`RESEND_S`
+        without an answer (parts are idempotent). A repeated commit that the device answers with
+        ``SET_BAD`` means the first one arrived and its ACK was lost (the device takes one commit
+        per set): with ``check`` the set matches the device, so that is taken as applied.
 
         Raises
         ------
         LinkError
-            The device refused it: the field that does not match its INFO, named with both
-            values; too many states; a malformed set; or no answer.
+            The device (or ``check``) refused it: the field that does not match its INFO, named
+            with both values; too many states; a malformed set; or no answer.
         """
         try:
             data = encode_set(spec)
         except ProtocolError as exc:
             raise LinkError(f"cannot send the controller: {exc}") from None
-        total, crc, parts = set_parts(data)
+        if check:
+            self._check_set(spec)
+        total, crc = len(data), crc16(data)
+        parts = [(off, data[off : off + PART_BYTES]) for off in range(0, total, PART_BYTES)]
         try:
-            self._request(Msg.CTRL_BEGIN, pack_body(Msg.CTRL_BEGIN, total=total, crc=crc), "the controller")
+            begin = pack_body(Msg.CTRL_BEGIN, total=total, crc=crc)
+            self._request(Msg.CTRL_BEGIN, begin, "the controller", resend=True)
             for offset, part in parts:
                 body = pack_body(Msg.CTRL_PART, part, offset=offset)
-                self._request(Msg.CTRL_PART, body, "the controller")
-            self._request(Msg.CTRL_COMMIT, b"", "the controller")
+                self._request(Msg.CTRL_PART, body, "the controller", resend=True)
+            self._request(Msg.CTRL_COMMIT, b"", "the controller", resend=check, done_if=Nak.SET_BAD)
         except LinkRefused as exc:
             raise LinkError(self._set_refusal(exc.reason, spec)) from None
+
+    def _check_set(self, spec: Any) -> None:
+        info = self.info
+        if info is None:
+            return
+        reason = None
+        if round(spec.ts * 1e6) != info.ts_us:
+            reason = Nak.SET_TS
+        elif (spec.counts_theta, spec.counts_alpha) != (info.counts_theta, info.counts_alpha):
+            reason = Nak.SET_COUNTS
+        elif np.float32(spec.vmax) != np.float32(info.vmax):
+            reason = Nak.SET_VMAX
+        elif spec.nc > info.max_nc:
+            reason = Nak.SET_TOO_BIG
+        if reason is not None:
+            raise LinkError(self._set_refusal(reason, spec))
 
     def _set_refusal(self, reason: int, spec: Any) -> str:
         info = self.info
