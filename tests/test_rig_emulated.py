@@ -37,6 +37,10 @@ from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
+#: A sample up to 100 ms late is not a missed deadline: on a shared 2-core machine the emulator's
+#: loop is sometimes 10 ms late (its default limit), and armed that is an OVERRUN fault, a fact
+#: about the machine, not the link these tests are about.
+TOLERANT = ("--late-limit", "0.1")
 #: The identification tests' secret rotpen-srv02 (tests/test_identify.py SECRETS).
 SECRET_MULT, SECRET_BP = {"Jeq": 0.85, "eta": 0.93, "Beq": 0.6}, 3.36e-3
 
@@ -59,7 +63,7 @@ def test_record_identify_then_swing_up_and_balance(tmp_path: Path, capsys) -> No
     """The issue's workflow, end to end on the emulator, through the command line."""
     secret_path, secret = _secret_file(tmp_path)
     rec = tmp_path / "rec.csv"
-    with spawn(params_file=secret_path, seed=3) as port:
+    with spawn(params_file=secret_path, seed=3, args=TOLERANT) as port:
         code, _, err = _cli(
             ["rig", "record", "--port", port, "--experiment", "steps", "--amplitude", "2",
              "--duration", "15", "-o", str(rec)],
@@ -79,7 +83,7 @@ def test_record_identify_then_swing_up_and_balance(tmp_path: Path, capsys) -> No
     assert abs(e["Jeq"]) < 0.02 and abs(e["eta"]) < 0.02 and abs(e["Beq"]) < 0.02, e
     assert abs(e["Bp"]) < 0.10, e
     run = tmp_path / "run.csv"
-    with spawn(params_file=secret_path, seed=4) as port:
+    with spawn(params_file=secret_path, seed=4, args=TOLERANT) as port:
         code, out, err = _cli(
             ["rig", "run", "--port", port, "--controller", "lqr", "--swingup", "--params", str(fitted),
              "--duration", "10", "--json", "-o", str(run)],
@@ -170,7 +174,7 @@ def swing_spec():
 
 @pytest.fixture
 def proxied() -> Iterator[Proxy]:
-    with spawn(preset="paper") as port:
+    with spawn(preset="paper", args=TOLERANT) as port:
         proxy = Proxy(port)
         yield proxy
         proxy.close()
@@ -230,7 +234,7 @@ def test_gain_update_while_balancing_is_bumpless(swing_spec) -> None:
         theta_limit_deg=3600.0,
     )
     assert new.nc == swing_spec.nc and not np.allclose(new.Cc, swing_spec.Cc)
-    with spawn(preset="paper") as port, RigLink(port) as link:
+    with spawn(preset="paper", args=TOLERANT) as port, RigLink(port) as link:
         with link.recorder() as rec:
             _balance(link, swing_spec, 1.0)
             link.send_controller(new)  # acknowledged once applied
@@ -274,7 +278,7 @@ def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
     """1 % of the bytes flipped both ways: the host counts CRC errors and bad frames, the
     controller set still goes through (parts and commit sent again when an answer is lost), and
     the rig swings up, catches and balances with no fault (the heartbeats get through)."""
-    with spawn(preset="paper", corrupt=0.01, seed=5) as port, RigLink(port) as link:
+    with spawn(preset="paper", corrupt=0.01, seed=5, args=TOLERANT) as port, RigLink(port) as link:
         _balance(link, swing_spec, 2.0)
         s = link.stats
         tel = link.wait_telemetry()
@@ -287,7 +291,7 @@ def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
 def test_refused_arm_on_the_firmware_exits_2(capsys) -> None:
     """Balance only, the pendulum hanging: the firmware refuses to arm (not within the catch
     window), and ``rig run`` says so in one line."""
-    with spawn(preset="paper") as port:
+    with spawn(preset="paper", args=TOLERANT) as port:
         code, _, err = _cli(["rig", "run", "--port", port, "--controller", "lqr", "--duration", "1"], capsys)
     assert code == 2
     assert err.strip().splitlines() == [err.strip()]
