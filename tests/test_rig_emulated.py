@@ -37,10 +37,15 @@ from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
-#: A sample up to 100 ms late is not a missed deadline: on a shared 2-core machine the emulator's
+#: A sample up to 250 ms late is not a missed deadline: on a shared 2-core machine the emulator's
 #: loop is sometimes 10 ms late (its default limit), and armed that is an OVERRUN fault, a fact
 #: about the machine, not the link these tests are about.
-TOLERANT = ("--late-limit", "0.1")
+TOLERANT = ("--late-limit", "0.25")
+#: ... and a late loop catches up in a burst of samples with no host frame among them, so the
+#: device's clock sees the host silent for as long as the loop was late: with the default 100 ms
+#: watchdog a 100 ms stall of the emulator faults an armed run (measured: 1 run in 3 at a load of
+#: 12). The tests that are not about the watchdog give it 250 ms (12 heartbeats, not 5).
+STEADY = (*TOLERANT, "--watchdog-ms", "250")
 #: The identification tests' secret rotpen-srv02 (tests/test_identify.py SECRETS).
 SECRET_MULT, SECRET_BP = {"Jeq": 0.85, "eta": 0.93, "Beq": 0.6}, 3.36e-3
 
@@ -63,7 +68,8 @@ def test_record_identify_then_swing_up_and_balance(tmp_path: Path, capsys) -> No
     """The issue's workflow, end to end on the emulator, through the command line."""
     secret_path, secret = _secret_file(tmp_path)
     rec = tmp_path / "rec.csv"
-    with spawn(params_file=secret_path, seed=3, args=TOLERANT) as port:
+    # the identification tests' measurement: 5e-4 rad of noise on top of the 4096-count encoders
+    with spawn(params_file=secret_path, seed=3, args=(*STEADY, "--noise", "5e-4")) as port:
         code, _, err = _cli(
             ["rig", "record", "--port", port, "--experiment", "steps", "--amplitude", "2",
              "--duration", "15", "-o", str(rec)],
@@ -83,7 +89,7 @@ def test_record_identify_then_swing_up_and_balance(tmp_path: Path, capsys) -> No
     assert abs(e["Jeq"]) < 0.02 and abs(e["eta"]) < 0.02 and abs(e["Beq"]) < 0.02, e
     assert abs(e["Bp"]) < 0.10, e
     run = tmp_path / "run.csv"
-    with spawn(params_file=secret_path, seed=4, args=TOLERANT) as port:
+    with spawn(params_file=secret_path, seed=4, args=(*STEADY, "--noise", "5e-4")) as port:
         code, out, err = _cli(
             ["rig", "run", "--port", port, "--controller", "lqr", "--swingup", "--params", str(fitted),
              "--duration", "10", "--json", "-o", str(run)],
@@ -217,8 +223,8 @@ def _balance(link: RigLink, spec, seconds: float) -> None:
     link.send_controller(spec)
     link.arm()
     end = time.monotonic() + 15.0
-    while link.wait_telemetry().mode is not LinkMode.BALANCE:
-        assert time.monotonic() < end, "the swing-up did not catch within 15 s"
+    while (tel := link.wait_telemetry()).mode is not LinkMode.BALANCE:
+        assert time.monotonic() < end, f"the swing-up did not catch within 15 s: {tel}, {link.stats}"
     time.sleep(seconds)
 
 
@@ -234,7 +240,7 @@ def test_gain_update_while_balancing_is_bumpless(swing_spec) -> None:
         theta_limit_deg=3600.0,
     )
     assert new.nc == swing_spec.nc and not np.allclose(new.Cc, swing_spec.Cc)
-    with spawn(preset="paper", args=TOLERANT) as port, RigLink(port) as link:
+    with spawn(preset="paper", args=STEADY) as port, RigLink(port) as link:
         with link.recorder() as rec:
             _balance(link, swing_spec, 1.0)
             link.send_controller(new)  # acknowledged once applied
@@ -278,7 +284,7 @@ def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
     """1 % of the bytes flipped both ways: the host counts CRC errors and bad frames, the
     controller set still goes through (parts and commit sent again when an answer is lost), and
     the rig swings up, catches and balances with no fault (the heartbeats get through)."""
-    with spawn(preset="paper", corrupt=0.01, seed=5, args=TOLERANT) as port, RigLink(port) as link:
+    with spawn(preset="paper", corrupt=0.01, seed=5, args=STEADY) as port, RigLink(port) as link:
         _balance(link, swing_spec, 2.0)
         s = link.stats
         tel = link.wait_telemetry()
