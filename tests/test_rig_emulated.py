@@ -32,6 +32,7 @@ from rip_dash.emulator import spawn
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.reference import Reference
 from rip_dash.link.client import RigLink
+from rip_dash.link.experiments import prbs
 from rip_dash.link.protocol import Fault, FrameDecoder, LinkMode, Msg
 from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec
@@ -292,6 +293,23 @@ def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
         assert s.crc_errors + s.bad_frames > 50 and s.lost > 0  # about a quarter of 32-byte frames
         assert s.telemetry > 1000
         link.disarm()
+
+
+def test_open_loop_stream_through_a_noisy_line() -> None:
+    """0.2 % of the bytes flipped: lost OL_DATA answers are repeated, and every played sample
+    the telemetry shows is the experiment's voltage at its index (the device's clock says which)."""
+    volts = prbs(2.0, 1.5, 1e-3, seed=1)
+    with spawn(preset="paper", corrupt=0.002, seed=2, args=STEADY) as port, RigLink(port) as link:
+        link.wait_telemetry(after=link.telemetry_count + 20)
+        with link.recorder() as rec:
+            link.play_open_loop(volts)
+        s = link.stats
+    a = rec.arrays()
+    ol = np.flatnonzero(a["mode"] == int(LinkMode.OPEN_LOOP))
+    index = np.round((a["t"][ol] - a["t"][ol[0]]) / 1e-3).astype(int)
+    assert index[-1] == volts.size - 1  # played to the end
+    np.testing.assert_array_equal(a["volts"][ol], volts.astype(np.float32)[index])
+    assert s.crc_errors + s.bad_frames > 0
 
 
 def test_refused_arm_on_the_firmware_exits_2(capsys) -> None:

@@ -36,7 +36,6 @@ import numpy as np
 from rip_dash.errors import RipDashError
 from rip_dash.link.controller_set import encode_set
 from rip_dash.link.protocol import (
-    MAX_OL_SAMPLES,
     VERSION,
     Fault,
     Frame,
@@ -74,6 +73,12 @@ RESEND_S = 0.05
 #: most, so a part gets through a noisy line: with 1 % of bytes flipped a 200-byte part and its
 #: ACK arrive intact 1 time in 9, a 64-byte one 2 times in 5 (measured: 200 failed within 2 s).
 PART_BYTES = 64
+#: Voltages per OL_DATA (the protocol allows 1 to 48), and how soon one without an answer is sent
+#: again [s]: the device plays a sample per period from a buffer of a few hundred, so a lost frame
+#: must cost milliseconds, not tens (measured at 0.2 % flipped bytes: 48 voltages repeated after
+#: 50 ms ran the 256-sample buffer dry in most 1.5 s experiments).
+OL_CHUNK = 24
+OL_RESEND_S = 0.01
 
 #: Each NAK reason in words, for :class:`LinkError`.
 NAK_WORDS: dict[int, str] = {
@@ -543,16 +548,20 @@ class RigLink:
     # --- requests -------------------------------------------------------------------------------
 
     def _wait(
-        self, waiter: _Waiter, what: str, resend: Callable[[], object] | None = None
+        self,
+        waiter: _Waiter,
+        what: str,
+        resend: Callable[[], object] | None = None,
+        every: float = RESEND_S,
     ) -> tuple[Msg, dict[str, Any]]:
-        """The answer ``waiter`` gets within the timeout; ``resend`` is called every
-        :data:`RESEND_S` of silence (a lost frame or a lost answer on a noisy line)."""
+        """The answer ``waiter`` gets within the timeout; ``resend`` is called every ``every``
+        seconds of silence (a lost frame or a lost answer on a noisy line)."""
         end = time.monotonic() + self.timeout
         while not waiter.event.is_set():
             left = end - time.monotonic()
             if left <= 0:
                 break
-            if waiter.event.wait(min(left, RESEND_S) if resend is not None else left):
+            if waiter.event.wait(min(left, every) if resend is not None else left):
                 break
             if resend is not None and end - time.monotonic() > 0 and not self._closed.is_set():
                 try:
@@ -575,7 +584,14 @@ class RigLink:
         return waiter.answer
 
     def _request(
-        self, msg: Msg, body: bytes = b"", what: str = "", *, resend: bool = False, done_if: int = 0
+        self,
+        msg: Msg,
+        body: bytes = b"",
+        what: str = "",
+        *,
+        resend: bool = False,
+        done_if: int = 0,
+        every: float = RESEND_S,
     ) -> _Waiter:
         """Send ``msg``, wait for ACK; LinkError on a NAK (its reason in words) or silence.
 
@@ -590,7 +606,7 @@ class RigLink:
         waiter = _Waiter()
         sent = [self._write(msg, body, waiter)]
         again = (lambda: sent.append(self._write(msg, body, waiter))) if resend else None
-        answer, fields = self._wait(waiter, what or msg.name, again)
+        answer, fields = self._wait(waiter, what or msg.name, again, every)
         if answer is Msg.NAK:
             reason = fields["reason"]
             if done_if and reason == done_if and fields["of_seq"] != sent[0]:
@@ -794,10 +810,11 @@ class RigLink:
         """Play ``volts`` [V], one per sample, open loop, and return when the device is done.
 
         The device must be disarmed (``OFF``; a latched fault is refused by the device) and at
-        rest. The sequence goes in ``OL_DATA`` frames of up to 48 voltages: the buffer is
-        filled, the device armed open loop, then the rest is streamed as the device consumes
-        it, a frame as soon as one fits, so ``ol_left`` stays within 48 samples of the buffer's
-        capacity. Returns once the device is back to ``OFF``.
+        rest. The sequence goes in ``OL_DATA`` frames of :data:`OL_CHUNK` (24) voltages: the
+        buffer is filled, the device armed open loop, then the rest is streamed as the device
+        consumes it, a frame as soon as one fits, so ``ol_left`` stays within a frame of the buffer's
+        capacity. A frame without an answer is sent again after :data:`OL_RESEND_S` (on a
+        noisy line). Returns once the device is back to ``OFF``.
 
         Raises
         ------
@@ -819,10 +836,21 @@ class RigLink:
         count: int | None = None  # the telemetry seen last, once armed
         deadline = time.monotonic() + n * info.ts + 10.0 * self.timeout
         while time.monotonic() < deadline:
-            while sent < n and cap - left >= min(MAX_OL_SAMPLES, n - sent):
-                k = min(MAX_OL_SAMPLES, n - sent, cap - left)
+            while sent < n and cap - left >= min(OL_CHUNK, n - sent):
+                k = min(OL_CHUNK, n - sent, cap - left)
                 tail = v[sent : sent + k].astype("<f4").tobytes()
-                w = self._request(Msg.OL_DATA, pack_body(Msg.OL_DATA, tail, index=sent), "open-loop data")
+                body = pack_body(Msg.OL_DATA, tail, index=sent)
+                # a repeat answered OL_ORDER: the first copy arrived (the index moved on); the
+                # space cannot be short, k fits what the last telemetry after the last ACK left
+                try:
+                    w = self._request(
+                        Msg.OL_DATA, body, "open-loop data", resend=True, done_if=Nak.OL_ORDER,
+                        every=OL_RESEND_S,
+                    )  # fmt: skip
+                except LinkRefused as exc:
+                    if count is not None and exc.reason == Nak.OL_ORDER:  # armed: the buffer ran dry
+                        self._check_end(self.wait_telemetry(), sent, n)
+                    raise
                 sent += k
                 tel, count_now = self._next_telemetry(w.telemetry_count)
                 left = tel.ol_left
@@ -844,7 +872,8 @@ class RigLink:
             raise LinkError(f"the open-loop experiment stopped on a fault: {_fault_words(tel.faults)}")
         if sent < n:
             raise LinkError(
-                f"the open-loop buffer ran dry after {sent} of {n} samples: the host fell behind the rig"
+                f"the open-loop buffer ran dry after {sent} of {n} samples: the host fell behind the rig "
+                "(or the rig's own loop stalled and caught up)"
             )
 
     # --- closing --------------------------------------------------------------------------------
