@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -165,3 +166,18 @@ def test_experiments() -> None:
             steps(**kw)
     with pytest.raises(ExperimentError, match="samples"):
         steps(1.0, 1e5, 1e-3)
+
+
+def test_an_armed_rig_is_left_alone_and_a_fault_is_cleared_aloud(rig: FakeRig, capsys, tmp_path) -> None:
+    rig.last_rx = time.monotonic() + 60.0  # the stand-in's watchdog holds off
+    rig.mode = LinkMode.BALANCE  # another host's run
+    argv = ["rig", "record", "--port", rig.url, "--experiment", "steps", "--amplitude", "1", "--duration",
+            "0.5", "-o", str(tmp_path / "r.csv")]  # fmt: skip
+    code, _, err = _run(argv, capsys)
+    _one_line_error(code, err, "the rig is armed (BALANCE): disarm it first")
+    assert int(Msg.DISARM) not in rig.cfg.received and int(Msg.STOP) not in rig.cfg.received
+    rig.mode, rig.faults = LinkMode.FAULT, 0x02
+    code, _, err = _run(argv, capsys)
+    assert code == 0, err
+    assert "clearing the latched fault(s) WATCHDOG (DISARM)" in err
+    assert int(Msg.DISARM) in rig.cfg.received

@@ -134,7 +134,8 @@ def _ready(link: RigLink) -> None:
         print(f"rip-dash rig: clearing the latched fault(s) {names} (DISARM)", file=sys.stderr)
         link.disarm()
     elif tel.mode is not LinkMode.OFF:
-        raise UsageError(f"the rig is armed ({tel.mode.name}): disarm it first (is another host running it?)")
+        mode = getattr(tel.mode, "name", tel.mode)
+        raise UsageError(f"the rig is armed ({mode}): disarm it first (is another host running it?)")
 
 
 def _info_text(info: DeviceInfo, port: str) -> str:

@@ -829,7 +829,8 @@ class RigLink:
         assert info is not None
         now = self.latest if self.latest is not None else self.wait_telemetry()
         if now.mode not in (LinkMode.OFF, LinkMode.FAULT):
-            raise LinkError(f"the rig is armed ({now.mode.name}): disarm it before an open-loop experiment")
+            mode = getattr(now.mode, "name", now.mode)
+            raise LinkError(f"the rig is armed ({mode}): disarm it before an open-loop experiment")
         self.stop()  # the buffer empty, the next index 0
         cap, n = info.ol_capacity, v.size
         sent, left, seen = 0, 0, False
