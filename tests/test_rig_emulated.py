@@ -38,14 +38,13 @@ from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
-#: A sample up to 250 ms late is not a missed deadline: on a shared 2-core machine the emulator's
-#: loop is sometimes 10 ms late (its default limit), and armed that is an OVERRUN fault, a fact
-#: about the machine, not the link these tests are about.
+#: A sample up to 250 ms late is not a missed deadline (the emulator's default now; explicit, as
+#: these tests are about the link, not the shared 2-core machine's scheduling, which with a 10 ms
+#: limit faulted armed runs as OVERRUN).
 TOLERANT = ("--late-limit", "0.25")
-#: ... and a late loop catches up in a burst of samples with no host frame among them, so the
-#: device's clock sees the host silent for as long as the loop was late: with the default 100 ms
-#: watchdog a 100 ms stall of the emulator faults an armed run (measured: 1 run in 3 at a load of
-#: 12). The tests that are not about the watchdog give it 250 ms (12 heartbeats, not 5).
+#: The tests not about the watchdog give it 250 ms (12 heartbeats, not 5): a host process starved
+#: for 100 ms by the machine's load (measured: 1 run in 3 faulted at a load of 12, before the
+#: emulator paused through its own stalls) is not what they test.
 STEADY = (*TOLERANT, "--watchdog-ms", "250")
 #: The identification tests' secret rotpen-srv02 (tests/test_identify.py SECRETS).
 SECRET_MULT, SECRET_BP = {"Jeq": 0.85, "eta": 0.93, "Beq": 0.6}, 3.36e-3
