@@ -6,7 +6,8 @@ results panel docked right, whose tabs :data:`RESULTS_LAYOUT` groups so that the
 fits on one line in the narrowest panel the layout rule gives (300 px on a 1024-px
 projector, :mod:`rip_dash.ui.web.layout`):
 
-    Responses | Poles (Poles & analysis, Table 1) | Rig | Analysis (Robustness, Attraction, Q landscape)
+    Responses | Poles (Poles & analysis, Table 1) | Rig (Recording, Live rig)
+    | Analysis (Robustness, Attraction, Q landscape)
 
 The views keep their keys ("Region of attraction" is shown as "Attraction" in the
 Analysis tab's inner row); a new view is one more entry here. The parts' behaviour is
@@ -42,7 +43,7 @@ SHORT_LABELS: dict[str, str] = {"Region of attraction": "Attraction"}
 RESULTS_LAYOUT: tuple[TabSpec, ...] = (
     TabSpec("Responses"),
     TabSpec("Poles", (("Poles & analysis", "Poles & analysis"), ("Table 1", "Table 1"))),
-    TabSpec("Rig"),
+    TabSpec("Rig", (("Rig", "Recording"), ("Live rig", "Live rig"))),  # Live rig: rip_dash.ui.live
     TabSpec("Analysis", tuple((key, SHORT_LABELS.get(key, key)) for key in ANALYSIS_TABS)),
 )
 

@@ -27,6 +27,8 @@ Parts (each one job, each with its own tests)
   attraction and Q landscape tabs (under Analysis), their sweeps on one cancellable thread.
 * :class:`~rip_dash.ui.lab.lab_panel.LabPanel`: the Lab tab (a guided lab's steps and
   questions; its progress in the class database).
+* :class:`~rip_dash.ui.live.live_view.LiveView`: the Live rig tab (a rig over the serial link:
+  the 3D rig follows it, send and arm the current design, record into the Rig tab, Stop).
 
 The session itself does no work: it builds the parts, wires them to each other and passes
 calls through (its public seams, kept for the app, tests and benchmarks).
@@ -51,6 +53,7 @@ from rip_dash.ui.analysis.analysis_views import AnalysisViews
 from rip_dash.ui.analysis.sweep_widgets import SessionLink
 from rip_dash.ui.compare import ComparePanel
 from rip_dash.ui.lab.lab_panel import LabLink, LabOptions, LabPanel
+from rip_dash.ui.live.live_view import LiveLink, LiveView, stop_button
 from rip_dash.ui.page import RESULTS_LAYOUT, build_page
 from rip_dash.ui.panel.actions import Actions, Setup
 from rip_dash.ui.panel.dispatch import ActionId
@@ -166,6 +169,17 @@ class Session:
             self.panel, self.actions.load_state, RESULTS_LAYOUT, flush, lambda: self.setup.params
         )
         self.lab = LabPanel(gui, page.lab_tab, lab_link, lab)  #: the Lab tab
+        live_link = LiveLink(
+            self._current,
+            self.player.hold,
+            self.rig.set_pose,
+            self.rig_view.load_recording,
+            self.rig_view.fit,
+            designs_changed=lambda: self.results,
+        )
+        stop = stop_button(gui, order=page.status.order + 0.5)  # under the status line: always seen
+        with self.view.add_tab("Live rig"):
+            self.live = LiveView(gui, self.view.cache, live_link, stop, atomic=atomic, flush=flush)
         self.request()
 
     # ------------------------------------------------------------------ public seams
@@ -219,6 +233,7 @@ class Session:
 
     def stop(self) -> None:
         """End the worker, playback, fit and sweep threads; nothing more is sent."""
+        self.live.stop()
         self.lab.stop()
         self.analyses.stop()
         self.view.close()

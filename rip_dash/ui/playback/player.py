@@ -147,6 +147,7 @@ class Player:
         self.still_poses = 0  #: still-rig poses sent
         self.last_scene_message = 0.0  #: ``time.perf_counter()`` of the latest scene message [s]
         self._stopped = threading.Event()
+        self._held = False  # the Live rig tab drives the still rig (hold)
         self._tick_failures: set[str] = set()  # failures already logged at WARNING
         controls.time_slider.on_update(self._on_scrub)
         controls.speed.on_update(lambda _: self.handle(pb.ClipSetting()))
@@ -168,7 +169,7 @@ class Player:
     def handle(self, event: pb.Event) -> None:
         """Feed one event to the state machine and carry out its actions now."""
         with self._lock:
-            if self._stopped.is_set():
+            if self._stopped.is_set() or self._held:
                 return
             state, actions = pb.step(self._state, event, time.perf_counter())
             self._apply(actions)
@@ -201,6 +202,32 @@ class Player:
         c = self.controls
         event = pb.Tick(self._idle(), self._last_change(), bool(c.loop.value), float(c.speed.value))
         self.handle(event)
+
+    def hold(self, held: bool) -> None:
+        """Hand the still rig to another driver (True: the Live rig tab poses it) or take it back.
+
+        Held, no clip plays, the still rig shows and nothing here moves it; released, the rig
+        shows the current run paused where it was.
+        """
+        with self._lock:
+            if held == self._held or self._stopped.is_set():
+                return
+            self._held = held
+            if held:
+                with self._atomic():
+                    self.rig.stop()
+                    self.rig.show_still(True)
+                    self.rig.set_trail(np.zeros((0, 3)))
+                    self._set_label("live rig")
+                self._still_shown = None
+        if not held:
+            self.seek(self.playback_time, play=False)
+        self._flush()
+
+    @property
+    def held(self) -> bool:
+        """True while another driver holds the rig (:meth:`hold`)."""
+        return self._held
 
     def stop(self) -> None:
         """Leave the clock (a tick in progress finishes first: it holds the player's lock)."""
