@@ -198,8 +198,8 @@ def test_rig_inputs_take_the_rigs_period_counts_and_vmax(paper):
     assert any("T_fb 5 ms" in n for n in notes) and any("Vmax" in n for n in notes)
     with pytest.raises(LiveError, match="PID"):
         rig_inputs(paper, design, sim, info, "pid")
-    with pytest.raises(LiveError, match="encoders differ"):
-        rig_inputs(paper, design, sim, SimpleNamespace(**{**vars(INFO), "counts_alpha": 2048}), "lqr")
+    *_, notes = rig_inputs(paper, design, sim, SimpleNamespace(**{**vars(INFO), "counts_alpha": 2048}), "lqr")
+    assert any("α's encoder: 2048" in n for n in notes)
 
 
 def test_change_data_draws_the_simulation_only_after_the_change():
@@ -326,3 +326,66 @@ def test_a_closed_session_leaves_the_rig(server, hub, monkeypatch):
     assert not refresher.is_alive()
     server.gui.reset()
     assert threading.active_count() > 0
+
+
+# ---------------------------------------------------------------------- the real RigLink, a stand-in device
+@pytest.fixture()
+def real_session(server: viser.ViserServer, monkeypatch) -> Iterator[Session]:
+    rigs = RigHub()  # the real opener: rip_dash.link.client.RigLink
+    monkeypatch.setattr(live_view, "HUB", rigs)
+    s = Session(server.gui, server.scene, preset="paper")
+    s.live._hub = rigs
+    assert s.wait_idle(60)
+    yield s
+    s.stop()
+    server.gui.reset()
+
+
+def test_real_link_telemetry_send_arm_refusals_and_stop(real_session):
+    from fake_rig import FakeConfig, FakeRig
+
+    rig = FakeRig(FakeConfig(ts_us=1000, vmax=12.0, alpha_counts=8))  # near upright, at rest
+    live = real_session.live
+    try:
+        assert live.connect(rig.url), live.message.content
+        assert "firmware" in live.info_md.content and "1 ms" in live.info_md.content
+        assert _wait(lambda: live.rig.feed.pushed > 200)
+        assert _wait(lambda: "| –" not in live.stats_md.content.split("\n")[2][:6]), live.stats_md.content
+        assert _wait(lambda: "off (disarmed)" in live.mode_md.content), live.mode_md.content
+        assert not live.arm() and "arm refused" in live.message.content  # nothing loaded: the device's NAK
+        sent = live.send()  # at the rig's Vmax of 12 V, not the dashboard's 10 V
+        assert sent is not None, live.message.content
+        assert sent.spec.vmax == 12.0 and "Vmax 10 V → the rig's 12 V" in live.sent_md.content
+        assert live.arm() and _wait(lambda: "balancing" in live.mode_md.content), live.message.content
+        live.controller.value = "PID"  # paper's PID at T = 10 ms, the rig at 1 ms: refused in words
+        assert live.send() is None and "set the PID's T to 1 ms" in live.message.content
+        assert live.stop_rig() and _wait(lambda: rig.mode == LinkMode.OFF)
+    finally:
+        live.disconnect()
+        rig.close()
+
+
+def test_real_link_experiment_goes_into_the_rig_tab(real_session):
+    from fake_rig import FakeRig
+
+    rig = FakeRig()
+    live = real_session.live
+    try:
+        assert live.connect(rig.url), live.message.content
+        live.fit_after.value = False
+        live.duration.value = 1.0
+        live.amplitude.value = 1.5
+        job = live.record()
+        assert job is not None, live.message.content
+        job.thread.join(15)
+        assert "✔ recorded" in live.experiment_md.content, live.experiment_md.content
+        rec = real_session.rig_view.recording
+        assert rec is not None and rec.name == "live-steps.csv"
+        expected = live_view.experiment_volts("steps", 1.5, 1.0, 1e-3).astype(np.float32)
+        assert np.array_equal(np.asarray(rig.played, dtype=np.float32), expected)  # the device played it all
+        u = rec.u.astype(np.float32)
+        k = int(np.flatnonzero(u)[0])
+        assert np.array_equal(u[k : k + expected.size], expected)  # and the tab recorded every sample
+    finally:
+        live.disconnect()
+        rig.close()

@@ -1,7 +1,7 @@
 """An identification experiment on the live rig, recorded straight into the Rig tab.
 
 :class:`ExperimentJob` runs one experiment on a thread of its own: the voltage sequence
-(:func:`experiment_volts`, the ``rig record`` command's own, :mod:`rip_dash.link.experiments`)
+(:func:`experiment_volts`: the ``rig record`` command's own, :mod:`rip_dash.link.experiments`)
 is played open loop by the device (:meth:`RigLink.play_open_loop
 <rip_dash.link.client.RigLink.play_open_loop>`, which arms it and keeps its buffer filled),
 every telemetry sample meanwhile is captured (:class:`~rip_dash.ui.live.feed.TelemetryFeed`),
@@ -20,6 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from rip_dash.errors import RipDashError
+from rip_dash.link.experiments import EXPERIMENTS as _EXPERIMENTS
 from rip_dash.link.protocol import LinkMode
 from rip_dash.recording import Recording
 from rip_dash.ui.live.hub import LiveError, SharedRig
@@ -29,7 +30,7 @@ __all__ = ["EXPERIMENTS", "ExperimentJob", "experiment_volts"]
 log = logging.getLogger("rip_dash.ui")
 
 #: The experiments offered (the ``rig record --experiment`` choices).
-EXPERIMENTS: tuple[str, ...] = ("steps", "prbs", "chirp")
+EXPERIMENTS: tuple[str, ...] = tuple(_EXPERIMENTS)
 #: Longest experiment the tab plays [s].
 MAX_DURATION = 120.0
 #: How long after the sequence's end the device may take to return to OFF [s].
@@ -39,21 +40,21 @@ END_GRACE = 2.0
 def experiment_volts(name: str, amplitude: float, duration: float, ts: float, seed: int = 0) -> np.ndarray:
     """The voltage sequence of experiment ``name`` [V], one per sample of period ``ts`` [s].
 
+    :func:`rip_dash.link.experiments.experiment` (the ``rig record`` command's sequences), with the
+    tab's own limit on the duration.
+
     Raises
     ------
     LiveError
-        An unknown experiment, or an amplitude or duration out of range.
+        A duration over :data:`MAX_DURATION`.
+    ExperimentError
+        An unknown experiment, or an amplitude, duration or period that is not a number > 0.
     """
-    if name not in EXPERIMENTS:
-        raise LiveError(f"unknown experiment {name!r}; choose one of: {', '.join(EXPERIMENTS)}")
-    if not (np.isfinite(amplitude) and amplitude > 0):
-        raise LiveError(f"the amplitude must be a positive number of volts, not {amplitude!r}")
-    if not (np.isfinite(duration) and 0 < duration <= MAX_DURATION):
-        raise LiveError(f"the duration must be in (0, {MAX_DURATION:g}] s, not {duration!r}")
-    from rip_dash.link import experiments
+    from rip_dash.link.experiments import experiment
 
-    make = getattr(experiments, name)
-    return np.asarray(make(amplitude=amplitude, duration=duration, ts=ts, seed=seed), dtype=float)
+    if isinstance(duration, int | float) and duration > MAX_DURATION:
+        raise LiveError(f"the tab plays experiments of at most {MAX_DURATION:g} s, not {duration:g} s")
+    return np.asarray(experiment(name, amplitude, duration, ts, seed), dtype=float)
 
 
 class ExperimentJob:
@@ -129,7 +130,7 @@ class ExperimentJob:
             self._done(rec)
         except RipDashError as exc:
             feed.drop_capture()
-            self._failed(str(exc))
+            self._failed("experiment stopped: nothing recorded" if self._cancel.is_set() else str(exc))
         except Exception:  # a bug: a line in the page, the traceback in the log
             feed.drop_capture()
             log.exception("Live rig experiment failed")

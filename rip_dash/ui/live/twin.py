@@ -10,6 +10,7 @@ at the change, from the telemetry that follows it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -65,16 +66,10 @@ def rig_inputs(
     Raises
     ------
     LiveError
-        Encoders of unequal counts (the exported core reads one figure for both), or the PID at a
-        period that is not the rig's (its zeros are placed for its own ``T``: set ``T``).
+        The PID at a period that is not the rig's (its zeros are placed for its own ``T``: set ``T``).
     """
     ts = int(info.ts_us) * 1e-6
     counts = int(info.counts_theta)
-    if counts != int(info.counts_alpha):
-        raise LiveError(
-            f"the rig's encoders differ ({info.counts_theta} and {info.counts_alpha} counts/rev): "
-            "the exported controller reads one figure for both"
-        )
     if controller == "pid" and abs(design.ts - ts) > _TOL * max(ts, 1e-6):
         raise LiveError(
             f"the PID runs every T = {design.ts * 1e3:g} ms and the rig every {ts * 1e3:g} ms: "
@@ -87,6 +82,8 @@ def rig_inputs(
         notes.append(f"Vmax {params.Vmax:g} V → the rig's {float(info.vmax):g} V")
     if sim.counts != counts or not sim.quantize:
         notes.append(f"encoders: the rig's {counts} counts/rev")
+    if int(info.counts_alpha) != counts:
+        notes.append(f"α's encoder: {int(info.counts_alpha)} counts/rev (simulated at θ's {counts})")
     delay_samples = int(round(sim.delay / design.ts_fb))
     dt = sim.dt
     if dt > ts * (1 + _TOL) or abs(ts / dt - round(ts / dt)) > 1e-6:
@@ -117,6 +114,8 @@ def rig_design(
     designs = design_all(params, design)
     limit = math.degrees(float(info.theta_limit)) if float(info.theta_limit) > 0 else 90.0
     spec = firmware_spec(designs, sim, controller, theta_limit_deg=min(limit, 3600.0))
+    if spec.counts_alpha != int(info.counts_alpha):  # as ``rig run``: the set carries the rig's own
+        spec = dataclasses.replace(spec, counts_alpha=int(info.counts_alpha))
     return RigDesign(controller, designs, sim, spec, notes)
 
 
