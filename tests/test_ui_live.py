@@ -223,13 +223,17 @@ def test_connect_follows_the_rig_and_shows_stats_mode_and_faults(session, hub):
     assert live.connect("tcp://127.0.0.1:9")
     link = links["tcp://127.0.0.1:9"]
     assert session.player.held and live.stop_button.visible and "holds the rig" in live.info_md.content
+    state = session.player.state
+    session.player.seek(1.0, play=False)  # the playback stands aside while the tab drives the rig
+    assert session.player.state is state
     assert "2 ms" in live.info_md.content and "4096/4096" in live.info_md.content
     poses = []
     session.rig.set_pose = lambda th, al, m: poses.append((th, al, m))  # the seam the tab poses through
     live._link = live._link.__class__(**{**vars(live._link), "pose": session.rig.set_pose})
     link.emit(0.2, 0.05, 1.0, n=300)
     assert _wait(lambda: poses and poses[-1][:2] == (0.2, 0.05))
-    assert _wait(lambda: "| 500 | 3 | 1 | 2 | 0 |" in live.stats_md.content), live.stats_md.content
+    expected = "**500** frames/s · CRC errors **3** · bad frames **1** · lost **2** · overruns **0**"
+    assert _wait(lambda: expected in live.stats_md.content), live.stats_md.content
     assert _wait(lambda: float(live.strips["theta"].data[1][-1]) == pytest.approx(math.degrees(0.2)))
     link.faults = int(Fault.WATCHDOG)
     link.mode = int(LinkMode.FAULT)
@@ -237,6 +241,8 @@ def test_connect_follows_the_rig_and_shows_stats_mode_and_faults(session, hub):
     assert _wait(lambda: "host fell silent" in live.mode_md.content), live.mode_md.content
     live.disconnect()
     assert not session.player.held and not live.stop_button.visible and link.closed
+    session.player.seek(1.0, play=False)
+    assert session.player.state is not state and session.player.playback_time == pytest.approx(1.0)
     assert link.calls == ["disarm"]  # the holder left
 
 
@@ -350,7 +356,7 @@ def test_real_link_telemetry_send_arm_refusals_and_stop(real_session):
         assert live.connect(rig.url), live.message.content
         assert "firmware" in live.info_md.content and "1 ms" in live.info_md.content
         assert _wait(lambda: live.rig.feed.pushed > 200)
-        assert _wait(lambda: "| –" not in live.stats_md.content.split("\n")[2][:6]), live.stats_md.content
+        assert _wait(lambda: "Link: **–**" not in live.stats_md.content and "ms" in live.stats_md.content)
         assert _wait(lambda: "off (disarmed)" in live.mode_md.content), live.mode_md.content
         assert not live.arm() and "arm refused" in live.message.content  # nothing loaded: the device's NAK
         sent = live.send()  # at the rig's Vmax of 12 V, not the dashboard's 10 V

@@ -176,6 +176,7 @@ class Session:
             self.rig_view.load_recording,
             self.rig_view.fit,
             designs_changed=lambda: self.results,
+            label=self.rig.set_label,
         )
         stop = stop_button(gui, order=page.status.order + 0.5)  # under the status line: always seen
         with self.view.add_tab("Live rig"):

@@ -16,6 +16,7 @@ from rip_dash.ui.results.plots import nice_range
 
 __all__ = [
     "CHANGE_BEFORE",
+    "CHANGE_TITLES",
     "STRIPS",
     "STRIP_POINTS",
     "STRIP_SECONDS",
@@ -36,9 +37,14 @@ _CHANGE_POINTS = 700
 
 #: The strip charts: key -> (title, y label).
 STRIPS: dict[str, tuple[str, str]] = {
-    "theta": ("Arm angle θ", "θ [°]"),
-    "alpha": ("Pendulum angle α (0 upright)", "α [°]"),
-    "volts": ("Voltage V", "V [V]"),
+    "theta": ("Live arm angle θ", "θ [°]"),
+    "alpha": ("Live pendulum angle α (0 upright)", "α [°]"),
+    "volts": ("Live voltage V", "V [V]"),
+}
+#: The titles of a gain change's plots.
+CHANGE_TITLES: dict[str, str] = {
+    "alpha": "After the change: pendulum angle α",
+    "volts": "After the change: voltage V",
 }
 _MEASURED = "#111827"
 _SIMULATED = "#dc2626"

@@ -85,6 +85,8 @@ class LiveLink:
         Start the Rig tab's fit of the recording it shows.
     designs_changed : callable
         A token that changes with every new result of the dashboard (for *send each new design*).
+    label : callable
+        ``label(text)``: the text above the 3D rig.
     """
 
     current: Callable[[], tuple[str, Any, Any, Any]]
@@ -93,6 +95,7 @@ class LiveLink:
     record: Callable[[str, bytes], bool]
     fit: Callable[[], Any]
     designs_changed: Callable[[], object] = lambda: None
+    label: Callable[[str], None] = lambda _: None
 
 
 def recording_csv(rec: Recording) -> bytes:
@@ -210,7 +213,7 @@ class LiveView:
                 key: gui.add_uplot(
                     (np.zeros(1), np.zeros(1), np.zeros(1)),
                     lp.change_series(key),
-                    title=lp.STRIPS[key][0],
+                    title=lp.CHANGE_TITLES[key],
                     axes=({"label": "t − change [s]"}, {"label": lp.STRIPS[key][1], "size": 50}),
                     scales=lp.y_scales((np.zeros(1), np.zeros(1)), (-lp.CHANGE_BEFORE, CHANGE_WINDOW)),
                     aspect=2.6,
@@ -501,6 +504,9 @@ class LiveView:
         faults = -1 if latest is None else int(latest.faults)
         if (mode, faults) != shown[1:]:
             self._put(self.mode_md, "content", _mode_markdown(latest))
+            word = "no telemetry" if latest is None else tx.mode_text(mode)
+            with self._atomic():
+                self._link.label(f"live rig · {word}")
         if n % STATS_EVERY == 0:
             self._show_role()  # the holder may have left
             overruns = getattr(getattr(rig.link, "latest", None), "overruns", None)

@@ -74,17 +74,17 @@ def _fmt(value: float | None, spec: str = ".0f", unit: str = "") -> str:
 
 
 def stats_markdown(stats: Any, overruns: int | None) -> str:
-    """The link's statistics as one short table row: frames/s, CRC errors, lost, overruns, round trip."""
+    """The link's statistics on two short lines (a 300 px panel): frames/s, CRC errors, bad frames,
+    lost sequence numbers, the device's loop overruns, and the round trip p50 / p99."""
     rtt50, rtt99 = stat(stats, "rtt_p50"), stat(stats, "rtt_p99")
     ms = None if rtt50 is None else rtt50 * 1e3
     ms99 = None if rtt99 is None else rtt99 * 1e3
     over = stat(stats, "overruns")
     if over is None and overruns is not None:
         over = float(overruns)
+    fps, crc = _fmt(stat(stats, "frames_per_s")), _fmt(stat(stats, "crc_errors"))
     return (
-        "| frames/s | CRC errors | bad frames | lost | overruns | round trip p50 / p99 |\n"
-        "|---:|---:|---:|---:|---:|---:|\n"
-        f"| {_fmt(stat(stats, 'frames_per_s'))} | {_fmt(stat(stats, 'crc_errors'))} "
-        f"| {_fmt(stat(stats, 'bad_frames'))} | {_fmt(stat(stats, 'lost'))} | {_fmt(over)} "
-        f"| {_fmt(ms, '.2f')} / {_fmt(ms99, '.2f')} ms |"
+        f"Link: **{fps}** frames/s · CRC errors **{crc}**"
+        f" · bad frames **{_fmt(stat(stats, 'bad_frames'))}** · lost **{_fmt(stat(stats, 'lost'))}**"
+        f" · overruns **{_fmt(over)}** · round trip p50 / p99 **{_fmt(ms, '.2f')} / {_fmt(ms99, '.2f')}** ms"
     )

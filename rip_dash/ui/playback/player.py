@@ -220,6 +220,7 @@ class Player:
                     self.rig.set_trail(np.zeros((0, 3)))
                     self._set_label("live rig")
                 self._still_shown = None
+            self._label = ""  # the other driver may label the rig: the next pose labels it again
         if not held:
             self.seek(self.playback_time, play=False)
         self._flush()
