@@ -1,8 +1,9 @@
 """The Live rig tab in a real Chromium: connect, the 3D arm and the charts follow the rig, send and
 arm, Stop; a second tab watches and cannot arm.
 
-The rig is hostlink's stand-in device (tests/fake_rig.py: the protocol over TCP, encoders a test
-moves by hand), behind the real :class:`~rip_dash.link.client.RigLink`.
+The rigs: ``rip-dash emulate`` (the plant in real time, the firmware's own C behind the link), and
+hostlink's stand-in device (tests/fake_rig.py: the protocol over TCP, encoders a test sets by
+hand, for exact poses), both behind the real :class:`~rip_dash.link.client.RigLink`.
 """
 
 from __future__ import annotations
@@ -16,12 +17,17 @@ from chromium import text_box
 from fake_rig import FakeConfig, FakeRig
 from playwright.sync_api import Browser, Page, expect
 
+from rip_dash.emulator import spawn
 from rip_dash.link.protocol import LinkMode
 from rip_dash.ui import DashApp
 
 pytestmark = pytest.mark.browser
 expect.set_options(timeout=20_000)
 VIEWPORT = {"width": 1280, "height": 800}
+#: The emulator's missed-deadline limit in these tests: a loaded 2-core machine (a browser in software
+#: WebGL, other tests) may hold the emulator's loop for more than its default 10 ms, and an armed
+#: device then faults (OVERRUN), as a real board that runs late should; the tests are not about that.
+LATE = ("--late-limit", "0.1")
 
 # the arm's yaw in the browser's scene [rad] (the node the live tab poses)
 _ARM_YAW_JS = """() => {
@@ -67,6 +73,46 @@ def _connect(page: Page, url: str) -> None:
     box.press("Tab")
     time.sleep(0.2)  # the browser sends inputs every 50 ms (NOTES §4)
     page.get_by_role("button", name="Connect", exact=True).click()
+
+
+# the device mode shown in the Live rig tab's mode line
+_MODE_JS = """() => {
+  for (const el of document.querySelectorAll('p')) {
+    if (el.textContent.startsWith('Mode: ')) return el.textContent;
+  }
+  return null;
+}"""
+
+
+def test_on_the_emulator_connect_follow_send_arm_swing_up_and_stop(browser: Browser, app: DashApp):
+    page = _open(browser, app)
+    try:
+        page.get_by_role("tab", name="Scenario").click()  # the dashboard's design with its swing-up
+        page.get_by_label("scenario", exact=True).click()
+        page.get_by_role("option", name="Swing-up: start hanging at rest").click()
+        caught = page.get_by_text("LQR: balanced at the end, caught at t =").first
+        expect(caught).to_be_visible(timeout=30_000)
+        with spawn(preset="paper", port="tcp://127.0.0.1:0", seed=2, args=LATE) as port:
+            _connect(page, port)
+            expect(page.get_by_text("This tab holds the rig.")).to_be_visible()
+            expect(page.get_by_text("off (disarmed)", exact=False).first).to_be_visible()
+            page.get_by_role("button", name="Send controller").click()
+            expect(page.get_by_text("✔ sent LQR")).to_be_visible()
+            yaw0 = page.evaluate(_ARM_YAW_JS)
+            page.get_by_role("button", name="Arm", exact=True).click()
+            expect(page.get_by_text("✔ armed")).to_be_visible()
+            # the swing-up moves the arm: the 3D rig and the strip chart follow it
+            page.wait_for_function(f"() => Math.abs(({_ARM_YAW_JS})() - {yaw0}) > 0.05")
+            page.wait_for_function(f"() => Math.abs(({_STRIP_LAST_JS})('Live voltage')) > 0.05")
+            page.wait_for_function(f"() => ({_MODE_JS})().includes('balancing')", timeout=40_000)
+            stop = page.get_by_role("button", name="■ STOP the rig")
+            page.get_by_role("tab", name="Responses").click()  # Stop stays in view on any tab
+            stop.click()
+            page.get_by_role("tab", name="Rig").click()
+            page.wait_for_function(f"() => ({_MODE_JS})().includes('off (disarmed)')")
+            assert "+0.00 V" in page.evaluate(_MODE_JS)
+    finally:
+        page.close()
 
 
 def test_connect_follow_send_arm_and_stop(browser: Browser, app: DashApp, rig: FakeRig):

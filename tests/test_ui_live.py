@@ -32,6 +32,10 @@ from rip_dash.ui.live.twin import rig_inputs
 from rip_dash.ui.session import Session
 
 TS_US = 2000
+#: The emulator's missed-deadline limit in these tests: a loaded 2-core machine (a browser in software
+#: WebGL, other tests) may hold the emulator's loop for more than its default 10 ms, and an armed
+#: device then faults (OVERRUN), as a real board that runs late should; the tests are not about that.
+LATE = ("--late-limit", "0.1")
 INFO = SimpleNamespace(
     fw_major=1, fw_minor=0, flags=0, ts_us=TS_US, counts_theta=4096, counts_alpha=4096, vmax=10.0,
     theta_limit=math.radians(90.0), watchdog_ms=100, max_nc=8, ol_capacity=256,
@@ -318,6 +322,34 @@ def test_record_an_experiment_into_the_rig_tab(session, hub, monkeypatch):
     assert set(np.unique(rec.u)) <= {0.0, 2.0, -2.0}
     live.amplitude.value = 20.0
     assert live.record() is None and "Vmax" in live.message.content
+    live.amplitude.value, live.fit_after.value = 2.0, True  # recorded, then the Rig tab fits it
+    job = live.record()
+    assert job is not None
+    job.thread.join(10)
+    assert _wait(lambda: "fitting" in live.experiment_md.content), live.experiment_md.content
+    assert session.rig_view.running is not None or session.rig_view.result is not None
+    session.rig_view.cancel()
+
+
+def test_send_each_new_design_while_armed(session, hub):
+    live, links = session.live, hub[1]
+    assert live.connect("pty")
+    link = links["pty"]
+    assert live.send() is not None and live.arm()
+    link.emit(0.0, 0.01, n=5)
+    live.auto_send.value = True
+    session.apply_values({"q22": 5.0})  # a design change while armed: sent without a click
+    assert session.wait_idle(60)
+    assert _wait(lambda: len(link.sent) == 2), live.message.content
+    assert live._change is not None and live._change.sent.designs.spec.q[1] == 5.0
+    live.disarm()
+    link.emit(0.0, 0.01, n=5)
+    session.apply_values({"q22": 7.0})  # disarmed: nothing is sent
+    assert session.wait_idle(60)
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        assert len(link.sent) == 2
+        time.sleep(0.05)
 
 
 def test_a_closed_session_leaves_the_rig(server, hub, monkeypatch):
@@ -395,3 +427,45 @@ def test_real_link_experiment_goes_into_the_rig_tab(real_session):
     finally:
         live.disconnect()
         rig.close()
+
+
+# ---------------------------------------------------------------------- the emulated rig
+def test_on_the_emulator_swing_up_balance_change_q22_and_stop(real_session, tmp_path):
+    """The issue's live tuning on ``rip-dash emulate`` (the firmware's own C behind the link): the
+    dashboard's LQR with swing-up is sent and armed, swings up and balances; q22 changed and sent
+    again while balancing, the tab simulates the same change from the rig's state and draws both;
+    Stop leaves 0 V."""
+    from rip_dash.emulator import spawn
+
+    s, live = real_session, real_session.live
+    s.apply_values({"scenario": "swingup"})
+    assert s.wait_idle(60)
+    log = tmp_path / "emu.csv"
+    with spawn(preset="paper", port="tcp://127.0.0.1:0", log=log, seed=1, args=LATE) as port:
+        assert live.connect(port), live.message.content
+        assert _wait(lambda: "off (disarmed)" in live.mode_md.content and "α +180.0°" in live.mode_md.content)
+        assert live.send() is not None and live.arm(), live.message.content
+        assert _wait(lambda: live.rig.feed.latest().mode == LinkMode.SWING, 5)
+        assert _wait(lambda: live.rig.feed.latest().mode == LinkMode.BALANCE, 30), live.mode_md.content
+        time.sleep(1.0)
+        s.apply_values({"q22": 20.0})
+        assert s.wait_idle(60)
+        second = live.send()
+        assert second is not None and live._change is not None, live.message.content
+        change = live._change
+        assert _wait(lambda: change.sim is not None, 10), live.change_md.content
+        measured = live.rig.feed.window(1.0)
+        assert np.all(measured.mode[measured.t > change.t] == LinkMode.BALANCE)  # bumpless: still balancing
+        assert np.max(np.abs(np.degrees(wrap_alpha(measured.alpha)))) < 5.0
+        sim_alpha = np.degrees(change.sim.x[:, 1])
+        assert np.max(np.abs(sim_alpha)) < 5.0 and np.all(change.sim.mode == 2)  # the simulation balances too
+        assert _wait(lambda: np.isfinite(np.asarray(live.change_plots["volts"].data[2], dtype=float)).any())
+        assert "overruns" in live.stats_md.content
+        assert live.stop_rig()
+        latest = live.rig.feed.latest
+        assert _wait(lambda: latest().volts == 0.0 and latest().mode == LinkMode.OFF)
+        live.disconnect()
+
+
+def wrap_alpha(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import threading
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from rip_dash.angles import wrap_array
 from rip_dash.controllers import LABELS
 from rip_dash.errors import RipDashError
 from rip_dash.link.protocol import LinkMode
@@ -560,8 +562,8 @@ def _mode_markdown(latest: Sample | None) -> str:
     if latest is None:
         return "No telemetry yet."
     text = (
-        f"Mode: **{tx.mode_text(latest.mode)}** · θ {np.degrees(latest.theta):+.1f}° · "
-        f"α {np.degrees(latest.alpha):+.1f}° · {latest.volts:+.2f} V"
+        f"Mode: **{tx.mode_text(latest.mode)}** · θ {math.degrees(latest.theta):+.1f}° · "
+        f"α {math.degrees(float(wrap_array(latest.alpha))):+.1f}° · {latest.volts:+.2f} V"
     )
     faults = tx.fault_text(latest.faults)
     if faults:
