@@ -24,10 +24,11 @@ from rip_dash.ui import DashApp
 pytestmark = pytest.mark.browser
 expect.set_options(timeout=20_000)
 VIEWPORT = {"width": 1280, "height": 800}
-#: The emulator's missed-deadline limit in these tests: a loaded 2-core machine (a browser in software
-#: WebGL, other tests) may hold the emulator's loop for more than its default 10 ms, and an armed
-#: device then faults (OVERRUN), as a real board that runs late should; the tests are not about that.
-LATE = ("--late-limit", "0.1")
+#: The emulator's limits in these tests: on a loaded 2-core machine the software-WebGL browser can
+#: hold the emulator's loop for more than its default 10 ms and starve the dashboard's heartbeat
+#: thread for more than 100 ms, and an armed device then faults (OVERRUN, WATCHDOG), as a real
+#: board should; these tests are not about that (test_emulator.py is).
+LATE = ("--late-limit", "0.1", "--watchdog-ms", "1000")
 
 # the arm's yaw in the browser's scene [rad] (the node the live tab poses)
 _ARM_YAW_JS = """() => {

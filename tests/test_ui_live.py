@@ -469,3 +469,23 @@ def test_on_the_emulator_swing_up_balance_change_q22_and_stop(real_session, tmp_
 
 def wrap_alpha(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_a_lost_link_is_a_message_and_the_tab_goes_on(real_session):
+    from fake_rig import FakeRig
+
+    rig = FakeRig()
+    live = real_session.live
+    try:
+        assert live.connect(rig.url), live.message.content
+        assert _wait(lambda: live.rig.feed.pushed > 50)
+        rig.close()  # the device is gone (unplugged, the emulator killed)
+        assert not live.arm() and "arm refused" in live.message.content  # a LinkError in words
+        assert live.send() is None and "not sent" in live.message.content
+        refreshes = live.refreshes
+        assert _wait(lambda: live.refreshes > refreshes + 10)  # the page still refreshes
+        assert _wait(lambda: "Link: **0** frames/s" in live.stats_md.content), live.stats_md.content
+    finally:
+        live.disconnect()
+    assert not live.connected and real_session.player.held is False
+    assert not live.connect(rig.url) and "could not connect" in live.message.content
