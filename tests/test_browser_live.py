@@ -51,7 +51,7 @@ _STRIP_LAST_JS = """(title) => {
 
 @pytest.fixture()
 def rig() -> Iterator[FakeRig]:
-    r = FakeRig(FakeConfig(ts_us=1000, alpha_counts=8))  # near upright, at rest
+    r = FakeRig(FakeConfig(ts_us=1000, alpha_counts=8, watchdog_ms=1000))  # near upright, at rest
     yield r
     r.close()
 

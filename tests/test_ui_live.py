@@ -10,7 +10,6 @@ simulation of a gain change). The browser test on the emulator is in test_browse
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Iterator
 from types import SimpleNamespace
@@ -32,10 +31,14 @@ from rip_dash.ui.live.twin import rig_inputs
 from rip_dash.ui.session import Session
 
 TS_US = 2000
-#: The emulator's missed-deadline limit in these tests: a loaded 2-core machine (a browser in software
-#: WebGL, other tests) may hold the emulator's loop for more than its default 10 ms, and an armed
-#: device then faults (OVERRUN), as a real board that runs late should; the tests are not about that.
-LATE = ("--late-limit", "0.1")
+#: The emulator's limits in these tests: a loaded 2-core machine (other tests) may hold the emulator's
+#: loop for more than its default 10 ms or the host's heartbeat for more than 100 ms, and an armed
+#: device then faults (OVERRUN, WATCHDOG), as a real board should; these tests are not about that.
+LATE = ("--late-limit", "0.1", "--watchdog-ms", "1000")
+#: The stand-in device's watchdog in these tests [ms], for the same reason: on a machine at a load of
+#: 6 to 10 (measured while the other branches' tests ran) the test process, device and host in one,
+#: was not scheduled for over 100 ms, and the device faulted (WATCHDOG) in one run of three.
+PATIENT = 1000
 INFO = SimpleNamespace(
     fw_major=1, fw_minor=0, flags=0, ts_us=TS_US, counts_theta=4096, counts_alpha=4096, vmax=10.0,
     theta_limit=math.radians(90.0), watchdog_ms=100, max_nc=8, ol_capacity=256,
@@ -118,7 +121,6 @@ def hub() -> tuple[RigHub, dict[str, FakeLink]]:
 def session(server: viser.ViserServer, hub, monkeypatch) -> Iterator[Session]:
     monkeypatch.setattr(live_view, "HUB", hub[0])
     s = Session(server.gui, server.scene, preset="paper")
-    s.live._hub = hub[0]
     assert s.wait_idle(60)
     yield s
     s.stop()
@@ -231,11 +233,14 @@ def test_connect_follows_the_rig_and_shows_stats_mode_and_faults(session, hub):
     session.player.seek(1.0, play=False)  # the playback stands aside while the tab drives the rig
     assert session.player.state is state
     assert "2 ms" in live.info_md.content and "4096/4096" in live.info_md.content
-    poses = []
-    session.rig.set_pose = lambda th, al, m: poses.append((th, al, m))  # the seam the tab poses through
-    live._link = live._link.__class__(**{**vars(live._link), "pose": session.rig.set_pose})
     link.emit(0.2, 0.05, 1.0, n=300)
-    assert _wait(lambda: poses and poses[-1][:2] == (0.2, 0.05))
+    arm, pendulum = session.rig.arm, session.rig.pendulum  # the 3D rig's nodes, as sent to the page
+    assert _wait(
+        lambda: (
+            np.allclose(arm.wxyz, (math.cos(0.1), 0, 0, math.sin(0.1)))
+            and np.allclose(pendulum.wxyz, (math.cos(0.025), math.sin(0.025), 0, 0))
+        )
+    )
     expected = "**500** frames/s · CRC errors **3** · bad frames **1** · lost **2** · overruns **0**"
     assert _wait(lambda: expected in live.stats_md.content), live.stats_md.content
     assert _wait(lambda: float(live.strips["theta"].data[1][-1]) == pytest.approx(math.degrees(0.2)))
@@ -270,7 +275,7 @@ def test_send_arm_change_gains_while_armed_and_stop(session, hub):
     second = live.send()
     assert second is not None and len(link.sent) == 2
     assert not np.allclose(np.asarray(second.designs.lqr.K), k_before)
-    change = live._change
+    change = live.change
     assert change is not None and change.sent is second
     for k in range(150):  # the rig after the change: a small decaying swing
         link.emit(0.0, 0.02 * math.exp(-k * 0.02), -0.5)
@@ -284,9 +289,12 @@ def test_send_arm_change_gains_while_armed_and_stop(session, hub):
 def test_a_second_tab_watches_cannot_arm_and_takes_over_when_the_holder_leaves(server, session, hub):
     live, links = session.live, hub[1]
     with server.gui.add_folder("other tab"):
-        other = LiveView(
-            server.gui, session.view.cache, session.live._link, live_view.stop_button(server.gui), hub=hub[0]
-        )
+
+        def current():
+            raise RipDashError("this tab never sends")
+
+        link = live_view.LiveLink(current, lambda _: None, lambda *_: None, lambda *_: False, lambda: None)
+        other = LiveView(server.gui, session.view.cache, link, live_view.stop_button(server.gui), hub=hub[0])
     try:
         assert live.connect("tcp://h:1") and other.connect("tcp://h:1")
         assert len(links) == 1 and live.holds and not other.holds
@@ -341,7 +349,7 @@ def test_send_each_new_design_while_armed(session, hub):
     session.apply_values({"q22": 5.0})  # a design change while armed: sent without a click
     assert session.wait_idle(60)
     assert _wait(lambda: len(link.sent) == 2), live.message.content
-    assert live._change is not None and live._change.sent.designs.spec.q[1] == 5.0
+    assert live.change is not None and live.change.sent.designs.spec.q[1] == 5.0
     live.disarm()
     link.emit(0.0, 0.01, n=5)
     session.apply_values({"q22": 7.0})  # disarmed: nothing is sent
@@ -355,15 +363,11 @@ def test_send_each_new_design_while_armed(session, hub):
 def test_a_closed_session_leaves_the_rig(server, hub, monkeypatch):
     monkeypatch.setattr(live_view, "HUB", hub[0])
     s = Session(server.gui, server.scene, preset="paper")
-    s.live._hub = hub[0]
-    assert s.live.connect("pty")
-    refresher = s.live._refresher
+    assert s.live.connect("pty") and s.live.refreshing
     s.stop()
     assert hub[1]["pty"].closed and hub[1]["pty"].calls == ["disarm"]
-    refresher.join(2)
-    assert not refresher.is_alive()
+    assert _wait(lambda: not s.live.refreshing, 2)
     server.gui.reset()
-    assert threading.active_count() > 0
 
 
 # ---------------------------------------------------------------------- the real RigLink, a stand-in device
@@ -372,7 +376,6 @@ def real_session(server: viser.ViserServer, monkeypatch) -> Iterator[Session]:
     rigs = RigHub()  # the real opener: rip_dash.link.client.RigLink
     monkeypatch.setattr(live_view, "HUB", rigs)
     s = Session(server.gui, server.scene, preset="paper")
-    s.live._hub = rigs
     assert s.wait_idle(60)
     yield s
     s.stop()
@@ -382,7 +385,7 @@ def real_session(server: viser.ViserServer, monkeypatch) -> Iterator[Session]:
 def test_real_link_telemetry_send_arm_refusals_and_stop(real_session):
     from fake_rig import FakeConfig, FakeRig
 
-    rig = FakeRig(FakeConfig(ts_us=1000, vmax=12.0, alpha_counts=8))  # near upright, at rest
+    rig = FakeRig(FakeConfig(ts_us=1000, vmax=12.0, alpha_counts=8, watchdog_ms=PATIENT))  # near upright
     live = real_session.live
     try:
         assert live.connect(rig.url), live.message.content
@@ -404,9 +407,9 @@ def test_real_link_telemetry_send_arm_refusals_and_stop(real_session):
 
 
 def test_real_link_experiment_goes_into_the_rig_tab(real_session):
-    from fake_rig import FakeRig
+    from fake_rig import FakeConfig, FakeRig
 
-    rig = FakeRig()
+    rig = FakeRig(FakeConfig(watchdog_ms=PATIENT))
     live = real_session.live
     try:
         assert live.connect(rig.url), live.message.content
@@ -451,8 +454,8 @@ def test_on_the_emulator_swing_up_balance_change_q22_and_stop(real_session, tmp_
         s.apply_values({"q22": 20.0})
         assert s.wait_idle(60)
         second = live.send()
-        assert second is not None and live._change is not None, live.message.content
-        change = live._change
+        assert second is not None and live.change is not None, live.message.content
+        change = live.change
         assert _wait(lambda: change.sim is not None, 10), live.change_md.content
         measured = live.rig.feed.window(1.0)
         assert np.all(measured.mode[measured.t > change.t] == LinkMode.BALANCE)  # bumpless: still balancing

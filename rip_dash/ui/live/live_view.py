@@ -50,7 +50,7 @@ from rip_dash.ui.live.twin import CHANGE_WINDOW, RigDesign, rig_design, simulate
 from rip_dash.ui.results.results_view import SentCache
 from rip_dash.ui.rig.rig_texts import escape
 
-__all__ = ["SENDABLE", "LiveLink", "LiveView", "recording_csv", "stop_button"]
+__all__ = ["SENDABLE", "GainChange", "LiveLink", "LiveView", "recording_csv", "stop_button"]
 
 log = logging.getLogger("rip_dash.ui")
 
@@ -112,8 +112,20 @@ def stop_button(gui: viser.GuiApi, order: float | None = None) -> Any:
     return gui.add_button("■ STOP the rig", color="red", visible=False, order=order, hint="0 V now (STOP)")
 
 
-class _Change:
-    """A gain change sent while armed: its design, when (device clock), and its simulation."""
+class GainChange:
+    """A gain change sent while armed.
+
+    Attributes
+    ----------
+    sent : RigDesign
+        What was sent.
+    t : float
+        When: the device's clock at the change [s] (the telemetry feed's, unwrapped).
+    sim : SimResult or None
+        Its simulation from the rig's state at ``t`` (None until enough telemetry has followed).
+    failed : bool
+        True if it could not be simulated (the tab says why).
+    """
 
     def __init__(self, sent: RigDesign, t: float) -> None:
         self.sent, self.t = sent, t
@@ -134,8 +146,9 @@ class LiveView:
         The session's seams.
     stop : viser button handle
         The Stop button (:func:`stop_button`, made where it is always seen).
-    hub : RigHub
-        Who holds which rig (:data:`~rip_dash.ui.live.hub.HUB`).
+    hub : RigHub, optional
+        Who holds which rig (this module's ``HUB`` when None: the process's,
+        :data:`rip_dash.ui.live.hub.HUB`).
     name : str, optional
         This tab's name in other tabs' messages (``tab N`` in the order tabs were made).
     atomic, flush : callable
@@ -149,12 +162,13 @@ class LiveView:
         link: LiveLink,
         stop: Any,
         *,
-        hub: RigHub = HUB,
+        hub: RigHub | None = None,
         name: str | None = None,
         atomic: Callable[[], AbstractContextManager[Any]] = nullcontext,
         flush: Callable[[], None] = lambda: None,
     ) -> None:
-        self.gui, self._cache, self._link, self._hub = gui, cache, link, hub
+        self.gui, self._cache, self._link = gui, cache, link
+        self._hub = hub if hub is not None else HUB
         self._atomic, self._flush = atomic, flush
         self.seat = Seat(name if name is not None else f"tab {next(_NAMES)}")
         self.rig: SharedRig | None = None
@@ -162,7 +176,7 @@ class LiveView:
         self._closed = False
         self._refresher: threading.Thread | None = None
         self._wake = threading.Event()
-        self._change: _Change | None = None
+        self._change: GainChange | None = None
         self._sent: RigDesign | None = None
         self._token: object = None
         self.experiment: ExperimentJob | None = None
@@ -243,6 +257,17 @@ class LiveView:
         rig = self.rig
         return rig is not None and rig.holds(self.seat)
 
+    @property
+    def refreshing(self) -> bool:
+        """True while the refresh thread runs (from a connect until the tab leaves the rig)."""
+        thread = self._refresher
+        return thread is not None and thread.is_alive()
+
+    @property
+    def change(self) -> GainChange | None:
+        """The last gain change sent while armed (its design, time and simulation), or None."""
+        return self._change
+
     def connect(self, port: str) -> bool:
         """Connect to the rig on ``port`` (hold it if no tab does); True if connected."""
         with self._lock:
@@ -304,7 +329,7 @@ class LiveView:
             self._sent = sent
             latest = rig.feed.latest()
             if before is not None and before.mode in _ARMED and latest is not None:
-                self._change = _Change(sent, latest.t)
+                self._change = GainChange(sent, latest.t)
                 self._put(self.change_md, "content", "measuring the change…")
             notes = f" ({'; '.join(sent.notes)})" if sent.notes else ""
             self._put(self.sent_md, "content", f"sent **{LABELS.get(controller, controller)}**{notes}")
