@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import random
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +19,9 @@ import pytest
 
 from rip_dash.design import Designs, EstimatorSpec
 from rip_dash.firmware.adapter import firmware_spec
-from rip_dash.firmware.build import HostController, build_host
-from rip_dash.firmware.device import Core, Device, DeviceConfig, DeviceError, device_library
+from rip_dash.firmware.build import HostController, build_host, compile_arduino_sketch
+from rip_dash.firmware.device import C_DIR, C_SOURCES, Core, Device, DeviceConfig, DeviceError, device_library
+from rip_dash.firmware.device_board import avr_device_run, device_cross
 from rip_dash.firmware.emit_c import c_files, selftest_counts
 from rip_dash.firmware.reference import Reference
 from rip_dash.firmware.sil import run_sil
@@ -46,6 +50,7 @@ FIVE_DEG = (0.0, math.radians(5.0), 0.0, 0.0)
 LIMIT = 1.5  # the device's arm-angle limit [rad]
 CFG = DeviceConfig(ts_us=1000, counts_theta=4096, counts_alpha=4096, vmax=10.0, theta_limit=LIMIT)
 HALF = 2048  # alpha counts of the pendulum hanging
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -511,7 +516,8 @@ def test_watchdog_latches_after_watchdog_ms_and_heartbeats_keep_it_off(balance: 
     assert h.telemetry()["faults"] == Fault.WATCHDOG
     idle = Host()
     idle.step(n=500)
-    assert idle.dev.faults == 0  # not armed: no watchdog
+    idle.step(theta=5000)
+    assert idle.dev.faults == 0  # not armed: no watchdog, and the arm limit is the armed output's
 
 
 def test_faults_latch_until_disarm(balance: FirmwareSpec) -> None:
@@ -725,3 +731,108 @@ def test_device_swings_up_and_balances_the_plant_in_the_loop(designs: Designs, s
     assert run.mode[-1] == LinkMode.BALANCE
     tail = run.x[-1000:]
     assert np.abs(tail[:, 1]).max() < math.radians(3.0)  # upright for the last second
+
+
+def test_device_load_is_the_commit_at_once(swing: FirmwareSpec) -> None:
+    """A board's boot controller: loaded before sampling, refused with the NAK a commit gets."""
+    h = Host()
+    with pytest.raises(DeviceError, match="SET_VMAX"):
+        h.dev.load(encode_set(dataclasses_replace(swing, vmax=5.0)))
+    assert not h.dev.loaded
+    h.dev.load(encode_set(swing))
+    assert h.dev.loaded and h.info()["flags"] == 1
+
+
+# ---------------------------------------------------------------- the boards
+
+
+@pytest.mark.parametrize("target", ["cm4f", "avr"])
+def test_device_cross_compiles_with_werror(tmp_path: Path, target: str) -> None:
+    size = device_cross(target, tmp_path)
+    print(f"device firmware {target}: {size}")
+    assert 3000 < size["text"] < 20000
+    if target == "avr":
+        assert size["ram"] < 1600  # of the Uno's 2048 bytes: the Arduino core and the stack need the rest
+
+
+def test_atmega328p_device_answers_as_the_host_build(balance: FirmwareSpec, tmp_path: Path) -> None:
+    """The same script of host frames and encoder counts through the device on an ATmega328P
+    (simavr) and on the host's float build: the same bytes back, sample for sample (a balance
+    controller: no cosf, whose last bit differs between avr-libc and glibc)."""
+    small = dataclasses_replace_cfg(CFG, max_nc=4, ol_capacity=32)
+    seq = [0]
+
+    def frame(msg: Msg, tail: bytes = b"", **fields: int) -> bytes:
+        seq[0] += 1
+        return encode_frame(Frame(msg, seq[0], 0, pack_body(msg, tail, **fields)))
+
+    total, crc, parts = set_parts(encode_set(balance))
+    rx = [frame(Msg.HELLO), frame(Msg.CTRL_BEGIN, total=total, crc=crc)]
+    rx += [frame(Msg.CTRL_PART, part, offset=off) for off, part in parts] + [frame(Msg.CTRL_COMMIT)]
+    script = [(chunk, 0, 10) for chunk in rx] + [(b"", 0, 10)] * 14
+    script += [(frame(Msg.ARM, what=0), 0, 10)]
+    script += [(frame(Msg.HEARTBEAT) if k % 20 == 0 else b"", k // 4, 10 - k // 3) for k in range(60)]
+    script += [(frame(Msg.HELLO, tail=b"") + b"\x00garbage\x00" + frame(Msg.DISARM), 0, 0)]
+    avr = avr_device_run(script, {f: getattr(small, f) for f in small.__dataclass_fields__}, tmp_path)
+    dev = Device(small)
+    host = []
+    for k, (chunk, th, al) in enumerate(script):
+        dev.rx(chunk, k * 1000)
+        dev.step(th, al, (k + 1) * 1000)
+        host.append(dev.tx())
+    assert avr.tx == host
+    tel = [unpack_body(f)[1] for f in FrameDecoder().feed(b"".join(host)) if f.type == Msg.TELEMETRY]
+    assert sum(t["mode"] == LinkMode.BALANCE for t in tel) >= 55 and len({t["volts"] for t in tel}) > 20
+    idle, armed = avr.cycles[len(rx) : len(rx) + 14], avr.cycles[len(rx) + 16 : -1]
+    print(f"ATmega328P rip_device_step, disarmed (telemetry only): {min(idle)}..{max(idle)} cycles")
+    print(f"ATmega328P rip_device_step, balancing (nc {balance.nc}): {min(armed)}..{max(armed)} cycles, "
+          f"{max(armed) / 16:.0f} us at 16 MHz")  # fmt: skip
+    assert max(armed) < 16000  # within a 1 ms sample at 16 MHz
+
+
+def test_export_arduino_link_sketch_compiles_for_uno_and_fits(tmp_path: Path) -> None:
+    """``export --format arduino --link``: the link device on an Uno, the exported controller
+    built in; its static RAM leaves the stack at least 200 of the 2048 bytes."""
+    out = tmp_path / "rip_link_uno"
+    cmd = [sys.executable, "-m", "rip_dash", "export", "--format", "arduino", "--link", "--controller", "lqr",
+           "--quantize", "--swingup", "--x0", "0,3.14159,0,0", "--theta-limit-deg", "3600",
+           "--ts-fb", "0.002", "-o", str(out)]  # fmt: skip
+    ok = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert ok.returncode == 0, ok.stderr
+    sources = {f"rip_{m}.{e}" for m in ("link", "core", "device") for e in "ch"}
+    names = {"rip_link_uno.ino", "rip_boot.h", *sources}
+    assert {p.name for p in out.iterdir()} == names
+    boot = (out / "rip_boot.h").read_text()
+    assert "#define RIP_TS_US 2000UL" in boot and "RIP_BOOT_SET_LEN 356u" in boot
+    size = compile_arduino_sketch(out, tmp_path / "build")
+    print(f"Uno link sketch: {size}, stack {2048 - size['data'] - size['bss']} bytes")
+    assert size["text"] + size["data"] < 32256 and size["data"] + size["bss"] < 2048 - 200
+
+
+@pytest.mark.parametrize(
+    ("args", "msg"),
+    [(["--format", "arduino", "--link"], "at least 2 ms"), (["--format", "c", "--link"], "--format arduino"),
+     (["--format", "arduino", "--link", "--ts-fb", "0.002", "--estimator", "observer", "--swingup",
+       "--x0", "0,3.14159,0,0", "--theta-limit-deg", "3600"], "at most 4 states")],
+)  # fmt: skip
+def test_export_link_refusals(tmp_path: Path, args: list[str], msg: str) -> None:
+    cmd = [sys.executable, "-m", "rip_dash", "export", "--controller", "lqr", "--quantize", *args,
+           "-o", str(tmp_path / "rip_sk")]  # fmt: skip
+    bad = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_device_survives_random_frames_under_sanitizers(tmp_path: Path) -> None:
+    """A C fuzz driver (tests/data/device_fuzz.c) under -fsanitize=address,undefined, both
+    precisions: random valid-CRC frames of every type, junk, random controllers armed."""
+    for flag in ([], ["-DRIP_F64"]):
+        exe = tmp_path / f"fuzz{len(flag)}"
+        san = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+        srcs = [str(ROOT / "tests" / "data" / "device_fuzz.c"), *(str(C_DIR / s) for s in C_SOURCES)]
+        cmd = ["gcc", "-std=gnu99", *flag, "-g", "-O1", *san, f"-I{C_DIR}", *srcs, "-lm", "-o", str(exe)]
+        subprocess.run(cmd, check=True, capture_output=True)
+        run = subprocess.run([str(exe), "300000"], capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr[-2000:]
+        armed = int(run.stdout.split()[1])
+        frames, bad, crc = (int(run.stdout.split()[i]) for i in (4, 6, 8))
+        assert armed > 30 and frames > 10000 and bad > 1000 and crc > 10, run.stdout

@@ -175,9 +175,13 @@ def test_send_controller_then_arm(rig: FakeRig, link: RigLink, spec) -> None:
     ],
     ids=["ts", "counts", "vmax"],
 )
-def test_refused_controller_names_the_field(link: RigLink, spec, change, words) -> None:
+@pytest.mark.parametrize("check", [True, False], ids=["host-check", "device-check"])
+def test_refused_controller_names_the_field(rig: FakeRig, link: RigLink, spec, change, words, check) -> None:
+    """The same words whether the host's check or the device's NAK refuses it."""
     with pytest.raises(LinkError, match=r"^the rig refused the controller 'lqr': " + words):
-        link.send_controller(dataclasses.replace(spec, **change))
+        link.send_controller(dataclasses.replace(spec, **change), check=check)
+    assert (int(Msg.CTRL_COMMIT) in rig.cfg.received) is not check  # the device was asked, or not
+    assert not rig.loaded
 
 
 def test_missing_port() -> None:
@@ -226,3 +230,16 @@ def test_reconnect_says_hello_and_never_rearms(rig: FakeRig) -> None:
         link.close()
     with pytest.raises(LinkError, match="closed"):
         link.arm()
+
+
+def test_a_pty_serves_like_tcp() -> None:
+    """A pseudo-terminal (the emulator's default, and what a USB serial port looks like)."""
+    rig = FakeRig(pty=True)
+    try:
+        with RigLink(rig.url) as link:
+            assert link.info is not None and link.info.ts_us == 1000
+            link.play_open_loop(np.linspace(-1.0, 1.0, 300))
+            np.testing.assert_array_equal(rig.played, np.linspace(-1.0, 1.0, 300).astype(np.float32))
+            assert _until(lambda: link.stats.rtt_count >= 3)
+    finally:
+        rig.close()
