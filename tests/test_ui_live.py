@@ -492,3 +492,14 @@ def test_a_lost_link_is_a_message_and_the_tab_goes_on(real_session):
         live.disconnect()
     assert not live.connected and real_session.player.held is False
     assert not live.connect(rig.url) and "could not connect" in live.message.content
+
+
+def test_reconnecting_at_once_refreshes_at_the_usual_rate(session, hub):
+    live = session.live
+    assert live.connect("a")
+    live.disconnect()
+    assert live.connect("b")  # maybe before the first refresh thread has seen the disconnect
+    n0, t0 = live.refreshes, time.monotonic()
+    time.sleep(1.0)
+    rate = (live.refreshes - n0) / (time.monotonic() - t0)
+    assert 5 < rate <= 1.0 / live_view.REFRESH + 1, rate  # not a spinning loop

@@ -9,9 +9,10 @@ tab) the rig is disarmed (0 V, faults cleared: nothing runs without a driver) an
 may take it; the link closes with its last tab.
 
 :class:`RigHub` is that registry (:data:`HUB` is the process's own; tests make their own with
-a fake opener). It holds no viser and no physics. Tabs of other worker processes
-(``serve --workers N``) cannot share a link: the second process's open fails as the port is
-busy, and its tab says so.
+a fake opener). It holds no viser and no physics. It is one process's: tabs of other worker
+processes (``serve --workers N``) do not share its links (the emulator serves one host at a time,
+so a second process's HELLO goes unanswered and its tab says so; a serial device is not locked
+against a second process), so a rig is driven from ``serve --workers 1``.
 """
 
 from __future__ import annotations

@@ -492,9 +492,9 @@ class LiveView:
 
     # ------------------------------------------------------------------ the refresh thread
     def _start_refresh(self) -> None:
+        self._wake.clear()  # first: a thread still running from before serves the new rig, unhurried
         if self._refresher is not None and self._refresher.is_alive():
             return
-        self._wake.clear()
         self._refresher = threading.Thread(target=self._refresh_loop, name="rip-dash-live", daemon=True)
         self._refresher.start()
 
