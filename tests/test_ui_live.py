@@ -317,9 +317,10 @@ def test_record_an_experiment_into_the_rig_tab(session, hub, monkeypatch):
 
     monkeypatch.setattr(live_view, "experiment_volts", volts)
     live = session.live
-    live.fit_after.value = False
     assert live.record() is None and "connect" in live.message.content
-    assert live.connect("pty")
+    assert not live.built  # a tab that never connects has only the port and Connect
+    assert live.connect("pty") and live.built
+    live.fit_after.value = False
     live.duration.value = 1.0
     job = live.record()
     assert job is not None

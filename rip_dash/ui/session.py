@@ -179,8 +179,11 @@ class Session:
             label=self.rig.set_label,
         )
         stop = stop_button(gui, order=page.status.order + 0.5)  # under the status line: always seen
-        with self.view.add_tab("Live rig"):
-            self.live = LiveView(gui, self.view.cache, live_link, stop, atomic=atomic, flush=flush)
+        live_tab = self.view.add_tab("Live rig")
+        with live_tab:
+            self.live = LiveView(
+                gui, self.view.cache, live_link, stop, atomic=atomic, flush=flush, container=live_tab
+            )
         self.request()
 
     # ------------------------------------------------------------------ public seams

@@ -153,6 +153,10 @@ class LiveView:
         This tab's name in other tabs' messages (``tab N`` in the order tabs were made).
     atomic, flush : callable
         Group messages; send buffered messages now.
+    container : viser container handle, optional
+        The tab this view is built in: given, only the port, Connect and the status lines are
+        made at once, and the rest (charts, controller, experiment) at the first connect, inside
+        it; None: everything now.
     """
 
     def __init__(
@@ -166,8 +170,10 @@ class LiveView:
         name: str | None = None,
         atomic: Callable[[], AbstractContextManager[Any]] = nullcontext,
         flush: Callable[[], None] = lambda: None,
+        container: Any = None,
     ) -> None:
         self.gui, self._cache, self._link = gui, cache, link
+        self._container, self._built = container, False
         self._hub = hub if hub is not None else HUB
         self._atomic, self._flush = atomic, flush
         self.seat = Seat(name if name is not None else f"tab {next(_NAMES)}")
@@ -197,6 +203,13 @@ class LiveView:
         self.take_button.on_click(lambda _: self._guarded(self.take))
         self.message = gui.add_markdown("")  #: one line: what the last action did, or why not
         self.info_md = gui.add_markdown("Not connected.")  #: the device, and this tab's role
+        if self._container is None:
+            self._build_rig(gui)
+
+    def _build_rig(self, gui: viser.GuiApi) -> None:
+        """The widgets of a connected tab (made at the first connect when the tab has a container:
+        a classroom's tabs that never connect do not pay for them)."""
+        self._built = True
         self.mode_md = gui.add_markdown("")  #: the device's mode and latched faults
         self.stats_md = gui.add_markdown("")  #: the link's statistics
         self.strips = {
@@ -258,6 +271,11 @@ class LiveView:
         return rig is not None and rig.holds(self.seat)
 
     @property
+    def built(self) -> bool:
+        """True once the connected tab's widgets exist (charts, controller, experiment)."""
+        return self._built
+
+    @property
     def refreshing(self) -> bool:
         """True while the refresh thread runs (from a connect until the tab leaves the rig)."""
         thread = self._refresher
@@ -283,6 +301,9 @@ class LiveView:
                 rig = self._hub.join(port, self.seat)
             except RipDashError as exc:
                 return self._refuse(f"could not connect: {escape(str(exc))}")
+            if not self._built:
+                with self._container:
+                    self._build_rig(self.gui)
             self.rig = rig
             self._change, self._sent, self._token = None, None, self._link.designs_changed()
             self._link.hold(True)
