@@ -32,19 +32,19 @@ from rip_dash.emulator import spawn
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.reference import Reference
 from rip_dash.link.client import RigLink
+from rip_dash.link.experiments import prbs
 from rip_dash.link.protocol import Fault, FrameDecoder, LinkMode, Msg
 from rip_dash.params import load_preset
 from rip_dash.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
-#: A sample up to 250 ms late is not a missed deadline: on a shared 2-core machine the emulator's
-#: loop is sometimes 10 ms late (its default limit), and armed that is an OVERRUN fault, a fact
-#: about the machine, not the link these tests are about.
+#: A sample up to 250 ms late is not a missed deadline (the emulator's default now; explicit, as
+#: these tests are about the link, not the shared 2-core machine's scheduling, which with a 10 ms
+#: limit faulted armed runs as OVERRUN).
 TOLERANT = ("--late-limit", "0.25")
-#: ... and a late loop catches up in a burst of samples with no host frame among them, so the
-#: device's clock sees the host silent for as long as the loop was late: with the default 100 ms
-#: watchdog a 100 ms stall of the emulator faults an armed run (measured: 1 run in 3 at a load of
-#: 12). The tests that are not about the watchdog give it 250 ms (12 heartbeats, not 5).
+#: The tests not about the watchdog give it 250 ms (12 heartbeats, not 5): a host process starved
+#: for 100 ms by the machine's load (measured: 1 run in 3 faulted at a load of 12, before the
+#: emulator paused through its own stalls) is not what they test.
 STEADY = (*TOLERANT, "--watchdog-ms", "250")
 #: The identification tests' secret rotpen-srv02 (tests/test_identify.py SECRETS).
 SECRET_MULT, SECRET_BP = {"Jeq": 0.85, "eta": 0.93, "Beq": 0.6}, 3.36e-3
@@ -292,6 +292,23 @@ def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
         assert s.crc_errors + s.bad_frames > 50 and s.lost > 0  # about a quarter of 32-byte frames
         assert s.telemetry > 1000
         link.disarm()
+
+
+def test_open_loop_stream_through_a_noisy_line() -> None:
+    """0.2 % of the bytes flipped: lost OL_DATA answers are repeated, and every played sample
+    the telemetry shows is the experiment's voltage at its index (the device's clock says which)."""
+    volts = prbs(2.0, 1.5, 1e-3, seed=1)
+    with spawn(preset="paper", corrupt=0.002, seed=2, args=STEADY) as port, RigLink(port) as link:
+        link.wait_telemetry(after=link.telemetry_count + 20)
+        with link.recorder() as rec:
+            link.play_open_loop(volts)
+        s = link.stats
+    a = rec.arrays()
+    ol = np.flatnonzero(a["mode"] == int(LinkMode.OPEN_LOOP))
+    index = np.round((a["t"][ol] - a["t"][ol[0]]) / 1e-3).astype(int)
+    assert index[-1] == volts.size - 1  # played to the end
+    np.testing.assert_array_equal(a["volts"][ol], volts.astype(np.float32)[index])
+    assert s.crc_errors + s.bad_frames > 0
 
 
 def test_refused_arm_on_the_firmware_exits_2(capsys) -> None:
