@@ -16,8 +16,7 @@ goes over the websocket as it would to a student's browser. Blocks of ``--second
 The figure is the dashboard process's CPU share (``time.process_time()`` over wall time, in % of
 one core) of each block, the median over ``--rounds``, and its excess over ``idle`` and over the
 link alone in the same run (the tab's own part); the emulator's own CPU is not counted. Also the
-telemetry frames the tab received per second
-and its refreshes per second.
+telemetry frames the tab received per second and its refreshes per second.
 
     PYTHONPATH=$PWD python benchmarks/bench_live.py [--seconds 5] [--rounds 3]
 """
