@@ -139,7 +139,11 @@ def test_walk_every_step_of_the_lab(served: tuple[str, str], page: Page, tmp_pat
     shots = Path(SHOTS) if SHOTS else tmp_path
     shots.mkdir(parents=True, exist_ok=True)
     _open(page, url)
-    page.get_by_role("button", name="Pause").click()  # software WebGL: no animation to draw meanwhile
+    # a lab's page starts with the Playback folder closed (the step in view on a projector): open it
+    # to pause (software WebGL: no animation to draw meanwhile)
+    expect(page.get_by_role("button", name="Pause")).to_be_hidden()
+    page.get_by_text("Playback", exact=True).click()
+    page.get_by_role("button", name="Pause").click()
     expect(page.get_by_text(f"step 1 of {n}", exact=False)).to_be_visible()
     page.screenshot(path=str(shots / f"{name}-step1.png"))
     student = text_box(page, "your name")
