@@ -101,6 +101,7 @@ __all__ = [
     "delay_line",
     "diverged",
     "filtered_rate",
+    "follow_turns",
     "initial_mode",
     "integrate",
     "measure",
@@ -303,15 +304,37 @@ def wrap_turns(a):
 
 
 @njit(**_PART)
+def follow_turns(cs, xc, turns_last, turns):
+    """Alpha's wrap moved by ``turns - turns_last`` whole turns: the compensator's state (and the
+    swing filter's alpha) follows by ``comp_shift * 2 pi`` a turn, as the firmware's ``wrap_gain``.
+    Returns the new ``turns_last``."""
+    shift = TURN * (turns - turns_last)
+    for i in range(cs.comp_n):
+        xc[i] = xc[i] + cs.comp_shift[i] * shift
+    f = MAX_COMP_STATES
+    xc[f + 1] = xc[f + 1] + shift
+    return turns
+
+
+@njit(**_PART)
 def restart(cs, xc, cphase, turns_last, turns):
     """At a catch: the PID's compensator starts afresh from rest (a transfer function switched on);
     an estimator whose swing-up read the filtered derivative (``swing_on_filter``) starts from
-    the filter's last estimate (:func:`compensated`). Returns ``(cphase, turns_last)``.
+    the filter's last estimate (:func:`compensated`); a compensator run always with a reset mask
+    (``comp_catch``: the PID with swing-up, the firmware's form) zeroes the states
+    ``comp_reset`` marks, after following a wrap as the firmware does (its ``measure`` comes
+    before its catch). Returns ``(cphase, turns_last)``.
     """
     if cs.comp == Comp.BALANCE:
         for i in range(cs.comp_n):
             xc[i] = 0.0
         return 0, turns
+    if cs.comp == Comp.ALWAYS and cs.comp_catch:
+        if turns != turns_last:
+            turns_last = follow_turns(cs, xc, turns_last, turns)
+        for i in range(cs.comp_n):
+            if cs.comp_reset[i] != 0.0:
+                xc[i] = 0.0
     if cs.comp == Comp.ALWAYS and cs.swing_on_filter:
         f = MAX_COMP_STATES
         xc[0], xc[1], xc[2], xc[3] = xc[f], xc[f + 1], xc[f + 2], xc[f + 3]
@@ -343,11 +366,7 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
         turns_last = turns
     if cphase == 0:
         if turns != turns_last:  # alpha's wrap moved by a turn: the state follows
-            shift = TURN * (turns - turns_last)
-            for i in range(nc):
-                xc[i] = xc[i] + cs.comp_shift[i] * shift
-            xc[f + 1] = xc[f + 1] + shift
-            turns_last = turns
+            turns_last = follow_turns(cs, xc, turns_last, turns)
         u, r0, r1 = compensator_output(
             xc, xn, nc, cs.comp_A, cs.comp_B, cs.comp_C, cs.comp_D, cs.comp_rate_C, cs.comp_rate_D, thm, alw
         )
@@ -493,7 +512,7 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
             k, th, al, thd, ald, n0, n1, noisy, qstep, beta, dt, thm_prev, alm_prev, vth, val, filt
         )
         alw, turns = wrap_turns(alm)
-        if law != Law.OFF:
+        if law != Law.OFF and (cphase == 0 or not cs.comp_catch):  # the firmware's: at its samples
             mode, caught = catch(mode, alw, cin, cout, swing)
             if caught:
                 if ncatch < catches.size:

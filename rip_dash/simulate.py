@@ -408,7 +408,7 @@ def kernel_constants(
     info = REGISTRY.get(spec.controller)  # None: no controller
     law = Law.OFF if info is None else info.law
     K, fb_every, K_past, n_past, pd, su, pid_every, comp = _controller_fields(params, spec, designs)
-    filt = law is Law.PID and spec.quantize  # the PID's swing-up: the filtered derivative, as before
+    filt = law is Law.PID and spec.quantize and not spec.swingup  # R of a PID balance: filtered
     return packer(dtype).pack(
         **comp,
         rate_filter=filt,
@@ -491,7 +491,10 @@ def _controller_fields(params: PlantParams, spec: SimSpec, designs: Designs | No
         else:
             K = _NO_GAIN  # the PID's gains are its own fields
             _check_delay(spec, pd.ts, "the PID sample time ts")
-            comp = _pid_fields(pd, pid_every)
+            if spec.swingup:  # the firmware's form: a filter for the swing-up, the catch on its clock
+                comp = _pid_swing_fields(designs, spec, pd, pid_every)
+            else:
+                comp = _pid_fields(pd, pid_every)
     return K, fb_every, K_past, n_past, pd, su, pid_every, comp
 
 
@@ -512,6 +515,8 @@ _NO_COMP: dict[str, Any] = {
     "swing_on_filter": False,
     "swing_beta": 0.0,
     "swing_gain": 0.0,
+    "comp_catch": False,
+    "comp_reset": (0.0,) * MAX_COMP_STATES,
 }
 
 #: Estimators whose swing-up reads the filtered derivative (``filter_hz``, at ``ts_fb``: kernel
@@ -568,6 +573,66 @@ def _pid_fields(pd: Any, every: int) -> dict[str, Any]:
     from rip_dash.design.compensator import pid_compensator
 
     return {**_NO_COMP, **_comp_matrices(pid_compensator(pd)), "comp": Comp.BALANCE, "comp_every": every}
+
+
+def swing_rates(designs: Designs, ts: float, filter_hz: float, controller: str) -> Compensator:
+    """The filtered derivative a swing-up reads its rates from, as an estimator-only compensator.
+
+    ``'derivative'`` at ``filter_hz`` [Hz] and period ``ts`` [s], zero gain, no delay: in front of
+    a PID with swing-up (which estimates no rate), or beside an estimator of
+    :data:`SWING_ON_FILTER`. The simulation and the firmware export
+    (:func:`rip_dash.firmware.adapter.firmware_spec`) build it here, so both run the same filter.
+
+    Raises
+    ------
+    EstimatorError
+        A cutoff at or above the Nyquist frequency of ``ts``.
+    """
+    from rip_dash.design.compensator import state_feedback_compensator
+    from rip_dash.design.estimators import estimator
+
+    est = estimator(EstimatorSpec("derivative", filter_hz=filter_hz), designs.A, designs.B, ts, [])
+    return state_feedback_compensator(est, np.zeros(4), 0, controller=controller, discrete=True)
+
+
+def _pid_swing_fields(designs: Designs, spec: SimSpec, pd: Any, every: int) -> dict[str, Any]:
+    """The PID with swing-up as the firmware runs it (:func:`rip_dash.firmware.adapter.compensator_fields`):
+    the filtered derivative's four states (``spec.filter_hz``, at the PID's period) then the
+    cascade's, run in every mode (``Comp.ALWAYS``); the swing-up reads the filter's rates, the
+    balance the cascade's voltage; the catch runs at the PID's samples and zeroes the cascade's
+    memory, not the filter."""
+    from rip_dash.design.compensator import pid_compensator
+
+    pid = pid_compensator(pd)
+    try:
+        rates = swing_rates(designs, pd.ts, spec.filter_hz, spec.controller)
+    except RipDashError as exc:
+        raise SimError(f"the PID's swing-up filter: {exc}") from None
+    m, nr, n = MAX_COMP_STATES, rates.n_states, rates.n_states + pid.n_states
+    fr, fp = _comp_matrices(rates), _comp_matrices(pid)
+    A = np.zeros((m, m))
+    A[:nr, :nr] = np.reshape(fr["comp_A"], (m, m))[:nr, :nr]
+    A[nr:n, nr:n] = np.reshape(fp["comp_A"], (m, m))[: pid.n_states, : pid.n_states]
+    B, C, E, shift = np.zeros((m, 2)), np.zeros(m), np.zeros(m), np.zeros(m)
+    B[:nr], B[nr:n] = np.reshape(fr["comp_B"], (m, 2))[:nr], np.reshape(fp["comp_B"], (m, 2))[: pid.n_states]
+    C[nr:n], E[:nr], E[nr:n] = pid.Cc[0], rates.Ec, pid.Ec
+    shift[:nr], shift[nr:n] = rates.alpha_shift / (2.0 * math.pi), pid.alpha_shift / (2.0 * math.pi)
+    x0 = np.array(spec.x0)
+    start = np.zeros(m)
+    start[2:4] = rates.initial_state(np.zeros(2), np.array([0.0, 0.0, x0[2], x0[3]]))[2:4]
+    start_y = np.zeros((m, 2))
+    start_y[0, 0] = start_y[1, 1] = 1.0  # the filter's angles as first measured (the firmware's x0_gain)
+    rate_C = np.zeros((2, m))
+    rate_C[:, :nr] = rates.Cx[2:4]
+    reset = np.zeros(m, dtype=bool)
+    reset[nr:n] = True
+    return {
+        **_NO_COMP, "comp": Comp.ALWAYS, "comp_every": every, "comp_n": n,
+        "comp_A": A.ravel(), "comp_B": B.ravel(), "comp_C": C, "comp_D": pid.Dc[0], "comp_E": E,
+        "comp_shift": shift, "comp_x0": start, "comp_x0_y": start_y.ravel(),
+        "comp_rate_C": rate_C.ravel(), "comp_rate_D": rates.Dx[2:4].ravel(),
+        "comp_catch": True, "comp_reset": reset.astype(float),
+    }  # fmt: skip
 
 
 def _estimator_fields(designs: Designs, spec: SimSpec, every: int) -> dict[str, Any]:

@@ -170,7 +170,7 @@ def test_sil_plant_is_the_kernels_plant(designs: Designs) -> None:
     np.testing.assert_array_equal(sil.x, run.x)
 
 
-@pytest.mark.parametrize("controller", ["lqr", "fsf"])
+@pytest.mark.parametrize("controller", ["lqr", "fsf", "pid"])
 def test_sil_swingup_and_catch_matches_simulate(designs: Designs, tmp_path: Path, controller: str) -> None:
     """The C controller (float64) in the loop against ``rip-dash simulate`` of the same law.
 
@@ -180,10 +180,18 @@ def test_sil_swingup_and_catch_matches_simulate(designs: Designs, tmp_path: Path
     which the unstable upright pendulum grew to 7e-11 rad at 5 s and a few counts (3e-3 rad)
     at 10 s. The modes, the catch sample and the balanced ending are the same; the C and the
     Python reference agree bit for bit.
+
+    The PID (10 ms on 1 ms plant samples) runs in the kernel as in the firmware: its filtered
+    derivative and cascade as one compensator in every mode, the swing-up on the filter's rates
+    at 10 ms, the catch at its samples zeroing the cascade's memory (``Comp.ALWAYS``,
+    ``comp_reset``). On the paper plant it catches at 3.96 s and balances (the section-C plant,
+    ``designs_pid``, catches on a 20 Hz filter, not on 10 Hz:
+    test_pid_swingup_on_the_section_c_plant_catches_on_a_faster_filter).
     """
     sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=HANGING, duration=10.0)
     spec, sil, run = _sil_pair(designs, sim, tmp_path)
     assert run.balanced and run.catch_times
+    assert (run.mode == MODE_SWING).any() and sil.mode[-1] == MODE_BALANCE
     np.testing.assert_array_equal(sil.mode, run.mode)  # same catch sample, same modes throughout
     assert np.abs(sil.x[:, :2] - run.x[:, :2]).max() <= 1e-9  # measured: the same bits
     ref = Reference(spec)
@@ -283,19 +291,58 @@ def test_selftest_catches_wiring_mistakes(swing_spec: FirmwareSpec, tmp_path: Pa
     assert host.selftest() != 0
 
 
-def test_pid_swingup_firmware_estimates_rates_and_catches(designs: Designs, tmp_path: Path) -> None:
+def test_pid_swingup_firmware_is_the_simulations_compensator_with_noise(
+    designs: Designs, tmp_path: Path
+) -> None:
     """The PID at 10 ms with swing-up carries the filtered derivative for the energy law, not reset at a
-    catch; the kernel runs that filter and the swing-up every 1 ms, the firmware every 10 ms, so the runs
-    differ, but both catch near 3.95 s and balance."""
-    sim = SimSpec(controller="pid", quantize=True, swingup=True, x0=HANGING, duration=10.0)
+    catch; the simulation's record is that compensator, matrix for matrix, and with measurement noise
+    the C in the loop is ``simulate`` to the bit through the swing-up and the catch."""
+    from rip_dash.simulate import kernel_constants
+
+    sim = SimSpec(controller="pid", quantize=True, swingup=True, x0=HANGING, duration=10.0, noise_std=5e-4,
+                  seed=2)  # fmt: skip
     spec = firmware_spec(designs, sim, "pid", theta_limit_deg=3600.0)
     assert spec.nc == 8 and spec.reset == (False,) * 4 + (True,) * 4
-    assert any("every dt = 0.001 s" in n for n in spec.notes)
+    assert any("every dt = 0.001 s and this law every 0.01 s" in n for n in spec.notes)
+    r = kernel_constants(designs.params, sim, designs)[0]
+    firmware = {"comp_A": spec.Ac, "comp_B": spec.Bc, "comp_C": spec.Cc[0], "comp_D": spec.Dc[0],
+                "comp_E": spec.Ec, "comp_rate_C": spec.Ce[2:], "comp_rate_D": spec.De[2:],
+                "comp_x0_y": spec.x0_gain, "comp_shift": spec.wrap_gain}  # fmt: skip
+    assert r["comp_n"] == spec.nc == 8  # the record's full size: no padding to strip
+    for field, fw in firmware.items():
+        np.testing.assert_array_equal(r[field], fw, err_msg=field)
+    assert tuple(r["comp_reset"] != 0.0) == spec.reset and bool(r["comp_catch"])
     host = _host(spec, tmp_path, False)
     sil = run_sil(host.step, lambda: host.mode, designs, sim, spec.ts)
     run = simulate(designs, sim)
-    assert run.balanced and sil.mode[-1] == MODE_BALANCE
-    assert abs(np.argmax(sil.mode == MODE_BALANCE) * sim.dt - run.catch_times[0]) < 0.05
+    assert run.balanced and run.catch_times and sil.mode[-1] == MODE_BALANCE
+    np.testing.assert_array_equal(sil.mode, run.mode)
+    err = np.abs(sil.x[:, :2] - run.x[:, :2]).max()
+    print(f"pid swing-up with noise: C in the loop against simulate, max {err:.1e} rad over 10 s")
+    assert err <= 1e-9  # measured: 0, the same bits
+    bal = run.mode == MODE_BALANCE
+    assert np.flatnonzero(bal[1:] & ~bal[:-1])[0] % 10 == 9  # caught at a PID sample (10 ms)
+
+
+def test_pid_swingup_on_the_section_c_plant_catches_on_a_faster_filter(
+    designs_pid: Designs, tmp_path: Path
+) -> None:
+    """The section-C plant (paper-pid), PID and swing-up: on the default 10 Hz filtered derivative
+    (at the PID's 10 ms) the energy law pumps but the pendulum never comes within 30 deg of upright
+    in 10 s (measured closest 35.8 deg quantised, 36.0 deg not; 5 Hz: 67.6 deg); at 20 Hz it
+    catches (measured 7.24 s; 30 Hz 6.48 s, 45 Hz 6.51 s) and balances, and the C in the loop is
+    ``simulate`` to the bit."""
+    sim = SimSpec(controller="pid", quantize=True, swingup=True, x0=HANGING, duration=10.0)
+    slow = simulate(designs_pid, sim)
+    assert not slow.catch_times and (slow.mode == MODE_SWING).all()
+    assert np.abs(wrap_array(slow.x[:, 1])).min() > math.radians(30.0)
+    fast = sim.replace(filter_hz=20.0)
+    spec, sil, run = _sil_pair(designs_pid, fast, tmp_path)
+    assert any("cutoff 20 Hz" in n for n in spec.notes)
+    assert run.balanced and run.catch_times and 6.0 < run.catch_times[0] < 9.0
+    np.testing.assert_array_equal(sil.mode, run.mode)
+    assert np.abs(sil.x[:, :2] - run.x[:, :2]).max() <= 1e-9  # measured: the same bits
+    assert np.abs(wrap_array(sil.x[-1000:, 1])).max() < math.radians(2.0)
 
 
 # ---- the design core's compensator, exported (issue 16) ----

@@ -22,9 +22,10 @@ reset           the PID's memory (zeroed at a catch)   ``reset``: every PID stat
 
 Constants other than the matrices (saturation, catch window, swing-up) come from the simulator's
 own kernel record (:func:`rip_dash.simulate.kernel_constants`), bit for bit. A PID with swing-up
-carries a filtered derivative (:mod:`rip_dash.design.estimators`, ``'derivative'`` at the PID's
-period) in front of its cascade, for the energy law's rates; it is not reset at a catch and does
-not enter the law.
+carries a filtered derivative (:func:`rip_dash.simulate.swing_rates`, ``'derivative'`` at the
+PID's period) in front of its cascade, for the energy law's rates; it is not reset at a catch and
+does not enter the law. The simulation runs the same compensator the same way (``Comp.ALWAYS``,
+the catch at the PID's samples), so the C in the loop gives ``rip-dash simulate``'s trajectory.
 """
 
 from __future__ import annotations
@@ -255,9 +256,7 @@ def firmware_spec(
         An estimator the plant or period cannot serve; the simulator's SimError for a scenario
         it refuses.
     """
-    from rip_dash.design.compensator import state_feedback_compensator
-    from rip_dash.design.estimators import estimator as design_estimator
-    from rip_dash.simulate import SWING_ON_FILTER, kernel_constants
+    from rip_dash.simulate import SWING_ON_FILTER, kernel_constants, swing_rates
 
     if not (math.isfinite(theta_limit_deg) and 0 < theta_limit_deg <= 3600):
         raise FirmwareError(f"--theta-limit-deg must be in (0, 3600], not {theta_limit_deg!r}")
@@ -267,16 +266,17 @@ def firmware_spec(
     rates = None
     if sim.swingup and (comp.estimator is None or comp.estimator in SWING_ON_FILTER):
         hz = comp.design.spec.filter_hz if comp.estimator else _filter_hz(sim, estimator)
-        est = design_estimator(EstimatorSpec("derivative", filter_hz=hz), designs.A, designs.B, comp.ts, [])
-        rates = state_feedback_compensator(est, np.zeros(4), 0, controller=controller, discrete=True)
+        rates = swing_rates(designs, comp.ts, hz, controller)  # the simulation's filter, made there
         notes.append(
             f"The swing-up's rates: a filtered derivative (cutoff {hz:g} Hz), not reset at a catch"
             + ("; the estimator restarts from it at each catch." if comp.estimator else ".")
         )
     if abs(comp.ts - sim.dt) > 1e-12 * comp.ts:
+        pid_swing = comp.estimator is None and sim.swingup  # the simulation runs it as here
         notes.append(
-            f"The simulation steps the plant, the catch logic (and a PID's swing-up filter) every "
-            f"dt = {sim.dt:g} s and this law every {comp.ts:g} s; here all of it runs every {comp.ts:g} s."
+            f"The simulation steps the plant every dt = {sim.dt:g} s"
+            + ("" if pid_swing else " and the catch logic")
+            + f" and this law every {comp.ts:g} s; here all of it runs every {comp.ts:g} s."
         )
     return FirmwareSpec(
         name=controller,
