@@ -27,6 +27,11 @@ Control structure (the paper's section III-B)
 * the catch controller switches to ``balance`` when ``|alpha| < enter`` (5 deg)
   and back to ``swing`` (or ``off`` without swing-up) when ``|alpha| > exit``
   (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`).
+* the PID with swing-up runs as its exported firmware does (``Comp.ALWAYS`` with
+  ``comp_catch``): one compensator, a filtered derivative (for the swing-up's rates) then the
+  cascade, at the PID's period in every mode, ``V`` held between its samples; the catch runs at
+  those samples only and zeroes the states ``comp_reset`` marks (the cascade's memory, not the
+  filter). So the C in the loop gives this kernel's trajectory bit for bit.
 
 The whole loop is one numba-compiled kernel. Its constants travel in one
 structured record, :data:`~rip_dash.kernel_record.KERNEL_RECORD` (its contract, in

@@ -168,7 +168,7 @@ KERNEL_RECORD = np.dtype(
         ("comp_x0_y", np.float64, (MAX_COMP_STATES, 2)),
         ("comp_rate_C", np.float64, (2, MAX_COMP_STATES)),  # the estimated rates [rad/s]
         ("comp_rate_D", np.float64, (2, 2)),  # = comp_rate_C x + comp_rate_D y, for the swing-up
-        ("rate_filter", np.bool_),  # the PID's swing-up: the filtered derivative of measure(), at dt
+        ("rate_filter", np.bool_),  # a quantised PID balance: R, the filtered derivative of measure()
         ("rate_beta", np.float64),  # its pole, exp(-wc dt)
         ("swing_on_filter", np.bool_),  # Comp.ALWAYS: the swing-up reads a filtered derivative at comp_every
         ("swing_beta", np.float64),  # its pole exp(-wc ts), ts = comp_every dt
