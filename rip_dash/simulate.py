@@ -77,6 +77,7 @@ __all__ = [
     "run_kernel",
     "simulate",
     "simulate_plant",
+    "swing_rates",
     "warm_up",
 ]
 
@@ -595,17 +596,35 @@ def swing_rates(designs: Designs, ts: float, filter_hz: float, controller: str) 
     return state_feedback_compensator(est, np.zeros(4), 0, controller=controller, discrete=True)
 
 
-def _pid_swing_fields(designs: Designs, spec: SimSpec, pd: Any, every: int) -> dict[str, Any]:
-    """The PID with swing-up as the firmware runs it (:func:`rip_dash.firmware.adapter.compensator_fields`):
-    the filtered derivative's four states (``spec.filter_hz``, at the PID's period) then the
-    cascade's, run in every mode (``Comp.ALWAYS``); the swing-up reads the filter's rates, the
-    balance the cascade's voltage; the catch runs at the PID's samples and zeroes the cascade's
-    memory, not the filter."""
+_PID_SWING: OrderedDict[tuple[Any, ...], tuple[dict[str, Any], Compensator]] = OrderedDict()
+
+
+def _pid_swing_matrices(
+    designs: Designs, pd: Any, filter_hz: float, controller: str
+) -> tuple[dict[str, Any], Compensator]:
+    """:func:`_pid_swing_fields`' matrices and its filter, cached (a sweep reuses one design:
+    building them took 350 us of a 0.8 ms run)."""
     from rip_dash.design.compensator import pid_compensator
 
+    key = (
+        designs.A.tobytes(),
+        designs.B.tobytes(),
+        pd.Ki,
+        pd.za,
+        pd.zb,
+        pd.Ko,
+        pd.zc,
+        pd.ts,
+        filter_hz,
+        controller,
+    )
+    with _COMPENSATORS_LOCK:
+        hit = _PID_SWING.get(key)
+    if hit is not None:
+        return hit
     pid = pid_compensator(pd)
     try:
-        rates = swing_rates(designs, pd.ts, spec.filter_hz, spec.controller)
+        rates = swing_rates(designs, pd.ts, filter_hz, controller)
     except RipDashError as exc:
         raise SimError(f"the PID's swing-up filter: {exc}") from None
     m, nr, n = MAX_COMP_STATES, rates.n_states, rates.n_states + pid.n_states
@@ -617,22 +636,43 @@ def _pid_swing_fields(designs: Designs, spec: SimSpec, pd: Any, every: int) -> d
     B[:nr], B[nr:n] = np.reshape(fr["comp_B"], (m, 2))[:nr], np.reshape(fp["comp_B"], (m, 2))[: pid.n_states]
     C[nr:n], E[:nr], E[nr:n] = pid.Cc[0], rates.Ec, pid.Ec
     shift[:nr], shift[nr:n] = rates.alpha_shift / (2.0 * math.pi), pid.alpha_shift / (2.0 * math.pi)
-    x0 = np.array(spec.x0)
-    start = np.zeros(m)
-    start[2:4] = rates.initial_state(np.zeros(2), np.array([0.0, 0.0, x0[2], x0[3]]))[2:4]
     start_y = np.zeros((m, 2))
     start_y[0, 0] = start_y[1, 1] = 1.0  # the filter's angles as first measured (the firmware's x0_gain)
     rate_C = np.zeros((2, m))
     rate_C[:, :nr] = rates.Cx[2:4]
-    reset = np.zeros(m, dtype=bool)
-    reset[nr:n] = True
-    return {
-        **_NO_COMP, "comp": Comp.ALWAYS, "comp_every": every, "comp_n": n,
-        "comp_A": A.ravel(), "comp_B": B.ravel(), "comp_C": C, "comp_D": pid.Dc[0], "comp_E": E,
-        "comp_shift": shift, "comp_x0": start, "comp_x0_y": start_y.ravel(),
-        "comp_rate_C": rate_C.ravel(), "comp_rate_D": rates.Dx[2:4].ravel(),
-        "comp_catch": True, "comp_reset": reset.astype(float),
+    reset = np.zeros(m)
+    reset[nr:n] = 1.0
+    fields = {
+        "comp_n": n, "comp_A": A.ravel(), "comp_B": B.ravel(), "comp_C": C, "comp_D": pid.Dc[0],
+        "comp_E": E, "comp_shift": shift, "comp_x0_y": start_y.ravel(), "comp_rate_C": rate_C.ravel(),
+        "comp_rate_D": rates.Dx[2:4].ravel(), "comp_reset": reset,
     }  # fmt: skip
+    with _COMPENSATORS_LOCK:
+        _PID_SWING[key] = (fields, rates)
+        while len(_PID_SWING) > 64:
+            _PID_SWING.popitem(last=False)
+    return fields, rates
+
+
+def _pid_swing_fields(designs: Designs, spec: SimSpec, pd: Any, every: int) -> dict[str, Any]:
+    """The PID with swing-up as the firmware runs it (:func:`rip_dash.firmware.adapter.compensator_fields`):
+    the filtered derivative's four states (``spec.filter_hz``, at the PID's period) then the
+    cascade's, run in every mode (``Comp.ALWAYS``); the swing-up reads the filter's rates, the
+    balance the cascade's voltage; the catch runs at the PID's samples (``comp_catch``) and
+    zeroes the cascade's memory (``comp_reset``), not the filter. The filter starts at the
+    first measured angles and the initial rates (the firmware, which cannot know them, at 0)."""
+    fields, rates = _pid_swing_matrices(designs, pd, spec.filter_hz, spec.controller)
+    x0 = np.array(spec.x0)
+    start = np.zeros(MAX_COMP_STATES)
+    start[2:4] = rates.initial_state(np.zeros(2), np.array([0.0, 0.0, x0[2], x0[3]]))[2:4]
+    return {
+        **_NO_COMP,
+        **fields,
+        "comp": Comp.ALWAYS,
+        "comp_every": every,
+        "comp_x0": start,
+        "comp_catch": True,
+    }
 
 
 def _estimator_fields(designs: Designs, spec: SimSpec, every: int) -> dict[str, Any]:
