@@ -855,9 +855,9 @@ ask = "Which design minimises a quadratic cost?"
 kind = "text"
 answer = "LQR"
 """
-#: Each question's answer box label in the Lab panel (``Q1``, ``Q2``: its place in the step)
-#: and the right answer.
-LAB_BOXES = {"two": "Q1", "word": "Q2"}
+#: Each question's answer box label in the Lab panel (rip_dash.ui.lab.text.answer_label: its
+#: place in the step, ``Answer 1``, ``Answer 2``) and the right answer.
+LAB_BOXES = {"two": "Answer 1", "word": "Answer 2"}
 LAB_RIGHT = {"two": "2", "word": "LQR"}
 #: The browser's localStorage key of its student key (rip_dash.ui.lab.lab_panel.STUDENT_KEY).
 STUDENT_KEY = "rip-dash-student"
@@ -912,7 +912,7 @@ async def answer_lab(
         for i, (qid, given) in enumerate(answer_plan(k, n)):
             await c.set_value(LAB_BOXES[qid], given)
             clicks.append(time.time())
-            await c.set_value(f"Check {LAB_BOXES[qid]}", True)  # a button: value true, as viser's client
+            await c.set_value(f"Check {LAB_BOXES[qid].lower()}", True)  # a button: value true, as viser's client
             sent.append((qid, given))
             await asyncio.sleep(max(0.0, t0 + (i + 1) * every - time.perf_counter()))
         key, deadline = c.storage[STUDENT_KEY], time.monotonic() + 30.0  # the tab stays open until

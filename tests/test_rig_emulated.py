@@ -197,6 +197,7 @@ def _until(cond, timeout: float = 5.0) -> bool:
 
 def test_reconnect_stays_disarmed(proxied: Proxy, swing_spec) -> None:
     with RigLink(proxied.url) as link:
+        link.wait_telemetry(after=link.telemetry_count + 20)  # the device's 16 samples at rest
         link.send_controller(swing_spec)
         link.arm()
         assert link.wait_telemetry(after=link.telemetry_count + 20).mode is LinkMode.SWING
