@@ -912,7 +912,8 @@ async def answer_lab(
         for i, (qid, given) in enumerate(answer_plan(k, n)):
             await c.set_value(LAB_BOXES[qid], given)
             clicks.append(time.time())
-            await c.set_value(f"Check {LAB_BOXES[qid].lower()}", True)  # a button: value true, as viser's client
+            check = f"Check {LAB_BOXES[qid].lower()}"
+            await c.set_value(check, True)  # a button: value true, as viser's client
             sent.append((qid, given))
             await asyncio.sleep(max(0.0, t0 + (i + 1) * every - time.perf_counter()))
         key, deadline = c.storage[STUDENT_KEY], time.monotonic() + 30.0  # the tab stays open until
