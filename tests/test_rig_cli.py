@@ -78,6 +78,7 @@ def test_run_sends_the_device_shaped_controller(rig: FakeRig, capsys, tmp_path) 
     assert code == 0, err
     summary = json.loads(out)
     assert summary["controller"] == "lqr" and summary["final_mode"] == "BALANCE"
+    assert "designed for the device's sample period of 2 ms, not the design's 1 ms" in err
     assert rig.loaded and rig.mode == LinkMode.OFF  # disarmed at the end
     types = rig.cfg.received
     assert types.index(int(Msg.CTRL_COMMIT)) < types.index(int(Msg.ARM)) < len(types) - 1

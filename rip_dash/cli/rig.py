@@ -208,6 +208,13 @@ def _rig_spec(args: argparse.Namespace, info: DeviceInfo) -> FirmwareSpec:
 
     inp = read_inputs(args)
     ts = info.ts
+    asked = inp.design.ts if args.controller == "pid" else inp.design.ts_fb
+    if not math.isclose(asked, ts, rel_tol=1e-9):  # said aloud: the dashboard's Live tab refuses instead
+        print(
+            f"rip-dash rig: the {args.controller} is designed for the device's sample period of "
+            f"{ts * 1e3:g} ms, not the design's {asked * 1e3:g} ms",
+            file=sys.stderr,
+        )
     design = inp.design.replace(ts_fb=ts, **({"ts": ts} if args.controller == "pid" else {}))
     params = inp.params.replace(Vmax=info.vmax)
     scenario = argparse.Namespace(**vars(args))  # the run's duration is not the scenario's
