@@ -568,7 +568,9 @@ def test_replay_waits_for_the_changes_to_pause(session: Session) -> None:
             time.sleep(0.01)
     last_change = session.worker.last_request  # the clock the player reads (perf_counter)
     assert last_change <= last
-    assert eventually(lambda: player.clips > clips)
+    # the clip is counted as it is sent, and the state that holds it is committed just after
+    # (Player.handle): wait for both, or the old state may be read in between
+    assert eventually(lambda: player.clips > clips and player.state.clip is not None)
     # the new run replays once the changes have paused for REPLAY_AFTER
     clip = player.state.clip
     assert clip.started - last_change >= REPLAY_AFTER
