@@ -33,6 +33,12 @@ from rip_dash.link.protocol import (
     unpack_body,
 )
 
+#: A watchdog for the tests not about it [ms]. The stand-in, the host's heartbeat thread and the
+#: test share one process: on a loaded 2-core machine it was not scheduled for over 100 ms (once in
+#: CI, in ``rig run``; once in three runs at a load of 6 to 10), and the armed stand-in then faulted
+#: (WATCHDOG), as a real board should.
+PATIENT_MS = 1000
+
 
 @dataclass
 class FakeConfig:

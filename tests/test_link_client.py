@@ -14,7 +14,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from fake_rig import FakeConfig, FakeRig
+from fake_rig import PATIENT_MS, FakeConfig, FakeRig
 
 from rip_dash.design import Designs
 from rip_dash.firmware.adapter import firmware_spec
@@ -26,7 +26,7 @@ from rip_dash.simulate import SimSpec
 
 @pytest.fixture
 def rig() -> Iterator[FakeRig]:
-    r = FakeRig()
+    r = FakeRig(FakeConfig(watchdog_ms=PATIENT_MS))  # the watchdog's own tests set theirs
     yield r
     r.close()
 
@@ -137,14 +137,16 @@ def test_arm_refusals_in_words(rig: FakeRig, link: RigLink) -> None:
     assert link.wait_telemetry(after=link.telemetry_count + 2).mode is LinkMode.OFF
 
 
-def test_heartbeats_hold_the_watchdog_off_and_closing_trips_it(rig: FakeRig) -> None:
+def test_heartbeats_hold_the_watchdog_off_and_closing_trips_it() -> None:
+    rig = FakeRig(FakeConfig(watchdog_ms=250))  # 12 heartbeats: a starved process is not the test
     rig.loaded = True
     link = RigLink(rig.url)
     link.arm()
-    time.sleep(0.5)  # five watchdog periods: the heartbeats keep the device armed
+    time.sleep(1.0)  # four watchdog periods: the heartbeats keep the device armed
     assert link.latest is not None and link.latest.mode is LinkMode.BALANCE and not link.latest.faults
     link.close()
     assert _until(lambda: rig.mode == LinkMode.FAULT and rig.faults & Fault.WATCHDOG)
+    rig.close()
 
 
 @pytest.fixture(scope="module")
@@ -209,9 +211,10 @@ def test_silent_device_and_version_mismatch() -> None:
         RigLink("tcp://127.0.0.1:1", timeout=0)
 
 
-def test_reconnect_says_hello_and_never_rearms(rig: FakeRig) -> None:
+def test_reconnect_says_hello_and_never_rearms() -> None:
     """The port goes away while armed: the host reopens it, says HELLO, and sends no ARM; the
     device, whose watchdog fired meanwhile, stays faulted until the user disarms."""
+    rig = FakeRig()  # the firmware's 100 ms watchdog: it must fire while the host is away
     rig.loaded = True
     link = RigLink(rig.url)
     try:
@@ -228,6 +231,7 @@ def test_reconnect_says_hello_and_never_rearms(rig: FakeRig) -> None:
         assert link.wait_telemetry(after=link.telemetry_count + 1).mode is LinkMode.OFF
     finally:
         link.close()
+        rig.close()
     with pytest.raises(LinkError, match="closed"):
         link.arm()
 

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from fake_rig import FakeConfig, FakeRig
+from fake_rig import PATIENT_MS, FakeConfig, FakeRig
 
 from rip_dash import cli
 from rip_dash.link.experiments import EXPERIMENTS, ExperimentError, chirp, experiment, prbs, steps
@@ -21,7 +21,7 @@ from rip_dash.recording import read_recording
 
 @pytest.fixture
 def rig() -> Iterator[FakeRig]:
-    r = FakeRig()
+    r = FakeRig(FakeConfig(watchdog_ms=PATIENT_MS))  # these tests are not about the watchdog
     yield r
     r.close()
 

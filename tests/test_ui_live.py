@@ -35,10 +35,6 @@ TS_US = 2000
 #: loop for more than its default 10 ms or the host's heartbeat for more than 100 ms, and an armed
 #: device then faults (OVERRUN, WATCHDOG), as a real board should; these tests are not about that.
 LATE = ("--late-limit", "0.1", "--watchdog-ms", "1000")
-#: The stand-in device's watchdog in these tests [ms], for the same reason: on a machine at a load of
-#: 6 to 10 (measured while the other branches' tests ran) the test process, device and host in one,
-#: was not scheduled for over 100 ms, and the device faulted (WATCHDOG) in one run of three.
-PATIENT = 1000
 INFO = SimpleNamespace(
     fw_major=1, fw_minor=0, flags=0, ts_us=TS_US, counts_theta=4096, counts_alpha=4096, vmax=10.0,
     theta_limit=math.radians(90.0), watchdog_ms=100, max_nc=8, ol_capacity=256,
@@ -384,9 +380,9 @@ def real_session(server: viser.ViserServer, monkeypatch) -> Iterator[Session]:
 
 
 def test_real_link_telemetry_send_arm_refusals_and_stop(real_session):
-    from fake_rig import FakeConfig, FakeRig
+    from fake_rig import PATIENT_MS, FakeConfig, FakeRig
 
-    rig = FakeRig(FakeConfig(ts_us=1000, vmax=12.0, alpha_counts=8, watchdog_ms=PATIENT))  # near upright
+    rig = FakeRig(FakeConfig(ts_us=1000, vmax=12.0, alpha_counts=8, watchdog_ms=PATIENT_MS))  # near upright
     live = real_session.live
     try:
         assert live.connect(rig.url), live.message.content
@@ -408,9 +404,9 @@ def test_real_link_telemetry_send_arm_refusals_and_stop(real_session):
 
 
 def test_real_link_experiment_goes_into_the_rig_tab(real_session):
-    from fake_rig import FakeConfig, FakeRig
+    from fake_rig import PATIENT_MS, FakeConfig, FakeRig
 
-    rig = FakeRig(FakeConfig(watchdog_ms=PATIENT))
+    rig = FakeRig(FakeConfig(watchdog_ms=PATIENT_MS))
     live = real_session.live
     try:
         assert live.connect(rig.url), live.message.content
