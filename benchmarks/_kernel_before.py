@@ -1,4 +1,4 @@
-"""A copy of rip_dash/kernel.py before issue 16 ran every controller as one compensator (benchmarks only).
+"""A copy of rip_dash/sim/kernel.py before issue 16 ran every controller as one compensator (benchmarks only).
 
 ``benchmarks/bench_sim.py`` times it against the package's kernel in the same run, on the record
 layout of that time (:data:`KERNEL_RECORD` below). Not part of the package, and not to be
@@ -6,8 +6,8 @@ imported by it.
 
 The compiled closed loop: one numba kernel runs the plant, the sensors and the controller.
 
-It integrates the nonlinear plant (:mod:`rip_dash.model`) with classical RK4 under
-sample-and-hold control, exactly as :mod:`rip_dash.simulate` documents the loop; that module
+It integrates the nonlinear plant (:mod:`rip_dash.plant.model`) with classical RK4 under
+sample-and-hold control, exactly as :mod:`rip_dash.sim.simulate` documents the loop; that module
 fills the kernel's record and wraps its output. :mod:`rip_dash.sweeps.kernel` runs the same
 function on many records, so a sweep's run is bitwise the single run.
 
@@ -32,19 +32,19 @@ Control structure (the paper's section III-B)
   :data:`rip_dash.controllers.REGISTRY` declares it.
 * the catch controller switches to ``balance`` when ``|alpha| < enter`` (5 deg)
   and back to ``swing`` (or ``off`` without swing-up) when ``|alpha| > exit``
-  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`).
+  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.sim.angles.wrap`).
 
 The whole loop is one numba-compiled kernel. Its constants travel in one
-structured record, :data:`~rip_dash.kernel_record.KERNEL_RECORD` (its contract, in
-:mod:`rip_dash.kernel_record`, which needs no numba), read by field name and filled by name
-by :func:`rip_dash.simulate.kernel_constants`; laws and modes are the IntEnums
+structured record, :data:`~rip_dash.sim.kernel_record.KERNEL_RECORD` (its contract, in
+:mod:`rip_dash.sim.kernel_record`, which needs no numba), read by field name and filled by name
+by :func:`rip_dash.sim.simulate.kernel_constants`; laws and modes are the IntEnums
 :class:`rip_dash.controllers.Law` and :class:`Mode`. The loop is made of parts, each a
 numba function inlined into it (:func:`measure`, :func:`catch`, the laws
 :func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, :func:`delay_line`,
 :func:`integrate`), so each part reads on its own and the compiled loop is one function.
 Nothing is allocated or looked up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
 carried from step to step and to RK4's stages by exact angle-addition with
-Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
+Taylor-series rotations (:func:`rip_dash.plant.model.rotate`), resynchronised with
 ``sin``/``cos`` every 256 samples.
 """
 
@@ -55,10 +55,11 @@ import math
 import numpy as np
 from numba import njit
 
-from rip_dash.angles import wrap
 from rip_dash.controllers import Law
 from rip_dash.design import MAX_DELAY_SAMPLES
-from rip_dash.kernel_record import (
+from rip_dash.plant.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
+from rip_dash.sim.angles import wrap
+from rip_dash.sim.kernel_record import (
     CONTROLLERS,
     DIVERGENCE_RATE,
     MAX_CATCHES,
@@ -73,7 +74,6 @@ from rip_dash.kernel_record import (
     Status,
     packer,
 )
-from rip_dash.model import FASTMATH, PlantCoefficients, rk4_step, stick_slip_step
 
 __all__ = [
     "CONTROLLERS",
@@ -113,9 +113,9 @@ KERNEL_RECORD = np.dtype(
         ("n", np.int64),  # samples after the first: the run has n + 1
         ("dt", np.float64),  # sample period [s]
         ("substeps", np.int64),  # RK4 steps per sample
-        ("model", np.int64),  # a rip_dash.model.Model
+        ("model", np.int64),  # a rip_dash.plant.model.Model
         ("x0", np.float64, (4,)),  # initial state [rad, rad, rad/s, rad/s]
-        # the plant (rip_dash.model.PlantCoefficients) and amplifier
+        # the plant (rip_dash.plant.model.PlantCoefficients) and amplifier
         ("a", np.float64),  # [kg m^2]
         ("b", np.float64),  # [kg m^2]
         ("c", np.float64),  # [kg m^2]
@@ -148,7 +148,7 @@ KERNEL_RECORD = np.dtype(
         ("impulse_sample", np.int64),  # sample of the tap, -1: none
         ("impulse", np.float64),  # the tap, a step in alpha_dot [rad/s]
         ("encoder_step", np.float64),  # angle quantum [rad], 0: not quantised
-        # model effects (rip_dash.params.PlantParams), last so the fields above keep their offsets
+        # model effects (rip_dash.plant.params.PlantParams), last so the fields above keep their offsets
         ("Bp", np.float64),  # pendulum-pivot damping [N m s/rad]
         ("Tc", np.float64),  # arm Coulomb friction with stiction [N m], 0: none (model.stick_slip_step)
         # the loop as a rig runs it
@@ -324,7 +324,7 @@ def closed_loop(record, noise, X, U, M, catches, friction):
     ``noise`` (n + 1, 2) is added to the measured angles, or (1, 2): none. ``friction``
     is the record's ``Tc`` [N m] when it is > 0, else ``None``: numba compiles the kernel
     once per case and prunes the branch not taken, so a frictionless run pays nothing for
-    the stick/slip switch (``rip_dash.model.stick_slip_step``). Writes
+    the stick/slip switch (``rip_dash.plant.model.stick_slip_step``). Writes
     ``X, U, M`` (n + 1 rows) and ``catches``; returns (samples written, status, catches).
     The balance law is the record's ``law`` (a :class:`rip_dash.controllers.Law`).
     """

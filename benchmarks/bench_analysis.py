@@ -62,7 +62,7 @@ import time  # noqa: E402
 
 import viser  # noqa: E402
 
-from rip_dash.simulate import run_kernel  # noqa: E402
+from rip_dash.sim.simulate import run_kernel  # noqa: E402
 from rip_dash.sweeps.engine import kernel_record, run_sweep  # noqa: E402
 from rip_dash.sweeps.roa import RegionRecipe  # noqa: E402
 from rip_dash.sweeps.robustness import MonteCarlo  # noqa: E402

@@ -65,8 +65,8 @@ from rip_dash.design import DesignSpec, design_all, itae_poles, lqr, pid_cascade
 from rip_dash.design.discrete import c2d_zoh
 from rip_dash.design.pid import companion_roots, sampled_margins, ss2tf_siso
 from rip_dash.design.statefbk import ackermann_gain
-from rip_dash.model import linearize
-from rip_dash.params import load_preset
+from rip_dash.plant.model import linearize
+from rip_dash.plant.params import load_preset
 
 BUDGET_MS = 3.0  # the whole design_all, per slider event
 
@@ -207,7 +207,7 @@ def main() -> None:
     use(shipped)
     total = totals["shipped"]
 
-    pkg = "import rip_dash.design, rip_dash.export, rip_dash.simulate"
+    pkg = "import rip_dash.design, rip_dash.export, rip_dash.sim.simulate"
     imp_pkg = import_ms(pkg, args.imports)
     imp_pkg_ct = import_ms(pkg + "; import control", args.imports)
     imp_ui = import_ms("import rip_dash.ui.app", args.imports)

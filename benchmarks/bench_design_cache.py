@@ -43,7 +43,7 @@ import numpy as np
 
 from rip_dash.design import DesignSpec, design_all
 from rip_dash.design.parts import CACHE
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 
 
 def interleaved(fns: dict[str, Callable[[], object]], repeat: int) -> dict[str, float]:

@@ -36,8 +36,8 @@ from rip_dash.firmware.device_board import avr_device_run, device_cross
 from rip_dash.firmware.emit_c import c_files
 from rip_dash.link.controller_set import encode_set, set_parts
 from rip_dash.link.protocol import Frame, Msg, encode_frame, pack_body
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
 

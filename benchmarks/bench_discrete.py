@@ -45,7 +45,7 @@ import control as ct
 import numpy as np
 
 from rip_dash import design
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 
 TS, DELAY = 0.01, 1
 

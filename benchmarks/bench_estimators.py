@@ -38,7 +38,7 @@ import numpy as np
 from rip_dash.design import DesignSpec, EstimatorSpec, c2d_delay, c2d_zoh, design_all
 from rip_dash.design.compensator import Compensator, compensator
 from rip_dash.design.estimators import C_ANGLES
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 
 CASES = {
     # name: preset, ts_fb [s], delay samples, counts

@@ -39,8 +39,8 @@ from rip_dash.firmware.build import (
 )
 from rip_dash.firmware.emit_c import c_files
 from rip_dash.firmware.sil import run_sil
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import SimSpec, simulate
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
 FIVE_DEG = (0.0, math.radians(5.0), 0.0, 0.0)

@@ -50,8 +50,8 @@ except ImportError:
 
 import rip_dash.ui.playback.scene as scene
 from rip_dash.design import design_all
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import SimSpec, simulate
 from rip_dash.ui.playback.gltf import GlbBuilder, Mesh, srgb_to_linear
 
 _FLOAT, _UINT, _USHORT = 5126, 5125, 5123

@@ -41,9 +41,9 @@ import numpy as np
 
 from rip_dash.design import design_all
 from rip_dash.identify import identify, replay
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 from rip_dash.recording import Recording
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.sim.simulate import SimSpec, simulate
 
 DURATION, DT = 15.0, 1e-3
 NAMES = "Jeq,eta,Beq,Bp"

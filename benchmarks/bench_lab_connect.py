@@ -31,7 +31,7 @@ for name in dir(_gui_api.GuiApi):
             return _orig(self, *a, **k)
         setattr(_gui_api.GuiApi, name, wrap)
 from rip_dash.ui.session import Session
-from rip_dash.simulate import warm_up
+from rip_dash.sim.simulate import warm_up
 warm_up()
 lab = sys.argv[2] if len(sys.argv) > 2 and sys.argv[2] else None
 kwargs = {}

@@ -219,7 +219,7 @@ def _md_row(content: str) -> str | None:
 def _expected_rows(values: tuple[str, ...]) -> dict[str, str]:
     """The LQR row the page must show for each typed q22 (a fresh design here)."""
     from rip_dash.design import design_all
-    from rip_dash.params import load_preset
+    from rip_dash.plant.params import load_preset
     from rip_dash.ui.panel.values import default_values, specs_from_values
     from rip_dash.ui.results.texts import gains_markdown
 

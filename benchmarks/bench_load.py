@@ -538,7 +538,7 @@ def _serve_child(shared: bool, stats_period: float, prototypes: list[str] | None
 def expected_gains(q22_values: list[float]) -> dict[str, float]:
     """Gains text of a fresh design for each q22 (all other values at their defaults)."""
     from rip_dash.design import design_all
-    from rip_dash.params import load_preset
+    from rip_dash.plant.params import load_preset
     from rip_dash.ui.panel.values import default_values, specs_from_values
     from rip_dash.ui.results.texts import gains_markdown
 

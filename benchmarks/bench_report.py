@@ -38,9 +38,9 @@ import tempfile
 import time
 
 from rip_dash.design import design_all
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 from rip_dash.report.build import SweepOptions, build_report
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.sim.simulate import SimSpec, simulate
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ derivative against the Kalman filter run as the compensator (issue 16).
 Kernel before and after (issue 16)
 ----------------------------------
 ``benchmarks/_kernel_before.py`` is the compiled loop as it was before every controller ran
-as one discrete compensator (:mod:`rip_dash.kernel`). Both kernels run the same workload on
+as one discrete compensator (:mod:`rip_dash.sim.kernel`). Both kernels run the same workload on
 the same record (the old one on its own layout, without the compensator's fields), interleaved (the order
 alternating each repetition) so drift of the machine load falls on both; the medians and
 their ratio are printed, with the largest difference of the two trajectories.
@@ -62,11 +62,11 @@ import control as ct
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from rip_dash.angles import wrap
 from rip_dash.design import design_all
-from rip_dash.kernel import MAX_CATCHES, closed_loop
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, kernel_constants, run_kernel, simulate, warm_up
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.angles import wrap
+from rip_dash.sim.kernel import MAX_CATCHES, closed_loop
+from rip_dash.sim.simulate import SimSpec, kernel_constants, run_kernel, simulate, warm_up
 
 RTOL, ATOL = 1e-8, 1e-10
 DURATION, DT = 10.0, 1e-3

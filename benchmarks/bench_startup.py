@@ -5,7 +5,7 @@ root. Each command runs as ``python -m rip_dash ...`` with this checkout first o
 ``PYTHONPATH`` (so the editable install's copy is not the one timed), once to warm up
 (which fills numba's on-disk cache), then ``N`` times, the commands interleaved round by
 round so load from other processes hits them alike (after the warm-up, the script waits for
-the ahead-of-time kernel build it may have started, ``rip_dash.kernel_aot``). Prints, per
+the ahead-of-time kernel build it may have started, ``rip_dash.sim.kernel_aot``). Prints, per
 command, the median, the smallest and the largest wall time and the median CPU time (user +
 system of the child process, which load from other processes inflates much less than wall time), then the
 references measured in the same rounds: a bare interpreter (``python -c pass``: the floor every command pays)
@@ -88,11 +88,11 @@ def run_once(argv: list[str], pythonpath: str, cwd: str) -> tuple[float, float]:
 def wait_for_aot_build(timeout: float = 600.0) -> None:
     """Wait until the ahead-of-time kernel build a warm-up run may have started has finished.
 
-    (``rip_dash.kernel_aot``: a run that needed numba starts it at exit; the timed runs then
+    (``rip_dash.sim.kernel_aot``: a run that needed numba starts it at exit; the timed runs then
     use its module, as a user's do from the second run on.)
     """
     sys.path.insert(0, str(ROOT))
-    from rip_dash import kernel_aot
+    from rip_dash.sim import kernel_aot
 
     lock = kernel_aot.cache_dir() / kernel_aot.LOCK
     time.sleep(2.0)  # the detached build takes its lock within a moment

@@ -39,8 +39,8 @@ import statistics
 import time
 
 from rip_dash.design import design_all
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, run_kernel
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import SimSpec, run_kernel
 from rip_dash.sweeps.engine import kernel_record, run_chunk, run_sweep
 from rip_dash.sweeps.roa import RegionRecipe
 from rip_dash.sweeps.robustness import MonteCarlo

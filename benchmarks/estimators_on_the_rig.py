@@ -39,8 +39,8 @@ import math
 import numpy as np
 
 from rip_dash.design import default_design, design_all
-from rip_dash.params import preset_info
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import preset_info
+from rip_dash.sim.simulate import SimSpec, simulate
 from rip_dash.sweeps.robustness import robustness, variable_parameters
 
 ESTIMATORS = ("true", "derivative", "observer", "kalman")

@@ -4,9 +4,13 @@ Reproduces Kumar & Rao, "Modeling and Controller Designing of Rotary Inverted
 Pendulum (RIP) - Comparison by Using Various Design Methods", and serves a
 browser dashboard (``rip-dash serve``) to tune its controllers live.
 
-Modules, in import order: :mod:`params`, :mod:`linearization`, :mod:`model`, :mod:`design`,
-:mod:`simulate`, :mod:`metrics`, :mod:`export`, :mod:`cli`, and the UI in
-:mod:`rip_dash.ui` (the only one that imports viser).
+Packages, in import order: :mod:`~rip_dash.plant` (parameters, model, linearisation),
+:mod:`~rip_dash.design`, :mod:`~rip_dash.sim` (the scenario and the compiled closed loop),
+:mod:`~rip_dash.results` (metrics, evaluation, stored designs), then :mod:`~rip_dash.export`,
+:mod:`~rip_dash.figures`, :mod:`~rip_dash.report`, the rig's :mod:`~rip_dash.link` and
+:mod:`~rip_dash.firmware`, the lessons in :mod:`~rip_dash.lab`, :mod:`~rip_dash.cli`, and the
+UI in :mod:`rip_dash.ui` (the only one that imports viser). :mod:`rip_dash.controllers` (the
+registry) and :mod:`rip_dash.errors` sit at the bottom, beside the plant.
 """
 
 import os

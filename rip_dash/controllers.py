@@ -3,9 +3,9 @@
 Every list of controllers in rip_dash (the simulator's choices, the dashboard's checkboxes and
 legends, the figures' colours, the sweeps and the report) is derived from :data:`REGISTRY`,
 in its order. Adding a controller is one :class:`ControllerInfo` here and, if it needs one,
-its own law in :mod:`rip_dash.kernel`.
+its own law in :mod:`rip_dash.sim.kernel`.
 
-This module sits at the bottom of the import flow with :mod:`rip_dash.params`: it imports
+This module sits at the bottom of the import flow with :mod:`rip_dash.plant.params`: it imports
 nothing from rip_dash, so the kernel, the simulator, the figures and the dashboard can all
 read it.
 """

@@ -14,11 +14,11 @@ from chromium import chromium_path, launch_chromium
 from playwright.sync_api import Browser, sync_playwright
 
 from rip_dash.design import Designs, design_all
-from rip_dash.params import PlantParams, load_preset
+from rip_dash.plant.params import PlantParams, load_preset
 from rip_dash.ui import DashApp
 from rip_dash.ui.session import Session
 
-# no detached ahead-of-time kernel build after a test run (rip_dash.kernel_aot); the
+# no detached ahead-of-time kernel build after a test run (rip_dash.sim.kernel_aot); the
 # subprocesses inherit it, tests/test_kernel_aot.py builds its own module
 os.environ.setdefault("RIP_DASH_AOT_BUILD", "0")
 # and no module from the user's own cache (~/.cache/rip-dash/aot): every test session runs the

@@ -68,12 +68,12 @@ SCENARIOS: dict[str, tuple[str, dict, dict]] = {
 
 
 def run(name: str):
-    """The scenario's :class:`rip_dash.simulate.SimResult`."""
+    """The scenario's :class:`rip_dash.sim.simulate.SimResult`."""
     from dataclasses import replace
 
     from rip_dash.design import design_all
-    from rip_dash.params import load_preset
-    from rip_dash.simulate import SimSpec, simulate, simulate_plant
+    from rip_dash.plant.params import load_preset
+    from rip_dash.sim.simulate import SimSpec, simulate, simulate_plant
 
     preset, kw, over = SCENARIOS[name]
     params = replace(load_preset(preset), **over) if over else load_preset(preset)

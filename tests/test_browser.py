@@ -20,7 +20,7 @@ from playwright.sync_api import Browser, Page, expect
 
 from rip_dash.design import DesignSpec, design_all
 from rip_dash.export import load_json
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 from rip_dash.ui import DashApp
 
 pytestmark = pytest.mark.browser
@@ -301,7 +301,7 @@ def test_shared_mode_tabs_follow_one_session(browser: Browser) -> None:
 def test_scientific_notation_in_a_text_box(page: Page, app: DashApp) -> None:
     """Typing 1e-3 means 0.001 (Mantine's number box made it 13), and the box says so."""
     from rip_dash.design import DesignSpec, design_all
-    from rip_dash.params import load_preset
+    from rip_dash.plant.params import load_preset
 
     before = lqr_row(page)
     type_weight(page, "q22 (α)", "1e-3")

@@ -20,8 +20,8 @@ import pytest
 from rip_dash.cli import main
 from rip_dash.design import DesignSpec, default_design, design_all
 from rip_dash.export import load_json
-from rip_dash.params import OPTIONAL_PARAMS, PARAM_INFO, load_preset
-from rip_dash.simulate import MODE_NAMES, SimSpec, simulate
+from rip_dash.plant.params import OPTIONAL_PARAMS, PARAM_INFO, load_preset
+from rip_dash.sim.simulate import MODE_NAMES, SimSpec, simulate
 
 PAPER_FSF = [-8.9144, 32.6339, -5.1506, 5.7392]
 PAPER_LQR = [-2.4495, 27.5815, -2.5505, 3.9197]
@@ -520,11 +520,11 @@ def test_simulate_without_a_controller_needs_no_design(capsys: pytest.CaptureFix
 def test_simulate_passive_plant_csv_conserves_energy(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, model: str
 ) -> None:
-    """Beq = 0, eta = 0, V = 0: E = T + d cos(alpha) is constant (rip_dash.model docstring;
+    """Beq = 0, eta = 0, V = 0: E = T + d cos(alpha) is constant (rip_dash.plant.model docstring;
     docs/model.md §4). The CSV keeps 10 significant digits, so E to about 1e-9 J; friction
     Beq = 0.004 loses 0.05 J over these 10 s."""
-    from rip_dash.model import energy
-    from rip_dash.params import PlantParams
+    from rip_dash.plant.model import energy
+    from rip_dash.plant.params import PlantParams
 
     losses = {}
     for beq in ("0", "0.004"):
@@ -564,7 +564,7 @@ def test_a_bug_is_not_reported_as_a_user_error(
     """Only RipDashError means "bad input": any other exception, a bare ValueError included,
     escapes main() as the bug it is, with no "rip-dash: error:" line and no exit 2."""
     import rip_dash.cli.design
-    import rip_dash.simulate
+    import rip_dash.sim.simulate
 
     def broken_design(*args: Any, **kwargs: Any) -> None:
         raise ValueError("an internal bug")
@@ -576,7 +576,7 @@ def test_a_bug_is_not_reported_as_a_user_error(
     with pytest.raises(ValueError, match="an internal bug"):
         main(["design"])
     monkeypatch.undo()
-    monkeypatch.setattr(rip_dash.simulate, "simulate", broken_simulate)
+    monkeypatch.setattr(rip_dash.sim.simulate, "simulate", broken_simulate)
     with pytest.raises(RuntimeError, match="another internal bug"):
         main(["simulate", "--duration", "0.01"])
     assert "rip-dash: error" not in capsys.readouterr().err
@@ -740,7 +740,7 @@ def test_design_does_not_load_the_simulator_or_viser() -> None:
     code = (
         "import sys; from rip_dash.cli import main; "
         "assert main(['design', '--json']) == 0; assert main(['design']) == 0; "
-        "bad = [m for m in ('rip_dash.simulate', 'rip_dash.ui', 'viser', 'plotly') if m in sys.modules]; "
+        "bad = [m for m in ('rip_dash.sim.simulate', 'rip_dash.ui', 'viser', 'plotly') if m in sys.modules]; "
         "assert not bad, bad"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -755,7 +755,7 @@ NEVER_ON_THE_COMMAND_LINE = ("control", "matplotlib", "scipy.signal", "plotly", 
 @pytest.mark.parametrize(
     ("argv", "status", "also_not"),
     [
-        (["design", "--json"], 0, ("rip_dash.simulate", "numba", "scipy.linalg")),
+        (["design", "--json"], 0, ("rip_dash.sim.simulate", "numba", "scipy.linalg")),
         (
             ["design", "--preset", "paper-pid", "--ts-fb", "0.01", "--delay-samples", "1"],
             0,

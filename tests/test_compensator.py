@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from rip_dash.angles import wrap_array
 from rip_dash.design import (
     Compensator,
     CompensatorError,
@@ -21,9 +20,10 @@ from rip_dash.design import (
     design_all,
 )
 from rip_dash.design.compensator import compensator
-from rip_dash.kernel import pid_law
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.angles import wrap_array
+from rip_dash.sim.kernel import pid_law
+from rip_dash.sim.simulate import SimSpec, simulate
 
 
 def _match(a: np.ndarray, b: np.ndarray) -> float:

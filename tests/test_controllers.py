@@ -34,9 +34,9 @@ def test_the_registry_keeps_declaration_order_and_its_entries_are_frozen():
 
 def test_every_list_of_controllers_is_the_registry():
     """The kernel's, the simulator's, the dashboard's, the figures', the sweeps' and the report's."""
-    from rip_dash import kernel, simulate
     from rip_dash.figures import analysis, data
     from rip_dash.report import html
+    from rip_dash.sim import kernel, simulate
     from rip_dash.sweeps import robustness
     from rip_dash.ui.panel import controls
 
@@ -48,7 +48,7 @@ def test_every_list_of_controllers_is_the_registry():
 
 
 def test_the_kernel_law_and_the_design_read_come_from_the_registry(designs):
-    from rip_dash.simulate import SimSpec, kernel_constants
+    from rip_dash.sim.simulate import SimSpec, kernel_constants
 
     for key, info in REGISTRY.items():
         r = kernel_constants(designs.params, SimSpec(controller=key), designs)[0]

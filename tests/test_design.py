@@ -28,8 +28,8 @@ from rip_dash.design import (
     lqr,
 )
 from rip_dash.design.statefbk import ackermann_gain
-from rip_dash.model import linearize
-from rip_dash.params import PlantParams, load_preset
+from rip_dash.plant.model import linearize
+from rip_dash.plant.params import PlantParams, load_preset
 
 PAPER_K_FSF = np.array([-8.9144, 32.6339, -5.1506, 5.7392])  # section III-A-1
 PAPER_K_LQR = np.array([-2.4495, 27.5815, -2.5505, 3.9197])  # section III-A-2

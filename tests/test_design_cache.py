@@ -19,7 +19,7 @@ import pytest
 from rip_dash.design import DesignError, Designs, DesignSpec, design_all
 from rip_dash.design.cache import LRUCache
 from rip_dash.design.parts import CACHE, PARTS, design_part, project
-from rip_dash.params import PlantParams, load_preset
+from rip_dash.plant.params import PlantParams, load_preset
 
 FIELDS = tuple(f.name for f in dataclasses.fields(DesignSpec))
 

@@ -54,8 +54,8 @@ from rip_dash.link.protocol import (
     pack_body,
     unpack_body,
 )
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
 FIVE_DEG = (0.0, math.radians(5.0), 0.0, 0.0)

@@ -26,9 +26,9 @@ from rip_dash.design import (
     dfsf,
     dlqr,
 )
-from rip_dash.model import linearize
-from rip_dash.params import PlantParams, load_preset
-from rip_dash.simulate import SimError, SimSpec, kernel_constants, simulate
+from rip_dash.plant.model import linearize
+from rip_dash.plant.params import PlantParams, load_preset
+from rip_dash.sim.simulate import SimError, SimSpec, kernel_constants, simulate
 
 Q_PAPER = np.diag([6.0, 1.0, 1.0, 0.0])
 

@@ -21,7 +21,7 @@ from rip_dash.emulator.plant import NOISE_BLOCK, Plant, PlantConfig
 from rip_dash.emulator.rig import Emulator, EmulatorConfig
 from rip_dash.emulator.serve import Corruptor
 from rip_dash.link.protocol import Msg
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 from rip_dash.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,7 +60,7 @@ def test_the_plant_is_software_in_the_loop_bit_for_bit(preset, model, tc):
     """Noise (past one block of draws), quantisation, delay and friction: run_sil's own loop."""
     from rip_dash.design import design_all
     from rip_dash.firmware.sil import run_sil
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
     params = load_preset(preset).replace(Tc=tc)
     n = NOISE_BLOCK + 904
@@ -89,7 +89,7 @@ def test_the_plant_follows_the_simulator_and_the_replay():
     """V = 0 against the compiled closed loop, and voltages against identify's replay, to 1e-12."""
     from rip_dash.identify import replay
     from rip_dash.recording import Recording
-    from rip_dash.simulate import SimSpec, simulate_plant
+    from rip_dash.sim.simulate import SimSpec, simulate_plant
 
     params = load_preset("paper")
     x0 = (0.0, 2.0, 0.5, -1.0)
@@ -333,7 +333,7 @@ def swingup_set() -> bytes:
     from rip_dash.design import design_all
     from rip_dash.firmware.adapter import firmware_spec
     from rip_dash.link.controller_set import encode_set
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
     sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING, duration=8.0)
     return encode_set(firmware_spec(design_all(load_preset("paper")), sim, "lqr"))

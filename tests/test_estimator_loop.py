@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rip_dash.angles import wrap
 from rip_dash.design import default_design, design_all
 from rip_dash.design.compensator import compensator
-from rip_dash.evaluation import RunCache
 from rip_dash.firmware.adapter import compensator_fields
-from rip_dash.kernel_record import Comp
-from rip_dash.params import preset_info
-from rip_dash.simulate import SimError, SimSpec, kernel_constants, simulate
+from rip_dash.plant.params import preset_info
+from rip_dash.results.evaluation import RunCache
+from rip_dash.sim.angles import wrap
+from rip_dash.sim.kernel_record import Comp
+from rip_dash.sim.simulate import SimError, SimSpec, kernel_constants, simulate
 from rip_dash.sweeps.engine import simulate_run
 from rip_dash.sweeps.robustness import MonteCarlo, robustness_run, variable_parameters
 

@@ -17,8 +17,8 @@ import pytest
 
 from rip_dash.cli import main
 from rip_dash.design import default_design, design_all
-from rip_dash.params import load_preset, preset_info
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import load_preset, preset_info
+from rip_dash.sim.simulate import SimSpec, simulate
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
 

@@ -27,9 +27,9 @@ from rip_dash.design import (
 )
 from rip_dash.design.compensator import closed_loop_poles_s
 from rip_dash.design.estimators import C_ANGLES, measurement_variance, observer_poles, place_observer
-from rip_dash.kernel import measure
-from rip_dash.kernel_record import VELOCITY_FILTER_WC
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.kernel import measure
+from rip_dash.sim.kernel_record import VELOCITY_FILTER_WC
 
 
 @pytest.fixture(scope="module", params=["paper", "qube-servo-2"])

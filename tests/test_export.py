@@ -30,8 +30,8 @@ from rip_dash.export import (
     export_text,
     load_json,
 )
-from rip_dash.params import OPTIONAL_PARAMS, PARAM_INFO, PlantParams, load_preset
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import OPTIONAL_PARAMS, PARAM_INFO, PlantParams, load_preset
+from rip_dash.sim.simulate import SimSpec
 
 PAPER_FSF = [-8.9144, 32.6339, -5.1506, 5.7392]
 PAPER_LQR = [-2.4495, 27.5815, -2.5505, 3.9197]

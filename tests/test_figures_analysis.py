@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rip_dash.figures.analysis import influential_parameters, qmap_figure, roa_figure, robustness_figures
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import run_sweep
 from rip_dash.sweeps.qmap import QMap
 from rip_dash.sweeps.roa import GridSpec, region_of_attraction
@@ -151,7 +151,7 @@ def test_every_figure_builder_colours_a_controller_with_the_registry_colour(desi
     rip_dash.controllers.COLOURS, so FSF, LQR and PID look the same everywhere."""
     from rip_dash.controllers import COLOURS, LABELS, REGISTRY, STATE_FEEDBACK
     from rip_dash.figures.design import locus_figure, poles_figure, responses_figure
-    from rip_dash.simulate import simulate
+    from rip_dash.sim.simulate import simulate
     from rip_dash.ui.results import plots
 
     assert len(set(COLOURS.values())) == len(COLOURS)  # each controller its own colour

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rip_dash.angles import wrap, wrap_array
 from rip_dash.cli import main
 from rip_dash.design import Designs, EstimatorSpec, design_all
 from rip_dash.design.compensator import Compensator, compensator
@@ -30,8 +29,9 @@ from rip_dash.firmware.emit_c import SELFTEST_TOL_F32, c_files, selftest_counts,
 from rip_dash.firmware.reference import MODE_BALANCE, MODE_FAULT, MODE_SWING, Reference, run_reference
 from rip_dash.firmware.sil import run_sil
 from rip_dash.firmware.spec import FirmwareError, FirmwareSpec
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.angles import wrap, wrap_array
+from rip_dash.sim.simulate import SimSpec, simulate
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
 FIVE_DEG = (0.0, math.radians(5.0), 0.0, 0.0)
@@ -297,7 +297,7 @@ def test_pid_swingup_firmware_is_the_simulations_compensator_with_noise(
     """The PID at 10 ms with swing-up carries the filtered derivative for the energy law, not reset at a
     catch; the simulation's record is that compensator, matrix for matrix, and with measurement noise
     the C in the loop is ``simulate`` to the bit through the swing-up and the catch."""
-    from rip_dash.simulate import kernel_constants
+    from rip_dash.sim.simulate import kernel_constants
 
     sim = SimSpec(controller="pid", quantize=True, swingup=True, x0=HANGING, duration=10.0, noise_std=5e-4,
                   seed=2)  # fmt: skip
@@ -584,7 +584,7 @@ def test_sil_every_estimator_matches_simulate(
     estimator, to 1e-9 rad over the whole 10 s, through the swing-up and catch (the PID balances
     from 5 deg, at its own 10 ms period), with measurement noise: the plant is the kernel's bit
     for bit and the kernel's controller sums what the firmware sums, in its order, without
-    fast-math (rip_dash.kernel). Measured: the same bits at every sample, every case."""
+    fast-math (rip_dash.sim.kernel). Measured: the same bits at every sample, every case."""
     d = designs_pid if controller == "pid" else designs
     swing = controller != "pid"
     sim = SimSpec(controller=controller, quantize=True, swingup=swing, x0=HANGING if swing else FIVE_DEG,

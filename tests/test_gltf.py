@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from rip_dash.design import DesignSpec, design_all
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import SimSpec, simulate
 from rip_dash.ui.playback.gltf import GlbBuilder, Mesh, srgb_to_linear
 from rip_dash.ui.playback.scene import (
     JOINT_OFFSET,

@@ -414,7 +414,7 @@ def _session_of(app: DashApp, before: set) -> object:
 
 
 def test_a_path_for_the_preset_is_refused_and_no_file_is_read(app: DashApp, monkeypatch) -> None:
-    import rip_dash.params as params_mod
+    import rip_dash.plant.params as params_mod
 
     opened: list[str] = []
     real = params_mod._read_preset_text  # the one place a preset's text is read

@@ -31,9 +31,9 @@ from rip_dash.identify import (
     replay,
     rmse,
 )
-from rip_dash.params import PlantParams, load_preset, preset_info
+from rip_dash.plant.params import PlantParams, load_preset, preset_info
 from rip_dash.recording import MIN_ROWS, Recording, RecordingError, parse_recording, read_recording
-from rip_dash.simulate import SimSpec, simulate, simulate_plant
+from rip_dash.sim.simulate import SimSpec, simulate, simulate_plant
 
 DT = 1e-3
 HANGING = (0.0, math.pi, 0.0, 0.0)

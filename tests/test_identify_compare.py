@@ -27,7 +27,7 @@ from rip_dash.identify import (
     replay,
     rmse,
 )
-from rip_dash.params import load_preset, preset_info
+from rip_dash.plant.params import load_preset, preset_info
 from rip_dash.recording import Recording, read_recording
 
 DT = 1e-3

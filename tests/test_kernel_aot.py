@@ -1,4 +1,4 @@
-"""The ahead-of-time kernel (rip_dash.kernel_aot): the JIT kernel's numbers without numba.
+"""The ahead-of-time kernel (rip_dash.sim.kernel_aot): the JIT kernel's numbers without numba.
 
 The module fixture builds the AOT module once (in CI, with numba's cache cold, about a
 minute and a half of CPU for the kernel's two signatures) into a temporary cache folder.
@@ -16,7 +16,7 @@ import kernel_reference
 import numpy as np
 import pytest
 
-from rip_dash import angles, kernel_aot
+from rip_dash.sim import angles, kernel_aot
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -144,15 +144,17 @@ def test_stale_key_is_not_used(aot_dir, tmp_path, monkeypatch):
     folder, _ = aot_dir
     monkeypatch.setenv(kernel_aot.ENV_DIR, str(folder))
     manifest = json.loads(kernel_aot.manifest_path(folder).read_text())
-    assert "rip_dash/kernel.py" in manifest["files"] and "rip_dash/kernel_record.py" in manifest["files"]
-    assert "rip_dash/model.py" in manifest["files"]  # rk4_step's module, found by the walk
+    assert (
+        "rip_dash/sim/kernel.py" in manifest["files"] and "rip_dash/sim/kernel_record.py" in manifest["files"]
+    )
+    assert "rip_dash/plant/model.py" in manifest["files"]  # rk4_step's module, found by the walk
     for changed in (False, True):  # a copy of the sources as they are, then with kernel.py edited
         root = tmp_path / str(changed)
         for name in manifest["files"]:
             (root / name).parent.mkdir(parents=True, exist_ok=True)
             (root / name).write_bytes((kernel_aot.ROOT / name).read_bytes())
         if changed:
-            with (root / "rip_dash" / "kernel.py").open("a") as fh:
+            with (root / "rip_dash" / "sim" / "kernel.py").open("a") as fh:
                 fh.write("\n# changed\n")
         monkeypatch.setattr(kernel_aot, "ROOT", root)
         kernel_aot.manifest_path(folder).write_text(json.dumps(manifest))

@@ -466,8 +466,8 @@ def test_the_shipped_labs(paper) -> None:
 
 
 def _lqr_gain(q: tuple[float, ...], r: float = 1.0) -> np.ndarray:
-    from rip_dash.linearization import linearize
-    from rip_dash.params import load_preset
+    from rip_dash.plant.linearization import linearize
+    from rip_dash.plant.params import load_preset
 
     A, B = linearize(load_preset("paper"))
     P = scipy.linalg.solve_continuous_are(A, B.reshape(4, 1), np.diag(q), np.array([[r]]))
@@ -476,8 +476,8 @@ def _lqr_gain(q: tuple[float, ...], r: float = 1.0) -> np.ndarray:
 
 def test_the_shipped_answers_against_independent_computations(paper) -> None:
     from rip_dash.design import itae_poles
-    from rip_dash.linearization import linearize
-    from rip_dash.params import load_preset
+    from rip_dash.plant.linearization import linearize
+    from rip_dash.plant.params import load_preset
 
     lab, e = paper
     A, B = linearize(load_preset("paper"))
@@ -496,9 +496,9 @@ def test_the_shipped_answers_against_independent_computations(paper) -> None:
 
 def test_the_shipped_run_answers_against_direct_runs(paper) -> None:
     from rip_dash.design import default_design, design_all
-    from rip_dash.metrics import table1
-    from rip_dash.params import load_preset
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.plant.params import load_preset
+    from rip_dash.results.metrics import table1
+    from rip_dash.sim.simulate import SimSpec, simulate
 
     _, e = paper
     params = load_preset("paper")
@@ -522,8 +522,8 @@ def test_the_shipped_pid_margins_against_python_control(paper) -> None:
     """Gain and phase margin of L = C2 G_theta / (1 + C1 G_alpha) on the paper-pid plant."""
     import control  # a dependency of rip_dash: installed wherever the tests run
 
-    from rip_dash.linearization import linearize
-    from rip_dash.params import load_preset
+    from rip_dash.plant.linearization import linearize
+    from rip_dash.plant.params import load_preset
 
     _, e = paper
     A, B = linearize(load_preset("paper-pid"))
@@ -648,9 +648,9 @@ def test_lab_without_a_subcommand_and_its_help_do_not_load_numpy() -> None:
 
 def test_compare_json_against_direct_designs() -> None:
     from rip_dash.design import default_design, design_all
-    from rip_dash.metrics import table1
-    from rip_dash.params import load_preset
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.plant.params import load_preset
+    from rip_dash.results.metrics import table1
+    from rip_dash.sim.simulate import SimSpec, simulate
 
     qs = ["6,1,1,0", "1,1,1,1", "6,10,1,0", "5,20,1,0"]
     argv = ["compare", *(a for q in qs for a in ("--q", q)), "--duration", "3", "--json"]
@@ -743,8 +743,8 @@ def test_bad_sweeps_are_refused_with_their_line(sweep: str, says: str) -> None:
 
 def test_sweep_answers_come_from_the_sweep_engine() -> None:
     from rip_dash.design import default_design, design_all
-    from rip_dash.params import load_preset
-    from rip_dash.simulate import SimSpec
+    from rip_dash.plant.params import load_preset
+    from rip_dash.sim.simulate import SimSpec
     from rip_dash.sweeps.roa import region_of_attraction
     from rip_dash.sweeps.robustness import robustness
 
@@ -871,8 +871,8 @@ def test_lab_check_and_grade_on_the_command_line(tmp_path: Path, shipped, name: 
 
 def test_the_swing_up_answers_against_direct_runs(shipped) -> None:
     from rip_dash.design import default_design, design_all
-    from rip_dash.params import load_preset
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.plant.params import load_preset
+    from rip_dash.sim.simulate import SimSpec, simulate
     from rip_dash.sweeps.roa import region_of_attraction
 
     _, _, e = shipped["swing-up"]
@@ -966,7 +966,7 @@ def test_the_your_rig_identification_recovers_the_documented_parameters(shipped)
 def test_the_redesign_uses_the_identified_plant(shipped) -> None:
     from rip_dash.design import default_design, design_all
     from rip_dash.lab.grade import step_inputs
-    from rip_dash.params import load_preset
+    from rip_dash.plant.params import load_preset
 
     lab, tables, e = shipped["your-rig"]
     fitted = tables[0]["identify"]["params"]

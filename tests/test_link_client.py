@@ -21,7 +21,7 @@ from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.link.client import LinkError, LinkRefused, RigLink, serial_url
 from rip_dash.link.protocol import Fault, LinkMode, Msg, Nak
 from rip_dash.recording import read_recording
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 
 
 @pytest.fixture

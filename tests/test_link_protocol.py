@@ -27,7 +27,7 @@ from rip_dash.link.protocol import (
     pack_body,
     unpack_body,
 )
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 
 TELEMETRY = {"theta_counts": 12, "alpha_counts": -2047, "volts": 1.5, "mode": 2, "faults": 0,
              "overruns": 3, "ol_left": 0, "ack_seq": 65535}  # fmt: skip

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from benchmarks.bench_load import ServerProcess, run_load, summary
-from rip_dash.params import load_preset
-from rip_dash.simulate import simulate
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import simulate
 from rip_dash.ui.panel import controls as ct
 from rip_dash.ui.panel import values as cv
 from rip_dash.ui.results import state as st

@@ -9,9 +9,9 @@ import pytest
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from rip_dash.metrics import PAPER_TABLE1, step_metrics, table1
-from rip_dash.model import linearize
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.model import linearize
+from rip_dash.results.metrics import PAPER_TABLE1, step_metrics, table1
+from rip_dash.sim.simulate import SimSpec, simulate
 
 ZETA, WN = 0.5, 10.0
 WD = WN * math.sqrt(1 - ZETA**2)
@@ -85,7 +85,7 @@ def test_steady_state_error_and_excursion():
 
 
 def linear_lqr_alpha_deg(designs, x0, n: int, dt: float) -> np.ndarray:
-    """alpha [deg] of the linearised plant (rip_dash.model.linearize, ZOH at dt) under u = -K x."""
+    """alpha [deg] of the linearised plant (rip_dash.plant.model.linearize, ZOH at dt) under u = -K x."""
     A, B = linearize(designs.params)
     M = np.zeros((5, 5))
     M[:4, :4], M[:4, 4:] = A, B
@@ -181,7 +181,7 @@ def test_the_papers_q_comparison_is_reproduced(paper):
 
 
 def test_malformed_signals_are_metrics_errors():
-    from rip_dash.metrics import MetricsError
+    from rip_dash.results.metrics import MetricsError
 
     for t, y in ((np.arange(5.0), np.arange(4.0)), (np.zeros((3, 2)), np.zeros((3, 2))), (["a"], [1.0])):
         with pytest.raises(MetricsError, match="t and y must"):

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rip_dash.angles import wrap, wrap_array, wrap_deg
-from rip_dash.model import MODELS, energy, linearize, rhs
-from rip_dash.params import PlantParams, load_preset
+from rip_dash.plant.model import MODELS, energy, linearize, rhs
+from rip_dash.plant.params import PlantParams, load_preset
+from rip_dash.sim.angles import wrap, wrap_array, wrap_deg
 
 
 def numerical_jacobian(f, x0: np.ndarray, u0: float, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +88,7 @@ def test_energy_of_hanging_and_upright_rest(paper):
 
 
 def test_energy_of_malformed_states_is_a_model_error(paper):
-    from rip_dash.model import ModelError
+    from rip_dash.plant.model import ModelError
 
     for x in (np.zeros(3), np.zeros((5, 3)), np.zeros((2, 2, 4)), ["a", "b", "c", "d"]):
         with pytest.raises(ModelError, match="x must be"):
@@ -182,7 +182,7 @@ def test_pivot_damping_only_ever_removes_energy(model, paper):
     assert lost == pytest.approx(dissipated, rel=1e-5)  # trapezoid on 2001 points
 
 
-# --- angle wrapping (rip_dash.angles) ----------------------------------------------------------
+# --- angle wrapping (rip_dash.sim.angles) ----------------------------------------------------------
 
 
 def test_wrap_is_into_minus_pi_exclusive_pi_inclusive():

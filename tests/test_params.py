@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from rip_dash.params import OPTIONAL_PARAMS, PARAM_INFO, PRESETS, ParamError, PlantParams, load_preset
+from rip_dash.plant.params import OPTIONAL_PARAMS, PARAM_INFO, PRESETS, ParamError, PlantParams, load_preset
 
 
 def test_paper_preset_is_the_default_and_keeps_the_printed_values(paper):

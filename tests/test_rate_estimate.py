@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rip_dash.design import default_design, design_all
-from rip_dash.params import preset_info
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.plant.params import preset_info
+from rip_dash.sim.simulate import SimSpec, simulate
 
 EVERY = 5  # samples of dt = 1 ms per controller sample (ts_fb = 5 ms)
 

@@ -1,8 +1,8 @@
 """The HTML report (rip_dash.report.build, ``rip-dash report``, the Export tab's button).
 
 Expected values come from the engine, computed here independently of the report
-(:func:`rip_dash.design.design_all`, :func:`rip_dash.simulate.simulate`,
-:func:`rip_dash.metrics.table1`, :func:`rip_dash.sweeps.robustness.robustness`,
+(:func:`rip_dash.design.design_all`, :func:`rip_dash.sim.simulate.simulate`,
+:func:`rip_dash.results.metrics.table1`, :func:`rip_dash.sweeps.robustness.robustness`,
 :func:`rip_dash.sweeps.roa.region_of_attraction`), and are read back from the page: from the two
 JSON blocks it embeds and from the tables it shows.
 """
@@ -28,10 +28,10 @@ from rip_dash.design import Designs, default_design, design_all
 from rip_dash.export import export_text, load_json
 from rip_dash.figures import data as fdata
 from rip_dash.figures.design import locus_figure, poles_figure
-from rip_dash.metrics import PAPER_TABLE1, table1
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 from rip_dash.report.build import INPUTS_FILENAME, SweepOptions, build_report
-from rip_dash.simulate import SimSpec, simulate
+from rip_dash.results.metrics import PAPER_TABLE1, table1
+from rip_dash.sim.simulate import SimSpec, simulate
 from rip_dash.sweeps.roa import region_of_attraction
 from rip_dash.sweeps.robustness import robustness
 from rip_dash.ui.panel.actions import ActionId
@@ -133,7 +133,7 @@ def test_the_gains_in_the_page_are_design_alls(page: str, designs: Designs) -> N
 
 
 def test_every_plant_parameter_is_listed_with_its_unit(page: str, paper: PlantParams) -> None:
-    from rip_dash.params import PARAM_INFO
+    from rip_dash.plant.params import PARAM_INFO
 
     for name, (unit, *_) in PARAM_INFO.items():
         value = getattr(paper, name)
@@ -158,7 +158,7 @@ def test_table1_is_metrics_table1_of_each_run_beside_the_papers(
         assert cells[:4] == [
             str(PAPER_TABLE1[key][c]) for c in ("rise_time", "settling_time", "overshoot", "ss_error")
         ]
-    assert "Kumar &amp; Rao, section IV, Table 1" in page  # the source, as rip_dash.metrics cites it
+    assert "Kumar &amp; Rao, section IV, Table 1" in page  # the source, as rip_dash.results.metrics cites it
 
 
 def test_the_sweeps_in_the_page_are_the_engines(page: str, designs: Designs, sim: SimSpec) -> None:

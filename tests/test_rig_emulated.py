@@ -34,8 +34,8 @@ from rip_dash.firmware.reference import Reference
 from rip_dash.link.client import RigLink
 from rip_dash.link.experiments import prbs
 from rip_dash.link.protocol import Fault, FrameDecoder, LinkMode, Msg
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import SimSpec
 
 HANGING = (0.0, math.pi, 0.0, 0.0)
 #: A sample up to 250 ms late is not a missed deadline (the emulator's default now; explicit, as

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rip_dash.design import DesignSpec, default_design, design_all
-from rip_dash.model import PlantCoefficients, holding_torque, rk4_step, stick_slip_step
-from rip_dash.params import (
+from rip_dash.plant.model import PlantCoefficients, holding_torque, rk4_step, stick_slip_step
+from rip_dash.plant.params import (
     PARAM_INFO,
     PRESETS,
     ParamError,
@@ -19,7 +19,7 @@ from rip_dash.params import (
     preset_info,
     suggested_range,
 )
-from rip_dash.simulate import SimSpec, simulate, simulate_plant
+from rip_dash.sim.simulate import SimSpec, simulate, simulate_plant
 
 RIGS = ("rotpen-srv02", "qube-servo-2")
 H = 1e-3  # the simulator's default step [s]

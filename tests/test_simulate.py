@@ -13,9 +13,9 @@ from scipy.linalg import expm
 from rip_dash.controllers import REGISTRY
 from rip_dash.design import DesignError, DesignSpec, design_all
 from rip_dash.errors import RipDashError
-from rip_dash.model import MODELS, Model, energy, linearize, rhs
-from rip_dash.params import PlantParams
-from rip_dash.simulate import (
+from rip_dash.plant.model import MODELS, Model, energy, linearize, rhs
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import (
     KERNEL_RECORD,
     MAX_SAMPLES,
     MODE_BALANCE,
@@ -120,7 +120,7 @@ def test_paper_pid_balances_the_section_c_plant(designs_pid, model):
 def linear_pid_loop(designs, alpha0: float, n: int) -> np.ndarray:
     """The sampled closed loop of the linearised plant and the paper's C1, C2, derived apart from the kernel.
 
-    Plant: the paper's A, B (rip_dash.model.linearize) discretised exactly (ZOH, matrix
+    Plant: the paper's A, B (rip_dash.plant.model.linearize) discretised exactly (ZOH, matrix
     exponential) at the PID's Ts. Controller: C1(z) = Ki (z - za)(z - zb) / (z (z - 1)) on
     alpha and C2(z) = Ko (z - zc) / z on theta as difference equations, V = -(C1 alpha +
     C2 theta), saturated at Vmax (docs/model.md §6). Returns the states at the n + 1 PID samples.
@@ -437,7 +437,7 @@ def test_the_plant_alone_needs_no_design(designs):
 @pytest.mark.parametrize("model", MODELS)
 def test_the_passive_plant_conserves_energy(model):
     """Beq = 0, eta = 0 and V = 0 leave each model conservative, E = T + d cos(alpha) (the
-    rip_dash.model docstring; docs/model.md §4). RK4 at 1 ms keeps E to 2e-11 J over 20 s
+    rip_dash.plant.model docstring; docs/model.md §4). RK4 at 1 ms keeps E to 2e-11 J over 20 s
     (measured 1.5e-11 and 1.9e-11 J); friction Beq = 0.004 takes 0.07 J."""
     params = PlantParams(Beq=0.0, eta=0.0)
     spec = SimSpec(controller="none", model=model, duration=20, x0=(0.0, 2.5, 3.0, -2.0))

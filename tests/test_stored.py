@@ -1,4 +1,4 @@
-"""Stored designs compared side by side: the engine (rip_dash.stored), ``compare`` and
+"""Stored designs compared side by side: the engine (rip_dash.results.stored), ``compare`` and
 ``report --q``, the JSON export's ``stored`` list, and the dashboard's compare panel through the
 session's public seams (rip_dash.ui.compare)."""
 
@@ -13,12 +13,11 @@ import pytest
 
 from rip_dash.cli import main
 from rip_dash.design import DesignSpec, default_design
-from rip_dash.evaluation import compute
 from rip_dash.export import ExportError, export_text, load_json
-from rip_dash.metrics import metric_row
-from rip_dash.params import load_preset
-from rip_dash.simulate import SimSpec
-from rip_dash.stored import (
+from rip_dash.plant.params import load_preset
+from rip_dash.results.evaluation import compute
+from rip_dash.results.metrics import metric_row
+from rip_dash.results.stored import (
     MAX_NAME,
     MAX_STORED,
     PAPER_Q,
@@ -29,6 +28,7 @@ from rip_dash.stored import (
     compare,
     paper_designs,
 )
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.compare.compare_panel import NONE
 from rip_dash.ui.panel import values as cv
 from rip_dash.ui.session import Session

@@ -20,9 +20,9 @@ import pytest
 
 from rip_dash.cli import main
 from rip_dash.design import design_all
-from rip_dash.metrics import table1
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimSpec, kernel_constants, run_kernel
+from rip_dash.plant.params import PlantParams
+from rip_dash.results.metrics import table1
+from rip_dash.sim.simulate import SimSpec, kernel_constants, run_kernel
 from rip_dash.sweeps.engine import (
     Outcomes,
     Run,

@@ -16,7 +16,7 @@ import distributed
 import pytest
 
 from rip_dash.cli import main
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import run_sweep
 from rip_dash.sweeps.roa import RegionRecipe
 from rip_dash.sweeps.robustness import MonteCarlo

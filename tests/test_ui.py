@@ -57,8 +57,8 @@ def eventually(condition, timeout: float = 10.0, period: float = 0.02) -> bool:
 
 def test_default_values_reproduce_engine_defaults() -> None:
     from rip_dash.design import DesignSpec
-    from rip_dash.params import PlantParams
-    from rip_dash.simulate import SimSpec
+    from rip_dash.plant.params import PlantParams
+    from rip_dash.sim.simulate import SimSpec
 
     params, design, sim = cv.specs_from_values(cv.default_values(), PlantParams())
     assert design == DesignSpec()
@@ -67,7 +67,7 @@ def test_default_values_reproduce_engine_defaults() -> None:
 
 
 def test_values_round_trip_through_specs() -> None:
-    from rip_dash.params import PlantParams
+    from rip_dash.plant.params import PlantParams
 
     values = cv.default_values()
     values.update(q22=12.5, Ki=95.0, alpha0=180.0, scenario="swingup", duration=8.0, Vmax=7.5, model="full")
@@ -82,7 +82,7 @@ def test_values_round_trip_through_specs() -> None:
 
 
 def test_bad_values_raise_value_error_with_the_engines_message() -> None:
-    from rip_dash.params import PlantParams
+    from rip_dash.plant.params import PlantParams
 
     values = cv.default_values()
     values["R"] = 0.0
@@ -105,8 +105,8 @@ def test_gains_markdown_shows_the_papers_gains_to_4_decimals(designs) -> None:
 
 def test_poles_and_table_markdown(designs) -> None:
     from rip_dash.design import DesignSpec
-    from rip_dash.params import PlantParams
-    from rip_dash.simulate import SimSpec
+    from rip_dash.plant.params import PlantParams
+    from rip_dash.sim.simulate import SimSpec
 
     text = tx.poles_markdown(designs)
     assert "FSF (s)" in text and "PID (z)" in text and "-0.0000" not in text
@@ -121,7 +121,7 @@ def test_format_complex() -> None:
 
 
 def test_plot_helpers_keep_shapes_and_ranges(designs) -> None:
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.sim.simulate import SimSpec, simulate
 
     run = simulate(designs, SimSpec(duration=3.0))
     t = time_grid(3.0)
@@ -138,7 +138,7 @@ def test_plot_helpers_keep_shapes_and_ranges(designs) -> None:
 
 
 def test_run_signals_equal_the_plain_series_and_reuse_unchanged_runs(designs) -> None:
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.sim.simulate import SimSpec, simulate
     from rip_dash.ui.results.plots import RunSignals
 
     fsf = simulate(designs, SimSpec(duration=2.0, controller="fsf"))
@@ -468,7 +468,7 @@ def test_preset_change_redraws_and_redesigns(session: Session) -> None:
 
 def test_a_fitted_plant_is_offered_in_the_preset_dropdown_and_comes_back(session: Session) -> None:
     from rip_dash.design import design_all
-    from rip_dash.params import PRESETS
+    from rip_dash.plant.params import PRESETS
     from rip_dash.ui.panel.actions import MAX_OWN_PLANTS
 
     paper, dropdown = session.setup.params, session.panel.preset
@@ -594,7 +594,7 @@ def test_still_rig_is_resent_only_when_it_moves(session: Session) -> None:
 
 def test_player_flushes_only_when_it_has_sent_something(server: viser.ViserServer, designs) -> None:
     """A flush wakes the server's event loop: idle ticks of 30 tabs at 20 Hz must not flush."""
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.sim.simulate import SimSpec, simulate
     from rip_dash.ui.playback.player import PlaybackPanel, Player
     from rip_dash.ui.playback.scene import Rig
 

@@ -15,8 +15,8 @@ import viser
 from rip_dash.design.estimators import measurement_variance
 from rip_dash.export import load_json
 from rip_dash.lab.results import LabInputError, set_names, step_specs
-from rip_dash.params import PRESETS, load_preset, preset_info
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import PRESETS, load_preset, preset_info
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.lab.inputs import input_names, is_locked, lock_inputs
 from rip_dash.ui.panel import values as cv
 from rip_dash.ui.panel.controls import ESTIMATOR_INPUTS
@@ -106,7 +106,7 @@ def test_the_measurement_noise_line_is_the_engines_figure() -> None:
 
 
 def test_the_estimate_plot_holds_true_and_estimated_alpha_dot(designs) -> None:
-    from rip_dash.simulate import simulate
+    from rip_dash.sim.simulate import simulate
 
     spec = SimSpec(controller="lqr", quantize=True, estimator="kalman")
     run = simulate(designs, spec)
@@ -237,7 +237,7 @@ def test_a_run_at_another_sample_period_is_not_served_from_the_cache() -> None:
     """The run cache's key holds ``ts_fb`` and the discrete gains: the continuous FSF gains are the
     same at 10 and 20 ms, their runs are not (the observer at 10x is refused at 20 ms only)."""
     from rip_dash.design import design_all
-    from rip_dash.simulate import simulate
+    from rip_dash.sim.simulate import simulate
 
     params = load_preset("paper")
     base = cv.default_values(params) | {"estimator": "observer", "observer_speed": 10.0}

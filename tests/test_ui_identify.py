@@ -27,7 +27,7 @@ from rip_dash import cli
 from rip_dash.design import default_design, design_all
 from rip_dash.export import load_json
 from rip_dash.identify import compare
-from rip_dash.params import load_preset, preset_info
+from rip_dash.plant.params import load_preset, preset_info
 from rip_dash.recording import MIN_ROWS, read_recording
 from rip_dash.ui import DashApp
 from rip_dash.ui.rig import rig_plots
@@ -401,7 +401,7 @@ def test_export_rig_is_a_preset_file_that_loads_everywhere(
     assert set(data["identified"]) >= {"fitted", "rmse", "ci95"}
     path = tmp_path / "rig-rec.json"
     path.write_text(text)
-    assert load_preset(path) == res.params  # rip_dash.params, as --params reads it
+    assert load_preset(path) == res.params  # rip_dash.plant.params, as --params reads it
     assert load_json(text).params == res.params
     assert cli.main(["design", "--params", str(path)]) == 0
     # the dashboard's own upload (Export tab) loads it: the fitted plant, its design defaults

@@ -189,7 +189,7 @@ def test_hub_first_tab_holds_others_watch_and_the_holder_leaving_disarms(hub):
 
 def test_rig_inputs_take_the_rigs_period_counts_and_vmax(paper):
     from rip_dash.design import default_design
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
     design = default_design(paper).replace(ts_fb=0.005)
     sim = SimSpec(delay=0.005)

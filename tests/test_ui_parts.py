@@ -17,7 +17,7 @@ from types import SimpleNamespace
 import pytest
 
 from rip_dash.errors import RipDashError
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 from rip_dash.ui.panel.actions import ActionId, ActionTable
 from rip_dash.ui.panel.controls import CONTROL_BY_NAME
 from rip_dash.ui.panel.numtext import NumberTextError, format_number, is_settled_text, parse_number

@@ -3,7 +3,7 @@
 A :class:`~rip_dash.ui.session.Session` runs on a real viser server (no browser) with the
 real engine (:func:`rip_dash.ui.results.state.compute`), driven through its public seams
 (``apply_values``, ``dispatch``, ``actions``, ``panel``). Expected values come from the
-engine itself (:func:`rip_dash.design.default_design`, :func:`rip_dash.params.preset_info`,
+engine itself (:func:`rip_dash.design.default_design`, :func:`rip_dash.plant.params.preset_info`,
 :func:`rip_dash.design.design_all`), never typed in.
 """
 
@@ -19,8 +19,8 @@ import viser
 
 from rip_dash.design import DesignSpec, default_design, design_all
 from rip_dash.export import load_json
-from rip_dash.params import PRESETS, PlantParams, load_preset, preset_info
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import PRESETS, PlantParams, load_preset, preset_info
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.panel import controls as ct
 from rip_dash.ui.panel import values as cv
 from rip_dash.ui.panel.actions import ActionId

@@ -76,7 +76,7 @@ from rip_dash.cli.serve import add_class_options, cmd_serve
 from rip_dash.cli.simulate import cmd_simulate
 from rip_dash.cli.sweeps import add_sweep_commands
 from rip_dash.errors import RipDashError
-from rip_dash.params import PRESETS
+from rip_dash.plant.params import PRESETS
 
 __all__ = ["build_parser", "main"]
 

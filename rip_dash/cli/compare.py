@@ -79,8 +79,8 @@ def _weights(args: argparse.Namespace) -> list[tuple[tuple[float, ...], float | 
 def compare_rows(args: argparse.Namespace) -> list[dict[str, Any]]:
     """One row per ``--q``: ``q``, ``r``, ``K``, ``poles`` and the LQR run's ``metrics``.
 
-    Each ``--q`` is a :class:`rip_dash.stored.StoredDesign` (at most
-    :data:`rip_dash.stored.MAX_STORED`), evaluated by :func:`rip_dash.stored.compare`.
+    Each ``--q`` is a :class:`rip_dash.results.stored.StoredDesign` (at most
+    :data:`rip_dash.results.stored.MAX_STORED`), evaluated by :func:`rip_dash.results.stored.compare`.
     """
     return [
         {
@@ -97,8 +97,8 @@ def compare_rows(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 def stored_designs(args: argparse.Namespace) -> tuple[Any, list[Any]]:
     """The base inputs (:func:`~rip_dash.cli.options.read_inputs`, the first ``--q`` and ``--r``
-    as the design) and one :class:`rip_dash.stored.StoredDesign` per ``--q``, in argument order."""
-    from rip_dash.stored import MAX_NAME, MAX_STORED, StoredDesign
+    as the design) and one :class:`rip_dash.results.stored.StoredDesign` per ``--q``, in argument order."""
+    from rip_dash.results.stored import MAX_NAME, MAX_STORED, StoredDesign
 
     pairs = _weights(args)
     if len(pairs) > MAX_STORED:
@@ -116,8 +116,8 @@ def stored_designs(args: argparse.Namespace) -> tuple[Any, list[Any]]:
 
 
 def compare_designs(args: argparse.Namespace) -> list[Any]:
-    """:func:`rip_dash.stored.compare` of :func:`stored_designs` (the LQR run of each)."""
-    from rip_dash.stored import compare
+    """:func:`rip_dash.results.stored.compare` of :func:`stored_designs` (the LQR run of each)."""
+    from rip_dash.results.stored import compare
 
     _, stored = stored_designs(args)
     return compare(stored, controllers=("lqr",))

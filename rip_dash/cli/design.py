@@ -22,7 +22,7 @@ from rip_dash.cli.output import (
     fmt_vec,
 )
 from rip_dash.design import design_all
-from rip_dash.params import DEFAULT_ENCODER_COUNTS, PRESETS, preset_info
+from rip_dash.plant.params import DEFAULT_ENCODER_COUNTS, PRESETS, preset_info
 
 if TYPE_CHECKING:
     from rip_dash.design import Designs, Estimator, EstimatorSpec

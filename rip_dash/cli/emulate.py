@@ -22,7 +22,7 @@ from rip_dash.cli.options import (
     numbers,
     read_params_file,
 )
-from rip_dash.params import PRESETS
+from rip_dash.plant.params import PRESETS
 
 __all__ = ["add_emulate_command"]
 
@@ -107,7 +107,7 @@ def add_emulate_command(sub: Any) -> None:
 
 def _plant_config(args: argparse.Namespace) -> Any:
     from rip_dash.emulator.plant import PlantConfig
-    from rip_dash.params import DEFAULT_ENCODER_COUNTS, load_preset, preset_info
+    from rip_dash.plant.params import DEFAULT_ENCODER_COUNTS, load_preset, preset_info
 
     model = "paper"
     if args.params is not None:

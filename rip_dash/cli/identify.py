@@ -20,7 +20,7 @@ from rip_dash.cli.output import (
     print_json,
 )
 from rip_dash.errors import RipDashError
-from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, preset_info
+from rip_dash.plant.params import PARAM_INFO, PRESETS, PlantParams, preset_info
 
 if TYPE_CHECKING:
     pass
@@ -79,7 +79,7 @@ def add_identify_command(sub: Any) -> None:
 
 def _identify_base(args: argparse.Namespace) -> tuple[str, PlantParams, int, str | None]:
     """Label, plant, encoder counts and model (None: not stated) the fit starts from."""
-    from rip_dash.params import DEFAULT_ENCODER_COUNTS
+    from rip_dash.plant.params import DEFAULT_ENCODER_COUNTS
 
     if args.params is not None:
         inp = read_params_file(args.params)

@@ -17,10 +17,10 @@ from rip_dash.controllers import STABILISERS
 from rip_dash.design import DesignSpec, default_design
 from rip_dash.design.estimator_spec import ESTIMATORS, EstimatorSpec
 from rip_dash.errors import RipDashError
-from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
+from rip_dash.plant.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
 
 if TYPE_CHECKING:
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 
 __all__ = [
@@ -535,7 +535,7 @@ def sim_spec(args: argparse.Namespace, base: SimSpec | None, preset: str) -> Sim
     """The scenario: ``base`` (or the defaults, with a built-in preset's encoder counts,
     estimator and derivative cutoff) and the options (``--estimator`` and its inputs among them,
     where the command has them)."""
-    from rip_dash.simulate import SimSpec  # numba kernel: only when needed
+    from rip_dash.sim.simulate import SimSpec  # numba kernel: only when needed
 
     changes = {
         fld: getattr(args, dest)

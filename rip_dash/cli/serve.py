@@ -13,7 +13,7 @@ from rip_dash.cli.options import (
     add_option,
     integer,
 )
-from rip_dash.params import load_preset
+from rip_dash.plant.params import load_preset
 
 if TYPE_CHECKING:
     from rip_dash.ui.web.teacher import TeacherServer

@@ -28,7 +28,7 @@ _CSV_CHUNK = 50_000  # rows formatted at a time: a 10^7-sample run is never one 
 
 
 def _csv_chunks(result: Any) -> Iterator[str]:
-    from rip_dash.simulate import MODE_NAMES
+    from rip_dash.sim.simulate import MODE_NAMES
 
     yield "t,theta,alpha,theta_dot,alpha_dot,u,mode\n"
     for k0 in range(0, result.t.size, _CSV_CHUNK):
@@ -80,8 +80,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError("--csv - and --json both write to stdout; give --csv a file name")
     inp = read_inputs(args)
     spec = sim_spec(args, inp.sim, inp.preset)
-    from rip_dash.metrics import table1
-    from rip_dash.simulate import simulate, simulate_plant
+    from rip_dash.results.metrics import table1
+    from rip_dash.sim.simulate import simulate, simulate_plant
 
     if spec.controller == "none":  # the plant alone: no design, so any legal plant (eta = 0 too)
         result = simulate_plant(inp.params, spec)

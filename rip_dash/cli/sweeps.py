@@ -29,7 +29,7 @@ from rip_dash.controllers import STABILISERS
 from rip_dash.design import design_all
 
 if TYPE_CHECKING:
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = ["SIZE_LIMITS", "add_sweep_commands", "add_sweep_engine", "with_engine"]
 
@@ -169,7 +169,7 @@ def add_sweep_commands(sub: Any) -> None:
 
 
 def _sweep_spec(args: argparse.Namespace, base: SimSpec | None) -> SimSpec:
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
     names = ("swingup", "x0", "noise_std", "delay", "model", "duration", "dt", *ESTIMATOR_FIELDS)
     changes = {k: getattr(args, k) for k in names if getattr(args, k, None) not in (None, False)}

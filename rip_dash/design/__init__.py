@@ -51,7 +51,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from rip_dash.design.spec import MAX_DELAY_SAMPLES, DesignError, DesignSpec, default_design
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 if TYPE_CHECKING:
     from rip_dash.design.compensator import Compensator

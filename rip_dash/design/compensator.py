@@ -10,12 +10,12 @@ state-space compensator at its own sample period::
 by :func:`compensator`: the FSF and the LQR (the continuous gains held at ``ts_fb``, or the
 discrete designs of :mod:`rip_dash.design.discrete` with their delay states) each with an
 estimator of :mod:`rip_dash.design.estimators`, and the discrete PID cascade of
-:mod:`rip_dash.design.pid`, exactly the law the kernel runs (``rip_dash.kernel.pid_law``).
+:mod:`rip_dash.design.pid`, exactly the law the kernel runs (``rip_dash.sim.kernel.pid_law``).
 
 The angles entering ``y``
 -------------------------
 ``theta`` is the arm angle as measured (not wrapped). ``alpha`` is wrapped to ``(-pi, pi]``
-(:func:`rip_dash.angles.wrap`) **before** it enters ``y``, as the kernel wraps it for its
+(:func:`rip_dash.sim.angles.wrap`) **before** it enters ``y``, as the kernel wraps it for its
 laws and its catch logic: the compensator is linear about upright, ``alpha = 0``. Where the
 wrapped angle jumps by a turn (the pendulum passing through hanging, in a swing-up), a
 caller that keeps the compensator running adds ``turns * alpha_shift`` to ``x_c`` (2 pi

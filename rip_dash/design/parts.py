@@ -31,8 +31,8 @@ from rip_dash.design.spec import DesignError, DesignSpec
 from rip_dash.design.statefbk import fsf, lqr
 from rip_dash.design.swingup import swingup_pd
 from rip_dash.errors import RipDashError
-from rip_dash.linearization import linearize
-from rip_dash.params import PlantParams
+from rip_dash.plant.linearization import linearize
+from rip_dash.plant.params import PlantParams
 
 __all__ = ["CACHE", "CACHE_SIZE", "PARTS", "Part", "design_part", "linearization", "project"]
 
@@ -155,7 +155,7 @@ def _key(name: str, params_key: str, spec: DesignSpec, fields: tuple[str, ...]) 
 
 
 def linearization(params: PlantParams, *, cache: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """``(A, B)`` of :func:`rip_dash.model.linearize`, checked finite.
+    """``(A, B)`` of :func:`rip_dash.plant.model.linearize`, checked finite.
 
     Cached on the plant (the arrays read-only) unless ``cache=False``.
     """

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rip_dash.design.spec import DesignSpec
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 MARGINAL_TOL = 1e-9  # |z| within this of 1 counts as on the unit circle
 

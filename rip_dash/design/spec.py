@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 #: Most samples of delay a discrete design is augmented for (the gain then has 4 + 4 entries).
 MAX_DELAY_SAMPLES = 4

@@ -13,7 +13,7 @@ import numpy as np
 
 from rip_dash.design.results import SwingUpDesign
 from rip_dash.design.spec import DesignError, DesignSpec
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 
 def swingup_pd(params: PlantParams, spec: DesignSpec) -> SwingUpDesign:

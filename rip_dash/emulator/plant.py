@@ -10,9 +10,9 @@ bit:
   (``floor(angle / quantum + 0.5)``, ``quantum = 2 pi / counts``), alpha's count 0 upright;
 * the voltage the device commands at sample ``k`` goes through a delay line of ``delay``
   samples (0 V before the first one arrives) and is held over the sample period;
-* the period is ``substeps`` RK4 steps (:func:`rip_dash.kernel.integrate`: Karnopp's stick/slip
+* the period is ``substeps`` RK4 steps (:func:`rip_dash.sim.kernel.integrate`: Karnopp's stick/slip
   step when the plant has Coulomb friction ``Tc``), with ``sin``/``cos`` of alpha carried by the
-  kernel and resynchronised every :data:`rip_dash.kernel.RESYNC_EVERY` samples.
+  kernel and resynchronised every :data:`rip_dash.sim.kernel.RESYNC_EVERY` samples.
 
 There is no divergence stop: a rig does not stop its physics, and the device's own arm-angle
 limit is what ends a runaway (the voltage is bounded by the device's clamp).
@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rip_dash.emulator.errors import EmulatorError
-from rip_dash.kernel import RESYNC_EVERY, integrate
-from rip_dash.model import MODELS, PlantCoefficients, model_id
-from rip_dash.params import PlantParams
+from rip_dash.plant.model import MODELS, PlantCoefficients, model_id
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.kernel import RESYNC_EVERY, integrate
 
 __all__ = ["NOISE_BLOCK", "EmulatorError", "Plant", "PlantConfig"]
 

@@ -82,11 +82,11 @@ from rip_dash.export.payload import (
 )
 from rip_dash.export.python_module import export_py
 from rip_dash.firmware.files import FIRMWARE_FORMATS, write_firmware
-from rip_dash.stored import StoredDesign, stored_to_list
+from rip_dash.results.stored import StoredDesign, stored_to_list
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
     from rip_dash.design import Compensator
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = [
     "EXPORT_FORMATS",
@@ -147,7 +147,7 @@ def export_text(
     preset : str
         Name of the preset the parameters came from.
     stored : sequence of StoredDesign
-        Stored designs (:mod:`rip_dash.stored`): the JSON's ``stored`` list (left out when
+        Stored designs (:mod:`rip_dash.results.stored`): the JSON's ``stored`` list (left out when
         empty; the other formats carry the current gains only).
     comp : Compensator, optional
         The controller's discrete compensator (:func:`rip_dash.firmware.adapter.firmware_compensator`),

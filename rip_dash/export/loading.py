@@ -10,11 +10,11 @@ from rip_dash.design import DesignError, DesignSpec
 from rip_dash.export.payload import (
     ExportError,
 )
-from rip_dash.params import ParamError, PlantParams
-from rip_dash.stored import StoredDesign, StoredDesignError, stored_from_list
+from rip_dash.plant.params import ParamError, PlantParams
+from rip_dash.results.stored import StoredDesign, StoredDesignError, stored_from_list
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = ["LoadedState", "load_json"]
 
@@ -34,7 +34,7 @@ class LoadedState:
     sim : SimSpec
         Simulation inputs (defaults, with the file's model, when it had none).
     stored : tuple of StoredDesign
-        The file's stored designs (:mod:`rip_dash.stored`; none in a file without a ``stored`` list).
+        The file's stored designs (:mod:`rip_dash.results.stored`; none in a file without a ``stored`` list).
     """
 
     preset: str
@@ -62,7 +62,7 @@ def load_json(text: str) -> LoadedState:
         Invalid JSON, a missing or malformed section, or an invalid value, with
         a one-line message.
     """
-    from rip_dash.simulate import SimError, SimSpec  # lazily: see the imports above
+    from rip_dash.sim.simulate import SimError, SimSpec  # lazily: see the imports above
 
     try:
         data = json.loads(text)

@@ -10,7 +10,7 @@ from rip_dash.export.payload import (
     header_lines,
     num,
 )
-from rip_dash.params import PARAM_INFO
+from rip_dash.plant.params import PARAM_INFO
 
 __all__ = ["export_m"]
 

@@ -15,7 +15,7 @@ from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = [
     "EXPORT_FORMATS",

@@ -9,7 +9,7 @@ from rip_dash.export.payload import (
     GAIN_UNITS,
     header_lines,
 )
-from rip_dash.params import PARAM_INFO
+from rip_dash.plant.params import PARAM_INFO
 
 __all__ = ["export_py"]
 

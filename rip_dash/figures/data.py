@@ -18,7 +18,7 @@ from rip_dash.controllers import COLOURS, LABELS, REGISTRY, STATE_FEEDBACK
 from rip_dash.design import Designs
 
 if TYPE_CHECKING:  # the simulator loads numba: not needed to read a result
-    from rip_dash.simulate import SimResult
+    from rip_dash.sim.simulate import SimResult
 
 __all__ = [
     "COLORS",
@@ -34,7 +34,7 @@ __all__ = [
 #: Line and marker colours per controller: the registry's (:data:`rip_dash.controllers.COLOURS`).
 COLORS: dict[str, str] = COLOURS
 
-#: Line styles of stored designs (:mod:`rip_dash.stored`), one per slot: (colour, dash pattern
+#: Line styles of stored designs (:mod:`rip_dash.results.stored`), one per slot: (colour, dash pattern
 #: [px on, px off, ...]); the dashboard's uPlot ``dash`` and the report's plotly ``dash``.
 STORED_STYLES: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("#111827", (10, 4)),

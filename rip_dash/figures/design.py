@@ -1,7 +1,7 @@
 """Plotly figures of one set of designs: responses, closed-loop poles, root locus and Bode plot.
 
 Each builder is a pure function from engine results (:class:`rip_dash.design.Designs`,
-:class:`rip_dash.simulate.SimResult`) to a ``plotly.graph_objects.Figure``. The numbers
+:class:`rip_dash.sim.simulate.SimResult`) to a ``plotly.graph_objects.Figure``. The numbers
 are those the dashboard's uPlot charts draw (:mod:`rip_dash.figures.data`); only the
 drawing differs.
 """
@@ -26,7 +26,7 @@ from rip_dash.figures.data import (
     s_plane_data,
     signal_of,
 )
-from rip_dash.simulate import SimResult
+from rip_dash.sim.simulate import SimResult
 
 __all__ = [
     "MAX_POINTS",

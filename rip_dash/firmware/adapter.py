@@ -21,8 +21,8 @@ reset           the PID's memory (zeroed at a catch)   ``reset``: every PID stat
 ==============  =====================================  ============================================
 
 Constants other than the matrices (saturation, catch window, swing-up) come from the simulator's
-own kernel record (:func:`rip_dash.simulate.kernel_constants`), bit for bit. A PID with swing-up
-carries a filtered derivative (:func:`rip_dash.simulate.swing_rates`, ``'derivative'`` at the
+own kernel record (:func:`rip_dash.sim.simulate.kernel_constants`), bit for bit. A PID with swing-up
+carries a filtered derivative (:func:`rip_dash.sim.simulate.swing_rates`, ``'derivative'`` at the
 PID's period) in front of its cascade, for the energy law's rates; it is not reset at a catch and
 does not enter the law. The simulation runs the same compensator the same way (``Comp.ALWAYS``,
 the catch at the PID's samples), so the C in the loop gives ``rip-dash simulate``'s trajectory.
@@ -41,7 +41,7 @@ from rip_dash.firmware.spec import FirmwareError, FirmwareSpec, SwingUp
 
 if TYPE_CHECKING:
     from rip_dash.design import Compensator, Designs
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = [  # and SWING_ON_FILTER, the simulation's (module __getattr__)
     "compensator_fields",
@@ -54,12 +54,12 @@ _TURN = 2.0 * math.pi
 
 
 def __getattr__(name: str) -> Any:
-    """``SWING_ON_FILTER`` is the simulation's (:data:`rip_dash.simulate.SWING_ON_FILTER`): the
+    """``SWING_ON_FILTER`` is the simulation's (:data:`rip_dash.sim.simulate.SWING_ON_FILTER`): the
     estimators whose swing-up reads a filtered derivative (``filter_hz``) running beside them,
     and which restart from its state at each catch. Looked up when asked for, so importing the
     adapter (``rip-dash export``) does not load the numba kernel."""
     if name == "SWING_ON_FILTER":
-        from rip_dash.simulate import SWING_ON_FILTER
+        from rip_dash.sim.simulate import SWING_ON_FILTER
 
         return SWING_ON_FILTER
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -256,7 +256,7 @@ def firmware_spec(
         An estimator the plant or period cannot serve; the simulator's SimError for a scenario
         it refuses.
     """
-    from rip_dash.simulate import SWING_ON_FILTER, kernel_constants, swing_rates
+    from rip_dash.sim.simulate import SWING_ON_FILTER, kernel_constants, swing_rates
 
     if not (math.isfinite(theta_limit_deg) and 0 < theta_limit_deg <= 3600):
         raise FirmwareError(f"--theta-limit-deg must be in (0, 3600], not {theta_limit_deg!r}")

@@ -299,7 +299,7 @@ def _step_code(spec: FirmwareSpec, f32: bool) -> list[str]:
         "    y0 = (rip_real)theta_counts * RIP_THETA_RAD_PER_COUNT;",
         "    a = (rip_real)alpha_counts * RIP_ALPHA_RAD_PER_COUNT;",
         "    y1 = a;",
-        "    if (!(-RIP_PI < a && a <= RIP_PI)) { /* wrap to (-pi, pi], as rip_dash.angles.wrap */",
+        "    if (!(-RIP_PI < a && a <= RIP_PI)) { /* wrap to (-pi, pi], as rip_dash.sim.angles.wrap */",
         f"        fl = {m['floor']}((RIP_PI - a) / RIP_TURN);",
         "        m = (int32_t)fl;",
         "        y1 = a + RIP_TURN * fl;",

@@ -14,7 +14,7 @@ from rip_dash.firmware.spec import FirmwareError, FirmwareSpec
 
 if TYPE_CHECKING:
     from rip_dash.design import Designs, EstimatorSpec
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = ["FIRMWARE_FORMATS", "firmware_files", "write_firmware"]
 
@@ -112,7 +112,7 @@ def write_firmware(
     CompensatorError, EstimatorError
         An estimator the plant or the sample period cannot serve.
     """
-    from rip_dash.simulate import simulate
+    from rip_dash.sim.simulate import simulate
 
     if fmt not in FIRMWARE_FORMATS:
         raise FirmwareError(f"unknown firmware format {fmt!r}; choose one of: {', '.join(FIRMWARE_FORMATS)}")

@@ -59,7 +59,7 @@ class Reference:
     def _modes(self, alpha: float) -> None:
         s = self.spec
         swing = s.swingup is not None
-        if not self.started:  # rip_dash.kernel.initial_mode
+        if not self.started:  # rip_dash.sim.kernel.initial_mode
             inside = abs(alpha) < s.catch_exit if not swing else abs(alpha) < s.catch_enter
             self.mode = MODE_BALANCE if inside else (MODE_SWING if swing else MODE_OFF)
         if self.mode == MODE_BALANCE:

@@ -1,10 +1,10 @@
 """Software in the loop: a firmware step function closed on rip_dash's own plant, :func:`run_sil`.
 
-The plant is stepped by the simulator's kernel parts themselves (:func:`rip_dash.kernel.integrate`:
+The plant is stepped by the simulator's kernel parts themselves (:func:`rip_dash.sim.kernel.integrate`:
 ``substeps`` RK4 steps per ``dt`` with the kernel's carried ``sin``/``cos`` of alpha,
-resynchronised every :data:`rip_dash.kernel.RESYNC_EVERY` samples), with the scenario's
+resynchronised every :data:`rip_dash.sim.kernel.RESYNC_EVERY` samples), with the scenario's
 measurement noise (same seed), encoder quantisation (round to the nearest count, as
-:func:`rip_dash.kernel.measure`) and delay line (the voltage applied at sample ``k`` is the one
+:func:`rip_dash.sim.kernel.measure`) and delay line (the voltage applied at sample ``k`` is the one
 commanded at ``k - delay``, 0 V before). The firmware is called every ``ts / dt`` samples and
 its voltage held in between.
 """
@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rip_dash.firmware.spec import FirmwareError
-from rip_dash.kernel import RESYNC_EVERY, diverged, integrate
-from rip_dash.model import PlantCoefficients
+from rip_dash.plant.model import PlantCoefficients
+from rip_dash.sim.kernel import RESYNC_EVERY, diverged, integrate
 
 if TYPE_CHECKING:
     from rip_dash.design import Designs
-    from rip_dash.simulate import SimSpec
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = ["SilRun", "run_sil"]
 
@@ -49,7 +49,7 @@ def run_sil(
     a whole multiple of ``sim.dt``. The scenario must quantise (the firmware reads counts)
     and have no tap.
     """
-    from rip_dash.simulate import kernel_constants
+    from rip_dash.sim.simulate import kernel_constants
 
     if not sim.quantize:
         raise FirmwareError("software in the loop reads encoder counts: the scenario must quantise")

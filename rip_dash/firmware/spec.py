@@ -7,7 +7,7 @@ Measured angles, from the two encoders' signed counts ``n_theta, n_alpha``::
     theta = n_theta * (2 pi / counts_theta)          [rad], not wrapped
     a     = n_alpha * (2 pi / counts_alpha)          [rad], count 0 = pendulum upright
     m     = floor((pi - a) / (2 pi))  if a not in (-pi, pi], else 0     (whole turns)
-    alpha = a + 2 pi m                                in (-pi, pi] [rad] (rip_dash.angles.wrap)
+    alpha = a + 2 pi m                                in (-pi, pi] [rad] (rip_dash.sim.angles.wrap)
     y     = [theta, alpha]
 
 The compensator, ``nc`` states ``x_c`` (units set by the design; all [rad], [rad/s] or [V])::
@@ -49,11 +49,11 @@ The compensator, ``nc`` states ``x_c`` (units set by the design; all [rad], [rad
 The modes (``RIP_MODE_*`` in C; :class:`rip_dash.controllers.Mode` numbers, plus FAULT)::
 
     first sample: BALANCE if |alpha| < catch_exit (catch_enter with swing-up), else SWING with
-                  swing-up, else OFF (rip_dash.kernel.initial_mode)
+                  swing-up, else OFF (rip_dash.sim.kernel.initial_mode)
     every sample: |theta| > theta_limit -> FAULT (0 V, latched until rip_init; nothing else runs)
                   BALANCE and |alpha| > catch_exit -> SWING (with swing-up) or OFF
                   not BALANCE and |alpha| < catch_enter -> BALANCE (reset states zeroed)
-    voltage:      BALANCE u_lin, SWING the energy law on x_hat (rip_dash.kernel.swing_law,
+    voltage:      BALANCE u_lin, SWING the energy law on x_hat (rip_dash.sim.kernel.swing_law,
                   cos of x_hat's alpha), OFF 0; saturated at +-Vmax.
 
 Sign convention: :data:`rip_dash.export.payload.SIGNS` (positive V accelerates the arm
@@ -96,7 +96,7 @@ def _positive(name: str, value: float) -> float:
 
 @dataclass(frozen=True, slots=True)
 class SwingUp:
-    """The energy swing-up's constants (:func:`rip_dash.kernel.swing_law`), SI units.
+    """The energy swing-up's constants (:func:`rip_dash.sim.kernel.swing_law`), SI units.
 
     ``c`` [kg m^2], ``b`` [kg m^2], ``mr2`` = m r^2 [kg m^2], ``d`` [J] are the pendulum
     energy's coefficients; ``mu`` [rad/(s^2 J)] the energy gain, ``Er`` [J] its target,

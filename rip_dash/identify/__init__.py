@@ -4,7 +4,7 @@ The problem
 -----------
 Given a :class:`rip_dash.recording.Recording` (time ``t_k``, measured angles
 ``theta_k, alpha_k`` and the voltage ``u_k`` applied from ``t_k`` to ``t_{k+1}``) and a
-base plant, find the named parameters ``P`` (any :class:`rip_dash.params.PlantParams`
+base plant, find the named parameters ``P`` (any :class:`rip_dash.plant.params.PlantParams`
 field but ``g`` and ``Vmax``) that minimise
 
     S(P, x0) = sum_k (theta_sim,k - theta_k)^2 + wrap(alpha_sim,k - alpha_k)^2      [rad^2]
@@ -17,9 +17,9 @@ wrapped (jumping between ``-pi`` and ``pi`` around hanging) fits as well as a co
 one. Both angles are weighted alike (the same encoder resolution on both axes).
 
 The replay (:func:`replay`) is a small numba loop over the samples that calls the
-simulator's own compiled RK4 step, :func:`rip_dash.model.rk4_step`, or with ``Tc > 0``
-Karnopp's :func:`rip_dash.model.stick_slip_step`: the same physics and the same step as
-``rip_dash.simulate``, which cannot replay a voltage array (its kernel computes the voltage
+simulator's own compiled RK4 step, :func:`rip_dash.plant.model.rk4_step`, or with ``Tc > 0``
+Karnopp's :func:`rip_dash.plant.model.stick_slip_step`: the same physics and the same step as
+``rip_dash.sim.simulate``, which cannot replay a voltage array (its kernel computes the voltage
 from a control law). Each sample interval is split into equal RK4 steps of at most
 ``max_step`` (1 ms). A time base uniform to within 2 us (what printing ``t`` to 1 us leaves)
 is taken as exactly uniform. The replay of a ``simulate --csv`` file so retraces the
@@ -44,10 +44,10 @@ Decisions
   Jacobian costs ``len(P) + 4`` replays however many segments there are.
 * **Scaling.** Each parameter is fitted as ``z = P / s`` with ``s`` its base value (or, for a
   base value of 0, a tenth of the top of its slider range,
-  :func:`rip_dash.params.suggested_range`), so every unknown is of order 1; the initial state
+  :func:`rip_dash.plant.params.suggested_range`), so every unknown is of order 1; the initial state
   as offsets from its estimate in 1e-3 rad and 0.1 rad/s. ``least_squares`` (trust-region
   reflective) runs with ``x_scale='jac'`` on top.
-* **Bounds.** The physical range of each parameter (:data:`rip_dash.params.PARAM_INFO`:
+* **Bounds.** The physical range of each parameter (:data:`rip_dash.plant.params.PARAM_INFO`:
   ``eta`` in ``[0, 1]``, inertias and lengths above 0, dampings and friction at least 0).
 * **Jacobian.** Forward differences of the replay, step 1e-7 of each scaled unknown. With
   segments it is block-sparse; it is solved densely (exact trust-region steps) up to 6e6

@@ -13,7 +13,6 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import least_squares
 
-from rip_dash.angles import wrap_array
 from rip_dash.identify.replay import (
     IdentifyError,
     Steps,
@@ -32,8 +31,9 @@ from rip_dash.identify.result import (
     check_fit_names,
     param_value,
 )
-from rip_dash.params import PARAM_INFO, ParamError, PlantParams, suggested_range
+from rip_dash.plant.params import PARAM_INFO, ParamError, PlantParams, suggested_range
 from rip_dash.recording import Recording
+from rip_dash.sim.angles import wrap_array
 
 __all__ = ["identify"]
 

@@ -12,12 +12,12 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
-from rip_dash.kernel import DIVERGENCE_RATE, RESYNC_EVERY, integrate
-from rip_dash.model import FASTMATH, PlantCoefficients, linearize, model_id
-from rip_dash.params import PlantParams
+from rip_dash.plant.model import FASTMATH, PlantCoefficients, linearize, model_id
+from rip_dash.plant.params import PlantParams
 from rip_dash.recording import Recording
+from rip_dash.sim.angles import wrap_array
+from rip_dash.sim.kernel import DIVERGENCE_RATE, RESYNC_EVERY, integrate
 
 __all__ = [
     "Comparison",
@@ -50,7 +50,7 @@ def _replay_kernel(mid, pc, friction, X0, starts, h, nsub, u, X):
     The samples are split into segments beginning at the sample indices ``starts``; segment
     ``j`` starts from the state ``X0[j]``. Interval ``k`` (sample k to k + 1) takes ``nsub[k]``
     RK4 steps of ``h[k]`` [s] with ``u[k]`` [V] held, the simulator's own sample period
-    (:func:`rip_dash.kernel.integrate`); ``friction`` is ``Tc`` [N m] (Karnopp's step) or
+    (:func:`rip_dash.sim.kernel.integrate`); ``friction`` is ``Tc`` [N m] (Karnopp's step) or
     ``None`` (numba prunes the branch, as in the simulator's kernel). A state past
     ``DIVERGENCE_RATE`` or not finite ends its segment; the rest of the segment repeats the
     last good state (a large but finite misfit for the optimiser).
@@ -224,7 +224,7 @@ def replay(
 def rmse(recording: Recording, X: np.ndarray) -> tuple[float, float]:
     """RMSE ``(theta, alpha)`` [rad] of replayed states ``X`` (N, 4) against the recording.
 
-    The alpha error is wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap_array`).
+    The alpha error is wrapped to ``(-pi, pi]`` (:func:`rip_dash.sim.angles.wrap_array`).
     """
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[0] != recording.n or X.shape[1] < 2:

@@ -12,7 +12,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from rip_dash.identify.replay import Comparison, IdentifyError, compare
-from rip_dash.params import PARAM_INFO, PlantParams
+from rip_dash.plant.params import PARAM_INFO, PlantParams
 from rip_dash.recording import Recording
 
 __all__ = [
@@ -164,7 +164,7 @@ class Identification:
     ) -> dict[str, Any]:
         """The fitted plant as a preset file's mapping (the format of ``rip_dash/data/presets``).
 
-        :func:`rip_dash.params.load_preset`, ``--params`` and the dashboard's load read it. Its
+        :func:`rip_dash.plant.params.load_preset`, ``--params`` and the dashboard's load read it. Its
         ``source`` says it was identified from which recording, when, and what the fit gave;
         ``model`` names the model it was fitted on (``--params`` simulates that model);
         ``identified`` holds :meth:`to_dict` but the parameters.

@@ -29,7 +29,7 @@ from rip_dash.lab.results import (
     results_table,
     step_specs,
 )
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 __all__ = ["MAX_ANSWER", "Graded", "Row", "expected_answers", "grade", "step_inputs", "step_tables"]
 

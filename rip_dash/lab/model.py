@@ -17,7 +17,7 @@ from typing import Any
 from rip_dash.errors import RipDashError
 from rip_dash.lab.expr import Compiled, ExprError, compile_expr
 from rip_dash.lab.results import ALIASES, IDENTIFIED, LabInputError, check_identify, check_sweep, set_names
-from rip_dash.params import PRESETS
+from rip_dash.plant.params import PRESETS
 
 __all__ = [
     "KINDS",

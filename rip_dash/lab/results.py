@@ -1,7 +1,7 @@
 """The results table an answer expression reads: one step's designs, runs and Table 1 metrics.
 
 A step's inputs are a preset and its ``set`` (:func:`step_specs`); :func:`results_table`
-computes them with the dashboard's own engine call, :func:`rip_dash.evaluation.compute`
+computes them with the dashboard's own engine call, :func:`rip_dash.results.evaluation.compute`
 (every design, each stabiliser's run of the scenario and its Table 1, through the run
 cache the dashboard's sessions share). The table is nested mappings of floats and
 tuples (complex numbers for poles); ``docs/labs.md`` lists every name with its unit.
@@ -24,7 +24,7 @@ from typing import Any
 from rip_dash.controllers import STABILISERS
 from rip_dash.design import DesignSpec, default_design
 from rip_dash.errors import RipDashError
-from rip_dash.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
+from rip_dash.plant.params import PARAM_INFO, PRESETS, PlantParams, load_preset, preset_info
 
 __all__ = [
     "ALIASES",
@@ -369,7 +369,7 @@ def step_specs(
     LabInputError
         An unknown name or a value the engine refuses.
     """
-    from rip_dash.simulate import SimSpec  # numba kernel: only when a step is computed
+    from rip_dash.sim.simulate import SimSpec  # numba kernel: only when a step is computed
 
     s = _canonical(settings)
     unknown = sorted(set(s) - set(set_names()))
@@ -501,7 +501,7 @@ def results_table(
     LabInputError
         If the design fails.
     """
-    from rip_dash.evaluation import compute  # numba kernel: only when a step is computed
+    from rip_dash.results.evaluation import compute  # numba kernel: only when a step is computed
 
     try:
         results = compute(params, design, sim)
@@ -509,7 +509,7 @@ def results_table(
         raise LabInputError(f"design failed: {' '.join(str(exc).split())}") from None
     designs = results.designs
     table = _design_tables(designs)
-    from rip_dash.metrics import metric_row
+    from rip_dash.results.metrics import metric_row
 
     metrics = {key: metric_row(results.tables[key], run) for key, run in results.runs.items()}
     problems = {key: results.problems[key] for key in STABILISERS if key not in results.runs}

@@ -3,7 +3,7 @@
 The rig is the ``rotpen-srv02`` preset (Quanser's SRV02 + ROTPEN data) with four
 parameters changed to :data:`RIG_PARAMS`, the values ``docs/labs.md`` documents for the
 teacher (the lab's text does not show them). :func:`make_recording` runs it with
-:func:`rip_dash.simulate.simulate` -- the energy swing-up from just off hanging and the
+:func:`rip_dash.sim.simulate.simulate` -- the energy swing-up from just off hanging and the
 LQR catch and balance, every design made for the rig itself, the loop measuring
 quantised (4096 counts/rev) and noisy angles -- and writes what a rig's logger would:
 the angles with white noise of :data:`NOISE_STD` then quantised to the encoder's counts,
@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from rip_dash.params import PlantParams, load_preset
+from rip_dash.plant.params import PlantParams, load_preset
 
 __all__ = [
     "COUNTS",
@@ -64,7 +64,7 @@ def make_recording() -> str:
     import numpy as np
 
     from rip_dash.design import default_design, design_all
-    from rip_dash.simulate import SimSpec, simulate
+    from rip_dash.sim.simulate import SimSpec, simulate
 
     plant = rig_params()
     spec = SimSpec(

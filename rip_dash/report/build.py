@@ -1,17 +1,17 @@
 """One self-contained HTML report of a design: what a student hands in.
 
 :func:`build_report` designs every controller (:func:`rip_dash.design.design_all`), runs
-each on the nonlinear model (:func:`rip_dash.simulate.simulate`), takes its Table 1
-metrics (:func:`rip_dash.metrics.table1`), and, unless told not to, runs a Monte Carlo
+each on the nonlinear model (:func:`rip_dash.sim.simulate.simulate`), takes its Table 1
+metrics (:func:`rip_dash.results.metrics.table1`), and, unless told not to, runs a Monte Carlo
 robustness sweep (:class:`rip_dash.sweeps.robustness.MonteCarlo`) and one region-of-attraction
 map per stabiliser (:func:`rip_dash.sweeps.roa.region_of_attraction`). It returns one HTML page
 holding:
 
-* the plant (every :class:`~rip_dash.params.PlantParams` value, with its unit), the gains
+* the plant (every :class:`~rip_dash.plant.params.PlantParams` value, with its unit), the gains
   and closed-loop poles of the FSF, the LQR and the PID, the discrete FSF/LQR gains at the
   sample period ``ts_fb``, and the swing-up PD gains;
 * the responses and Table 1 beside the paper's printed values
-  (:data:`rip_dash.metrics.PAPER_TABLE1`);
+  (:data:`rip_dash.results.metrics.PAPER_TABLE1`);
 * the closed-loop poles, the PID inner loop's root locus and the outer loop's Bode plot;
 * the robustness and region-of-attraction figures;
 * the inputs that reproduce it: the JSON that ``rip-dash export --format json`` writes (and
@@ -44,13 +44,13 @@ from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
 from rip_dash.export import export_text
 from rip_dash.export.payload import clean as jsonable
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 from rip_dash.report import html as rh
 from rip_dash.report.options import INPUTS_FILENAME, REPORT_FILENAME, ReportError, SweepOptions
 
 if TYPE_CHECKING:  # imported when a report is built: the simulator loads numba, the figures plotly
-    from rip_dash.simulate import SimResult, SimSpec
-    from rip_dash.stored import ComparisonRow, StoredDesign
+    from rip_dash.results.stored import ComparisonRow, StoredDesign
+    from rip_dash.sim.simulate import SimResult, SimSpec
 
 __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", "build_report"]
 
@@ -61,7 +61,7 @@ __all__ = ["INPUTS_FILENAME", "REPORT_FILENAME", "ReportError", "SweepOptions", 
 
 
 def _runs(designs: Designs, sim: SimSpec) -> tuple[dict[str, SimResult], dict[str, str]]:
-    from rip_dash.simulate import SimError, simulate
+    from rip_dash.sim.simulate import SimError, simulate
 
     runs: dict[str, SimResult] = {}
     problems: dict[str, str] = {}
@@ -100,7 +100,7 @@ def _sweeps(
 
 
 def _comparison(stored: Sequence[StoredDesign]) -> list[ComparisonRow]:
-    from rip_dash.stored import compare
+    from rip_dash.results.stored import compare
 
     return compare(stored) if stored else []
 
@@ -159,7 +159,7 @@ def build_report(
         True: sweeps that cannot run (a tolerance that takes a parameter out of its range,
         say) leave their sections saying why, instead of raising.
     stored : sequence of StoredDesign
-        Stored designs (:mod:`rip_dash.stored`, at most 8): a section compares them side by side
+        Stored designs (:mod:`rip_dash.results.stored`, at most 8): a section compares them side by side
         (each on its own plant and scenario), and the inputs JSON carries them.
 
     Returns
@@ -172,7 +172,7 @@ def build_report(
     RipDashError
         A design that fails, an invalid scenario or sweep (one-line message).
     """
-    from rip_dash.metrics import PAPER_TABLE1, table1
+    from rip_dash.results.metrics import PAPER_TABLE1, table1
 
     opts = SweepOptions() if sweeps is True else sweeps or None
     designs = design_all(params, design)

@@ -19,14 +19,14 @@ import numpy as np
 from rip_dash.controllers import LABELS, REGISTRY, STATE_FEEDBACK
 from rip_dash.design import Designs
 from rip_dash.display import fixed, pole_list
-from rip_dash.params import PARAM_INFO, PlantParams
+from rip_dash.plant.params import PARAM_INFO, PlantParams
 
 if TYPE_CHECKING:
     import plotly.graph_objects as go
 
-    from rip_dash.metrics import Table1
-    from rip_dash.simulate import SimResult, SimSpec
-    from rip_dash.stored import ComparisonRow
+    from rip_dash.results.metrics import Table1
+    from rip_dash.results.stored import ComparisonRow
+    from rip_dash.sim.simulate import SimResult, SimSpec
     from rip_dash.sweeps.roa import GridSpec
 
 __all__ = [
@@ -225,7 +225,7 @@ def scenario_text(sim: SimSpec) -> str:
 
 def table1_section(tables: Mapping[str, Table1]) -> str:
     """Table 1 of each run beside the paper's printed values."""
-    from rip_dash.metrics import PAPER_TABLE1  # the simulator loads numba: once a report is built
+    from rip_dash.results.metrics import PAPER_TABLE1  # the simulator loads numba: once a report is built
 
     rows, cls = [], []
     for key in LABELS:
@@ -251,10 +251,11 @@ def table1_section(tables: Mapping[str, Table1]) -> str:
         "<h2 id=table1>Table 1</h2>"
         + _table(header, rows, left=1, cls=cls)
         + "<p class=note>Simulated rows: this report's runs, over their balance phase "
-        "(<code>rip_dash.metrics.table1</code>: 10–90 % rise, 2 % settling). Paper rows: Kumar &amp; Rao, "
-        "section IV, Table 1 (“comparison of response for pendulum angle”), as printed "
-        "(<code>rip_dash.metrics.PAPER_TABLE1</code>); the paper does not state the initial state behind "
-        "them, so they are shown beside the simulation, not matched to it.</p>"
+        "(<code>rip_dash.results.metrics.table1</code>: 10–90 % rise, 2 % settling). "
+        "Paper rows: Kumar &amp; Rao, section IV, Table 1 (“comparison of response for pendulum "
+        "angle”), as printed (<code>rip_dash.results.metrics.PAPER_TABLE1</code>); the paper does "
+        "not state the initial state behind them, so they are shown beside the simulation, not "
+        "matched to it.</p>"
     )
 
 
@@ -373,8 +374,9 @@ def page(title: str, body: str) -> str:
 
 
 def comparison_section(rows: Sequence[ComparisonRow], figure: go.Figure | None = None) -> str:
-    """The stored designs side by side (:func:`rip_dash.stored.comparison_cells`), and their overlay."""
-    from rip_dash.stored import comparison_cells
+    """The stored designs side by side (:func:`~rip_dash.results.stored.comparison_cells`), and
+    their overlay."""
+    from rip_dash.results.stored import comparison_cells
 
     header, cells = comparison_cells(rows)
     items = "".join(
@@ -390,6 +392,6 @@ def comparison_section(rows: Sequence[ComparisonRow], figure: go.Figure | None =
         f"<h2 id=compare>Stored designs compared</h2><ul>{items}{problems}</ul>"
         + _table(header, [[_e(c) for c in row] for row in cells], left=2)
         + "<p class=note>Gains in V/rad and V s/rad (PID: C1, C2 coefficients); poles in s (PID in z); "
-        "Table 1 metrics of each controller's run (<code>rip_dash.metrics.table1</code>).</p>"
+        "Table 1 metrics of each controller's run (<code>rip_dash.results.metrics.table1</code>).</p>"
         + ("" if figure is None else figure_html(figure, "fig-compare"))
     )

@@ -17,8 +17,8 @@ from rip_dash.errors import RipDashError
 
 if TYPE_CHECKING:  # annotations only: the size checks (rip_dash.sweeps.limits) load no numba
     from rip_dash.design import Designs
-    from rip_dash.params import PlantParams
-    from rip_dash.simulate import SimSpec
+    from rip_dash.plant.params import PlantParams
+    from rip_dash.sim.simulate import SimSpec
     from rip_dash.sweeps.kernel import Outcomes
 
 __all__ = [

@@ -5,8 +5,8 @@ A sweep is a *recipe* (:class:`Recipe`): a length and a function ``run(i)`` givi
 triples; :mod:`rip_dash.sweeps.robustness`, :mod:`rip_dash.sweeps.roa` and :mod:`rip_dash.sweeps.qmap` build
 theirs. Run ``i`` depends only on the recipe and ``i`` (a Monte Carlo sample only on
 ``(seed, i)``), and each run is integrated by the same compiled kernel
-(:func:`rip_dash.kernel.closed_loop`, on the record of
-:func:`rip_dash.simulate.kernel_constants`), so the outcome of a sweep is bitwise the
+(:func:`rip_dash.sim.kernel.closed_loop`, on the record of
+:func:`rip_dash.sim.simulate.kernel_constants`), so the outcome of a sweep is bitwise the
 same for any number of workers, any chunk size, and locally or on Dask
 (``tests/test_sweep.py``, ``tests/test_sweep_dask.py``).
 
@@ -21,7 +21,7 @@ Success (the one definition, used by every sweep)
   state) is a failure.
 
 Each run also reports its final state, peak ``|V|`` [V], first catch time [s] and the
-alpha settling time [s] of :func:`rip_dash.metrics.step_metrics` (2 % band, on alpha in
+alpha settling time [s] of :func:`rip_dash.results.metrics.step_metrics` (2 % band, on alpha in
 degrees wrapped to (-180, 180], from the first balance sample), computed in the compiled
 loop so no trajectory leaves the worker.
 
@@ -88,8 +88,8 @@ import numba
 import numpy as np
 
 from rip_dash.design import Designs
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult, kernel_constants, run_kernel
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimResult, kernel_constants, run_kernel
 from rip_dash.sweeps import dask_engine
 from rip_dash.sweeps.base import (
     Cancel,
@@ -154,7 +154,7 @@ def stabiliser_on(designs: Designs) -> Designs:
 
 
 def kernel_record(run: Run) -> np.ndarray:
-    """The kernel record of ``run`` as a sweep runs it (:func:`rip_dash.simulate.kernel_constants`).
+    """The kernel record of ``run`` as a sweep runs it (:func:`rip_dash.sim.simulate.kernel_constants`).
 
     The designs are applied to ``run.params`` unchanged, and without swing-up through
     :func:`stabiliser_on`.

@@ -1,10 +1,10 @@
 """The compiled loop of a sweep chunk: each record run by the kernel and summarised in place.
 
-Each record of a chunk goes through :func:`rip_dash.kernel.closed_loop`, the compiled
-loop :func:`rip_dash.simulate.run_kernel` runs (the same function, so each run is bitwise
+Each record of a chunk goes through :func:`rip_dash.sim.kernel.closed_loop`, the compiled
+loop :func:`rip_dash.sim.simulate.run_kernel` runs (the same function, so each run is bitwise
 the run ``run_kernel`` makes), and is summarised in the same compiled loop, so no
 trajectory leaves the worker: final state, peak ``|V|``, first catch time, alpha's
-settling time as :func:`rip_dash.metrics.step_metrics` defines it, and success by the
+settling time as :func:`rip_dash.results.metrics.step_metrics` defines it, and success by the
 sweeps' definition (:mod:`rip_dash.sweeps.engine`). The records run on numba's threads
 (``parallel=True``, a ``prange`` over the records) or one after the other on the calling
 thread (what a process or Dask worker does).
@@ -19,9 +19,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from rip_dash.angles import wrap_deg
-from rip_dash.kernel import MAX_CATCHES, MODE_BALANCE, closed_loop
-from rip_dash.metrics import SETTLING_BAND, TAIL_FRACTION
+from rip_dash.results.metrics import SETTLING_BAND, TAIL_FRACTION
+from rip_dash.sim.angles import wrap_deg
+from rip_dash.sim.kernel import MAX_CATCHES, MODE_BALANCE, closed_loop
 
 __all__ = ["SUCCESS_ALPHA_DEG", "SUCCESS_ALPHA_DOT_DEG", "Outcomes", "summarise_batch"]
 
@@ -35,7 +35,7 @@ _I_COLS = 3  # samples written, status (0 ok, 1 diverged), success
 
 @njit(cache=True)
 def _settling(X, M, m, dt, swingup, band, tail):
-    """Alpha's settling time as :func:`rip_dash.metrics.step_metrics` defines it [s]."""
+    """Alpha's settling time as :func:`rip_dash.results.metrics.step_metrics` defines it [s]."""
     start = 0
     if swingup:
         start = m
@@ -139,7 +139,7 @@ class Outcomes:
     peak_voltage : ndarray, (n,)
         Largest ``|V|`` applied [V].
     settling_time : ndarray, (n,)
-        Alpha's 2 % settling time [s] (:func:`rip_dash.metrics.step_metrics`); NaN if none.
+        Alpha's 2 % settling time [s] (:func:`rip_dash.results.metrics.step_metrics`); NaN if none.
     catch_time : ndarray, (n,)
         First sample in balance mode [s] (0 without swing-up); NaN if never.
     samples : ndarray of int, (n,)
@@ -189,7 +189,7 @@ def summarise_batch(records: np.ndarray, noise: np.ndarray, noisy: np.ndarray, t
     Parameters
     ----------
     records : ndarray of KERNEL_RECORD, (R,)
-        From :func:`rip_dash.simulate.kernel_constants`, concatenated.
+        From :func:`rip_dash.sim.simulate.kernel_constants`, concatenated.
     noise : ndarray, (R, W, 2)
         Row ``j``'s first ``n + 1`` samples are record ``j``'s measurement noise [rad]
         when ``noisy[j]``; otherwise unused (``W`` may be 1).

@@ -28,8 +28,8 @@ import numpy as np
 
 from rip_dash.design import Designs, DesignSpec, design_all
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import Chunk, Outcomes, Run, stream_sweep
 from rip_dash.sweeps.limits import QMAP_MAX_CELLS, check_cells, check_options, estimate_seconds
 from rip_dash.sweeps.roa import GridSpec, RegionRecipe

@@ -21,7 +21,7 @@ import numpy as np
 
 from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import Chunk, Outcomes, Run, stream_sweep
 from rip_dash.sweeps.limits import MAX_MAP_CELLS, check_cells, check_options, estimate_seconds
 

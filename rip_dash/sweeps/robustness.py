@@ -4,7 +4,7 @@ Sampling
 --------
 Sample ``s`` uses its own generator, ``numpy.random.default_rng(SeedSequence(seed,
 spawn_key=(s,)))``, so it depends only on ``(seed, s)``. It draws one ``u ~ U[-1, 1)``
-for every field of :class:`rip_dash.params.PlantParams`, in declaration order, whether
+for every field of :class:`rip_dash.plant.params.PlantParams`, in declaration order, whether
 or not that field is varied (so a parameter's value in sample ``s`` does not depend on
 ``vary``), then one integer, the seed of the sample's measurement noise (used only when
 the scenario has noise; every controller of a sample sees the same noise). A varied
@@ -33,8 +33,8 @@ import numpy as np
 from rip_dash.controllers import STABILISERS as REGISTERED_STABILISERS
 from rip_dash.design import Designs
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import (
     SUCCESS_ALPHA_DEG,
     SUCCESS_ALPHA_DOT_DEG,

@@ -18,8 +18,8 @@ import time
 
 import viser
 
-from rip_dash.params import load_preset
-from rip_dash.simulate import warm_up
+from rip_dash.plant.params import load_preset
+from rip_dash.sim.simulate import warm_up
 from rip_dash.ui.lab.lab_panel import LabOptions
 from rip_dash.ui.lab.run import LabSource, load_source
 from rip_dash.ui.lab.store import Store, open_store

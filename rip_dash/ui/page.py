@@ -22,7 +22,7 @@ from typing import Any
 
 import viser
 
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 from rip_dash.ui.analysis.analysis_views import TABS as ANALYSIS_TABS
 from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.panel.files import ExportPanel

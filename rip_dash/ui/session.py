@@ -47,8 +47,8 @@ import viser
 
 from rip_dash.design import DesignSpec
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams, load_preset
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import PlantParams, load_preset
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.analysis.analysis_views import AnalysisViews
 from rip_dash.ui.analysis.sweep_widgets import SessionLink
 from rip_dash.ui.compare import ComparePanel

@@ -147,7 +147,7 @@ void rip_core_measure(const rip_params_t *p, int32_t theta_counts, int32_t alpha
     *theta = (rip_real)theta_counts * p->theta_step;
     *alpha = a;
     *turns = 0;
-    if (!(-RIP_PI < a && a <= RIP_PI)) { /* wrap to (-pi, pi], as rip_dash.angles.wrap */
+    if (!(-RIP_PI < a && a <= RIP_PI)) { /* wrap to (-pi, pi], as rip_dash.sim.angles.wrap */
         fl = RIP_FLOOR((RIP_PI - a) / RIP_TURN);
         *turns = (int32_t)fl;
         *alpha = a + RIP_TURN * fl;
@@ -172,7 +172,7 @@ static void rip_core_modes(const rip_params_t *p, rip_core_t *s, rip_real alpha)
     }
 }
 
-/* The energy swing-up on the state estimate (rip_dash.kernel.swing_law) [V]. */
+/* The energy swing-up on the state estimate (rip_dash.sim.kernel.swing_law) [V]. */
 static rip_real rip_core_swing(const rip_params_t *p, const rip_core_t *s, const rip_real *y)
 {
     rip_real xh[4], cal, e, acc;

@@ -26,7 +26,7 @@ from typing import Any, Generic, TypeVar
 import viser
 
 from rip_dash.errors import RipDashError
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import Outcomes, Recipe
 from rip_dash.sweeps.limits import check_sweep
 from rip_dash.ui.analysis.sweep_job import SweepJob

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 
 import viser
 
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.analysis.analysis_view import AnalysisView
 from rip_dash.ui.analysis.plot_clicks import bridge_html
 from rip_dash.ui.analysis.qmap_view import QMapView

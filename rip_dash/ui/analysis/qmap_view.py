@@ -16,7 +16,7 @@ import numpy as np
 import viser
 
 from rip_dash.design import DesignSpec
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import Outcomes
 from rip_dash.sweeps.qmap import METRICS, WEIGHTS, QMap, QMapError, QMapRecipe
 from rip_dash.sweeps.roa import GridSpec, RoaError, parse_grid

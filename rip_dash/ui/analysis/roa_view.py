@@ -19,7 +19,7 @@ import viser
 
 from rip_dash.controllers import LABELS
 from rip_dash.errors import RipDashError
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.concat import Concat
 from rip_dash.sweeps.engine import Outcomes
 from rip_dash.sweeps.roa import GridSpec, RegionMap, RegionRecipe, RoaError, parse_grid

@@ -16,7 +16,7 @@ from typing import Any
 
 import viser
 
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.sweeps.engine import Outcomes, simulate_run
 from rip_dash.sweeps.robustness import STABILISERS, MonteCarlo, RobustnessError, RobustnessRun, summarise
 from rip_dash.ui.analysis.analysis_view import AnalysisView, OnPlots, check_dashboard

@@ -17,8 +17,8 @@ from typing import Any
 import viser
 
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult, SimSpec
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimResult, SimSpec
 from rip_dash.sweeps.engine import Progress
 from rip_dash.ui.analysis.sweep_job import SweepTask
 from rip_dash.ui.panel.controls import CONTROLLERS

@@ -6,7 +6,8 @@ worker then calls :meth:`ComparePanel.refresh` (which evaluates the stored desig
 or the plant and scenario changed) and draws :meth:`ComparePanel.overlays` over the responses,
 each design in its own line style with its name in the legend. Bad input (an empty, duplicate or
 too long name, a ninth design) is a message under the buttons. The numbers come from
-:func:`rip_dash.stored.compare`; the table's text from :func:`rip_dash.stored.comparison_cells`.
+:func:`rip_dash.results.stored.compare`; the table's text from
+:func:`rip_dash.results.stored.comparison_cells`.
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ from typing import Any
 import viser
 
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimSpec
-from rip_dash.stored import MAX_NAME, MAX_STORED, StoredDesign, comparison_cells, paper_designs
+from rip_dash.plant.params import PlantParams
+from rip_dash.results.stored import MAX_NAME, MAX_STORED, StoredDesign, comparison_cells, paper_designs
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.compare.shelf import Overlay, Shelf
 from rip_dash.ui.panel.controls import CONTROLLERS
 from rip_dash.ui.results import state

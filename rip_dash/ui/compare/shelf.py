@@ -1,9 +1,9 @@
 """The session's stored designs and their latest evaluation: the state behind the compare panel.
 
-No viser. A :class:`Shelf` holds at most :data:`rip_dash.stored.MAX_STORED` stored designs
-(:class:`rip_dash.stored.StoredDesign`), each with a line-style slot that stays its own while it
+No viser. A :class:`Shelf` holds at most :data:`rip_dash.results.stored.MAX_STORED` stored designs
+(:class:`rip_dash.results.stored.StoredDesign`), each with a line-style slot that stays its own while it
 is stored (:data:`rip_dash.figures.data.STORED_STYLES`). :meth:`Shelf.refresh` evaluates them
-through :func:`rip_dash.stored.compare` on the current plant and scenario, and only when the
+through :func:`rip_dash.results.stored.compare` on the current plant and scenario, and only when the
 designs or that plant and scenario changed: a slider that moves a design input of the current
 design costs the stored designs nothing. It runs on the session's recompute worker; the
 callbacks that store, rename or delete only change the list (under a lock) and ask for a cycle.
@@ -18,9 +18,8 @@ from typing import Any
 
 from rip_dash.errors import RipDashError
 from rip_dash.figures.data import STORED_STYLES
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult, SimSpec
-from rip_dash.stored import (
+from rip_dash.plant.params import PlantParams
+from rip_dash.results.stored import (
     MAX_STORED,
     ComparisonRow,
     StoredDesign,
@@ -29,6 +28,7 @@ from rip_dash.stored import (
     check_stored,
     compare,
 )
+from rip_dash.sim.simulate import SimResult, SimSpec
 
 __all__ = ["Overlay", "Shelf"]
 
@@ -92,7 +92,8 @@ class Shelf:
         Raises
         ------
         StoredDesignError
-            A name already stored or repeated, or more than :data:`~rip_dash.stored.MAX_STORED` in all.
+            A name already stored or repeated, or more than
+            :data:`~rip_dash.results.stored.MAX_STORED` in all.
         """
         with self._lock:
             have = [d for d, _ in self._items]
@@ -144,7 +145,7 @@ class Shelf:
     def refresh(self, params: PlantParams, sim: SimSpec) -> bool:
         """Evaluate the stored designs on this plant and scenario unless that was done already.
 
-        Each design is evaluated by :func:`rip_dash.stored.compare` alone, so one that fails on
+        Each design is evaluated by :func:`rip_dash.results.stored.compare` alone, so one that fails on
         this plant (named in :attr:`problems`) leaves the others compared. True if evaluated now.
         """
         with self._lock:

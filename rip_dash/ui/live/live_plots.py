@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from rip_dash.angles import wrap_array
-from rip_dash.simulate import SimResult
+from rip_dash.sim.angles import wrap_array
+from rip_dash.sim.simulate import SimResult
 from rip_dash.ui.live.feed import Window
 from rip_dash.ui.results.plots import nice_range
 

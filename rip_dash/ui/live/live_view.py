@@ -36,11 +36,11 @@ from typing import Any
 import numpy as np
 import viser
 
-from rip_dash.angles import wrap_array
 from rip_dash.controllers import LABELS
 from rip_dash.errors import RipDashError
 from rip_dash.link.protocol import LinkMode
 from rip_dash.recording import MIN_ROWS, Recording
+from rip_dash.sim.angles import wrap_array
 from rip_dash.ui.live import live_plots as lp
 from rip_dash.ui.live import texts as tx
 from rip_dash.ui.live.experiment import EXPERIMENTS, ExperimentJob, experiment_volts

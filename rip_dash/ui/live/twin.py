@@ -4,7 +4,7 @@ simulation of a gain change from the rig's own state.
 No physics and no design math here: :func:`rig_inputs` only re-states the dashboard's inputs at
 the rig's figures (its sample period, encoder counts and Vmax, from its INFO), and the engine
 does the rest: :func:`rip_dash.design.design_all`, :func:`rip_dash.firmware.adapter.firmware_spec`,
-:func:`rip_dash.simulate.simulate` and :func:`rip_dash.identify.replay.initial_state` (the state
+:func:`rip_dash.sim.simulate.simulate` and :func:`rip_dash.identify.replay.initial_state` (the state
 at the change, from the telemetry that follows it).
 """
 
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from rip_dash.design import Designs, DesignSpec, design_all
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 from rip_dash.recording import Recording
-from rip_dash.simulate import SimResult, SimSpec
+from rip_dash.sim.simulate import SimResult, SimSpec
 from rip_dash.ui.live.hub import LiveError
 
 __all__ = ["CHANGE_WINDOW", "RigDesign", "rig_design", "rig_inputs", "simulate_change"]
@@ -130,7 +130,7 @@ def simulate_change(sent: RigDesign, after: Recording, window: float = CHANGE_WI
     keeps its own: the two may differ in the first samples).
     """
     from rip_dash.identify.replay import initial_state
-    from rip_dash.simulate import simulate
+    from rip_dash.sim.simulate import simulate
 
     x0 = initial_state(after, 0)
     spec = sent.sim.replace(x0=tuple(float(v) for v in x0), duration=float(window))

@@ -20,7 +20,7 @@ from typing import Any
 
 from rip_dash.design import DesignSpec
 from rip_dash.errors import RipDashError
-from rip_dash.params import DEFAULT_ENCODER_COUNTS, PRESETS, PlantParams, preset_info
+from rip_dash.plant.params import DEFAULT_ENCODER_COUNTS, PRESETS, PlantParams, preset_info
 from rip_dash.ui.panel.controls import CONTROL_BY_NAME
 from rip_dash.ui.panel.dispatch import ActionId, ActionTable
 from rip_dash.ui.panel.files import (
@@ -256,7 +256,7 @@ class Actions:
         controller redesigned on it, the swing-up scaled to it) and its encoders ``counts``
         are applied, the slider ranges follow it; the scenario and the loop's sampling stay.
         ``label`` names it in the page and in exports. A built-in preset also gives its
-        ``estimator``, ``(name, filter_hz [Hz])`` (:class:`rip_dash.params.PresetInfo`), which
+        ``estimator``, ``(name, filter_hz [Hz])`` (:class:`rip_dash.plant.params.PresetInfo`), which
         the Estimator folder takes; a fitted or loaded plant leaves the estimator as it is.
         False (and a message) if its design defaults cannot be computed.
         """

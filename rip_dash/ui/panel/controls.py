@@ -20,7 +20,7 @@ from typing import Literal
 from rip_dash.controllers import LABELS
 from rip_dash.design import MAX_DELAY_SAMPLES, DesignSpec
 from rip_dash.design.estimator_spec import ESTIMATORS
-from rip_dash.simulate import SimSpec
+from rip_dash.sim.simulate import SimSpec
 
 __all__ = [
     "CONTROLLERS",

@@ -21,8 +21,8 @@ import viser
 from rip_dash.design import DesignSpec, default_design
 from rip_dash.errors import RipDashError
 from rip_dash.export import EXPORT_FORMATS, default_filename, export_text, load_json
-from rip_dash.params import PlantParams
-from rip_dash.stored import StoredDesign
+from rip_dash.plant.params import PlantParams
+from rip_dash.results.stored import StoredDesign
 from rip_dash.ui.panel.dispatch import ActionId
 from rip_dash.ui.results.state import Results
 from rip_dash.ui.web.upload import UploadSlot

@@ -33,7 +33,7 @@ from typing import Any
 
 import viser
 
-from rip_dash.params import PRESETS, PlantParams
+from rip_dash.plant.params import PRESETS, PlantParams
 from rip_dash.ui.panel.controls import (
     CONTROL_BY_NAME,
     CONTROLLERS,
@@ -252,7 +252,7 @@ class ControlPanel:
 
     @property
     def preset_name(self) -> str:
-        """The chosen preset: one of :data:`rip_dash.params.PRESETS`, or of the session's own
+        """The chosen preset: one of :data:`rip_dash.plant.params.PRESETS`, or of the session's own
         plants offered by :meth:`show_plant`."""
         with self._lock:
             return self._choices["preset"]

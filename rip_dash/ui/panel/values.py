@@ -8,7 +8,7 @@ values that follow a plant and :func:`control_ranges` its slider ranges;
 ``DesignSpec`` and ``SimSpec`` (each value checked by :func:`check_value`) and
 :func:`values_from_specs` does the inverse (loading a JSON export).
 No viser, and no physics or design math: defaults come from
-:mod:`rip_dash.design` and :mod:`rip_dash.params`.
+:mod:`rip_dash.design` and :mod:`rip_dash.plant.params`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from rip_dash.design import DesignSpec, default_design
 from rip_dash.design.estimator_spec import EstimatorSpec
 from rip_dash.design.estimators import measurement_variance
 from rip_dash.errors import RipDashError
-from rip_dash.params import DEFAULT_ENCODER_COUNTS, PlantParams, suggested_range
-from rip_dash.simulate import SimSpec
+from rip_dash.plant.params import DEFAULT_ENCODER_COUNTS, PlantParams, suggested_range
+from rip_dash.sim.simulate import SimSpec
 from rip_dash.ui.panel.controls import (
     CONTROL_BY_NAME,
     CONTROLLERS,
@@ -64,7 +64,7 @@ def default_values(
 
     The design inputs are :func:`rip_dash.design.default_design` of the plant (the
     swing-up scaled to it), the encoder resolution ``counts`` [counts/rev], the
-    estimator ``estimator`` (a preset's: :attr:`rip_dash.params.PresetInfo.estimator`)
+    estimator ``estimator`` (a preset's: :attr:`rip_dash.plant.params.PresetInfo.estimator`)
     with the derivative filter's cutoff ``filter_hz`` [Hz] and the engine's other
     estimator defaults.
 
@@ -137,9 +137,9 @@ def control_ranges(params: PlantParams) -> dict[str, tuple[float, float, float]]
       and step, scaled by the ratio of the plant's default
       (:func:`rip_dash.design.default_design`) to the paper's (left out when the plant's
       defaults cannot be computed);
-    * ``lp``: :func:`rip_dash.params.suggested_range`, in about 200 steps;
+    * ``lp``: :func:`rip_dash.plant.params.suggested_range`, in about 200 steps;
     * ``Jp``, ``Bp``, ``Tc`` (log10 sliders): four decades up to the top of their
-      :func:`~rip_dash.params.suggested_range`.
+      :func:`~rip_dash.plant.params.suggested_range`.
     """
     out: dict[str, tuple[float, float, float]] = {}
     try:

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimResult
 from rip_dash.ui.panel.controls import CONTROLLERS
 from rip_dash.ui.playback import playback as pb
 from rip_dash.ui.playback.clock import Clock

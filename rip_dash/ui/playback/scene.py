@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from rip_dash.simulate import SimResult
+from rip_dash.sim.simulate import SimResult
 from rip_dash.ui.playback.gltf import GlbBuilder, Mesh
 
 __all__ = [

@@ -6,7 +6,7 @@ so its rules are tested with plain numbers.
 
 from __future__ import annotations
 
-from rip_dash.simulate import SimResult
+from rip_dash.sim.simulate import SimResult
 
 __all__ = ["GESTURE_GAP", "RunHistory"]
 

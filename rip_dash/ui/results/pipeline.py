@@ -30,8 +30,8 @@ from typing import Any, Protocol
 
 from rip_dash.controllers import STATE_FEEDBACK
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimResult, SimSpec
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.simulate import SimResult, SimSpec
 from rip_dash.ui.panel.controls import CONTROLLERS
 from rip_dash.ui.panel.values import specs_from_values
 from rip_dash.ui.results import state
@@ -56,7 +56,7 @@ def refused_loop(results: Results) -> str | None:
     cannot design (an observer whose poles alias past Nyquist, an unobservable plant) or a
     delay it cannot carry is bad input, shown as one line with the last good results kept, as
     any other bad value. A PID that cannot take the scenario's delay stays a warning beside
-    the other runs (:func:`rip_dash.evaluation.compute`).
+    the other runs (:func:`rip_dash.results.evaluation.compute`).
     """
     for key in STATE_FEEDBACK:
         if key not in results.runs and key in results.problems:

@@ -16,7 +16,7 @@ import numpy as np
 
 from rip_dash.controllers import STATE_FEEDBACK
 from rip_dash.figures.data import COLORS, bode_data, locus_data, s_plane_data, signal_of
-from rip_dash.simulate import SimResult
+from rip_dash.sim.simulate import SimResult
 from rip_dash.ui.panel.controls import CONTROLLERS
 
 __all__ = [

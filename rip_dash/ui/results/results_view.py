@@ -19,7 +19,7 @@ import numpy as np
 import viser
 
 from rip_dash.design import PIDDesign
-from rip_dash.simulate import SimResult
+from rip_dash.sim.simulate import SimResult
 from rip_dash.ui.results import plots
 from rip_dash.ui.results.state import Results
 from rip_dash.ui.results.texts import gains_markdown, poles_markdown, status_markdown, table_markdown

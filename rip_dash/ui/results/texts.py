@@ -1,7 +1,7 @@
 """The markdown the dashboard shows: gains, closed-loop poles, Table 1 and the status line.
 
 Pure formatting of results already computed (:mod:`rip_dash.design`,
-:mod:`rip_dash.metrics`, :func:`rip_dash.ui.results.state.compute`); no viser and no math
+:mod:`rip_dash.results.metrics`, :func:`rip_dash.ui.results.state.compute`); no viser and no math
 beyond rounding for display.
 """
 
@@ -17,7 +17,7 @@ from rip_dash.design import Designs
 from rip_dash.display import fixed as _fmt
 from rip_dash.display import format_complex
 from rip_dash.display import pole_list as _pole_list
-from rip_dash.metrics import PAPER_TABLE1, Table1
+from rip_dash.results.metrics import PAPER_TABLE1, Table1
 from rip_dash.ui.panel.controls import CONTROLLERS
 
 if TYPE_CHECKING:

@@ -22,7 +22,7 @@ from typing import Any
 
 from rip_dash.errors import RipDashError
 from rip_dash.identify import FitCancelled, FitProgress, Identification, identify
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 from rip_dash.recording import Recording
 
 __all__ = ["INTERNAL_FIT_ERROR", "JOIN_TIMEOUT", "FitJob", "FitRun"]

@@ -28,7 +28,7 @@ from typing import Any
 import viser
 
 from rip_dash.identify import FitProgress, Identification, identify
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 from rip_dash.recording import Recording
 from rip_dash.ui.results.results_view import SentCache
 from rip_dash.ui.rig import rig_texts as tx

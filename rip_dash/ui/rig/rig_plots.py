@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from rip_dash.angles import wrap_array
 from rip_dash.recording import Recording
+from rip_dash.sim.angles import wrap_array
 from rip_dash.ui.results.plots import nice_range
 
 __all__ = ["OVERLAY_POINTS", "OVERLAY_SIGNALS", "overlay_data", "overlay_scales", "overlay_series"]

@@ -11,7 +11,7 @@ import math
 import re
 
 from rip_dash.identify import Comparison, FitProgress, Identification
-from rip_dash.params import PARAM_INFO
+from rip_dash.plant.params import PARAM_INFO
 from rip_dash.recording import Recording
 
 __all__ = [

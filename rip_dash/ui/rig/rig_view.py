@@ -34,7 +34,7 @@ import viser
 
 from rip_dash.errors import RipDashError
 from rip_dash.identify import FITTABLE, Comparison, Identification, check_fit_names, compare
-from rip_dash.params import PARAM_INFO, PlantParams
+from rip_dash.plant.params import PARAM_INFO, PlantParams
 from rip_dash.recording import Recording, parse_recording
 from rip_dash.ui.results.results_view import SentCache
 from rip_dash.ui.results.state import Results

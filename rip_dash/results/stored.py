@@ -1,9 +1,9 @@
 """Stored designs, compared side by side: what the dashboard's *Store design* keeps.
 
 A :class:`StoredDesign` is an immutable snapshot of one design under a name: the design
-inputs (:class:`~rip_dash.design.DesignSpec`), the scenario (:class:`~rip_dash.simulate.SimSpec`)
-and the plant (:class:`~rip_dash.params.PlantParams` and the name of the preset it came from).
-:func:`compare` evaluates a list of them through :func:`rip_dash.evaluation.compute` (the
+inputs (:class:`~rip_dash.design.DesignSpec`), the scenario (:class:`~rip_dash.sim.simulate.SimSpec`)
+and the plant (:class:`~rip_dash.plant.params.PlantParams` and the name of the preset it came from).
+:func:`compare` evaluates a list of them through :func:`rip_dash.results.evaluation.compute` (the
 dashboard's and the lab's one path, with its shared run cache) into :class:`ComparisonRow` s:
 for each design the gains of the FSF, the LQR and the PID, their closed-loop poles and the
 Table 1 metrics of each controller's run, in the order given.
@@ -26,11 +26,11 @@ from typing import TYPE_CHECKING, Any
 from rip_dash.controllers import STABILISERS
 from rip_dash.design import DesignSpec
 from rip_dash.errors import RipDashError
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 if TYPE_CHECKING:  # imported lazily: the simulator pulls in its numba kernel
-    from rip_dash.evaluation import Results
-    from rip_dash.simulate import SimSpec
+    from rip_dash.results.evaluation import Results
+    from rip_dash.sim.simulate import SimSpec
 
 __all__ = [
     "MAX_NAME",
@@ -149,7 +149,7 @@ class StoredDesign:
         StoredDesignError
             A missing or malformed section or an invalid value, naming the design.
         """
-        from rip_dash.simulate import SimSpec
+        from rip_dash.sim.simulate import SimSpec
 
         if not isinstance(data, Mapping):
             raise StoredDesignError(f"a stored design must be a JSON object, got {type(data).__name__}")
@@ -285,7 +285,7 @@ def _row(stored: StoredDesign, results: Results) -> ComparisonRow:
         "lqr": tuple(complex(p) for p in d.lqr.poles),
         "pid": tuple(complex(p) for p in pid.closed_loop_poles),
     }
-    from rip_dash.metrics import metric_row
+    from rip_dash.results.metrics import metric_row
 
     metrics = {k: metric_row(results.tables[k], run) for k, run in results.runs.items()}
     return ComparisonRow(stored, results, gains, poles, metrics, dict(results.problems))
@@ -312,7 +312,7 @@ def compare(
         compares stored designs on the current ones).
     compute : callable, optional
         ``compute(params, design, sim, controllers) -> Results``; default
-        :func:`rip_dash.evaluation.compute` (the dashboard passes its own seam).
+        :func:`rip_dash.results.evaluation.compute` (the dashboard passes its own seam).
 
     Raises
     ------
@@ -320,7 +320,7 @@ def compare(
         Too many designs, a duplicate name, or a design that fails (named).
     """
     if compute is None:
-        from rip_dash.evaluation import compute  # numba kernel: only when something is compared
+        from rip_dash.results.evaluation import compute  # numba kernel: only when something is compared
     items = check_stored(stored)
     ctl = tuple(controllers)
     rows = []

@@ -1,6 +1,6 @@
 """Fast fixed-step simulation of the nonlinear pendulum under digital control.
 
-The plant (:mod:`rip_dash.model`) is integrated with the classical fourth-order
+The plant (:mod:`rip_dash.plant.model`) is integrated with the classical fourth-order
 Runge-Kutta method; the controller runs sample-and-hold: it reads the
 (optionally quantised and noisy) measurement at each sample, and the voltage it
 computes, saturated at ``+-Vmax``, is held until the next sample. Because the
@@ -18,7 +18,7 @@ delay-augmented design (:class:`rip_dash.design.DiscreteDesigns`) add
 ``quantize`` measures whole counts of ``2 pi / counts``.
 
 The loop itself, the catch logic and the swing-up law are the compiled kernel of
-:mod:`rip_dash.kernel`; this module checks a scenario (:class:`SimSpec`), packs its
+:mod:`rip_dash.sim.kernel`; this module checks a scenario (:class:`SimSpec`), packs its
 constants into the kernel's record (:func:`kernel_constants`) and wraps the samples in a
 :class:`SimResult`.
 """
@@ -37,7 +37,8 @@ from rip_dash.controllers import NO_CONTROLLER, REGISTRY, ControllerInfo, Law
 from rip_dash.design import MAX_DELAY_SAMPLES, Designs
 from rip_dash.design.estimator_spec import ESTIMATORS, EstimatorSpec
 from rip_dash.errors import RipDashError
-from rip_dash.kernel_record import (
+from rip_dash.plant.params import PlantParams
+from rip_dash.sim.kernel_record import (
     CONTROLLERS,
     DIVERGENCE_RATE,
     KERNEL_RECORD,
@@ -55,7 +56,6 @@ from rip_dash.kernel_record import (
     Status,
     packer,
 )
-from rip_dash.params import PlantParams
 
 if TYPE_CHECKING:
     from rip_dash.design.compensator import Compensator
@@ -153,7 +153,7 @@ class SimSpec:
         estimator from the measured angles at ``ts_fb``, run with the law as one compensator
         (:mod:`rip_dash.design.compensator`) in every mode. None: as before estimators were
         chosen, ``'true'`` unless ``quantize``, then ``'derivative'``. The presets name theirs
-        (:attr:`rip_dash.params.PresetInfo.estimator`).
+        (:attr:`rip_dash.plant.params.PresetInfo.estimator`).
     filter_hz, observer_speed, process_noise : float
         The estimator's parameters (:class:`~rip_dash.design.estimator_spec.EstimatorSpec`):
         the derivative's cutoff [Hz], the observer's speed-up, the Kalman filter's
@@ -811,7 +811,7 @@ def run_kernel(record: np.ndarray, spec: SimSpec) -> SimResult:
     catches = np.empty(MAX_CATCHES)
     Tc = float(record["Tc"][0])
     # the ahead-of-time kernel (no numba) when built, else numba's, loaded by the first run
-    from rip_dash.kernel_aot import closed_loop
+    from rip_dash.sim.kernel_aot import closed_loop
 
     m, status, ncatch = closed_loop(record, noise, X, U, M, R, catches, Tc if Tc > 0.0 else None)
     return SimResult(

@@ -1,6 +1,6 @@
 """The linearisation of the pendulum at upright: :func:`linearize` (numpy only).
 
-It lives apart from :mod:`rip_dash.model`, which re-exports it, because that module
+It lives apart from :mod:`rip_dash.plant.model`, which re-exports it, because that module
 compiles its equations of motion with numba, and importing numba takes 0.2-0.35 s: the
 designs (``rip-dash design``, ``export``) need the linear model and none of the numba
 code (``benchmarks/bench_startup.py``).
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rip_dash.params import PlantParams
+from rip_dash.plant.params import PlantParams
 
 __all__ = ["linearize"]
 

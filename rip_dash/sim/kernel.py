@@ -1,7 +1,7 @@
 """The compiled closed loop: one numba kernel runs the plant, the sensors and the controller.
 
-It integrates the nonlinear plant (:mod:`rip_dash.model`) with classical RK4 under
-sample-and-hold control, exactly as :mod:`rip_dash.simulate` documents the loop; that module
+It integrates the nonlinear plant (:mod:`rip_dash.plant.model`) with classical RK4 under
+sample-and-hold control, exactly as :mod:`rip_dash.sim.simulate` documents the loop; that module
 fills the kernel's record and wraps its output. :mod:`rip_dash.sweeps.kernel` runs the same
 function on many records, so a sweep's run is bitwise the single run.
 
@@ -26,7 +26,7 @@ Control structure (the paper's section III-B)
   :data:`rip_dash.controllers.REGISTRY` declares it.
 * the catch controller switches to ``balance`` when ``|alpha| < enter`` (5 deg)
   and back to ``swing`` (or ``off`` without swing-up) when ``|alpha| > exit``
-  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`).
+  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.sim.angles.wrap`).
 * the PID with swing-up runs as its exported firmware does (``Comp.ALWAYS`` with
   ``comp_catch``): one compensator, a filtered derivative (for the swing-up's rates) then the
   cascade, at the PID's period in every mode, ``V`` held between its samples; the catch runs at
@@ -34,9 +34,9 @@ Control structure (the paper's section III-B)
   filter). So the C in the loop gives this kernel's trajectory bit for bit.
 
 The whole loop is one numba-compiled kernel. Its constants travel in one
-structured record, :data:`~rip_dash.kernel_record.KERNEL_RECORD` (its contract, in
-:mod:`rip_dash.kernel_record`, which needs no numba), read by field name and filled by name
-by :func:`rip_dash.simulate.kernel_constants`; laws and modes are the IntEnums
+structured record, :data:`~rip_dash.sim.kernel_record.KERNEL_RECORD` (its contract, in
+:mod:`rip_dash.sim.kernel_record`, which needs no numba), read by field name and filled by name
+by :func:`rip_dash.sim.simulate.kernel_constants`; laws and modes are the IntEnums
 :class:`rip_dash.controllers.Law` and :class:`Mode`. The loop is made of parts, each a
 numba function inlined into it (:func:`measure`, :func:`catch`, the laws
 :func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, the compensator's
@@ -47,7 +47,7 @@ functions' when compiled alone; inlined, they take the loop's), so the software-
 plant, which calls :func:`integrate`, is this one by construction.
 Nothing is allocated or looked up per step, and no step calls ``sin`` or ``cos``: ``sin``/``cos`` of alpha are
 carried from step to step and to RK4's stages by exact angle-addition with
-Taylor-series rotations (:func:`rip_dash.model.rotate`), resynchronised with
+Taylor-series rotations (:func:`rip_dash.plant.model.rotate`), resynchronised with
 ``sin``/``cos`` every 256 samples.
 """
 
@@ -57,9 +57,11 @@ import math
 
 import numpy as np
 
-from rip_dash.angles import TURN, wrap
 from rip_dash.controllers import Law
-from rip_dash.kernel_record import (
+from rip_dash.numba_start import njit
+from rip_dash.plant.model import PlantCoefficients, rk4_step, stick_slip_step
+from rip_dash.sim.angles import TURN, wrap
+from rip_dash.sim.kernel_record import (
     CONTROLLERS,
     DIVERGENCE_RATE,
     KERNEL_RECORD,
@@ -77,8 +79,6 @@ from rip_dash.kernel_record import (
     Status,
     packer,
 )
-from rip_dash.model import PlantCoefficients, rk4_step, stick_slip_step
-from rip_dash.numba_start import njit
 
 __all__ = [
     "CONTROLLERS",
@@ -285,7 +285,7 @@ def compensator_update(x, xn, n, E, v):
     and ``v`` the saturated voltage commanded [V].
 
     ``A, B`` are the firmware's (the compensator's own output unfolded, ``Ac - E Cc``,
-    ``Bc - E Dc``: :func:`rip_dash.simulate.kernel_constants`), so this is its update.
+    ``Bc - E Dc``: :func:`rip_dash.sim.simulate.kernel_constants`), so this is its update.
     """
     for i in range(n):
         x[i] = xn[i] + E[i] * v
@@ -300,7 +300,7 @@ def filtered_rate(v, y, y_prev, beta, g):
 
 @njit(**_PART)
 def wrap_turns(a):
-    """``a`` [rad] wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`'s bits) and its whole
+    """``a`` [rad] wrapped to ``(-pi, pi]`` (:func:`rip_dash.sim.angles.wrap`'s bits) and its whole
     turns ``m`` (a float), ``wrapped = a + 2 pi m``: the firmware's ``measure``."""
     if -math.pi < a <= math.pi:
         return a, 0.0
@@ -463,7 +463,7 @@ def closed_loop(record, noise, X, U, M, R, catches, friction):
     ``noise`` (n + 1, 2) is added to the measured angles, or (1, 2): none. ``friction``
     is the record's ``Tc`` [N m] when it is > 0, else ``None``: numba compiles the kernel
     once per case and prunes the branch not taken, so a frictionless run pays nothing for
-    the stick/slip switch (``rip_dash.model.stick_slip_step``). Writes
+    the stick/slip switch (``rip_dash.plant.model.stick_slip_step``). Writes
     ``X, U, M`` (n + 1 rows), ``R`` (n + 1, 2) the rates the controller estimated
     ``[theta_dot_hat, alpha_dot_hat]`` [rad/s] (the compensator's estimate as last read, or
     :func:`measure`'s rates: exact, or the filtered derivative) and ``catches``; returns

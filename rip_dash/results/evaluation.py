@@ -1,8 +1,8 @@
 """One evaluation of a design and scenario: every design, each controller's run, its Table 1.
 
 :func:`compute` designs every controller (:func:`rip_dash.design.design_all`), runs the
-nonlinear simulations (:func:`rip_dash.simulate.simulate`) and their Table 1 metrics
-(:func:`rip_dash.metrics.table1`), sharing recent runs between callers through a small
+nonlinear simulations (:func:`rip_dash.sim.simulate.simulate`) and their Table 1 metrics
+(:func:`rip_dash.results.metrics.table1`), sharing recent runs between callers through a small
 thread-safe cache (:data:`RUNS`); :class:`Results` holds one such evaluation.
 
 This is the engine's one path from inputs to results: the dashboard
@@ -23,9 +23,9 @@ import numpy as np
 
 from rip_dash.controllers import LABELS, REGISTRY, STABILISERS, Law
 from rip_dash.design import Designs, DesignSpec, design_all
-from rip_dash.metrics import Table1, table1
-from rip_dash.params import PlantParams
-from rip_dash.simulate import SimError, SimResult, SimSpec, simulate
+from rip_dash.plant.params import PlantParams
+from rip_dash.results.metrics import Table1, table1
+from rip_dash.sim.simulate import SimError, SimResult, SimSpec, simulate
 
 __all__ = ["RUNS", "Results", "RunCache", "compute"]
 
@@ -90,7 +90,7 @@ class RunCache:
 
     Moving one slider changes one design: when q22 moves, the FSF and PID runs are
     the same as before, and so is every run of a tab that still shows the defaults.
-    A run is a pure function of what :func:`rip_dash.simulate.simulate` hands its
+    A run is a pure function of what :func:`rip_dash.sim.simulate.simulate` hands its
     kernel: the plant, the scenario (controller included), the controller's own
     gain vectors (FSF, LQR: the continuous one, whose poles an estimator is designed from,
     and the discrete one when the scenario runs it) and the sample period ``ts_fb`` they

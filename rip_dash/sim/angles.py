@@ -12,7 +12,7 @@ the rounding of ``2 pi n`` (a few units in the last place for ``|a|`` of tens of
 exported firmware's C does); :func:`wrap_array` runs the same compiled function over an
 array, so the two agree to the last bit. This module
 imports nothing from rip_dash but, when used, ``njit`` from :mod:`rip_dash.numba_start` and
-:mod:`rip_dash.kernel_aot` (which import nothing from rip_dash at their import): it sits at
+:mod:`rip_dash.sim.kernel_aot` (which import nothing from rip_dash at their import): it sits at
 the bottom of the import flow.
 """
 
@@ -27,7 +27,7 @@ __all__ = ["TURN", "wrap", "wrap_array", "wrap_deg", "wrap_into"]  # noqa: F822 
 TURN = 2.0 * math.pi  # one turn [rad]
 #: The compiled functions, made by numba at their first use (module ``__getattr__``): importing
 #: this module costs no numba, so :func:`wrap_array` run by the ahead-of-time module
-#: (:mod:`rip_dash.kernel_aot`) keeps ``rip-dash simulate`` free of it.
+#: (:mod:`rip_dash.sim.kernel_aot`) keeps ``rip-dash simulate`` free of it.
 _COMPILED = ("wrap", "wrap_deg", "wrap_into")
 #: ``fastmath=False`` stated, not left unset: numba gives an unset option the fast-math flags of
 #: the first compiled caller (flag inheritance), so the bits of ``wrap`` depended on which
@@ -76,7 +76,7 @@ def __getattr__(name: str):
 def wrap_array(a: np.ndarray | float) -> np.ndarray:
     """``a`` [rad] wrapped to ``(-pi, pi]`` [rad], elementwise (the same bits as :func:`wrap`).
 
-    Runs ``wrap_into`` ahead-of-time compiled when :mod:`rip_dash.kernel_aot` has it, else numba's.
+    Runs ``wrap_into`` ahead-of-time compiled when :mod:`rip_dash.sim.kernel_aot` has it, else numba's.
 
     Parameters
     ----------
@@ -88,7 +88,7 @@ def wrap_array(a: np.ndarray | float) -> np.ndarray:
     ndarray of float
         A new array of the same shape; NaN and infinities come back as they are.
     """
-    from rip_dash.kernel_aot import call
+    from rip_dash.sim.kernel_aot import call
 
     a = np.asarray(a, dtype=float)
     out = np.empty(a.shape)

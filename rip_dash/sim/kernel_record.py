@@ -1,7 +1,7 @@
 """The compiled loop's contract, without numba: the record of its constants and how it is packed,
 its modes, statuses and limits, and the models' ids.
 
-:mod:`rip_dash.kernel` runs the loop; :mod:`rip_dash.simulate` fills the record and checks a
+:mod:`rip_dash.sim.kernel` runs the loop; :mod:`rip_dash.sim.simulate` fills the record and checks a
 scenario against these constants. They live apart from the loop so that checking a scenario
 (``rip-dash export``, ``design``) does not import numba (0.2-0.35 s of a command's start).
 """
@@ -19,6 +19,7 @@ import numpy as np
 
 from rip_dash.controllers import NO_CONTROLLER, STABILISERS
 from rip_dash.design import MAX_DELAY_SAMPLES
+from rip_dash.plant.kinds import MODELS, Model  # re-exported: the kernel's record names the model by id
 
 __all__ = [
     "CONTROLLERS",
@@ -40,17 +41,6 @@ __all__ = [
     "Status",
     "packer",
 ]
-
-
-class Model(IntEnum):
-    """The nonlinear models (:mod:`rip_dash.model`), by the integer id the compiled kernels use."""
-
-    PAPER = 0
-    FULL = 1
-
-
-#: Model names, lower case, indexed by :class:`Model`.
-MODELS: tuple[str, ...] = tuple(m.name.lower() for m in Model)
 
 
 class Mode(IntEnum):
@@ -108,9 +98,9 @@ KERNEL_RECORD = np.dtype(
         ("n", np.int64),  # samples after the first: the run has n + 1
         ("dt", np.float64),  # sample period [s]
         ("substeps", np.int64),  # RK4 steps per sample
-        ("model", np.int64),  # a rip_dash.model.Model
+        ("model", np.int64),  # a rip_dash.plant.model.Model
         ("x0", np.float64, (4,)),  # initial state [rad, rad, rad/s, rad/s]
-        # the plant (rip_dash.model.PlantCoefficients) and amplifier
+        # the plant (rip_dash.plant.model.PlantCoefficients) and amplifier
         ("a", np.float64),  # [kg m^2]
         ("b", np.float64),  # [kg m^2]
         ("c", np.float64),  # [kg m^2]
@@ -143,7 +133,7 @@ KERNEL_RECORD = np.dtype(
         ("impulse_sample", np.int64),  # sample of the tap, -1: none
         ("impulse", np.float64),  # the tap, a step in alpha_dot [rad/s]
         ("encoder_step", np.float64),  # angle quantum [rad], 0: not quantised
-        # model effects (rip_dash.params.PlantParams), last so the fields above keep their offsets
+        # model effects (rip_dash.plant.params.PlantParams), last so the fields above keep their offsets
         ("Bp", np.float64),  # pendulum-pivot damping [N m s/rad]
         ("Tc", np.float64),  # arm Coulomb friction with stiction [N m], 0: none (model.stick_slip_step)
         # the loop as a rig runs it

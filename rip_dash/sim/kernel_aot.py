@@ -2,11 +2,11 @@
 
 ``import numba`` and numba loading its cached kernel cost about 0.8 s of the 1.4 s
 ``rip-dash simulate`` took (the simulation itself: about 1 ms). A module built by
-``numba.pycc`` from :func:`rip_dash.kernel.closed_loop`'s Python function runs without
-importing numba. :func:`closed_loop` (what :mod:`rip_dash.simulate` calls) uses that module
+``numba.pycc`` from :func:`rip_dash.sim.kernel.closed_loop`'s Python function runs without
+importing numba. :func:`closed_loop` (what :mod:`rip_dash.sim.simulate` calls) uses that module
 when the per-user cache holds one for the current sources and the arguments' types, and
 otherwise the JIT kernel, after which it starts a detached background process that builds
-the module (``python -m rip_dash.kernel_aot``; about 40 s of CPU per signature), so the run
+the module (``python -m rip_dash.sim.kernel_aot``; about 40 s of CPU per signature), so the run
 that needs the JIT is not slower. Any failure to load or build is logged at debug level and
 the JIT kernel is used.
 
@@ -68,14 +68,14 @@ ENV_SWITCH = "RIP_DASH_AOT"
 ENV_DIR = "RIP_DASH_AOT_DIR"
 ENV_BUILD = "RIP_DASH_AOT_BUILD"
 #: The folder holding this rip_dash package: the sources are named relative to it.
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LOCK = "build.lock"
 LOCK_STALE = 1800.0  # [s] a lock older than this is from a build that died
 #: The compiled functions the module exports, by entry name: (module, attribute) of the numba
-#: dispatcher. The kernel, and the wrap of ``rip_dash.angles.wrap_array`` (the metrics).
+#: dispatcher. The kernel, and the wrap of ``rip_dash.sim.angles.wrap_array`` (the metrics).
 ENTRIES: dict[str, tuple[str, str]] = {
-    "closed_loop": ("rip_dash.kernel", "closed_loop"),
-    "wrap_into": ("rip_dash.angles", "wrap_into"),
+    "closed_loop": ("rip_dash.sim.kernel", "closed_loop"),
+    "wrap_into": ("rip_dash.sim.angles", "wrap_into"),
 }
 _state: dict[str, Any] = {"loaded": False, "exports": {}, "spawned": False}
 
@@ -241,7 +241,7 @@ def call(entry: str, *args: Any) -> Any:
 
 
 def closed_loop(*args: Any) -> Any:
-    """:func:`rip_dash.kernel.closed_loop`, run by the ahead-of-time module when it has the types."""
+    """:func:`rip_dash.sim.kernel.closed_loop`, run by the ahead-of-time module when it has the types."""
     return call("closed_loop", *args)
 
 
@@ -256,14 +256,14 @@ def _compiled_signatures() -> dict[str, list[tuple]]:
 
 
 def _spawn_build() -> None:
-    """Start ``python -m rip_dash.kernel_aot`` detached, the signatures on its stdin."""
+    """Start ``python -m rip_dash.sim.kernel_aot`` detached, the signatures on its stdin."""
     try:
         data = pickle.dumps(_compiled_signatures())
-        package_root = str(Path(__file__).resolve().parents[1])  # this rip_dash, not another install
+        package_root = str(Path(__file__).resolve().parents[2])  # this rip_dash, not another install
         pythonpath = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
         env = dict(os.environ, PYTHONPATH=pythonpath)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "rip_dash.kernel_aot"],
+            [sys.executable, "-m", "rip_dash.sim.kernel_aot"],
             stdin=subprocess.PIPE,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

@@ -36,9 +36,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rip_dash.angles import wrap_array
 from rip_dash.errors import RipDashError
-from rip_dash.simulate import MODE_BALANCE, SimResult
+from rip_dash.sim.angles import wrap_array
+from rip_dash.sim.simulate import MODE_BALANCE, SimResult
 
 __all__ = [
     "PAPER_TABLE1",
@@ -176,7 +176,7 @@ def table1(result: SimResult) -> Table1:
 
     For a swing-up run the metrics are taken from the first catch on (the
     balance phase), so they compare the stabilisers, as the paper's table does.
-    ``alpha`` is wrapped to (-180, 180] deg (:func:`rip_dash.angles.wrap_array`).
+    ``alpha`` is wrapped to (-180, 180] deg (:func:`rip_dash.sim.angles.wrap_array`).
     """
     t = result.t
     bal = np.nonzero(result.mode == MODE_BALANCE)[0]

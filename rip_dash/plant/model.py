@@ -3,7 +3,7 @@
 State ``x = [theta, alpha, theta_dot, alpha_dot]`` (rad, rad, rad/s, rad/s):
 ``theta`` is the arm angle, ``alpha`` the pendulum angle, 0 upright and
 ``+-pi`` hanging. Input ``V`` is the motor voltage [V]. Coefficients (all
-derived in :class:`rip_dash.params.PlantParams`; ``lp`` is the pivot to the pendulum's
+derived in :class:`rip_dash.plant.params.PlantParams`; ``lp`` is the pivot to the pendulum's
 centre of mass and ``Jp`` its inertia about it, ``L/2`` and ``m L^2/12`` for the
 paper's uniform rod)::
 
@@ -49,10 +49,10 @@ from typing import NamedTuple
 import numpy as np
 
 from rip_dash.errors import RipDashError
-from rip_dash.kernel_record import MODELS, Model  # re-exported: the ids live with the kernel's contract
-from rip_dash.linearization import linearize  # re-exported; it lives apart because it needs no numba
 from rip_dash.numba_start import njit
-from rip_dash.params import PlantParams
+from rip_dash.plant.kinds import MODELS, Model  # re-exported: the ids need no numba
+from rip_dash.plant.linearization import linearize  # re-exported; it lives apart because it needs no numba
+from rip_dash.plant.params import PlantParams
 
 __all__ = [
     "MODELS",
