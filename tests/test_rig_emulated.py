@@ -29,6 +29,7 @@ import pytest
 from rip_dash import cli
 from rip_dash.design import design_all
 from rip_dash.emulator import spawn
+from rip_dash.emulator.log import LOG_COLUMNS
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.reference import Reference
 from rip_dash.link.client import RigLink
@@ -295,20 +296,28 @@ def test_one_percent_of_bytes_corrupted_control_continues(swing_spec) -> None:
         link.disarm()
 
 
-def test_open_loop_stream_through_a_noisy_line() -> None:
-    """0.2 % of the bytes flipped: lost OL_DATA answers are repeated, and every played sample
-    the telemetry shows is the experiment's voltage at its index (the device's clock says which)."""
+def test_open_loop_stream_through_a_noisy_line(tmp_path: Path) -> None:
+    """0.2 % of the bytes flipped: lost OL_DATA answers are repeated, the device plays every voltage
+    in order to the end (its own per-sample log says), and each telemetry frame that arrives shows
+    the voltage played at its sample (a frame lost on the line is a gap, never a wrong value)."""
     volts = prbs(2.0, 1.5, 1e-3, seed=1)
-    with spawn(preset="paper", corrupt=0.002, seed=2, args=STEADY) as port, RigLink(port) as link:
+    log = tmp_path / "ol.csv"
+    with spawn(preset="paper", corrupt=0.002, seed=2, log=log, args=STEADY) as port, RigLink(port) as link:
         link.wait_telemetry(after=link.telemetry_count + 20)
         with link.recorder() as rec:
             link.play_open_loop(volts)
         s = link.stats
+    data = np.loadtxt(log, delimiter=",", skiprows=1)
+    col = {name: data[:, i] for i, name in enumerate(LOG_COLUMNS)}
+    played = col["mode"] == int(LinkMode.OPEN_LOOP)
+    np.testing.assert_array_equal(col["v_cmd"][played], volts.astype(np.float32))
+    assert np.all(np.diff(np.flatnonzero(played)) == 1)  # one run, no sample skipped
     a = rec.arrays()
-    ol = np.flatnonzero(a["mode"] == int(LinkMode.OPEN_LOOP))
-    index = np.round((a["t"][ol] - a["t"][ol[0]]) / 1e-3).astype(int)
-    assert index[-1] == volts.size - 1  # played to the end
-    np.testing.assert_array_equal(a["volts"][ol], volts.astype(np.float32)[index])
+    ol = a["mode"] == int(LinkMode.OPEN_LOOP)
+    sample = np.round(a["t"][ol] / 1e-3).astype(int)  # the device's clock: k ts
+    v_at = dict(zip(np.round(col["t"] / 1e-3).astype(int), col["v_cmd"], strict=True))
+    assert [v_at[k] for k in sample] == a["volts"][ol].tolist()
+    assert ol.sum() > 0.9 * volts.size  # most frames arrive
     assert s.crc_errors + s.bad_frames > 0
 
 
