@@ -26,7 +26,10 @@ Control structure (the paper's section III-B)
   :data:`rip_dash.controllers.REGISTRY` declares it.
 * the catch controller switches to ``balance`` when ``|alpha| < enter`` (5 deg)
   and back to ``swing`` (or ``off`` without swing-up) when ``|alpha| > exit``
-  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`).
+  (25 deg), on ``alpha`` wrapped to ``(-pi, pi]`` (:func:`rip_dash.angles.wrap`). A law run
+  as one compensator in every mode (``comp_catch``: FSF/LQR on an estimator, the PID with
+  swing-up) checks it at the compensator's own samples only, every ``ts_fb`` (the PID's
+  ``ts``), as its firmware does.
 * the PID with swing-up runs as its exported firmware does (``Comp.ALWAYS`` with
   ``comp_catch``): one compensator, a filtered derivative (for the swing-up's rates) then the
   cascade, at the PID's period in every mode, ``V`` held between its samples; the catch runs at
@@ -324,11 +327,11 @@ def follow_turns(cs, xc, turns_last, turns):
 @njit(**_PART)
 def restart(cs, xc, cphase, turns_last, turns):
     """At a catch: the PID's compensator starts afresh from rest (a transfer function switched on);
+    a compensator run always in the firmware's form (``comp_catch``: the PID with swing-up, state
+    feedback on an estimator) follows a wrap first, as the firmware does (its ``measure`` comes
+    before its catch), and zeroes the states ``comp_reset`` marks (none of an estimator's); then
     an estimator whose swing-up read the filtered derivative (``swing_on_filter``) starts from
-    the filter's last estimate (:func:`compensated`); a compensator run always with a reset mask
-    (``comp_catch``: the PID with swing-up, the firmware's form) zeroes the states
-    ``comp_reset`` marks, after following a wrap as the firmware does (its ``measure`` comes
-    before its catch). Returns ``(cphase, turns_last)``.
+    the filter's last estimate (:func:`compensated`). Returns ``(cphase, turns_last)``.
     """
     if cs.comp == Comp.BALANCE:
         for i in range(cs.comp_n):
@@ -356,7 +359,8 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
     saturated, and heard by the compensator (``x <- A x + B y + E v``, ``v`` that voltage).
     ``xc`` holds its state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]``
     estimate (``xn`` scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the
-    filter at ``y[0]`` and the initial rates); ``turns`` are alpha's whole turns
+    firmware's ``x0_gain``: at rest at the first measured angles, the filter too; the true
+    initial rates are not the controller's to know); ``turns`` are alpha's whole turns
     (:func:`wrap_turns`) and ``turns_last`` those at its last sample: a change shifts the
     state by ``comp_shift * 2 pi`` a turn (:mod:`rip_dash.design.compensator`). ``est0, est1``
     are the rates [rad/s] the controller read at its last sample (the compensator's estimate,
@@ -367,7 +371,7 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
     if k == 0:
         for i in range(nc):
             xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
-        xc[f], xc[f + 1], xc[f + 2], xc[f + 3] = thm, alw, cs.x0[2], cs.x0[3]
+        xc[f], xc[f + 1], xc[f + 2], xc[f + 3] = thm, alw, 0.0, 0.0  # at rest, as the firmware's
         turns_last = turns
     if cphase == 0:
         if turns != turns_last:  # alpha's wrap moved by a turn: the state follows

@@ -70,9 +70,9 @@ class Comp(IntEnum):
     ``NONE``: never (no controller, or state feedback on the exact state, ``'true'``);
     ``BALANCE``: in balance mode only, its state zeroed at each catch (the PID, as a discrete
     transfer function switched on from rest); ``ALWAYS``: at every one of its samples in every
-    mode, on its own clock (an estimator: the swing-up reads its rates and the catch is bumpless;
-    a PID with swing-up: the firmware's form, a filtered derivative beside the cascade for the
-    swing-up's rates, the catch on the compensator's clock, ``comp_reset`` zeroed at a catch).
+    mode, on its own clock, the catch too (the firmware's form: ``comp_catch``; an estimator:
+    the swing-up reads its rates and the catch is bumpless; a PID with swing-up: a filtered
+    derivative beside the cascade for the swing-up's rates, ``comp_reset`` zeroed at a catch).
     """
 
     NONE = 0
@@ -173,8 +173,9 @@ KERNEL_RECORD = np.dtype(
         ("swing_on_filter", np.bool_),  # Comp.ALWAYS: the swing-up reads a filtered derivative at comp_every
         ("swing_beta", np.float64),  # its pole exp(-wc ts), ts = comp_every dt
         ("swing_gain", np.float64),  # (1 - beta) / ts [1/s]
-        # the firmware's catch (a PID with swing-up, Comp.ALWAYS): the catch logic runs at the
-        # compensator's samples only, and a catch zeroes the states marked here (the PID's memory)
+        # the firmware's catch (Comp.ALWAYS: a PID with swing-up, state feedback on an estimator):
+        # the catch logic runs at the compensator's samples only, and a catch zeroes the states
+        # marked here (the PID's memory; none of an estimator's)
         ("comp_catch", np.bool_),
         ("comp_reset", np.float64, (MAX_COMP_STATES,)),  # 1.0: zeroed at a catch, 0.0: kept
     ],

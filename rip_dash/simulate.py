@@ -659,41 +659,30 @@ def _pid_swing_fields(designs: Designs, spec: SimSpec, pd: Any, every: int) -> d
     the filtered derivative's four states (``spec.filter_hz``, at the PID's period) then the
     cascade's, run in every mode (``Comp.ALWAYS``); the swing-up reads the filter's rates, the
     balance the cascade's voltage; the catch runs at the PID's samples (``comp_catch``) and
-    zeroes the cascade's memory (``comp_reset``), not the filter. The filter starts at the
-    first measured angles and the initial rates (the firmware, which cannot know them, at 0)."""
-    fields, rates = _pid_swing_matrices(designs, pd, spec.filter_hz, spec.controller)
-    x0 = np.array(spec.x0)
-    start = np.zeros(MAX_COMP_STATES)
-    start[2:4] = rates.initial_state(np.zeros(2), np.array([0.0, 0.0, x0[2], x0[3]]))[2:4]
-    return {
-        **_NO_COMP,
-        **fields,
-        "comp": Comp.ALWAYS,
-        "comp_every": every,
-        "comp_x0": start,
-        "comp_catch": True,
-    }
+    zeroes the cascade's memory (``comp_reset``), not the filter. The filter starts at rest at
+    the first measured angles, as the firmware's (which cannot know the initial rates)."""
+    fields, _ = _pid_swing_matrices(designs, pd, spec.filter_hz, spec.controller)
+    return {**_NO_COMP, **fields, "comp": Comp.ALWAYS, "comp_every": every, "comp_catch": True}
 
 
 def _estimator_fields(designs: Designs, spec: SimSpec, every: int) -> dict[str, Any]:
-    """State feedback on ``spec``'s estimator as the record's compensator, run in every mode."""
+    """State feedback on ``spec``'s estimator as the record's compensator, run in every mode.
+
+    As the exported firmware runs it (:func:`rip_dash.firmware.adapter.compensator_fields`): the
+    estimate starts at rest at the first measured angles (``x0_gain``: ``initial_state(y[0])``,
+    the rates 0 whatever ``spec.x0``'s are: a rig does not know them), and the catch runs at the
+    compensator's samples (``comp_catch``), not at every plant step."""
     comp = _compensator_for(designs, spec)
     m = MAX_COMP_STATES
-    x0 = np.array(spec.x0)
-    x0[1] = -math.remainder(-x0[1], 2.0 * math.pi)  # wrapped to (-pi, pi], as the kernel wraps
-    start = comp.initial_state(x0[:2], x0)
-    start_y = np.zeros((m, 2))
+    start_y = np.column_stack([comp.initial_state(np.eye(2)[j]) for j in range(2)])
     beta = math.exp(-spec.estimator_spec.wc * comp.ts)
-    if comp.estimator == "derivative":  # e[0] = [y[0], v0 / beta]: the angles as first measured
-        start[:2] = 0.0
-        start_y[0, 0] = start_y[1, 1] = 1.0
     return {
         **_NO_COMP,
         **_comp_matrices(comp),
         "comp": Comp.ALWAYS,
         "comp_every": every,
-        "comp_x0": _padded(start, (m,)),
-        "comp_x0_y": start_y.ravel(),
+        "comp_x0_y": _padded(start_y, (m, 2)),
+        "comp_catch": True,
         "comp_rate_C": _padded(comp.Cx[2:4], (2, m)),
         "comp_rate_D": comp.Dx[2:4].ravel(),
         "swing_on_filter": comp.estimator in SWING_ON_FILTER,
