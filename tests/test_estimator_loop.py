@@ -40,7 +40,9 @@ def qube():
 def test_the_kernel_closes_the_loop_the_compensators_step_closes(qube, name):
     """Replaying the kernel's own trajectory through Compensator.step (numpy) gives the voltages
     the kernel applied: the same measurement (angles plus the run's noise), the compensator at
-    every 5th sample, saturation heard through Ec, and 5 ms between making and applying."""
+    every 5th sample, started at rest at the first measured angles (the firmware's start: the
+    true x0 is not the controller's to know), saturation heard through Ec, and 5 ms between
+    making and applying."""
     designs, spec = qube
     spec = spec.replace(estimator=name, noise_std=1e-3, seed=4)
     run = simulate(designs, spec)
@@ -49,13 +51,12 @@ def test_the_kernel_closes_the_loop_the_compensators_step_closes(qube, name):
     n = run.t.size
     noise = np.random.default_rng(spec.seed).normal(0.0, spec.noise_std, size=(n, 2))
     every, delay = 5, 5
-    x0 = np.array(spec.x0)
     made = np.zeros(n)
     xc = None
     for k in range(0, n, every):
         y = np.array([run.x[k, 0] + noise[k, 0], wrap(run.x[k, 1] + noise[k, 1])])
         if xc is None:
-            xc = comp.initial_state(y, np.concatenate([y, x0[2:]]) if name == "derivative" else x0)
+            xc = comp.initial_state(y)
         u = comp.output(xc, y)
         v = min(max(u, -designs.params.Vmax), designs.params.Vmax)
         xc, _ = comp.step(xc, y, applied=v)

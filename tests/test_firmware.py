@@ -599,6 +599,116 @@ def test_sil_every_estimator_matches_simulate(
     assert run.balanced and (not swing or (run.mode == MODE_SWING).any())
 
 
+# ---- the catch at the law's own samples, the estimator's start at rest (issue 16's last two) ----
+
+
+@pytest.fixture(scope="module")
+def designs_ts(designs: Designs) -> dict[float, Designs]:
+    """The paper plant's designs at ts_fb = 2 and 5 ms (the plant still steps every 1 ms)."""
+    return {ts: design_all(designs.params, designs.spec.replace(ts_fb=ts)) for ts in (0.002, 0.005)}
+
+
+#: (ts_fb [s], start, swing-up, controller, estimator): swung up from hanging; inside the catch
+#: window (3 deg: balance from the first sample); outside it (12 deg: swings up, then caught).
+SLOW_CASES = [
+    (0.002, HANGING, "lqr", "kalman"),
+    (0.005, HANGING, "fsf", "observer"),
+    (0.002, (0.0, math.radians(3.0), 0.0, 0.0), "fsf", "kalman"),
+    (0.005, (0.0, math.radians(3.0), 0.0, 0.0), "lqr", "observer"),
+    (0.002, (0.0, math.radians(12.0), 0.0, 0.0), "lqr", "derivative"),
+    (0.005, (0.0, math.radians(12.0), 0.0, 0.0), "fsf", "kalman"),
+]
+
+
+@pytest.mark.parametrize(("ts", "x0", "controller", "est"), SLOW_CASES)
+def test_sil_with_a_slower_law_catches_at_its_samples_as_simulate(
+    designs_ts: dict[float, Designs], tmp_path: Path, ts: float, x0: tuple, controller: str, est: str
+) -> None:
+    """FSF/LQR at ts_fb = 2 and 5 ms on 1 ms plant steps, with swing-up: the kernel checks the
+    catch (and switches modes) at the law's own samples, as the firmware does, so the C in the
+    loop is ``simulate`` to the bit, modes and catch samples included. Before, the kernel checked
+    it every 1 ms: measured, the trajectories agreed but the mode sequences were 1 or 2 samples
+    apart at the catch (12 deg at 2 and 5 ms, hanging at 5 ms; hanging at 2 ms happened to
+    agree), and from 3 deg the observer and the Kalman filter, started at the true angles
+    rather than the measured ones, were 1.5e-3 and 3.5e-3 rad apart."""
+    d = designs_ts[ts]
+    sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=x0, duration=10.0,
+                  noise_std=5e-4, seed=2, estimator=est)  # fmt: skip
+    run = simulate(d, sim)
+    spec, sil_c, sil_ref = _sil_runs(d, sim, est, tmp_path)
+    assert spec.ts == ts and sil_c.samples == run.t.size == 10001
+    np.testing.assert_array_equal(sil_c.mode, run.mode)
+    np.testing.assert_array_equal(sil_c.x, run.x)  # measured: the same bits
+    np.testing.assert_array_equal(sil_ref.x, sil_c.x)
+    every = round(ts / sim.dt)
+    bal = run.mode == MODE_BALANCE
+    entered = np.flatnonzero(bal[1:] & ~bal[:-1]) + 1
+    assert np.all(entered % every == 0)  # caught at a sample of the law
+    np.testing.assert_allclose(run.catch_times, entered[: len(run.catch_times)] * sim.dt, atol=1e-12)
+    assert run.balanced
+    if abs(x0[1]) < spec.catch_enter:  # inside the window: balanced from the first sample
+        assert bal.all() and not run.catch_times
+    else:  # outside it: swings up, then caught
+        assert (run.mode == MODE_SWING).any() and run.catch_times
+
+
+#: Off hanging with rates: near upright, moving. The rig's encoder, and a 2^24-count one (0.37
+#: urad a count: the angles practically unquantised; the firmware reads counts either way).
+MOVING = (0.02, math.radians(5.0), 0.3, -0.5)
+
+
+@pytest.mark.parametrize("counts", [4096, FINE_COUNTS], ids=["4096", "2^24"])
+@pytest.mark.parametrize(
+    ("controller", "est"), [(c, e) for c in ("fsf", "lqr") for e in ("observer", "kalman")]
+)
+def test_sil_estimator_starts_at_rest_on_the_measured_angles_as_simulate(
+    designs: Designs, tmp_path: Path, controller: str, est: str, counts: int
+) -> None:
+    """From 5 deg with nonzero rates, without swing-up (balance from the first sample): the kernel
+    starts the observer and the Kalman filter as the firmware does, at rest at the first measured
+    angles (``x0_gain``), not at the true x0, so the C in the loop is ``simulate`` to the bit.
+    Measured before (the kernel started at the true x0): 0.27 to 0.57 rad apart over 10 s."""
+    sim = SimSpec(controller=controller, quantize=True, x0=MOVING, duration=10.0, counts=counts,
+                  noise_std=5e-4, seed=2, estimator=est)  # fmt: skip
+    run = simulate(designs, sim)
+    _, sil_c, _ = _sil_runs(designs, sim, est, tmp_path)
+    assert sil_c.samples == run.t.size == 10001 and run.balanced
+    assert np.all(run.mode == MODE_BALANCE)
+    np.testing.assert_array_equal(sil_c.mode, run.mode)
+    np.testing.assert_array_equal(sil_c.x, run.x)  # measured: the same bits
+
+
+def test_sil_swing_filters_start_at_rest_too(designs: Designs, tmp_path: Path) -> None:
+    """The filtered derivative (the LQR's estimator) and the PID's swing-up filter start at rest
+    as well: from 4 deg with rates (inside the catch window) and from 60 deg swinging (outside
+    it, caught at 2.21 s), with swing-up, the C in the loop is ``simulate`` to the bit. Measured
+    before (the kernel's filters started at the true rates): 0.025 and 0.14 rad apart."""
+    for controller, est, x0 in (
+        ("lqr", "derivative", (0.02, math.radians(4.0), 0.3, -0.5)),
+        ("pid", None, (0.0, math.radians(60.0), 0.5, 2.0)),
+    ):
+        sim = SimSpec(controller=controller, quantize=True, swingup=True, x0=x0, duration=10.0,
+                      noise_std=5e-4, seed=2, estimator=est)  # fmt: skip
+        run = simulate(designs, sim)
+        _, sil_c, _ = _sil_runs(designs, sim, est, tmp_path)
+        assert run.balanced, controller
+        np.testing.assert_array_equal(sil_c.mode, run.mode)
+        np.testing.assert_array_equal(sil_c.x, run.x)
+
+
+@pytest.mark.parametrize("est", ["derivative", "observer", "kalman"])
+def test_unquantised_estimator_starts_at_rest_whatever_the_true_rates(designs: Designs, est: str) -> None:
+    """Without quantisation or noise the measured angles are the true ones, and still the estimate
+    at the first sample is at rest (``R[0]``, the rates the law read): the controller does not know
+    the true initial rates. The run balances regardless."""
+    sim = SimSpec(controller="lqr", x0=MOVING, duration=5.0, estimator=est)
+    run = simulate(designs, sim)
+    assert run.balanced and np.all(run.mode == MODE_BALANCE)
+    assert run.x[0, 2] == MOVING[2] and run.x[0, 3] == MOVING[3]
+    assert np.abs(run.rate_estimate[0]).max() <= 1e-12  # the estimate: at rest
+    assert np.abs(run.rate_estimate[20]).max() > 0.1  # then it learns the motion
+
+
 # ---- export --estimator: the options and bad input ----
 
 

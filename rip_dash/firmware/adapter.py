@@ -272,10 +272,10 @@ def firmware_spec(
             + ("; the estimator restarts from it at each catch." if comp.estimator else ".")
         )
     if abs(comp.ts - sim.dt) > 1e-12 * comp.ts:
-        pid_swing = comp.estimator is None and sim.swingup  # the simulation runs it as here
+        on_clock = bool(r["comp_catch"])  # the simulation's catch at this law's samples, as here
         notes.append(
             f"The simulation steps the plant every dt = {sim.dt:g} s"
-            + ("" if pid_swing else " and the catch logic")
+            + ("" if on_clock else " and the catch logic")
             + f" and this law every {comp.ts:g} s; here all of it runs every {comp.ts:g} s."
         )
     return FirmwareSpec(
