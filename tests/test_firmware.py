@@ -637,6 +637,7 @@ def test_sil_with_a_slower_law_catches_at_its_samples_as_simulate(
     run = simulate(d, sim)
     spec, sil_c, sil_ref = _sil_runs(d, sim, est, tmp_path)
     assert spec.ts == ts and sil_c.samples == run.t.size == 10001
+    assert any(f"every dt = 0.001 s and this law every {ts:g} s" in n for n in spec.notes)  # the catch too
     np.testing.assert_array_equal(sil_c.mode, run.mode)
     np.testing.assert_array_equal(sil_c.x, run.x)  # measured: the same bits
     np.testing.assert_array_equal(sil_ref.x, sil_c.x)

@@ -153,8 +153,8 @@ class Estimator:
         """The ``e[0]`` whose estimate at the first sample, with ``y[0] = y0``, is ``x0``.
 
         ``x0`` defaults to ``[y0, 0, 0]`` (at rest); its angles should equal ``y0``. For the
-        derivative ``e[0] = [y0, v0 / beta]`` (so the first ``v`` is ``v0``: the kernel
-        starts its filter at the initial rates); for the observer and the Kalman filter
+        derivative ``e[0] = [y0, v0 / beta]`` (so the first ``v`` is ``v0``; the kernel and the
+        firmware start every estimator at the default, at rest); for the observer and the Kalman filter
         ``e[0] = x0`` (then ``x_hat[0] = x0 + M (y0 - C x0) = x0``).
 
         Raises
