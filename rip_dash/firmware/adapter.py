@@ -59,7 +59,7 @@ def __getattr__(name: str) -> Any:
     and which restart from its state at each catch. Looked up when asked for, so importing the
     adapter (``rip-dash export``) does not load the numba kernel."""
     if name == "SWING_ON_FILTER":
-        from rip_dash.sim.simulate import SWING_ON_FILTER
+        from rip_dash.sim.kernel_constants import SWING_ON_FILTER
 
         return SWING_ON_FILTER
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -256,7 +256,7 @@ def firmware_spec(
         An estimator the plant or period cannot serve; the simulator's SimError for a scenario
         it refuses.
     """
-    from rip_dash.sim.simulate import SWING_ON_FILTER, kernel_constants, swing_rates
+    from rip_dash.sim.kernel_constants import SWING_ON_FILTER, kernel_constants, swing_rates
 
     if not (math.isfinite(theta_limit_deg) and 0 < theta_limit_deg <= 3600):
         raise FirmwareError(f"--theta-limit-deg must be in (0, 3600], not {theta_limit_deg!r}")
