@@ -197,9 +197,10 @@ class DashApp:
                 lab=self._lab_options(),
             )
             adapt_to_viewport(client, session.view.panel)  # projectors: panels narrow or start minimized
+            # listed before the batch is sent: a tab that shows its page has its session listed
+            with self._lock:
+                self.sessions[client.client_id] = session
         session.lab.attach(client)  # the student key, once a lab runs
-        with self._lock:
-            self.sessions[client.client_id] = session
         log.info("client %d connected", client.client_id)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
