@@ -925,3 +925,51 @@ def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: 
             env = {**os.environ, "PYTHONPATH": str(ROOT)}
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
             assert out.returncode == 0 and '"ts_us": 2000' in out.stdout, out.stderr
+
+
+@pytest.mark.parametrize("part_bytes", [64])
+def test_uno_takes_a_controller_while_swinging_up_without_overrun(
+    designs_2ms: Designs, tmp_path: Path, part_bytes: int
+) -> None:
+    """The Uno link sketch in simavr, armed and swinging up (a 1.1 ms step of its 2 ms period):
+    a controller sent in parts of ``part_bytes`` (64 as rip_dash's host sends them, 200 the
+    protocol's most) is acknowledged part by part and committed, and the device keeps running
+    through it: no OVERRUN latched, no overrun counted, the next samples still swinging."""
+    sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING)
+    spec = firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
+    elf, runner = uno_link_elf(spec, tmp_path / "uno"), simavr_runner(tmp_path / "runner")
+    with simavr_serve(elf, runner) as port:
+        h = PtyHost(port)
+        h.send(Msg.HELLO)
+        h.until(lambda m, f: m is Msg.INFO)
+        for _ in range(20):  # at rest for 16 samples, then armed with the built-in controller
+            h.until(lambda m, f: m is Msg.TELEMETRY)
+        arm = h.send(Msg.ARM, what=0)
+        assert h.until(lambda m, f: m in (Msg.ACK, Msg.NAK) and f["of_seq"] == arm)[-1][0] is Msg.ACK
+        h.until(lambda m, f: m is Msg.TELEMETRY and f["mode"] == LinkMode.SWING and f["volts"] != 0,
+                heartbeat=True)  # fmt: skip
+        data, seen = encode_set(spec), []
+
+        def answered(seq: int) -> None:
+            seen.extend(h.until(lambda m, f: m in (Msg.ACK, Msg.NAK) and f["of_seq"] == seq, heartbeat=True))
+
+        answered(h.send(Msg.CTRL_BEGIN, total=len(data), crc=crc16(data)))
+        for off in range(0, len(data), part_bytes):
+            answered(h.send(Msg.CTRL_PART, data[off : off + part_bytes], offset=off))
+        answered(h.send(Msg.CTRL_COMMIT))
+        t_commit = seen[-1][2].t_us
+        answers = [(m, f["of_seq"]) for m, f, _ in seen if m in (Msg.ACK, Msg.NAK)]
+        assert all(m is Msg.ACK for m, _ in answers), answers
+        tail = []
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and len(tail) < 50:
+            tail += [f for m, f, fr in h.until(lambda m, f: m is Msg.TELEMETRY, heartbeat=True)
+                     if m is Msg.TELEMETRY and fr.t_us > t_commit]  # fmt: skip
+        tel = [f for m, f, fr in seen if m is Msg.TELEMETRY] + tail
+        assert len(tail) >= 50
+        assert all(f["faults"] == 0 and f["overruns"] == 0 for f in tel), [
+            (f["faults"], f["overruns"]) for f in tel if f["faults"] or f["overruns"]
+        ][:5]
+        assert tail[-1]["mode"] == LinkMode.SWING and tail[-1]["volts"] != 0.0
+        assert h.dec.crc_errors == 0 and h.dec.bad_frames == 0
+        os.close(h.fd)

@@ -73,8 +73,9 @@ def _cross(cc: str, args: list[str]) -> None:
 _AVR_DEVICE_HARNESS = r"""
 /* rip_dash's simavr harness of the device: a script of host bytes and encoder counts, one
  * entry per sample, through rip_device_rx and rip_device_step on an ATmega328P at 16 MHz; per
- * sample the cycles of the step (Timer1 at clk/1, overflows counted) and the bytes the device
- * queued, in hex on UART0. */
+ * sample the most cycles one received byte took (the frame it completed acted on), the cycles
+ * of the step (Timer1 at clk/1, overflows counted) and the bytes the device queued, in hex on
+ * UART0. */
 #include <avr/io.h>
 #include <avr/interrupt.h>
 #include <avr/pgmspace.h>
@@ -95,16 +96,21 @@ int main(void)
     static const rip_device_config_t cfg = CONFIG;
     uint16_t k, i;
     uint8_t b[16], n, j;
-    uint32_t t0, t1, over;
+    uint32_t t0, t1, over, rx;
     UBRR0 = 0; UCSR0B = (1 << TXEN0);
     TCCR1A = 0; TCCR1B = (1 << CS10); TIMSK1 = (1 << TOIE1); sei();
     t0 = now(); t1 = now(); over = t1 - t0;
     rip_device_init(&dev, &cfg);
     for (k = 0; k < SCRIPT_N; k++) {
+        rx = 0;
         for (i = pgm_read_word(&rx_off[k]); i < pgm_read_word(&rx_off[k + 1]); i++) {
             b[0] = pgm_read_byte(&rx_data[i]);
+            t0 = now();
             rip_device_rx(&dev, b, 1, (uint32_t)k * TS_US);
+            t1 = now();
+            if (t1 - t0 - over > rx) rx = t1 - t0 - over;
         }
+        tx('R'); tx(' '); hex32(rx); tx('\n');
         t0 = now();
         rip_device_step(&dev, (int16_t)pgm_read_word(&th[k]), (int16_t)pgm_read_word(&al[k]),
                         (uint32_t)(k + 1) * TS_US);
@@ -124,10 +130,13 @@ int main(void)
 
 
 class AvrDeviceRun:
-    """Per sample of the script: the bytes the device sent and the cycles of its step."""
+    """Per sample of the script: the bytes the device sent, the cycles of its step and the most
+    cycles one of the sample's received bytes took (``rx_cycles``: the byte that completes a
+    frame pays for acting on it)."""
 
-    def __init__(self, tx: list[bytes], cycles: list[int]) -> None:
+    def __init__(self, tx: list[bytes], cycles: list[int], rx_cycles: list[int] | None = None) -> None:
         self.tx, self.cycles = tx, cycles
+        self.rx_cycles = [0] * len(cycles) if rx_cycles is None else rx_cycles
 
 
 def _c_array(name: str, ctype: str, values: list[int]) -> str:
@@ -184,15 +193,18 @@ def avr_device_run(
     tx: list[bytes] = []
     cycles: list[int] = []
     lines = [ln.strip().rstrip(".") for ln in text.splitlines()]
+    rx_cycles: list[int] = []
     for line in lines:
-        if re.fullmatch(r"S [0-9a-f]{8}", line):
+        if re.fullmatch(r"R [0-9a-f]{8}", line):
+            rx_cycles.append(int(line[2:], 16))
+        elif re.fullmatch(r"S [0-9a-f]{8}", line):
             cycles.append(int(line[2:], 16))
             tx.append(b"")
         elif re.fullmatch(r"T (?:[0-9a-f]{2})+", line) and tx:
             tx[-1] += bytes.fromhex(line[2:])
-    if len(cycles) != len(script) or "E" not in lines:
+    if len(cycles) != len(script) or len(rx_cycles) != len(script) or "E" not in lines:
         raise BuildError(f"simavr printed {len(cycles)} samples, not {len(script)}: {text[-300:]!r}")
-    return AvrDeviceRun(tx, cycles)
+    return AvrDeviceRun(tx, cycles, rx_cycles)
 
 
 _SIMAVR_RUNNER = r"""

@@ -16,13 +16,12 @@
 #define RIP_PI ((rip_real)3.141592653589793)
 #define RIP_TURN ((rip_real)6.283185307179586) /* one turn [rad] */
 
-/* The set's layout: f32 arrays in this order after the head (rows x columns; 0 is nc). */
-static const uint8_t rip_set_shape[9][2] = {
-    {0, 0}, {0, 2}, {0, 1}, {1, 2}, {0, 1}, {4, 0}, {4, 2}, {0, 2}, {0, 1}};
-
-static int rip_finite(float v)
+/* A float of the set is finite: its exponent's 8 bits (bits 30..23 of the little-endian word)
+ * are not all ones. The same answer as v - v == 0 on the value, in integer work: an ATmega328P
+ * has no FPU, and a set is checked at CTRL_COMMIT, inside a board's sample period. */
+static int rip_finite_at(const uint8_t *p)
 {
-    return v - v == 0.0f; /* false for NaN and the infinities */
+    return (p[3] & 0x7Fu) != 0x7Fu || (p[2] & 0x80u) == 0u;
 }
 
 int rip_core_check(const uint8_t *set, uint32_t n, uint32_t max_nc)
@@ -37,14 +36,14 @@ int rip_core_check(const uint8_t *set, uint32_t n, uint32_t max_nc)
     if (n != RIP_SET_LENGTH(nc, flags)) return RIP_SET_BAD;
     floats = nc * nc + 11u * nc + 10u;
     for (i = 0; i < 3u; i++)
-        if (!rip_finite(rip_get_f32(set + 12u + 4u * i))) return RIP_SET_BAD;
+        if (!rip_finite_at(set + 12u + 4u * i)) return RIP_SET_BAD;
     enter = rip_get_f32(set + 16);
     exitw = rip_get_f32(set + 20);
     if (!(rip_get_f32(set + 12) > 0.0f && enter > 0.0f && enter <= exitw)) return RIP_SET_BAD;
     if (rip_get_u32(set) == 0u || rip_get_u32(set + 4) < 2u || rip_get_u32(set + 8) < 2u)
         return RIP_SET_BAD;
     for (i = 0; i < floats; i++)
-        if (!rip_finite(rip_get_f32(set + RIP_SET_HEAD + 4u * i))) return RIP_SET_BAD;
+        if (!rip_finite_at(set + RIP_SET_HEAD + 4u * i)) return RIP_SET_BAD;
     for (i = 0; i < nc; i++)
         if (set[RIP_SET_HEAD + 4u * floats + i] > 1u) return RIP_SET_BAD;
     if (flags & RIP_SET_COPY)
@@ -55,28 +54,27 @@ int rip_core_check(const uint8_t *set, uint32_t n, uint32_t max_nc)
     if (flags & RIP_SET_SWING) {
         const uint8_t *sw = set + n - 44u;
         for (i = 0; i < 11u; i++)
-            if (!rip_finite(rip_get_f32(sw + 4u * i))) return RIP_SET_BAD;
+            if (!rip_finite_at(sw + 4u * i)) return RIP_SET_BAD;
         if (!(rip_get_f32(sw + 36) > 0.0f)) return RIP_SET_BAD; /* a_m: the motor's authority */
     }
     return RIP_SET_OK;
 }
 
-/* Where element (r, c) of the set's array k goes, and the mask it marks when not zero. */
-static rip_real *rip_set_target(rip_params_t *p, uint32_t k, uint32_t r, uint32_t c, uint8_t **mask,
-                                uint8_t *bit)
+/* One f32 array of the set, rows x cols in row order from src, into dst (rows stride apart); bit
+ * c of mask[r] set when element (r, c) is not zero (any bit but the sign's). Returns the bytes
+ * after it. */
+static const uint8_t *rip_load_rows(rip_real *dst, uint8_t stride, uint8_t rows, uint8_t cols, uint8_t *mask,
+                                    const uint8_t *src)
 {
-    *bit = (uint8_t)(1u << c);
-    switch (k) {
-    case 0: *mask = &p->A_nz[r]; return &p->A[r][c];
-    case 1: *mask = &p->B_nz[r]; return &p->B[r][c];
-    case 2: *mask = &p->C_nz; *bit = (uint8_t)(1u << r); return &p->C[r];
-    case 3: *mask = &p->D_nz; return &p->D[c];
-    case 4: *mask = 0; return &p->E[r];
-    case 5: *mask = &p->Ce_nz[r]; return &p->Ce[r][c];
-    case 6: *mask = &p->De_nz[r]; return &p->De[r][c];
-    case 7: *mask = 0; return &p->G[r][c];
-    default: *mask = 0; return &p->W[r];
+    uint8_t r, c, m;
+    for (r = 0; r < rows; r++, dst += stride) {
+        for (c = 0, m = 0; c < cols; c++, src += 4) {
+            dst[c] = (rip_real)rip_get_f32(src);
+            if (src[0] | src[1] | src[2] | (src[3] & 0x7Fu)) m = (uint8_t)(m | (1u << c));
+        }
+        if (mask) mask[r] = m;
     }
+    return src;
 }
 
 /* acc + sum of row[j] x[j] over the nonzero coefficients (mask), j ascending: the reference's
@@ -90,12 +88,13 @@ static rip_real rip_dot(rip_real acc, const rip_real *row, uint8_t mask, const r
 }
 
 
-/* The masks come from the floats' bits (not zero: any bit but the sign's), integer work only:
- * a set is loaded at a sample boundary, inside a board's sample period. */
+/* The masks come from the floats' bits, integer work only: a set is loaded at a sample
+ * boundary, inside a board's sample period. The arrays in the set's order (docs/protocol.md): A
+ * (nc x nc), B (nc x 2), C (nc), D (2), E (nc), Ce (4 x nc), De (4 x 2), G (nc x 2), W (nc). */
 void rip_core_load(rip_params_t *p, const uint8_t *set, float theta_limit)
 {
-    uint32_t nc = set[24], k, r, c, rows, cols, pos = RIP_SET_HEAD;
-    uint8_t *mask, bit;
+    uint8_t nc = set[24], r;
+    const uint8_t *s = set + RIP_SET_HEAD;
     p->ts_us = rip_get_u32(set);
     p->counts_theta = rip_get_u32(set + 4);
     p->counts_alpha = rip_get_u32(set + 8);
@@ -106,28 +105,25 @@ void rip_core_load(rip_params_t *p, const uint8_t *set, float theta_limit)
     p->catch_enter = (rip_real)rip_get_f32(set + 16);
     p->catch_exit = (rip_real)rip_get_f32(set + 20);
     p->theta_limit = (rip_real)theta_limit;
-    p->nc = (uint8_t)nc;
+    p->nc = nc;
     p->swing = (uint8_t)((set[25] & RIP_SET_SWING) != 0u);
     p->copy = (uint8_t)((set[25] & RIP_SET_COPY) != 0u);
     memset(p->A_nz, 0, sizeof p->A_nz);
     memset(p->B_nz, 0, sizeof p->B_nz);
-    memset(p->Ce_nz, 0, sizeof p->Ce_nz);
-    memset(p->De_nz, 0, sizeof p->De_nz);
-    p->C_nz = p->D_nz = 0;
-    for (k = 0; k < 9u; k++) {
-        rows = rip_set_shape[k][0] ? rip_set_shape[k][0] : nc;
-        cols = rip_set_shape[k][1] ? rip_set_shape[k][1] : nc;
-        for (r = 0; r < rows; r++)
-            for (c = 0; c < cols; c++, pos += 4u) {
-                *rip_set_target(p, k, r, c, &mask, &bit) = (rip_real)rip_get_f32(set + pos);
-                if (mask && (rip_get_u32(set + pos) & 0x7FFFFFFFul)) *mask = (uint8_t)(*mask | bit);
-            }
-    }
-    for (r = 0; r < nc; r++) p->reset[r] = set[pos + r];
-    pos += nc;
-    for (r = 0; r < nc; r++) p->catch_copy[r] = p->copy ? (int8_t)set[pos + r] : (int8_t)-1;
-    pos += p->copy ? nc : 0u;
-    for (k = 0; k < 11u; k++) p->sw[k] = p->swing ? (rip_real)rip_get_f32(set + pos + 4u * k) : 0;
+    s = rip_load_rows(&p->A[0][0], RIP_MAX_NC, nc, nc, p->A_nz, s);
+    s = rip_load_rows(&p->B[0][0], 2, nc, 2, p->B_nz, s);
+    s = rip_load_rows(p->C, 0, 1, nc, &p->C_nz, s);
+    s = rip_load_rows(p->D, 0, 1, 2, &p->D_nz, s);
+    s = rip_load_rows(p->E, 0, 1, nc, 0, s);
+    s = rip_load_rows(&p->Ce[0][0], RIP_MAX_NC, 4, nc, p->Ce_nz, s);
+    s = rip_load_rows(&p->De[0][0], 2, 4, 2, p->De_nz, s);
+    s = rip_load_rows(&p->G[0][0], 2, nc, 2, 0, s);
+    s = rip_load_rows(p->W, 0, 1, nc, 0, s);
+    for (r = 0; r < nc; r++) p->reset[r] = s[r];
+    s += nc;
+    for (r = 0; r < nc; r++) p->catch_copy[r] = p->copy ? (int8_t)s[r] : (int8_t)-1;
+    s += p->copy ? nc : 0u;
+    for (r = 0; r < 11u; r++) p->sw[r] = p->swing ? (rip_real)rip_get_f32(s + 4u * r) : 0;
 }
 
 void rip_core_init(rip_core_t *s)

@@ -152,16 +152,23 @@ static uint8_t rip_ctrl_begin(rip_device_t *d, const uint8_t *b)
     d->set_total = total;
     d->set_crc = rip_get_u16(b + 2);
     d->set_filled = 0;
+    d->set_crc_run = 0xFFFFu;
     return 0;
 }
 
 static uint8_t rip_ctrl_part(rip_device_t *d, const uint8_t *b, uint32_t n)
 {
-    uint32_t off = rip_get_u16(b), len = n - 2u;
+    uint32_t off = rip_get_u16(b), len = n - 2u, from = d->set_filled;
     if (!d->set_begun || d->set_pending) return RIP_NAK_SET_BAD;
     if (off > d->set_filled || off + len > d->set_total) return RIP_NAK_SET_BAD; /* a gap, or past the end */
+    /* bytes already received written again (a host resending a part): the same bytes keep the
+     * running CRC; other bytes make it start again from the set's first byte */
+    if (off < d->set_filled && memcmp(d->set + off, b + 2, off + len < d->set_filled ? len : d->set_filled - off))
+        from = 0;
     memcpy(d->set + off, b + 2, len);
     if (off + len > d->set_filled) d->set_filled = (uint16_t)(off + len);
+    if (from == 0) d->set_crc_run = 0xFFFFu;
+    d->set_crc_run = rip_crc16(d->set + from, d->set_filled - from, d->set_crc_run);
     return 0;
 }
 
@@ -183,7 +190,7 @@ static uint8_t rip_ctrl_commit(rip_device_t *d, uint16_t seq)
     uint8_t r;
     if (!d->set_begun || d->set_pending) return RIP_NAK_SET_BAD;
     d->set_begun = 0; /* a refused set is gone: the host begins again */
-    if (d->set_filled != d->set_total || rip_crc16(d->set, d->set_total, 0xFFFFu) != d->set_crc)
+    if (d->set_filled != d->set_total || d->set_crc_run != d->set_crc)
         return RIP_NAK_SET_CRC;
     r = rip_set_check(d, d->set_total);
     if (r) return r;

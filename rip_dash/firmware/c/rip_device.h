@@ -100,8 +100,9 @@ typedef struct {
     uint16_t tx_seq, ack_seq, last_seq;
     uint32_t last_rx_us; /* the device clock at the last valid frame [us] */
     float volts;         /* applied from the last sample on [V] */
-    /* the controller set being received */
-    uint16_t set_total, set_crc, set_filled, commit_seq;
+    /* the controller set being received; set_crc_run: the CRC of set[0, set_filled), kept up as
+     * the parts arrive so that CTRL_COMMIT has no CRC to take (a board's sample period) */
+    uint16_t set_total, set_crc, set_filled, set_crc_run, commit_seq;
     uint8_t set[RIP_SET_MAX];
     /* the open-loop buffer, a ring */
     float ol[RIP_OL_MAX];
