@@ -14,18 +14,11 @@ from pathlib import Path
 
 from rip_dash.firmware.spec import FirmwareError, FirmwareSpec
 
-__all__ = ["sketch_ino", "sketch_name"]
+__all__ = ["sketch_ino", "sketch_name", "timer1_prescale", "uno_rig_c"]
 
-_TEMPLATE = r"""/* __NAME__.ino: rip-dash's controller '__CTRL__' on an Arduino Uno (ATmega328P, 16 MHz).
- * rip_controller.h states the controller: sample period, units, state order, sign convention.
- * Boot: the pendulum hanging at rest, the arm at theta = 0. The self-test runs first; the
- * built-in LED blinks fast if it fails (the motor is never enabled), stays on while running,
- * blinks slowly after a stop (fault or missed deadline). Reset to start again. */
-#include "rip_controller.h"
-
-/* ---------------- the rig: pins, directions and PWM scale (edit here only) ---------------- */
-/* Encoders on port C (pin-change interrupt PCINT1), x4 decoding: counts per rev must equal
- * RIP_*_COUNTS_PER_REV (4 x the encoder's lines per rev). */
+_RIG = r"""/* ---------------- the rig: pins, directions and PWM scale (edit here only) ---------------- */
+/* Encoders on port C (pin-change interrupt PCINT1), x4 decoding: counts per rev must equal the
+ * controller's (4 x the encoder's lines per rev). */
 #define ENC_THETA_A_BIT 0 /* A0 = PC0: arm encoder channel A */
 #define ENC_THETA_B_BIT 1 /* A1 = PC1: arm encoder channel B */
 #define ENC_ALPHA_A_BIT 2 /* A2 = PC2: pendulum encoder channel A */
@@ -43,11 +36,10 @@ _TEMPLATE = r"""/* __NAME__.ino: rip-dash's controller '__CTRL__' on an Arduino 
 #define ENC_MASK ((uint8_t)((1 << ENC_THETA_A_BIT) | (1 << ENC_THETA_B_BIT) | \
                              (1 << ENC_ALPHA_A_BIT) | (1 << ENC_ALPHA_B_BIT)))
 #define TIMER1_PRESCALE __PRESCALE__UL
-#define TIMER1_TOP ((uint16_t)(F_CPU / TIMER1_PRESCALE * RIP_TS + 0.5) - 1) /* RIP_TS [s] */
+#define TIMER1_TOP ((uint16_t)(F_CPU / TIMER1_PRESCALE * __TS_SECONDS__ + 0.5) - 1) /* the period [s] */
 
-static rip_controller_t ctl;
 static volatile int32_t theta_counts = 0;
-static volatile int32_t alpha_counts = RIP_ALPHA_COUNTS_PER_REV / 2; /* hanging = pi */
+static volatile int32_t alpha_counts = __ALPHA_HALF__; /* hanging = pi */
 static volatile uint8_t enc_last = 0;
 static volatile uint16_t ticks = 0;
 static uint16_t ticks_done = 0;
@@ -72,17 +64,8 @@ static void motor(float v)
     analogWrite(MOTOR_PWM_PIN, duty > 255.0f ? 255 : (int)(duty + 0.5f));
 }
 
-static void stop_forever(unsigned long blink_ms)
-{
-    analogWrite(MOTOR_PWM_PIN, 0);
-    digitalWrite(MOTOR_ENABLE_PIN, LOW);
-    for (;;) {
-        digitalWrite(LED_PIN, !digitalRead(LED_PIN));
-        delay(blink_ms);
-    }
-}
-
-void setup()
+/* The driver's pins, disabled at 0 V; the LED's. */
+static void rig_pins(void)
 {
     pinMode(MOTOR_ENABLE_PIN, OUTPUT);
     digitalWrite(MOTOR_ENABLE_PIN, LOW);
@@ -90,8 +73,11 @@ void setup()
     pinMode(MOTOR_DIR_PIN, OUTPUT);
     pinMode(LED_PIN, OUTPUT);
     analogWrite(MOTOR_PWM_PIN, 0);
-    if (rip_selftest() != 0) stop_forever(100);
-    rip_init(&ctl);
+}
+
+/* The encoders' interrupts and the sample tick (Timer1, CTC) on, then the driver enabled. */
+static void rig_start(void)
+{
     DDRC &= (uint8_t)~ENC_MASK;
     PORTC |= ENC_MASK;
     enc_last = 0;
@@ -105,6 +91,35 @@ void setup()
     TIMSK1 |= (1 << OCIE1A);
     interrupts();
     digitalWrite(MOTOR_ENABLE_PIN, HIGH);
+}
+"""
+
+_TEMPLATE = r"""/* __NAME__.ino: rip-dash's controller '__CTRL__' on an Arduino Uno (ATmega328P, 16 MHz).
+ * rip_controller.h states the controller: sample period, units, state order, sign convention.
+ * Boot: the pendulum hanging at rest, the arm at theta = 0. The self-test runs first; the
+ * built-in LED blinks fast if it fails (the motor is never enabled), stays on while running,
+ * blinks slowly after a stop (fault or missed deadline). Reset to start again. */
+#include "rip_controller.h"
+
+__RIG__
+static rip_controller_t ctl;
+
+static void stop_forever(unsigned long blink_ms)
+{
+    analogWrite(MOTOR_PWM_PIN, 0);
+    digitalWrite(MOTOR_ENABLE_PIN, LOW);
+    for (;;) {
+        digitalWrite(LED_PIN, !digitalRead(LED_PIN));
+        delay(blink_ms);
+    }
+}
+
+void setup()
+{
+    rig_pins();
+    if (rip_selftest() != 0) stop_forever(100);
+    rip_init(&ctl);
+    rig_start();
     digitalWrite(LED_PIN, HIGH);
 }
 
@@ -143,21 +158,50 @@ def sketch_name(directory: Path) -> str:
     return name
 
 
+def timer1_prescale(ts: float) -> tuple[int, str]:
+    """Timer1's smallest prescaler (8, 64 or 256) that counts the period ``ts`` [s] at 16 MHz,
+    and its ``TCCR1B`` clock-select bits as C.
+
+    Raises
+    ------
+    FirmwareError
+        A period longer than Timer1 counts (1.04 s).
+    """
+    for prescale, bits in ((8, "(1 << CS11)"), (64, "(1 << CS11) | (1 << CS10)"), (256, "(1 << CS12)")):
+        if 16e6 / prescale * ts <= 65536:
+            return prescale, bits
+    raise FirmwareError(f"the sample period {ts:g} s is too long for Timer1 (at most 1.04 s)")
+
+
+def uno_rig_c(ts: float, supply_volts: float, ts_seconds: str, alpha_half: str) -> str:
+    """The C both Uno sketches share (the plain one and the link's): the rig's pins (the block a
+    user edits), the x4 encoder decoding on PCINT1, the Timer1 sample tick, ``motor()``,
+    ``rig_pins()`` and ``rig_start()``.
+
+    Parameters
+    ----------
+    ts : float
+        Sample period [s] (Timer1's prescaler).
+    supply_volts : float
+        The driver's supply [V]: PWM 255 applies it.
+    ts_seconds, alpha_half : str
+        C expressions of the sketch's header: the period [s], and the pendulum's count hanging
+        (half its counts per rev).
+    """
+    prescale, bits = timer1_prescale(ts)
+    subs = {"__SUPPLY__": f"{float(supply_volts)!r}f", "__PRESCALE__": str(prescale), "__CS_BITS__": bits,
+            "__TS_SECONDS__": ts_seconds, "__ALPHA_HALF__": alpha_half}  # fmt: skip
+    text = _RIG
+    for key, value in subs.items():
+        text = text.replace(key, value)
+    return text
+
+
 def sketch_ino(spec: FirmwareSpec, name: str, supply_volts: float | None = None) -> str:
     """The ``.ino`` text for ``spec``; ``supply_volts`` (default ``spec.vmax``) scales the PWM."""
     supply = spec.vmax if supply_volts is None else float(supply_volts)
-    prescales = ((8, "(1 << CS11)"), (64, "(1 << CS11) | (1 << CS10)"), (256, "(1 << CS12)"))
-    cs = ""
-    for prescale, bits in prescales:
-        cs = bits
-        if 16e6 / prescale * spec.ts <= 65536:
-            break
-    else:
-        raise FirmwareError(f"the sample period {spec.ts:g} s is too long for Timer1 (at most 1.04 s)")
+    prescale, _ = timer1_prescale(spec.ts)
     if 16e6 / prescale * spec.ts < 100:
         raise FirmwareError(f"the sample period {spec.ts:g} s is too short for an Uno")
-    text = _TEMPLATE
-    for key, value in {"__NAME__": name, "__CTRL__": spec.name, "__SUPPLY__": f"{float(supply)!r}f",
-                       "__PRESCALE__": str(prescale), "__CS_BITS__": cs}.items():  # fmt: skip
-        text = text.replace(key, value)
-    return text
+    rig = uno_rig_c(spec.ts, supply, "RIP_TS", "RIP_ALPHA_COUNTS_PER_REV / 2")
+    return _TEMPLATE.replace("__RIG__", rig).replace("__NAME__", name).replace("__CTRL__", spec.name)

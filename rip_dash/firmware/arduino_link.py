@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 
+from rip_dash.firmware.arduino import uno_rig_c
 from rip_dash.firmware.device import C_DIR, C_SOURCES
 from rip_dash.firmware.spec import FirmwareError, FirmwareSpec
 from rip_dash.link.controller_set import encode_set
@@ -58,55 +59,12 @@ _TEMPLATE = r"""/* __NAME__.ino: rip-dash's rig-link firmware on an Arduino Uno 
 #include "rip_device.h"
 #include "rip_boot.h"
 
-/* ---------------- the rig: pins, directions and PWM scale (edit here only) ---------------- */
-#define ENC_THETA_A_BIT 0 /* A0 = PC0: arm encoder channel A (x4 decoding on PCINT1) */
-#define ENC_THETA_B_BIT 1 /* A1 = PC1: arm encoder channel B */
-#define ENC_ALPHA_A_BIT 2 /* A2 = PC2: pendulum encoder channel A */
-#define ENC_ALPHA_B_BIT 3 /* A3 = PC3: pendulum encoder channel B */
-#define THETA_DIRECTION 1 /* -1 if turning the arm towards +theta counts down */
-#define ALPHA_DIRECTION 1 /* -1 if the pendulum's count decreases for alpha increasing */
-#define MOTOR_PWM_PIN 11  /* OC2A (Timer2): |V| as PWM duty */
-#define MOTOR_DIR_PIN 12  /* HIGH for V > 0 */
-#define MOTOR_ENABLE_PIN 8 /* HIGH enables the driver */
-#define SUPPLY_VOLTS __SUPPLY__ /* driver supply [V]: PWM 255 applies this voltage */
-#define PWM_PER_VOLT (255.0f / SUPPLY_VOLTS) /* [1/V] */
-#define LED_PIN 13
+__RIG__
 #define LINK_BAUD __BAUD__UL /* exact from 16 MHz (921600 is not): see rip_dash/firmware/arduino_link.py */
-/* ----------------------------------------------------------------------------------------- */
-
-#define ENC_MASK ((uint8_t)((1 << ENC_THETA_A_BIT) | (1 << ENC_THETA_B_BIT) | \
-                             (1 << ENC_ALPHA_A_BIT) | (1 << ENC_ALPHA_B_BIT)))
-#define TIMER1_PRESCALE __PRESCALE__UL
-#define TIMER1_TOP ((uint16_t)(F_CPU / TIMER1_PRESCALE * (RIP_TS_US / 1e6) + 0.5) - 1)
 
 static rip_device_t dev;
 static const rip_device_config_t cfg = {RIP_TS_US, RIP_COUNTS_THETA, RIP_COUNTS_ALPHA, RIP_VMAX,
     RIP_THETA_LIMIT, RIP_WATCHDOG_MS, RIP_OL_MAX, RIP_MAX_NC, RIP_FW_MAJOR, RIP_FW_MINOR, 0};
-static volatile int32_t theta_counts = 0;
-static volatile int32_t alpha_counts = RIP_COUNTS_ALPHA / 2; /* hanging = pi */
-static volatile uint8_t enc_last = 0;
-static volatile uint16_t ticks = 0;
-static uint16_t ticks_done = 0;
-static const int8_t QUAD[16] = {0, -1, 1, 0, 1, 0, 0, -1, -1, 0, 0, 1, 0, 1, -1, 0};
-
-ISR(PCINT1_vect)
-{
-    uint8_t p = PINC;
-    uint8_t th = (uint8_t)((((p >> ENC_THETA_A_BIT) & 1) << 1) | ((p >> ENC_THETA_B_BIT) & 1));
-    uint8_t al = (uint8_t)((((p >> ENC_ALPHA_A_BIT) & 1) << 1) | ((p >> ENC_ALPHA_B_BIT) & 1));
-    theta_counts += THETA_DIRECTION * QUAD[((enc_last & 3) << 2) | th];
-    alpha_counts += ALPHA_DIRECTION * QUAD[(enc_last & 12) | al];
-    enc_last = (uint8_t)((al << 2) | th);
-}
-
-ISR(TIMER1_COMPA_vect) { ticks++; }
-
-static void motor(float v)
-{
-    float duty = (v < 0 ? -v : v) * PWM_PER_VOLT;
-    digitalWrite(MOTOR_DIR_PIN, v > 0 ? HIGH : LOW);
-    analogWrite(MOTOR_PWM_PIN, duty > 255.0f ? 255 : (int)(duty + 0.5f));
-}
 
 /* The host's bytes into the device, the device's out to the host, as the UART allows. */
 static void link_io(void)
@@ -125,28 +83,12 @@ static void link_io(void)
 
 void setup()
 {
-    pinMode(MOTOR_ENABLE_PIN, OUTPUT);
-    digitalWrite(MOTOR_ENABLE_PIN, LOW);
-    pinMode(MOTOR_PWM_PIN, OUTPUT);
-    pinMode(MOTOR_DIR_PIN, OUTPUT);
-    pinMode(LED_PIN, OUTPUT);
-    analogWrite(MOTOR_PWM_PIN, 0);
+    rig_pins();
     Serial.begin(LINK_BAUD);
     rip_device_init(&dev, &cfg);
     memcpy_P(dev.set, RIP_BOOT_SET, RIP_BOOT_SET_LEN); /* the built-in controller, from flash */
     (void)rip_device_load(&dev, dev.set, RIP_BOOT_SET_LEN); /* refused: INFO says none loaded */
-    DDRC &= (uint8_t)~ENC_MASK;
-    PORTC |= ENC_MASK;
-    PCMSK1 = ENC_MASK;
-    PCICR |= (1 << PCIE1);
-    noInterrupts();
-    TCCR1A = 0;
-    TCCR1B = (uint8_t)((1 << WGM12) | __CS_BITS__); /* CTC, top OCR1A */
-    OCR1A = TIMER1_TOP;
-    TCNT1 = 0;
-    TIMSK1 |= (1 << OCIE1A);
-    interrupts();
-    digitalWrite(MOTOR_ENABLE_PIN, HIGH);
+    rig_start();
 }
 
 void loop()
@@ -222,13 +164,8 @@ def link_sketch_ino(spec: FirmwareSpec, name: str, supply_volts: float | None = 
     if spec.nc > UNO_MAX_NC:
         raise FirmwareError(f"the Uno holds controllers of at most {UNO_MAX_NC} states, not {spec.nc}")
     supply = spec.vmax if supply_volts is None else float(supply_volts)
-    timer = [(p, b) for p, b in ((8, "(1 << CS11)"), (64, "(1 << CS11) | (1 << CS10)"), (256, "(1 << CS12)"))
-             if 16e6 / p * spec.ts <= 65536]  # fmt: skip
-    if not timer:
-        raise FirmwareError(f"the sample period {spec.ts:g} s is too long for Timer1 (at most 1.04 s)")
-    prescale, bits = timer[0]
-    subs = {"__NAME__": name, "__CTRL__": spec.name, "__SUPPLY__": f"{float(supply)!r}f",
-            "__PRESCALE__": str(prescale), "__CS_BITS__": bits, "__BAUD__": str(UNO_BAUD)}  # fmt: skip
+    rig = uno_rig_c(spec.ts, supply, "(RIP_TS_US / 1e6)", "RIP_COUNTS_ALPHA / 2")
+    subs = {"__RIG__": rig, "__NAME__": name, "__CTRL__": spec.name, "__BAUD__": str(UNO_BAUD)}
     text = _TEMPLATE
     for key, value in subs.items():
         text = text.replace(key, value)
