@@ -927,14 +927,15 @@ def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: 
             assert out.returncode == 0 and '"ts_us": 2000' in out.stdout, out.stderr
 
 
-@pytest.mark.parametrize("part_bytes", [64])
-def test_uno_takes_a_controller_while_swinging_up_without_overrun(
-    designs_2ms: Designs, tmp_path: Path, part_bytes: int
-) -> None:
-    """The Uno link sketch in simavr, armed and swinging up (a 1.1 ms step of its 2 ms period):
-    a controller sent in parts of ``part_bytes`` (64 as rip_dash's host sends them, 200 the
-    protocol's most) is acknowledged part by part and committed, and the device keeps running
-    through it: no OVERRUN latched, no overrun counted, the next samples still swinging."""
+def test_uno_takes_a_controller_while_swinging_up(designs_2ms: Designs, tmp_path: Path) -> None:
+    """The Uno link sketch in simavr, armed and swinging up (a 1 ms step of its 2 ms period): a
+    controller sent in 64-byte parts (as rip_dash's host sends them) is acknowledged part by
+    part and committed, and the device keeps running through it: no OVERRUN latched, no overrun
+    counted, the samples after it still swinging. (Before: the commit's CRC and the load at the
+    boundary took 4.9 ms together and the Uno latched OVERRUN. Parts of 128 bytes and more are
+    still lost while swinging up: the step and the serial interrupts leave too little of the
+    period to empty the 64-byte receive buffer.)"""
+    part_bytes = 64
     sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING)
     spec = firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
     elf, runner = uno_link_elf(spec, tmp_path / "uno"), simavr_runner(tmp_path / "runner")

@@ -310,15 +310,8 @@ void rip_device_rx(rip_device_t *d, const uint8_t *bytes, uint32_t n, uint32_t n
 {
     rip_frame_t f;
     uint32_t i;
-    rip_decoder_t *dec = &d->dec;
-    for (i = 0; i < n; i++) {
-        uint8_t b = bytes[i];
-        if (b != 0 && !dec->overflow && dec->len < sizeof dec->buf) {
-            dec->buf[dec->len++] = b; /* the common case, inline: an Uno's serial rate */
-            continue;
-        }
-        if (rip_decoder_byte(dec, b, &f)) rip_frame(d, &f, now_us);
-    }
+    for (i = 0; i < n; i++)
+        if (rip_decoder_byte(&d->dec, bytes[i], &f)) rip_frame(d, &f, now_us);
     d->count.bad_frames = d->dec.bad_frames;
     d->count.crc_errors = d->dec.crc_errors;
 }

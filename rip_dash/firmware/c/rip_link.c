@@ -47,10 +47,12 @@ static const uint16_t rip_crc_table[256] RIP_FLASH = {
     0xef1f, 0xff3e, 0xcf5d, 0xdf7c, 0xaf9b, 0xbfba, 0x8fd9, 0x9ff8,
     0x6e17, 0x7e36, 0x4e55, 0x5e74, 0x2e93, 0x3eb2, 0x0ed1, 0x1ef0};
 
+#define RIP_CRC_BYTE(crc, b) ((uint16_t)((uint16_t)((crc) << 8) ^ RIP_CRC_AT((uint8_t)(((crc) >> 8) ^ (b)))))
+
 uint16_t rip_crc16(const uint8_t *data, uint32_t n, uint16_t crc)
 {
     const uint8_t *end = data + n;
-    while (data != end) crc = (uint16_t)((uint16_t)(crc << 8) ^ RIP_CRC_AT((uint8_t)((crc >> 8) ^ *data++)));
+    while (data != end) crc = RIP_CRC_BYTE(crc, *data++);
     return crc;
 }
 
@@ -115,6 +117,22 @@ uint32_t rip_frame_encode(uint8_t version, uint8_t type, uint16_t seq, uint32_t 
 void rip_decoder_init(rip_decoder_t *dec)
 {
     memset(dec, 0, sizeof *dec);
+    dec->crc = 0xFFFFu;
+}
+
+/* Since the last delimiter: nothing. */
+static void rip_decoder_reset(rip_decoder_t *dec)
+{
+    dec->enc = dec->len = 0;
+    dec->left = dec->zero = 0;
+    dec->crc = 0xFFFFu;
+}
+
+/* One decoded byte; the one two before it goes into the CRC (the last two are the frame's CRC). */
+static void rip_decoder_put(rip_decoder_t *dec, uint8_t b)
+{
+    if (dec->len >= 2u) dec->crc = RIP_CRC_BYTE(dec->crc, dec->buf[dec->len - 2u]);
+    dec->buf[dec->len++] = b;
 }
 
 #ifdef __GNUC__ /* keep rip_decoder_byte's per-byte path small: a frame's work is called */
@@ -122,16 +140,13 @@ __attribute__((noinline))
 #endif
 static int rip_decoder_frame(rip_decoder_t *dec, rip_frame_t *f)
 {
-    /* in place: COBS never writes ahead of what it reads */
-    int32_t n = rip_cobs_decode(dec->buf, dec->len, dec->buf, sizeof dec->buf);
     const uint8_t *raw = dec->buf;
-    uint16_t crc;
-    if (n < (int32_t)RIP_LINK_MIN_FRAME || n > (int32_t)RIP_LINK_MAX_FRAME) {
+    uint16_t n = dec->len;
+    if (dec->left != 0 || n < RIP_LINK_MIN_FRAME || n > RIP_LINK_MAX_FRAME) { /* a block cut short */
         dec->bad_frames++;
         return 0;
     }
-    crc = rip_get_u16(raw + n - 2);
-    if (crc != rip_crc16(raw, (uint32_t)n - 2u, 0xFFFFu)) {
+    if (rip_get_u16(raw + n - 2) != dec->crc) {
         dec->crc_errors++;
         return 0;
     }
@@ -150,12 +165,20 @@ int rip_decoder_byte(rip_decoder_t *dec, uint8_t byte, rip_frame_t *f)
     int ok;
     if (byte != 0) {
         if (dec->overflow) return 0; /* longer than any frame: dropped up to the next 0x00 */
-        if (dec->len >= sizeof dec->buf) {
+        if (dec->enc >= sizeof dec->buf) {
             dec->overflow = 1;
-            dec->len = 0;
+            rip_decoder_reset(dec);
             return 0;
         }
-        dec->buf[dec->len++] = byte;
+        dec->enc++;
+        if (dec->left) { /* a byte of the block */
+            dec->left--;
+            rip_decoder_put(dec, byte);
+        } else { /* a code: the zero the last block owes, then code - 1 bytes */
+            if (dec->zero) rip_decoder_put(dec, 0);
+            dec->left = (uint8_t)(byte - 1u);
+            dec->zero = byte != 255u;
+        }
         return 0;
     }
     if (dec->overflow) {
@@ -163,9 +186,9 @@ int rip_decoder_byte(rip_decoder_t *dec, uint8_t byte, rip_frame_t *f)
         dec->bad_frames++;
         return 0;
     }
-    if (dec->len == 0) return 0; /* back-to-back delimiters: a resync, not a frame */
+    if (dec->enc == 0) return 0; /* back-to-back delimiters: a resync, not a frame */
     ok = rip_decoder_frame(dec, f);
-    dec->len = 0;
+    rip_decoder_reset(dec);
     return ok;
 }
 

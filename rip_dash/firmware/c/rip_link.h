@@ -39,14 +39,20 @@ typedef struct {
     uint32_t n; /* body bytes */
 } rip_frame_t;
 
-/* Frames from a byte stream, one byte at a time; counts what it drops. */
+/* Frames from a byte stream, one byte at a time; counts what it drops. Each byte is un-COBSed
+ * and taken into the CRC as it arrives, so the delimiter costs a compare, not a pass over the
+ * frame (an ATmega328P decodes a 200-byte part beside a 1 ms step, with 64 bytes of UART buffer). */
 typedef struct {
     uint32_t frames;     /* frames with a good CRC (any version) */
     uint32_t bad_frames; /* not COBS, shorter than 10 or longer than 254 bytes */
     uint32_t crc_errors;
-    uint16_t len;
+    uint16_t enc;        /* encoded bytes since the last delimiter */
+    uint16_t len;        /* decoded bytes in buf */
+    uint16_t crc;        /* CRC-16 of buf[0, len - 2): the bytes before the frame's own CRC */
+    uint8_t left;        /* bytes left in the COBS block; 0: the next byte is a code */
+    uint8_t zero;        /* the block ended by a zero (its code < 255): owed before the next */
     uint8_t overflow;
-    uint8_t buf[RIP_LINK_MAX_WIRE - 1]; /* the encoded bytes up to the delimiter, decoded in place */
+    uint8_t buf[RIP_LINK_MAX_WIRE - 1]; /* the frame decoded so far */
 } rip_decoder_t;
 
 void rip_decoder_init(rip_decoder_t *dec);
