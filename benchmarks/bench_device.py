@@ -11,6 +11,9 @@ Prints a Markdown table per part and the figures as JSON on the last line:
   (telemetry only), balancing and swinging up (nc 4), against the generated controller's
   ``rip_step`` on the same plant measured in the same run (the baseline: the cost of the link
   and of the table-driven core is the ratio);
+* a controller sent while swinging up on the Uno's 2 ms set: the cycles of a part's and of the
+  commit's frame and of the sample that applies the set, against the swing-up sample (the
+  baseline, same run);
 * host: microseconds per sample of ``Device.step`` + ``Device.tx`` through ctypes, armed and
   balancing, against the generated controller's ``rip_step`` through ctypes (the baseline),
   in the same run, the median of 5 repeats of 20,000 samples: the emulator's share of a 1 ms
@@ -22,15 +25,19 @@ from __future__ import annotations
 import json
 import math
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/firmware_harness.py
+from firmware_harness import HostController, avr_selftest_run, build_host
 
 from rip_dash.design import design_all
 from rip_dash.design.spec import DesignSpec
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.arduino_link import link_sketch_files
-from rip_dash.firmware.build import HostController, avr_selftest_run, build_host, compile_arduino_sketch
+from rip_dash.firmware.build import compile_arduino_sketch
 from rip_dash.firmware.device import Device, DeviceConfig
 from rip_dash.firmware.device_board import avr_device_run, device_cross
 from rip_dash.firmware.emit_c import c_files
@@ -72,6 +79,39 @@ def _avr_cycles(balance, swing, tmp: Path) -> dict:
             (src / name).write_text(text, encoding="utf-8")
         cyc = avr_selftest_run(src, tmp / f"gen_{label}_run").cycles
         out[label] = int(cyc[:20].max()) if label.endswith("balance") else int(cyc[20:34].max())
+    return out
+
+
+def _avr_commit(uno, tmp: Path) -> dict:
+    """A controller sent while swinging up (the Uno's 2 ms set, parts of 64 and of 200 bytes):
+    the most cycles a received byte took for a part (it completes the frame) and for the commit,
+    and the sample that applies the set, against the swing-up samples around it (the baseline,
+    same run)."""
+    cfg = {"ts_us": 2000, "counts_theta": 4096, "counts_alpha": 4096, "vmax": float(uno.vmax),
+           "theta_limit": 60.0, "watchdog_ms": 60000, "ol_capacity": 32, "max_nc": 4, "fw_major": 1,
+           "fw_minor": 0}  # fmt: skip
+    out = {}
+    for size in (64, 200):
+        seqs = iter(range(1, 1000))
+
+        def f(msg: Msg, tail: bytes = b"", seq=seqs, **kw: int) -> bytes:
+            return encode_frame(Frame(msg, next(seq), 0, pack_body(msg, tail, **kw)))
+
+        data = encode_set(uno)
+        _, crc, _ = set_parts(data)
+        load = [f(Msg.CTRL_BEGIN, total=len(data), crc=crc)]
+        load += [f(Msg.CTRL_PART, data[o : o + size], offset=o) for o in range(0, len(data), size)]
+        script = [(b"", 0, 2048)] * 16 + [(f(Msg.ARM, what=0), 0, 2048)] + [(b"", 0, 2048)] * 8
+        start = len(script)
+        script += [(c, 0, 2048) for c in load] + [(f(Msg.CTRL_COMMIT), 0, 2048)] + [(b"", 0, 2048)] * 8
+        boot = [(f(Msg.HELLO), 0, 2048)] + [(c, 0, 2048) for c in load] + [(f(Msg.CTRL_COMMIT), 0, 2048)]
+        run = avr_device_run(boot + script, cfg, tmp / f"commit{size}")
+        rx, steps = run.rx_cycles[len(boot) :], run.cycles[len(boot) :]
+        commit = start + len(load)
+        out[f"part{size}_rx"] = max(rx[start + 1 : commit])
+        out[f"commit{size}_rx"] = rx[commit]
+        out[f"apply{size}_step"] = steps[commit]
+        out[f"swing{size}_step"] = int(statistics.median(steps[start:commit] + steps[commit + 1 :]))
     return out
 
 
@@ -120,6 +160,7 @@ def main() -> None:
             (sk / name).write_text(text, encoding="utf-8")
         sizes["uno_sketch"] = compile_arduino_sketch(sk, tmp / "uno_build")
         cycles = _avr_cycles(balance, swing, tmp)
+        commit = _avr_commit(uno, tmp)
         host = _host_cost(balance, tmp)
     print("| target | code [B] | rip_device_t [B] |\n|---|---:|---:|")
     for t in ("cm4f", "avr"):
@@ -133,10 +174,17 @@ def main() -> None:
     for label in ("balance", "swing"):
         c, g = cycles[label], cycles[f"generated_{label}"]
         print(f"| {label} (nc 4) | {c} | {c / 16:.0f} | {g} | {c / g:.2f} |")
+    print("\n| a controller sent while swinging up (2 ms, nc 4) | part [cycles] | CTRL_COMMIT [cycles] | "
+          "applying sample [cycles] | swing-up sample (baseline) | applying / baseline |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|")
+    for size in (64, 200):
+        keys = ("part{}_rx", "commit{}_rx", "apply{}_step", "swing{}_step")
+        part, com, app, base = (commit[k.format(size)] for k in keys)
+        print(f"| parts of {size} B | {part} | {com} | {app} | {base} | {app / base:.2f} |")
     print(f"\nhost: Device.step + tx {host['device_us']:.2f} us/sample, generated rip_step through ctypes "
           f"{host['generated_us']:.2f} us (ratio {host['ratio']:.2f}); "
           f"{100 * host['share_of_1ms']:.2f} % of 1 ms")  # fmt: skip
-    print(json.dumps({"sizes": sizes, "avr_cycles": cycles, "host": host}))
+    print(json.dumps({"sizes": sizes, "avr_cycles": cycles, "commit_while_swinging": commit, "host": host}))
 
 
 if __name__ == "__main__":

@@ -21,22 +21,19 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/firmware_harness.py
+from firmware_harness import HostController, avr_selftest_run, build_host
+
 from rip_dash.design import EstimatorSpec, design_all
 from rip_dash.firmware.adapter import firmware_spec
 from rip_dash.firmware.arduino import sketch_ino
-from rip_dash.firmware.build import (
-    HostController,
-    avr_selftest_run,
-    build_host,
-    code_size,
-    compile_arduino_sketch,
-    cross_compile,
-)
+from rip_dash.firmware.build import code_size, compile_arduino_sketch, cross_compile
 from rip_dash.firmware.emit_c import c_files
 from rip_dash.firmware.sil import run_sil
 from rip_dash.params import load_preset

@@ -20,11 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from firmware_harness import HostController, build_host
 
 from rip_dash.design import Designs, EstimatorSpec, design_all
 from rip_dash.design.spec import DesignSpec
 from rip_dash.firmware.adapter import firmware_spec
-from rip_dash.firmware.build import HostController, build_host, compile_arduino_sketch
+from rip_dash.firmware.build import compile_arduino_sketch
 from rip_dash.firmware.device import C_DIR, C_SOURCES, Core, Device, DeviceConfig, DeviceError, device_library
 from rip_dash.firmware.device_board import (
     avr_device_run,

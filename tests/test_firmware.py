@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from firmware_harness import HostController, avr_selftest_run, build_host
 
 from rip_dash.angles import wrap, wrap_array
 from rip_dash.cli import main
@@ -18,14 +19,7 @@ from rip_dash.design import Designs, EstimatorSpec, design_all
 from rip_dash.design.compensator import Compensator, compensator
 from rip_dash.firmware.adapter import SWING_ON_FILTER, compensator_fields, firmware_compensator, firmware_spec
 from rip_dash.firmware.arduino import sketch_ino
-from rip_dash.firmware.build import (
-    HostController,
-    avr_selftest_run,
-    build_host,
-    code_size,
-    compile_arduino_sketch,
-    cross_compile,
-)
+from rip_dash.firmware.build import code_size, compile_arduino_sketch, cross_compile
 from rip_dash.firmware.emit_c import SELFTEST_TOL_F32, c_files, selftest_counts, selftest_expected
 from rip_dash.firmware.reference import MODE_BALANCE, MODE_FAULT, MODE_SWING, Reference, run_reference
 from rip_dash.firmware.sil import run_sil

@@ -16,11 +16,13 @@ tolerance of about 2 %); 1,000,000, 500,000 and 250,000 are exact. Measured on t
 Uno (simavr, tests/test_device.py), its 64-byte serial receive buffer overflows at 1,000,000
 baud on a 200-byte CTRL_PART even when disarmed, and at 500,000 while a swing-up step runs
 (1.2 ms, with the serial interrupts taking their share); at 250,000 the parts arrive disarmed.
-The 500 Hz telemetry (32 bytes a sample) is then 64 % of the line. While swinging up, a 200-byte
-part can still be lost (measured; 48-byte parts arrive), and applying a set at the sample
-boundary on top of a 1.2 ms swing-up step overruns the 2 ms period (measured: the device latches
-OVERRUN and stops, which is safe): on an Uno, load controllers before arming or while balancing
-(a 0.65 ms step). The Uno's USB bridge (ATmega16U2) and pyserial take 250,000 baud.
+The 500 Hz telemetry (32 bytes a sample) is then 64 % of the line. A controller may be sent
+while swinging up in the 64-byte parts rip_dash's host sends (tests/test_device.py: no overrun):
+the set's CRC is kept up as the parts arrive, the commit checks the set in integer work and the
+sample that applies it takes 1.8 ms of cycles instead of 2.6 ms (benchmarks/bench_device.py).
+Parts of 128 bytes and more are still lost while swinging up (measured): the step and the serial
+interrupts leave too little of each period to empty the 64-byte receive buffer as they arrive.
+The Uno's USB bridge (ATmega16U2) and pyserial take 250,000 baud.
 
 Why at least 2 ms: measured in simavr (tests/test_device.py), a balancing step with its
 telemetry takes about 0.65 ms at 16 MHz with 4 states, a swing-up step 1.2 ms, and the serial
