@@ -5,6 +5,7 @@ rule."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import importlib.util
 import math
@@ -16,6 +17,7 @@ import subprocess
 import sys
 import time
 import tty
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -886,17 +888,27 @@ class PtyHost:
         raise AssertionError(f"no such frame within {timeout} s ({len(seen)} frames)")
 
 
-def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: Path) -> None:
-    """The Uno link sketch (Arduino core and all) on a simulated ATmega328P, its UART on a pty:
-    INFO with the built-in controller, a set loaded, armed (swing-up from hanging), the watchdog
-    at 100 ms of device time after the host falls silent, DISARM; ``rig info`` when present."""
+def _uno_spec(designs_2ms: Designs) -> FirmwareSpec:
     sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING)
-    spec = firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
+    return firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
+
+
+@contextlib.contextmanager
+def _uno_on_a_pty(spec: FirmwareSpec, tmp_path: Path) -> Iterator[tuple[str, PtyHost, dict]]:
+    """The Uno link sketch of ``spec`` in simavr: its pty, a host on it and the INFO of its HELLO."""
     elf, runner = uno_link_elf(spec, tmp_path / "uno"), simavr_runner(tmp_path / "runner")
     with simavr_serve(elf, runner) as port:
         h = PtyHost(port)
         h.send(Msg.HELLO)
-        info = h.until(lambda m, f: m is Msg.INFO)[-1][1]
+        yield port, h, h.until(lambda m, f: m is Msg.INFO)[-1][1]
+
+
+def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: Path) -> None:
+    """The Uno link sketch (Arduino core and all) on a simulated ATmega328P, its UART on a pty:
+    INFO with the built-in controller, a set loaded, armed (swing-up from hanging), the watchdog
+    at 100 ms of device time after the host falls silent, DISARM; ``rig info`` when present."""
+    spec = _uno_spec(designs_2ms)
+    with _uno_on_a_pty(spec, tmp_path) as (port, h, info):
         assert (info["ts_us"], info["flags"], info["max_nc"], info["ol_capacity"]) == (2000, 1, 4, 32)
         total, crc, parts = set_parts(encode_set(spec))
         h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
@@ -936,14 +948,8 @@ def test_uno_takes_a_controller_while_swinging_up(designs_2ms: Designs, tmp_path
     boundary took 4.9 ms together and the Uno latched OVERRUN. Parts of 128 bytes and more are
     still lost while swinging up: the step and the serial interrupts leave too little of the
     period to empty the 64-byte receive buffer.)"""
-    part_bytes = 64
-    sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING)
-    spec = firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
-    elf, runner = uno_link_elf(spec, tmp_path / "uno"), simavr_runner(tmp_path / "runner")
-    with simavr_serve(elf, runner) as port:
-        h = PtyHost(port)
-        h.send(Msg.HELLO)
-        h.until(lambda m, f: m is Msg.INFO)
+    part_bytes, spec = 64, _uno_spec(designs_2ms)
+    with _uno_on_a_pty(spec, tmp_path) as (_, h, _):
         for _ in range(20):  # at rest for 16 samples, then armed with the built-in controller
             h.until(lambda m, f: m is Msg.TELEMETRY)
         arm = h.send(Msg.ARM, what=0)
