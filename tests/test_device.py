@@ -433,6 +433,32 @@ def test_set_crc_length_size_and_malformed_refused(swing: FirmwareSpec) -> None:
     assert not h.dev.loaded and h.dev.counters.naks == 11
 
 
+@pytest.mark.parametrize(
+    ("writes", "answer"),
+    [
+        ([(0, 64), (0, 64), (64, 264), (264, None)], "ACK"),  # a part sent again: the same bytes
+        ([(0, 100), (50, 200), (200, None)], "ACK"),  # parts overlapping what came
+        ([(0, -64), (0, 64), (64, 264), (264, None)], "ACK"),  # a wrong part written again right
+        ([(0, 200), (200, None), (10, -20)], "SET_CRC"),  # right, then bytes inside changed
+    ],
+)
+def test_set_crc_follows_parts_written_again(swing: FirmwareSpec, writes: list, answer: str) -> None:
+    """The device keeps the set's CRC up as the parts arrive (CTRL_COMMIT takes none): a part
+    written again over bytes already received, the same or other bytes, gives the answer the
+    CRC of the whole set would. ``(offset, end)``; a negative end: those bytes, flipped."""
+    h, data = Host(), encode_set(swing)
+    h.send(Msg.CTRL_BEGIN, total=len(data), crc=crc16(data))
+    for off, end in writes:
+        part = data[off : None if end is None else abs(end)]
+        flipped = end is not None and end < 0
+        h.send(Msg.CTRL_PART, bytes(b ^ 0x5A for b in part) if flipped else part, offset=off)
+    h.send(Msg.CTRL_COMMIT)
+    h.step()
+    got = h.answers()
+    assert [a[0] for a in got[:-1]] == ["ACK"] * (len(writes) + 1) and got[-1][0] == answer
+    assert h.dev.loaded == (answer == "ACK")
+
+
 def dataclasses_replace_cfg(cfg: DeviceConfig, **change: object) -> DeviceConfig:
     return DeviceConfig(**{**{f: getattr(cfg, f) for f in cfg.__dataclass_fields__}, **change})
 
