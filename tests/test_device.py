@@ -971,7 +971,7 @@ def test_uno_takes_a_controller_while_swinging_up(designs_2ms: Designs, tmp_path
     controller sent in 64-byte parts (as rip_dash's host sends them) is acknowledged part by
     part and committed, and the device keeps running through it: no OVERRUN latched, no overrun
     counted, the samples after it still swinging. (Before: the commit's CRC and the load at the
-    boundary took 4.9 ms together and the Uno latched OVERRUN. Parts of 128 bytes and more are
+    boundary took 4.8 ms together and the Uno latched OVERRUN. Parts of 128 bytes and more are
     still lost while swinging up: the step and the serial interrupts leave too little of the
     period to empty the 64-byte receive buffer.)"""
     part_bytes, spec = 64, _uno_spec(designs_2ms)

@@ -19,7 +19,7 @@ baud on a 200-byte CTRL_PART even when disarmed, and at 500,000 while a swing-up
 The 500 Hz telemetry (32 bytes a sample) is then 64 % of the line. A controller may be sent
 while swinging up in the 64-byte parts rip_dash's host sends (tests/test_device.py: no overrun):
 the set's CRC is kept up as the parts arrive, the commit checks the set in integer work and the
-sample that applies it takes 1.8 ms of cycles instead of 2.6 ms (benchmarks/bench_device.py).
+sample that applies it takes 1.6 ms of cycles instead of 2.5 ms (benchmarks/bench_device.py).
 Parts of 128 bytes and more are still lost while swinging up (measured): the step and the serial
 interrupts leave too little of each period to empty the 64-byte receive buffer as they arrive.
 The Uno's USB bridge (ATmega16U2) and pyserial take 250,000 baud.
