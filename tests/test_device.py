@@ -5,6 +5,7 @@ rule."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import importlib.util
 import math
@@ -16,15 +17,17 @@ import subprocess
 import sys
 import time
 import tty
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from firmware_harness import HostController, build_host
 
 from rip_dash.design import Designs, EstimatorSpec, design_all
 from rip_dash.design.spec import DesignSpec
 from rip_dash.firmware.adapter import firmware_spec
-from rip_dash.firmware.build import HostController, build_host, compile_arduino_sketch
+from rip_dash.firmware.build import compile_arduino_sketch
 from rip_dash.firmware.device import C_DIR, C_SOURCES, Core, Device, DeviceConfig, DeviceError, device_library
 from rip_dash.firmware.device_board import (
     avr_device_run,
@@ -428,6 +431,32 @@ def test_set_crc_length_size_and_malformed_refused(swing: FirmwareSpec) -> None:
     wide[16:20] = struct.pack("<f", 1.0)  # catch_enter > catch_exit
     assert h.load(bytes(wide))[-1][0] == "SET_BAD"
     assert not h.dev.loaded and h.dev.counters.naks == 11
+
+
+@pytest.mark.parametrize(
+    ("writes", "answer"),
+    [
+        ([(0, 64), (0, 64), (64, 264), (264, None)], "ACK"),  # a part sent again: the same bytes
+        ([(0, 100), (50, 200), (200, None)], "ACK"),  # parts overlapping what came
+        ([(0, -64), (0, 64), (64, 264), (264, None)], "ACK"),  # a wrong part written again right
+        ([(0, 200), (200, None), (10, -20)], "SET_CRC"),  # right, then bytes inside changed
+    ],
+)
+def test_set_crc_follows_parts_written_again(swing: FirmwareSpec, writes: list, answer: str) -> None:
+    """The device keeps the set's CRC up as the parts arrive (CTRL_COMMIT takes none): a part
+    written again over bytes already received, the same or other bytes, gives the answer the
+    CRC of the whole set would. ``(offset, end)``; a negative end: those bytes, flipped."""
+    h, data = Host(), encode_set(swing)
+    h.send(Msg.CTRL_BEGIN, total=len(data), crc=crc16(data))
+    for off, end in writes:
+        part = data[off : None if end is None else abs(end)]
+        flipped = end is not None and end < 0
+        h.send(Msg.CTRL_PART, bytes(b ^ 0x5A for b in part) if flipped else part, offset=off)
+    h.send(Msg.CTRL_COMMIT)
+    h.step()
+    got = h.answers()
+    assert [a[0] for a in got[:-1]] == ["ACK"] * (len(writes) + 1) and got[-1][0] == answer
+    assert h.dev.loaded == (answer == "ACK")
 
 
 def dataclasses_replace_cfg(cfg: DeviceConfig, **change: object) -> DeviceConfig:
@@ -885,17 +914,27 @@ class PtyHost:
         raise AssertionError(f"no such frame within {timeout} s ({len(seen)} frames)")
 
 
-def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: Path) -> None:
-    """The Uno link sketch (Arduino core and all) on a simulated ATmega328P, its UART on a pty:
-    INFO with the built-in controller, a set loaded, armed (swing-up from hanging), the watchdog
-    at 100 ms of device time after the host falls silent, DISARM; ``rig info`` when present."""
+def _uno_spec(designs_2ms: Designs) -> FirmwareSpec:
     sim = SimSpec(controller="lqr", quantize=True, swingup=True, x0=HANGING)
-    spec = firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
+    return firmware_spec(designs_2ms, sim, "lqr", theta_limit_deg=3600.0)
+
+
+@contextlib.contextmanager
+def _uno_on_a_pty(spec: FirmwareSpec, tmp_path: Path) -> Iterator[tuple[str, PtyHost, dict]]:
+    """The Uno link sketch of ``spec`` in simavr: its pty, a host on it and the INFO of its HELLO."""
     elf, runner = uno_link_elf(spec, tmp_path / "uno"), simavr_runner(tmp_path / "runner")
     with simavr_serve(elf, runner) as port:
         h = PtyHost(port)
         h.send(Msg.HELLO)
-        info = h.until(lambda m, f: m is Msg.INFO)[-1][1]
+        yield port, h, h.until(lambda m, f: m is Msg.INFO)[-1][1]
+
+
+def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: Path) -> None:
+    """The Uno link sketch (Arduino core and all) on a simulated ATmega328P, its UART on a pty:
+    INFO with the built-in controller, a set loaded, armed (swing-up from hanging), the watchdog
+    at 100 ms of device time after the host falls silent, DISARM; ``rig info`` when present."""
+    spec = _uno_spec(designs_2ms)
+    with _uno_on_a_pty(spec, tmp_path) as (port, h, info):
         assert (info["ts_us"], info["flags"], info["max_nc"], info["ol_capacity"]) == (2000, 1, 4, 32)
         total, crc, parts = set_parts(encode_set(spec))
         h.send(Msg.CTRL_BEGIN, total=total, crc=crc)
@@ -925,3 +964,46 @@ def test_uno_link_firmware_in_simavr_over_a_pty(designs_2ms: Designs, tmp_path: 
             env = {**os.environ, "PYTHONPATH": str(ROOT)}
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
             assert out.returncode == 0 and '"ts_us": 2000' in out.stdout, out.stderr
+
+
+def test_uno_takes_a_controller_while_swinging_up(designs_2ms: Designs, tmp_path: Path) -> None:
+    """The Uno link sketch in simavr, armed and swinging up (a 1 ms step of its 2 ms period): a
+    controller sent in 64-byte parts (as rip_dash's host sends them) is acknowledged part by
+    part and committed, and the device keeps running through it: no OVERRUN latched, no overrun
+    counted, the samples after it still swinging. (Before: the commit's CRC and the load at the
+    boundary took 4.8 ms together and the Uno latched OVERRUN. Parts of 128 bytes and more are
+    still lost while swinging up: the step and the serial interrupts leave too little of the
+    period to empty the 64-byte receive buffer.)"""
+    part_bytes, spec = 64, _uno_spec(designs_2ms)
+    with _uno_on_a_pty(spec, tmp_path) as (_, h, _):
+        for _ in range(20):  # at rest for 16 samples, then armed with the built-in controller
+            h.until(lambda m, f: m is Msg.TELEMETRY)
+        arm = h.send(Msg.ARM, what=0)
+        assert h.until(lambda m, f: m in (Msg.ACK, Msg.NAK) and f["of_seq"] == arm)[-1][0] is Msg.ACK
+        h.until(lambda m, f: m is Msg.TELEMETRY and f["mode"] == LinkMode.SWING and f["volts"] != 0,
+                heartbeat=True)  # fmt: skip
+        data, seen = encode_set(spec), []
+
+        def answered(seq: int) -> None:
+            seen.extend(h.until(lambda m, f: m in (Msg.ACK, Msg.NAK) and f["of_seq"] == seq, heartbeat=True))
+
+        answered(h.send(Msg.CTRL_BEGIN, total=len(data), crc=crc16(data)))
+        for off in range(0, len(data), part_bytes):
+            answered(h.send(Msg.CTRL_PART, data[off : off + part_bytes], offset=off))
+        answered(h.send(Msg.CTRL_COMMIT))
+        t_commit = seen[-1][2].t_us
+        answers = [(m, f["of_seq"]) for m, f, _ in seen if m in (Msg.ACK, Msg.NAK)]
+        assert all(m is Msg.ACK for m, _ in answers), answers
+        tail = []
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and len(tail) < 50:
+            tail += [f for m, f, fr in h.until(lambda m, f: m is Msg.TELEMETRY, heartbeat=True)
+                     if m is Msg.TELEMETRY and fr.t_us > t_commit]  # fmt: skip
+        tel = [f for m, f, fr in seen if m is Msg.TELEMETRY] + tail
+        assert len(tail) >= 50
+        assert all(f["faults"] == 0 and f["overruns"] == 0 for f in tel), [
+            (f["faults"], f["overruns"]) for f in tel if f["faults"] or f["overruns"]
+        ][:5]
+        assert tail[-1]["mode"] == LinkMode.SWING and tail[-1]["volts"] != 0.0
+        assert h.dec.crc_errors == 0 and h.dec.bad_frames == 0
+        os.close(h.fd)
