@@ -1,10 +1,8 @@
 """The host's side of the rig link: :class:`RigLink` talks to one device (docs/protocol.md).
 
-A :class:`RigLink` opens a serial port with pyserial (a device path, a pty, ``socket://H:P`` or
-``tcp://H:P``, which it reads as ``socket://H:P``), starts a reader thread that decodes every
-frame, and a heartbeat thread that sends ``HEARTBEAT`` every 20 ms while the port is open (the
-device's watchdog latches a fault after ``watchdog_ms`` of silence, 100 ms by default). It says
-``HELLO`` and keeps the device's ``INFO`` as :attr:`RigLink.info`.
+A :class:`RigLink` is the session: it owns a :class:`~rip_dash.link.transport.Transport` (the
+port, its reader and heartbeat threads, the frames, their seqs, the ACK waits, the counts and
+the reconnects), says ``HELLO`` and keeps the device's ``INFO`` as :attr:`RigLink.info`.
 
 Commands (:meth:`~RigLink.arm`, :meth:`~RigLink.send_controller`, ...) wait for the device's
 ``ACK`` or ``NAK`` (``timeout``, 2 s by default) and raise :class:`LinkError` with one line in
@@ -14,39 +12,23 @@ each one on the reader thread, :meth:`~RigLink.recorder` collects them into arra
 :class:`rip_dash.recording.Recording`.
 
 If the port goes away (the device was unplugged, the emulator's TCP connection dropped), the
-reader reopens it every 0.2 s until :meth:`~RigLink.close`, then says ``HELLO`` again. It never
-re-arms: the device comes back in whatever mode it is in (``OFF``, or ``FAULT`` after its
-watchdog fired), and arming stays the user's explicit command.
+transport reopens it every 0.2 s until :meth:`~RigLink.close`, then the session says ``HELLO``
+again. It never re-arms: the device comes back in whatever mode it is in (``OFF``, or ``FAULT``
+after its watchdog fired), and arming stays the user's explicit command.
 """
 
 from __future__ import annotations
 
 import math
-import select
-import socket
 import threading
 import time
-from collections import OrderedDict, deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from rip_dash.link.controller_set import encode_set
-from rip_dash.link.protocol import (
-    VERSION,
-    Fault,
-    Frame,
-    FrameDecoder,
-    LinkMode,
-    Msg,
-    Nak,
-    ProtocolError,
-    crc16,
-    encode_frame,
-    pack_body,
-    unpack_body,
-)
+from rip_dash.link.protocol import Fault, Frame, LinkMode, Msg, Nak, ProtocolError, crc16, pack_body
 from rip_dash.link.readings import (
     NAK_WORDS,
     DeviceInfo,
@@ -57,9 +39,13 @@ from rip_dash.link.readings import (
     serial_url,
 )
 from rip_dash.link.recorder import Recorder
+from rip_dash.link.transport import HEARTBEAT_S, REOPEN_S, RESEND_S, Transport, Waiter
 
 __all__ = [
+    "HEARTBEAT_S",
     "NAK_WORDS",
+    "REOPEN_S",
+    "RESEND_S",
     "DeviceInfo",
     "LinkError",
     "LinkRefused",
@@ -67,16 +53,10 @@ __all__ = [
     "Recorder",
     "RigLink",
     "Telemetry",
+    "Transport",
     "serial_url",
 ]
 
-#: How often the host sends HEARTBEAT [s] (docs/protocol.md: at least every 20 ms).
-HEARTBEAT_S = 0.02
-#: How often a lost port is tried again [s].
-REOPEN_S = 0.2
-#: How long an idempotent command waits for its answer before it is sent again [s] (an answer
-#: takes about a millisecond, a commit's up to one sample period).
-RESEND_S = 0.05
 #: Bytes of the controller set per CTRL_PART (the protocol allows 1 to 200). Smaller than the
 #: most, so a part gets through a noisy line: with 1 % of bytes flipped a 200-byte part and its
 #: ACK arrive intact 1 time in 9, a 64-byte one 2 times in 5 (measured: 200 failed within 2 s).
@@ -89,48 +69,8 @@ OL_CHUNK = 24
 OL_RESEND_S = 0.01
 
 
-class _Waiter:
-    """One answer awaited by a caller: an ACK or NAK to a seq, or INFO."""
-
-    __slots__ = ("answer", "error", "event", "telemetry_count")
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.answer: tuple[Msg, dict[str, Any]] | None = None
-        self.error: LinkError | None = None
-        self.telemetry_count = 0
-
-    def resolve(self, answer: tuple[Msg, dict[str, Any]] | None, error: LinkError | None = None) -> None:
-        self.answer, self.error = answer, error
-        self.event.set()
-
-
-def _read_some(ser: Any) -> bytes:
-    """The bytes that arrived, waiting up to 50 ms for the first (the port is non-blocking).
-
-    ``ser.read(ser.in_waiting or 1)`` reads one byte at a time from a ``socket://`` port
-    (pyserial's ``in_waiting`` there is 0 or 1), too slow for 32 kB/s of telemetry; a blocking
-    ``read(n)`` waits for all ``n`` bytes or the timeout. So: select on the port, then read all.
-    """
-    ready, _, _ = select.select([ser.fileno()], [], [], 0.05)
-    return ser.read(1 << 16) if ready else b""
-
-
-def _no_delay(ser: Any) -> None:
-    """TCP_NODELAY on a ``socket://`` port: without it Nagle's algorithm holds each small frame
-    for the peer's delayed ACK (measured: a 40 ms round trip instead of 1 ms, and heartbeats late
-    enough to trip a 100 ms watchdog). pyserial keeps the socket as ``_socket`` and sets nothing."""
-    sock = getattr(ser, "_socket", None)
-    if isinstance(sock, socket.socket):
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 class RigLink:
-    """A connection to one rig (docs/protocol.md): reader, heartbeat, commands, telemetry.
+    """A session with one rig (docs/protocol.md): hello, commands, telemetry, over a transport.
 
     Parameters
     ----------
@@ -160,173 +100,45 @@ class RigLink:
         self.port = str(port)
         self.timeout = float(timeout)
         self.baudrate = int(baudrate)
-        self._url = serial_url(port)
-        self._wlock = threading.Lock()  # the port's writes and the host's seq
         self._cond = threading.Condition()  # telemetry arrivals
-        self._closed = threading.Event()
-        self._connected = threading.Event()
-        self._seq = 0
-        self._pending: dict[int, _Waiter] = {}
-        self._info_waiters: list[_Waiter] = []
-        self._sent: OrderedDict[int, float] = OrderedDict()  # host seq -> perf_counter when sent
-        self._rtt: deque[float] = deque(maxlen=20000)
-        self._arrivals: deque[float] = deque(maxlen=5000)
         self._subs: list[Callable[[Telemetry], None]] = []
         self._latest: Telemetry | None = None
         self._telemetry = 0
-        self._reconnects = 0
         self._callback_errors = 0
-        self._peer_version: int | None = None
-        self._old = FrameDecoder()  # the counts of earlier connections' decoders
-        self._decoder = FrameDecoder()
-        self._clock = (0, 0)  # (last t_us, wraps) of the device's clock
+        self._clock = (0, 0)  # (last t_us, wraps) of the device's clock on this connection
         self.info: DeviceInfo | None = None
-        self._ser = self._open()
-        self._connected.set()
-        self._reader = threading.Thread(target=self._read_loop, name=f"riglink-read {port}", daemon=True)
-        self._beater = threading.Thread(target=self._beat_loop, name=f"riglink-beat {port}", daemon=True)
-        self._reader.start()
-        self._beater.start()
+        self._transport = Transport(
+            port,
+            timeout=self.timeout,
+            baudrate=self.baudrate,
+            on_message=self._on_message,
+            on_reconnect=self._on_reconnect,
+        )
+        self._transport.start()
         try:
             self.info = self.hello()
         except BaseException:
             self.close()
             raise
 
-    # --- the port -------------------------------------------------------------------------------
-
-    def _open(self) -> Any:
-        import serial
-
-        try:
-            ser = serial.serial_for_url(
-                self._url, baudrate=self.baudrate, timeout=0, write_timeout=self.timeout
-            )
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise LinkError(f"cannot open the rig's port {self.port}: {_one_line(exc)}") from None
-        _no_delay(ser)
-        return ser
-
-    def _write(self, msg: Msg, body: bytes = b"", waiter: _Waiter | None = None) -> int:
-        """Send one frame; register ``waiter`` for its answer first. Returns its seq."""
-        with self._wlock:
-            seq = self._seq
-            self._seq = (seq + 1) & 0xFFFF
-            t_us = int(time.monotonic() * 1e6) & 0xFFFFFFFF
-            data = encode_frame(Frame(int(msg), seq, t_us, body))
-            if waiter is not None:
-                self._pending[seq] = waiter
-            self._sent[seq] = time.perf_counter()
-            while len(self._sent) > 1024:
-                self._sent.popitem(last=False)
-            try:
-                self._ser.write(data)
-            except Exception as exc:  # pyserial raises several types on a lost port
-                self._pending.pop(seq, None)
-                raise LinkError(f"the link to {self.port} is down: {_one_line(exc)}") from None
-        return seq
-
-    def _read_loop(self) -> None:
-        while not self._closed.is_set():
-            ser = self._ser
-            try:
-                data = _read_some(ser)
-            except Exception:  # a lost port: SerialException, OSError, TypeError
-                if self._closed.is_set():
-                    return
-                self._lost()
-                continue
-            if data:
-                now = time.perf_counter()
-                for frame in self._decoder.feed(data):
-                    self._dispatch(frame, now)
-
-    def _lost(self) -> None:
-        """The port went away: fail what waits, reopen it until closed, say HELLO again."""
-        self._connected.clear()
-        self._fail_all(LinkError(f"the link to {self.port} was lost"))
-        try:
-            self._ser.close()
-        except Exception:  # closing a dead port may raise anything
-            pass
-        while not self._closed.wait(REOPEN_S):
-            try:
-                ser = self._open()
-            except LinkError:
-                continue
-            self._accumulate_counts()
-            self._ser = ser
-            self._reconnects += 1
-            self._connected.set()
-            try:
-                self._write(Msg.HELLO)  # INFO updates self.info; nothing re-arms
-            except LinkError:
-                continue
-            return
-
-    def _accumulate_counts(self) -> None:
-        old, dec = self._old, self._decoder
-        for name in ("bad_frames", "crc_errors", "version_errors", "lost", "frames"):
-            setattr(old, name, getattr(old, name) + getattr(dec, name))
-        self._decoder = FrameDecoder()
-        self._clock = (0, 0)
-
-    def _fail_all(self, error: LinkError) -> None:
-        with self._wlock:
-            waiters = [*self._pending.values(), *self._info_waiters]
-            self._pending.clear()
-            self._info_waiters.clear()
-        for w in waiters:
-            w.resolve(None, error)
-
-    def _beat_loop(self) -> None:
-        next_beat = time.monotonic()
-        while True:
-            next_beat += HEARTBEAT_S
-            now = time.monotonic()
-            if next_beat < now:  # late (a busy machine): beat now, and keep the rhythm from here
-                next_beat = now
-            if self._closed.wait(next_beat - now):
-                return
-            if self._connected.is_set():
-                try:
-                    self._write(Msg.HEARTBEAT)
-                except LinkError:
-                    pass  # the reader notices the lost port and reopens it
+    @property
+    def transport(self) -> Transport:
+        """The :class:`~rip_dash.link.transport.Transport` this session talks through."""
+        return self._transport
 
     # --- what arrives ---------------------------------------------------------------------------
 
-    def _dispatch(self, frame: Frame, now: float) -> None:
-        if frame.version != VERSION:
-            self._peer_version = frame.version
-            self._fail_all(self._version_error())
-            return
-        try:
-            msg, fields, _ = unpack_body(frame)
-        except ProtocolError:
-            return  # an unknown type or length from the device: counted by nobody, acted on never
+    def _on_message(self, msg: Msg, fields: dict[str, Any], frame: Frame, now: float) -> None:
         if msg is Msg.TELEMETRY:
             self._on_telemetry(frame, fields, now)
         elif msg is Msg.INFO:
-            fields.pop("reserved")
-            info = DeviceInfo(**fields)
-            self.info = info
-            with self._wlock:
-                waiters, self._info_waiters = self._info_waiters, []
-            for w in waiters:
-                w.resolve((msg, fields))
-        elif msg in (Msg.ACK, Msg.NAK):
-            with self._wlock:
-                w = self._pending.pop(fields["of_seq"], None)
-            if w is not None:
-                w.telemetry_count = self._telemetry
-                w.resolve((msg, fields))
+            self.info = DeviceInfo(**{k: v for k, v in fields.items() if k != "reserved"})
 
-    def _version_error(self) -> LinkError:
-        return LinkError(
-            f"version mismatch: the device at {self.port} speaks protocol version {self._peer_version}, "
-            f"rip_dash speaks version {VERSION} (update the firmware or rip_dash)"
-        )
+    def _on_reconnect(self) -> None:
+        """The transport reopened a lost port: a new device clock; HELLO (INFO updates
+        :attr:`info`; nothing re-arms)."""
+        self._clock = (0, 0)
+        self._transport.send(Msg.HELLO)
 
     def _device_time(self, t_us: int) -> float:
         last, wraps = self._clock
@@ -353,13 +165,6 @@ class RigLink:
             seq=frame.seq,
             received=now,
         )
-        last = self._latest
-        if last is None or last.ack_seq != tel.ack_seq:
-            sent = self._sent.get(tel.ack_seq)
-            if sent is not None:
-                self._rtt.append(now - sent)
-                self._sent.pop(tel.ack_seq, None)
-        self._arrivals.append(now)
         with self._cond:
             self._latest = tel
             self._telemetry += 1
@@ -372,42 +177,6 @@ class RigLink:
 
     # --- requests -------------------------------------------------------------------------------
 
-    def _wait(
-        self,
-        waiter: _Waiter,
-        what: str,
-        resend: Callable[[], object] | None = None,
-        every: float = RESEND_S,
-    ) -> tuple[Msg, dict[str, Any]]:
-        """The answer ``waiter`` gets within the timeout; ``resend`` is called every ``every``
-        seconds of silence (a lost frame or a lost answer on a noisy line)."""
-        end = time.monotonic() + self.timeout
-        while not waiter.event.is_set():
-            left = end - time.monotonic()
-            if left <= 0:
-                break
-            if waiter.event.wait(min(left, every) if resend is not None else left):
-                break
-            if resend is not None and end - time.monotonic() > 0 and not self._closed.is_set():
-                try:
-                    resend()
-                except LinkError:
-                    pass  # the port is being reopened: the next try or the timeout tells
-        with self._wlock:  # the seqs it was sent under, answered or not
-            for key, w in list(self._pending.items()):
-                if w is waiter:
-                    del self._pending[key]
-            if waiter in self._info_waiters:
-                self._info_waiters.remove(waiter)
-        if not waiter.event.is_set():
-            if self._peer_version is not None:
-                raise self._version_error()
-            raise LinkError(f"no answer from the rig at {self.port} within {self.timeout:g} s to {what}")
-        if waiter.error is not None:
-            raise waiter.error
-        assert waiter.answer is not None
-        return waiter.answer
-
     def _request(
         self,
         msg: Msg,
@@ -417,7 +186,7 @@ class RigLink:
         resend: bool = False,
         done_if: int = 0,
         every: float = RESEND_S,
-    ) -> _Waiter:
+    ) -> Waiter:
         """Send ``msg``, wait for ACK; LinkError on a NAK (its reason in words) or silence.
 
         ``resend``: sent again (a new seq, the same waiter) every :data:`RESEND_S` without an
@@ -426,12 +195,13 @@ class RigLink:
         copy arrived and its ACK was lost: ``ARMED`` for ARM, ``SET_BAD`` for CTRL_COMMIT (the
         device takes one commit per set), so those two can be repeated too.
         """
-        if self._closed.is_set():
+        link = self._transport
+        if link.closed:
             raise LinkError(f"the link to {self.port} is closed")
-        waiter = _Waiter()
-        sent = [self._write(msg, body, waiter)]
-        again = (lambda: sent.append(self._write(msg, body, waiter))) if resend else None
-        answer, fields = self._wait(waiter, what or msg.name, again, every)
+        waiter = Waiter()
+        sent = [link.send(msg, body, waiter)]
+        again = (lambda: sent.append(link.send(msg, body, waiter))) if resend else None
+        answer, fields = link.wait(waiter, what or msg.name, again, every)
         if answer is Msg.NAK:
             reason = fields["reason"]
             if done_if and reason == done_if and fields["of_seq"] != sent[0]:
@@ -443,11 +213,10 @@ class RigLink:
     def hello(self) -> DeviceInfo:
         """Say ``HELLO`` (again every :data:`RESEND_S` until INFO comes, up to the timeout); the
         device's :class:`DeviceInfo` (also kept as :attr:`info`)."""
-        waiter = _Waiter()
-        with self._wlock:
-            self._info_waiters.append(waiter)
-        self._write(Msg.HELLO)
-        self._wait(waiter, "HELLO", lambda: self._write(Msg.HELLO))
+        link = self._transport
+        waiter = link.expect(Msg.INFO)
+        link.send(Msg.HELLO)
+        link.wait(waiter, "HELLO", lambda: link.send(Msg.HELLO))
         assert self.info is not None
         return self.info
 
@@ -459,7 +228,7 @@ class RigLink:
         """Play the open-loop buffer (see :meth:`play_open_loop`). LinkError if refused."""
         self._arm_open_loop()
 
-    def _arm_open_loop(self) -> _Waiter:
+    def _arm_open_loop(self) -> Waiter:
         body = pack_body(Msg.ARM, what=1)
         return self._request(Msg.ARM, body, "to arm open loop", resend=True, done_if=Nak.ARMED)
 
@@ -551,11 +320,11 @@ class RigLink:
     @property
     def connected(self) -> bool:
         """Whether the port is open (False while a lost port is being reopened)."""
-        return self._connected.is_set() and not self._closed.is_set()
+        return self._transport.connected
 
     def wait_connected(self, timeout: float) -> bool:
         """Wait up to ``timeout`` [s] for the port to be open; whether it is."""
-        return self._connected.wait(timeout) and not self._closed.is_set()
+        return self._transport.wait_connected(timeout)
 
     def wait_telemetry(self, after: int | None = None, timeout: float | None = None) -> Telemetry:
         """The first telemetry after the ``after``-th one (default: the next one from now).
@@ -597,33 +366,17 @@ class RigLink:
     @property
     def stats(self) -> LinkStats:
         """The link's counters now (:class:`LinkStats`)."""
-        dec, old = self._decoder, self._old
-        now = time.perf_counter()
-        recent = sum(1 for t in list(self._arrivals) if now - t <= 1.0)
-        rtt = np.array(self._rtt, dtype=float)
-        p50, p99 = np.percentile(rtt, [50, 99]) if rtt.size else (math.nan, math.nan)
         last = self._latest
         return LinkStats(
-            frames_per_s=float(recent),
-            frames=dec.frames + old.frames,
             telemetry=self._telemetry,
-            crc_errors=dec.crc_errors + old.crc_errors,
-            bad_frames=dec.bad_frames + old.bad_frames,
-            version_errors=dec.version_errors + old.version_errors,
-            lost=dec.lost + old.lost,
             overruns=last.overruns if last is not None else 0,
-            rtt_p50=float(p50),
-            rtt_p99=float(p99),
-            rtt_count=int(rtt.size),
-            reconnects=self._reconnects,
             callback_errors=self._callback_errors,
+            **self._transport.counts(),
         )
 
     def rtt_samples(self, clear: bool = False) -> list[float]:
         """The round trips measured [s] (the last 20,000), oldest first; ``clear`` removes them."""
-        rtt = self._rtt
-        out = [rtt.popleft() for _ in range(len(rtt))] if clear else list(rtt)
-        return out
+        return self._transport.rtt_samples(clear)
 
     def recorder(self) -> Recorder:
         """A :class:`Recorder` collecting telemetry from now on (stop it, or use ``with``)."""
@@ -706,17 +459,7 @@ class RigLink:
 
     def close(self) -> None:
         """Stop the threads and close the port (heartbeats stop: an armed device will fault)."""
-        if self._closed.is_set():
-            return
-        self._closed.set()
-        self._fail_all(LinkError(f"the link to {self.port} is closed"))
-        for thread in (self._beater, self._reader):
-            if thread.is_alive() and thread is not threading.current_thread():
-                thread.join(timeout=1.0)
-        try:
-            self._ser.close()
-        except Exception:  # the same
-            pass
+        self._transport.close()
 
     def __enter__(self) -> RigLink:
         return self
