@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import math
 import threading
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
@@ -36,30 +35,26 @@ from typing import Any
 import numpy as np
 import viser
 
-from rip_dash.angles import wrap_array
 from rip_dash.controllers import LABELS
 from rip_dash.errors import RipDashError
 from rip_dash.link.protocol import LinkMode
-from rip_dash.recording import MIN_ROWS, Recording
+from rip_dash.recording import Recording
 from rip_dash.ui.live import live_plots as lp
 from rip_dash.ui.live import texts as tx
 from rip_dash.ui.live.experiment import EXPERIMENTS, ExperimentJob, experiment_volts
 from rip_dash.ui.live.feed import Sample
 from rip_dash.ui.live.hub import HUB, LiveError, RigHub, Seat, SharedRig
-from rip_dash.ui.live.twin import CHANGE_WINDOW, RigDesign, rig_design, simulate_change
+from rip_dash.ui.live.refresh import REFRESH, GainChange, LiveRefresh
+from rip_dash.ui.live.twin import CHANGE_WINDOW, RigDesign, rig_design
 from rip_dash.ui.results.results_view import SentCache
 from rip_dash.ui.rig.rig_texts import escape
 
-__all__ = ["SENDABLE", "GainChange", "LiveLink", "LiveView", "recording_csv", "stop_button"]
+__all__ = ["REFRESH", "SENDABLE", "GainChange", "LiveLink", "LiveView", "recording_csv", "stop_button"]
 
 log = logging.getLogger("rip_dash.ui")
 
 #: Controllers the tab can send, as shown -> id.
 SENDABLE: dict[str, str] = {LABELS.get(k, k.upper()): k for k in ("lqr", "fsf", "pid")}
-#: The refresh period of the 3D rig [s]; strip charts every :data:`CHART_EVERY` refreshes.
-REFRESH = 1.0 / 30.0
-CHART_EVERY = 4
-STATS_EVERY = 15
 _NAMES = itertools.count(1)
 _ARMED = (LinkMode.SWING, LinkMode.BALANCE)
 _INTERNAL = "internal error (see the server log)"
@@ -112,27 +107,6 @@ def stop_button(gui: viser.GuiApi, order: float | None = None) -> Any:
     return gui.add_button("■ STOP the rig", color="red", visible=False, order=order, hint="0 V now (STOP)")
 
 
-class GainChange:
-    """A gain change sent while armed.
-
-    Attributes
-    ----------
-    sent : RigDesign
-        What was sent.
-    t : float
-        When: the device's clock at the change [s] (the telemetry feed's, unwrapped).
-    sim : SimResult or None
-        Its simulation from the rig's state at ``t`` (None until enough telemetry has followed).
-    failed : bool
-        True if it could not be simulated (the tab says why).
-    """
-
-    def __init__(self, sent: RigDesign, t: float) -> None:
-        self.sent, self.t = sent, t
-        self.sim: Any = None
-        self.failed = False
-
-
 class LiveView:
     """The Live rig tab's widgets and what they do (build it inside the tab).
 
@@ -180,16 +154,23 @@ class LiveView:
         self.rig: SharedRig | None = None
         self._lock = threading.RLock()  # one command at a time; the refresh reads under it briefly
         self._closed = False
-        self._refresher: threading.Thread | None = None
-        self._wake = threading.Event()
         self._change: GainChange | None = None
         self._sent: RigDesign | None = None
         self._token: object = None
         self.experiment: ExperimentJob | None = None
-        self.refreshes = 0  #: refreshes done (poses, charts)
         self.stop_button = stop
         stop.on_click(lambda _: self._guarded(self.stop_rig))
         self._build(gui)
+        self.refresher = LiveRefresh(
+            self,
+            put=self._put,
+            flush=flush,
+            atomic=atomic,
+            pose=link.pose,
+            label=link.label,
+            on_charts=self._maybe_auto_send,
+            on_stats=self._show_role,
+        )  #: the refresh thread (from a connect until the tab leaves the rig)
 
     # ------------------------------------------------------------------ building
     def _build(self, gui: viser.GuiApi) -> None:
@@ -278,8 +259,17 @@ class LiveView:
     @property
     def refreshing(self) -> bool:
         """True while the refresh thread runs (from a connect until the tab leaves the rig)."""
-        thread = self._refresher
-        return thread is not None and thread.is_alive()
+        return self.refresher.running
+
+    @property
+    def refreshes(self) -> int:
+        """Refreshes done (poses, charts)."""
+        return self.refresher.refreshes
+
+    @property
+    def closed(self) -> bool:
+        """True once the browser tab has gone (:meth:`stop`)."""
+        return self._closed
 
     @property
     def change(self) -> GainChange | None:
@@ -309,7 +299,7 @@ class LiveView:
             self._link.hold(True)
             self._show_role()
             self._say(f"✔ connected to **{escape(rig.port)}**")
-            self._start_refresh()
+            self.refresher.start()
         self._flush()
         return True
 
@@ -411,7 +401,7 @@ class LiveView:
             self._closed = True
             if self.rig is not None:
                 self._leave(quiet=True)
-        self._wake.set()
+        self.refresher.wake()
 
     # ------------------------------------------------------------------ internals
     def _guarded(self, action: Callable[..., Any], *args: Any) -> None:
@@ -477,7 +467,7 @@ class LiveView:
     def _leave(self, quiet: bool = False) -> None:
         """Leave the rig (under the lock)."""
         rig, self.rig = self.rig, None
-        self._wake.set()
+        self.refresher.wake()
         job = self.experiment
         if job is not None and job.running:
             job.cancel()
@@ -511,90 +501,7 @@ class LiveView:
         self._put(self.experiment_md, "content", f"✖ {escape(text)}")
         self._flush()
 
-    # ------------------------------------------------------------------ the refresh thread
-    def _start_refresh(self) -> None:
-        self._wake.clear()  # first: a thread still running from before serves the new rig, unhurried
-        if self._refresher is not None and self._refresher.is_alive():
-            return
-        self._refresher = threading.Thread(target=self._refresh_loop, name="rip-dash-live", daemon=True)
-        self._refresher.start()
-
-    def _refresh_loop(self) -> None:
-        shown: tuple[Sample | None, int, int] = (None, -1, -1)
-        n = 0
-        while not self._closed:
-            rig = self.rig
-            if rig is None:
-                return
-            try:
-                shown = self._refresh(rig, n, shown)
-            except Exception:  # a closed connection must not kill the loop noisily
-                if self._closed:
-                    return
-                log.warning("Live rig refresh failed", exc_info=True)
-            n += 1
-            self._wake.wait(REFRESH)
-
-    def _refresh(
-        self, rig: SharedRig, n: int, shown: tuple[Sample | None, int, int]
-    ) -> tuple[Sample | None, int, int]:
-        """One refresh: the 3D rig; every few, the charts, mode, faults and statistics."""
-        latest = rig.feed.latest()
-        if latest is not None and latest is not shown[0]:
-            mode = int(latest.mode) if latest.mode in (0, 1, 2) else 0
-            with self._atomic():
-                self._link.pose(latest.theta, latest.alpha, mode)
-        if n % CHART_EVERY == 0:
-            self._draw_strips(rig)
-            self._draw_change(rig)
-            self._maybe_auto_send(latest)
-        mode = -1 if latest is None else int(latest.mode)
-        faults = -1 if latest is None else int(latest.faults)
-        if (mode, faults) != shown[1:]:
-            self._put(self.mode_md, "content", _mode_markdown(latest))
-            word = "no telemetry" if latest is None else tx.mode_text(mode)
-            with self._atomic():
-                self._link.label(f"live rig · {word}")
-        if n % STATS_EVERY == 0:
-            self._show_role()  # the holder may have left
-            overruns = getattr(getattr(rig.link, "latest", None), "overruns", None)
-            self._put(self.stats_md, "content", tx.stats_markdown(rig.link.stats, overruns))
-        self.refreshes += 1
-        self._flush()
-        return latest, mode, faults
-
-    def _draw_strips(self, rig: SharedRig) -> None:
-        window = rig.feed.window(lp.STRIP_SECONDS)
-        for key, handle in self.strips.items():
-            data = lp.strip_data(window, key)
-            self._put(handle, "scales", lp.y_scales(data, (-lp.STRIP_SECONDS, 0.0)))
-            self._put(handle, "data", data)
-
-    def _draw_change(self, rig: SharedRig) -> None:
-        change = self._change
-        if change is None:
-            return
-        window = rig.feed.window(lp.CHANGE_BEFORE + CHANGE_WINDOW + 1.0)
-        if change.sim is None and not change.failed:
-            after = window.t >= change.t
-            if int(np.count_nonzero(after)) < MIN_ROWS:
-                return
-            try:
-                rec = Recording(
-                    window.t[after] - change.t, window.theta[after], window.alpha[after], window.volts[after]
-                )
-                change.sim = simulate_change(change.sent, rec)
-                self._put(self.change_md, "content", _change_markdown(change.sent, change.sim))
-            except RipDashError as exc:
-                change.failed = True
-                self._put(self.change_md, "content", f"✖ cannot simulate the change: {escape(str(exc))}")
-        if window.n and window.t[-1] > change.t + CHANGE_WINDOW + 0.5:
-            return  # the comparison is complete: it stays on screen as drawn
-        for key, handle in self.change_plots.items():
-            data = lp.change_data(window, change.t, change.sim, key)
-            self._put(handle, "scales", lp.y_scales(data, (-lp.CHANGE_BEFORE, CHANGE_WINDOW)))
-            self._put(handle, "data", data)
-
+    # ------------------------------------------------------------------ the refresh's hooks
     def _maybe_auto_send(self, latest: Sample | None) -> None:
         token = self._link.designs_changed()
         if token is self._token:
@@ -602,25 +509,3 @@ class LiveView:
         self._token = token
         if self.auto_send.value and self.holds and latest is not None and latest.mode in _ARMED:
             self.send()
-
-
-def _mode_markdown(latest: Sample | None) -> str:
-    if latest is None:
-        return "No telemetry yet."
-    text = (
-        f"Mode: **{tx.mode_text(latest.mode)}** · θ {math.degrees(latest.theta):+.1f}° · "
-        f"α {math.degrees(float(wrap_array(latest.alpha))):+.1f}° · {latest.volts:+.2f} V"
-    )
-    faults = tx.fault_text(latest.faults)
-    if faults:
-        text += f"\n\n⚠ **Fault latched:** {faults}. *Disarm* clears it."
-    return text
-
-
-def _change_markdown(sent: RigDesign, sim: Any) -> str:
-    label = LABELS.get(sent.controller, sent.controller)
-    end = float(np.degrees(np.abs(sim.x[-1, 1]))) if sim.t.size else float("nan")
-    return (
-        f"{label} sent while armed: the rig (solid) and the simulation of the same change (dashed), "
-        f"from the rig's state at the change; simulated |α| after {sim.t[-1]:g} s: {end:.2f}°."
-    )
