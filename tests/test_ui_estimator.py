@@ -262,3 +262,39 @@ def test_the_report_draws_the_estimate_when_there_is_one() -> None:
     assert "<code>kalman</code> estimator" in kalman
     exact = build_report(params, None, SimSpec(estimator="true"), sweeps=False)
     assert "fig-estimate" not in exact and "estimator" not in exact.split("id=responses")[1].split("<ul>")[0]
+
+
+def test_the_estimator_folder_alone_builds_through_its_owners_builders(server: viser.ViserServer) -> None:
+    """EstimatorFolder makes its dropdown and controls with the builders it is given (the panel's),
+    in the folder's order, and shows only what the chosen estimator reads."""
+    from rip_dash.ui.panel.controls import CONTROL_BY_NAME
+    from rip_dash.ui.panel.estimator import FOLDER, EstimatorFolder
+
+    made: list[str] = []
+
+    def add_choice(name, options, initial, hint):
+        made.append(name)
+        return server.gui.add_dropdown(name, options, initial_value=initial, hint=hint)
+
+    def add_control(ctl, value):
+        made.append(ctl.name)
+        return server.gui.add_number(ctl.label, value)
+
+    try:
+        defaults = {"estimator": "observer", "observer_speed": 3.0, "counts": 2048, "noise_std": 0.1}
+        folder = EstimatorFolder(server.gui, defaults, add_choice=add_choice, add_control=add_control)
+        names = [c.name for c in CONTROL_BY_NAME.values() if c.folder == FOLDER]
+        assert made == ["estimator", *names] and set(names) == set(ESTIMATOR_INPUTS)
+        assert folder.choice.value == "observer" and folder.controls["observer_speed"].value == 3.0
+        assert folder.controls["filter_hz"].value == CONTROL_BY_NAME["filter_hz"].lo  # absent: lo
+        for choice in ("true", "derivative", "observer", "kalman", "observer"):
+            folder.show(choice)
+            shown = {n for n, w in folder.controls.items() if w.visible}
+            assert shown == {n for n, readers in ESTIMATOR_INPUTS.items() if choice in readers}
+            assert folder.noise_md.visible == (choice == "kalman")
+        r = measurement_variance(2048, math.radians(0.1))
+        assert f"r = {r:.3g} rad²" in folder.noise_md.content
+        folder.show_noise({"counts": 1024, "noise_std": 0.0})
+        assert f"r = {measurement_variance(1024, 0.0):.3g} rad²" in folder.noise_md.content
+    finally:
+        server.gui.reset()

@@ -10,11 +10,9 @@ The Scenario tab's Plant folder edits the model effects ``lp`` and ``Jp`` (shown
 as the uniform rod's ``L/2`` and ``m L^2/12``, and not editable, while "uniform
 rod" is ticked: the plant then has them absent), ``Bp`` and ``Tc``; the Design
 tab's Sampling folder the FSF/LQR sample period, the discrete design's delay
-and which gains the simulation uses; its Estimator folder what gives the FSF/LQR its
-state (the ``estimator`` dropdown, :data:`~rip_dash.ui.panel.controls.ESTIMATOR_CHOICES`)
-and the inputs the chosen estimator reads (the others hidden,
-:data:`~rip_dash.ui.panel.controls.ESTIMATOR_INPUTS`), with the Kalman filter's derived
-measurement noise as a read-only line (:func:`~rip_dash.ui.panel.values.measurement_noise_markdown`).
+and which gains the simulation uses; its Estimator folder
+(:class:`~rip_dash.ui.panel.estimator.EstimatorFolder`) what gives the FSF/LQR its state and
+the inputs the chosen estimator reads, with the Kalman filter's derived measurement noise.
 
 The Q and R weights span decades (and so do Jp, Bp and Tc). Each is a
 :class:`~rip_dash.ui.panel.weight_box.WeightBox`: a text box (scientific notation
@@ -34,15 +32,8 @@ from typing import Any
 import viser
 
 from rip_dash.params import PRESETS, PlantParams
-from rip_dash.ui.panel.controls import (
-    CONTROL_BY_NAME,
-    CONTROLLERS,
-    ESTIMATOR_CHOICES,
-    ESTIMATOR_INPUTS,
-    SCENARIOS,
-    Control,
-)
-from rip_dash.ui.panel.values import measurement_noise_markdown
+from rip_dash.ui.panel.controls import CONTROL_BY_NAME, CONTROLLERS, SCENARIOS, Control
+from rip_dash.ui.panel.estimator import EstimatorFolder
 from rip_dash.ui.panel.weight_box import NORMALISE_AFTER, WeightBox, fit_slider
 from rip_dash.ui.web.layout import tab_icon
 
@@ -129,7 +120,15 @@ class ControlPanel:
                     for folder in folders:
                         with gui.add_folder(folder):
                             if folder == "Estimator":
-                                self._build_estimator(defaults)
+                                self.estimator_folder = EstimatorFolder(
+                                    gui,
+                                    defaults,
+                                    add_choice=self._add_choice,
+                                    add_control=self._add_control,
+                                    lock=self._lock,
+                                )  #: the Estimator folder's widgets
+                                self.estimator = self.estimator_folder.choice  #: its dropdown
+                                self.noise_md = self.estimator_folder.noise_md  #: its noise line
                                 continue
                             self._build_controls(folder, defaults)
                             if folder == "Sampling":
@@ -151,7 +150,9 @@ class ControlPanel:
             if ctl.folder == folder:
                 self._add_control(ctl, float(defaults.get(ctl.name, ctl.lo)))
 
-    def _add_control(self, ctl: Control, value: float) -> None:
+    def _add_control(self, ctl: Control, value: float) -> Any:
+        """The widget of ``ctl`` (a WeightBox for a log control, else a viser handle), kept in
+        :attr:`inputs` (and :attr:`weights`, :attr:`log_sliders`)."""
         gui, name = self.gui, ctl.name
         if ctl.kind == "log":
             box = WeightBox(
@@ -163,7 +164,7 @@ class ControlPanel:
                 on_reject=lambda message: self._reject(message),
             )
             self.weights[name], self.inputs[name], self.log_sliders[name] = box, box.text, box.slider
-            return
+            return box
         if ctl.kind == "number":
             handle = gui.add_number(ctl.label, value, step=ctl.step, hint=ctl.hint)
         else:
@@ -173,20 +174,7 @@ class ControlPanel:
             )
         handle.on_update(lambda e: self._changed(name, e))
         self.inputs[name] = handle
-
-    def _build_estimator(self, defaults: Mapping[str, Any]) -> None:
-        """The Estimator folder: the choice, the inputs the chosen one reads, its measurement noise."""
-        self.estimator = self._add_choice(
-            "estimator",
-            ESTIMATOR_CHOICES,
-            str(defaults.get("estimator", "true")),
-            hint="What gives the FSF/LQR its state: true (the exact state, a simulation's idealisation), "
-            "derivative (the angles' filtered derivatives), observer (Luenberger) or kalman (steady-state "
-            "Kalman filter), each from the measured angles at T_fb.",
-        )
-        self._build_controls("Estimator", defaults)
-        self.noise_md = self.gui.add_markdown(measurement_noise_markdown(defaults))
-        self._show_estimator(self._choices["estimator"])
+        return handle
 
     def _build_scenario(
         self, defaults: Mapping[str, Any], preset: str, params: PlantParams, on_reset: Callable[[], None]
@@ -287,7 +275,7 @@ class ControlPanel:
                 self.model.value = values["model"]
             if "estimator" in values:
                 self.estimator.value = values["estimator"]
-                self._show_estimator(values["estimator"])
+                self.estimator_folder.show(values["estimator"])
             if {"counts", "noise_std"} & values.keys():
                 self._show_noise()
             if "quantize" in values:
@@ -366,21 +354,11 @@ class ControlPanel:
             self._show_noise()
         self._on_change(name, event.client is not None)
 
-    def _show_estimator(self, name: str) -> None:
-        """Show the inputs estimator ``name`` reads, and hide the others."""
-        with self._lock:
-            for control, readers in ESTIMATOR_INPUTS.items():
-                if control in self.weights:
-                    self.weights[control].visible = name in readers
-                elif control in self.inputs:
-                    self.inputs[control].visible = name in readers
-            self.noise_md.visible = name == "kalman"
-
     def _show_noise(self) -> None:
         """The Kalman filter's measurement noise for the current encoders and noise σ (read-only)."""
         with self._lock:
             values = {n: self.inputs[n].value for n in ("counts", "noise_std") if n in self.inputs}
-            self.noise_md.content = measurement_noise_markdown(values)
+            self.estimator_folder.show_noise(values)
 
     def _on_rod(self, event: Any) -> None:
         with self._lock:
@@ -434,7 +412,7 @@ class ControlPanel:
             self._reject(" ".join(message.split()))
             return
         if name == "estimator":
-            self._show_estimator(value)
+            self.estimator_folder.show(value)
         if changed or event.client is None:
             self._on_change(name, event.client is not None)
 
