@@ -217,6 +217,58 @@ def test_change_data_draws_the_simulation_only_after_the_change():
     assert np.all(np.isnan(simulated[tt > 0.5]))
 
 
+def test_the_refresh_poses_charts_and_reads_out_what_its_tab_holds():
+    """LiveRefresh on a stand-in tab, without viser: each refresh poses the 3D rig at a new
+    sample only, charts and hooks every CHART_EVERY, the mode on a change, stats every STATS_EVERY."""
+    from contextlib import nullcontext
+
+    from rip_dash.ui.live.hub import SharedRig
+    from rip_dash.ui.live.refresh import CHART_EVERY, STATS_EVERY, LiveRefresh
+
+    link = FakeLink("x")
+    rig = SharedRig("x", link)
+    handle = SimpleNamespace
+    tab = SimpleNamespace(
+        rig=rig, change=None, closed=False, strips={k: handle() for k in lp.STRIPS},
+        change_plots={}, change_md=handle(), mode_md=handle(), stats_md=handle(),
+    )  # fmt: skip
+    put: list[tuple[object, str]] = []
+    poses: list[tuple[float, float, int]] = []
+    calls: list[str] = []
+    refresh = LiveRefresh(
+        tab,
+        put=lambda h, attr, value: (put.append((h, attr)), setattr(h, attr, value)),
+        flush=lambda: calls.append("flush"),
+        atomic=nullcontext,
+        pose=lambda th, al, mode: poses.append((th, al, mode)),
+        label=lambda text: calls.append(text),
+        on_charts=lambda latest: calls.append(f"charts {latest is not None}"),
+        on_stats=lambda: calls.append("stats"),
+    )
+    shown = refresh.refresh(rig, 0, (None, -1, -1))
+    assert poses == [] and shown == (None, -1, -1)
+    assert not hasattr(tab.mode_md, "content") and "live rig · no telemetry" not in calls  # as shown
+    assert calls[:2] == ["charts False", "stats"] and "500" in tab.stats_md.content
+    link.mode = int(LinkMode.BALANCE)
+    link.emit(0.1, 0.02, 1.5)
+    calls.clear()
+    shown = refresh.refresh(rig, 1, shown)
+    assert poses == [(0.1, 0.02, 2)] and shown[1:] == (int(LinkMode.BALANCE), 0)
+    assert "Mode: **" in tab.mode_md.content and any(c.startswith("live rig · ") for c in calls)
+    assert "charts True" not in calls and "stats" not in calls  # not the n for those
+    refresh.refresh(rig, CHART_EVERY, shown)  # the same sample: no new pose, the charts again
+    assert len(poses) == 1 and (tab.strips["theta"], "data") in put
+    assert float(tab.strips["theta"].data[1][-1]) == pytest.approx(math.degrees(0.1))
+    assert refresh.refreshes == 3 and calls.count("flush") == 2
+    refresh.refresh(rig, STATS_EVERY, (None, -1, -1))  # a fresh tab: mode shown, stats
+    assert calls[-3:] == ["live rig · balancing", "stats", "flush"]  # 15: not a chart's turn
+    refresh.start()
+    assert refresh.running and _wait(lambda: refresh.refreshes > 5)
+    tab.rig = None
+    refresh.wake()
+    assert _wait(lambda: not refresh.running, 2)
+
+
 # ---------------------------------------------------------------------- the tab on a session
 def test_connect_follows_the_rig_and_shows_stats_mode_and_faults(session, hub):
     live, links = session.live, hub[1]
