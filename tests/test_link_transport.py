@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Iterator
 
 import pytest
 from fake_rig import PATIENT_MS, FakeConfig, FakeRig
+from waiting import until
 
 from rip_dash.link.protocol import LinkMode, Msg, Nak, pack_body
 from rip_dash.link.readings import LinkError
@@ -57,15 +57,6 @@ def _open(url: str, owner: Owner, timeout: float = 2.0) -> Transport:
     return t
 
 
-def _until(cond, timeout: float = 3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
-
-
 def test_hello_info_ack_and_the_telemetry_count_of_an_answer(rig: FakeRig) -> None:
     owner = Owner()
     t = _open(rig.url, owner)
@@ -75,7 +66,7 @@ def test_hello_info_ack_and_the_telemetry_count_of_an_answer(rig: FakeRig) -> No
         msg, fields = t.wait(info, "HELLO")
         assert msg is Msg.INFO and fields["ts_us"] == 1000
         assert Msg.INFO in owner.messages  # handed up before the waiter woke
-        assert _until(lambda: owner.telemetry >= 20)
+        assert until(lambda: owner.telemetry >= 20)
         waiter = Waiter()
         seq = t.send(Msg.DISARM, b"", waiter)
         msg, fields = t.wait(waiter, "DISARM")
@@ -96,7 +87,7 @@ def test_round_trips_and_counts(rig: FakeRig) -> None:
     t = _open(rig.url, owner)
     try:
         t.wait(t.expect(Msg.INFO), "HELLO", lambda: t.send(Msg.HELLO))  # silence until resent
-        assert _until(lambda: t.counts()["rtt_count"] >= 10)  # heartbeats, 50 a second
+        assert until(lambda: t.counts()["rtt_count"] >= 10)  # heartbeats, 50 a second
         c = t.counts()
         assert 0 < c["rtt_p50"] <= c["rtt_p99"] < 1.0
         assert c["frames"] >= owner.telemetry > 0 and c["crc_errors"] == 0 and c["reconnects"] == 0
@@ -114,8 +105,8 @@ def test_reconnect_calls_the_owner_and_close_fails_what_waits(rig: FakeRig) -> N
     try:
         t.wait(t.expect(Msg.INFO), "HELLO", lambda: t.send(Msg.HELLO))
         rig.drop_client()
-        assert _until(lambda: owner.reconnects == 1 and t.connected and t.reconnects == 1)
-        assert _until(lambda: owner.messages.count(Msg.INFO) == 2)  # the owner's HELLO answered
+        assert until(lambda: owner.reconnects == 1 and t.connected and t.reconnects == 1)
+        assert until(lambda: owner.messages.count(Msg.INFO) == 2)  # the owner's HELLO answered
         waiter = t.expect(Msg.OL_DATA)  # a type the device never sends
         errors: list[BaseException] = []
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import until
 
 from rip_dash import cli
 from rip_dash.design import design_all
@@ -187,15 +188,6 @@ def proxied() -> Iterator[Proxy]:
         proxy.close()
 
 
-def _until(cond, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
-
-
 def test_reconnect_stays_disarmed(proxied: Proxy, swing_spec) -> None:
     with RigLink(proxied.url) as link:
         link.wait_telemetry(after=link.telemetry_count + 20)  # the device's 16 samples at rest
@@ -203,7 +195,7 @@ def test_reconnect_stays_disarmed(proxied: Proxy, swing_spec) -> None:
         link.arm()
         assert link.wait_telemetry(after=link.telemetry_count + 20).mode is LinkMode.SWING
         proxied.drop()  # the port goes away while armed
-        assert _until(lambda: link.stats.reconnects == 1 and link.connected)
+        assert until(lambda: link.stats.reconnects == 1 and link.connected, 5.0)
         tel = link.wait_telemetry(after=link.telemetry_count + 5)
         # the device's watchdog fired while the host was away; it stays faulted, 0 V, not re-armed
         assert tel.mode is LinkMode.FAULT and tel.faults & Fault.WATCHDOG and tel.volts == 0.0
@@ -214,7 +206,7 @@ def test_reconnect_stays_disarmed(proxied: Proxy, swing_spec) -> None:
         link.disarm()
         assert link.wait_telemetry(after=link.telemetry_count + 2).mode is LinkMode.OFF
         proxied.drop()  # disarmed this time: it comes back OFF and stays there
-        assert _until(lambda: link.stats.reconnects == 2 and link.connected)
+        assert until(lambda: link.stats.reconnects == 2 and link.connected, 5.0)
         time.sleep(0.5)
         assert link.latest is not None and link.latest.mode is LinkMode.OFF and link.latest.volts == 0.0
         assert int(Msg.ARM) not in proxied.sent[2]
