@@ -50,6 +50,7 @@ class FakeConfig:
     version: int = 1
     silent: bool = False
     refuse_arm: int = 0  # a Nak reason, or 0
+    busy_begins: int = 0  # CTRL_BEGINs to refuse with SET_BAD, as a device whose last set is pending
     theta_counts: int = 0
     alpha_counts: int = 2048  # hanging
     received: list[int] = field(default_factory=list)  # the types the device accepted, in order
@@ -221,6 +222,9 @@ class FakeRig:
         self._ack(f)
 
     def _on_ctrl_begin(self, f, fields, tail) -> None:
+        if self.cfg.busy_begins > 0:
+            self.cfg.busy_begins -= 1
+            return self._nak(f, Nak.SET_BAD)
         self.set_head = (fields["total"], fields["crc"])
         self.set_buf = bytearray()
         self._ack(f)

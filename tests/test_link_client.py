@@ -15,10 +15,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 from fake_rig import PATIENT_MS, FakeConfig, FakeRig
+from waiting import until
 
 from rip_dash.design import Designs
 from rip_dash.firmware.adapter import firmware_spec
-from rip_dash.link.client import LinkError, LinkRefused, RigLink, serial_url
+from rip_dash.link.client import BEGIN_TRIES, LinkError, LinkRefused, RigLink, serial_url
 from rip_dash.link.protocol import Fault, LinkMode, Msg, Nak
 from rip_dash.recording import read_recording
 from rip_dash.sim.simulate import SimSpec
@@ -35,15 +36,6 @@ def rig() -> Iterator[FakeRig]:
 def link(rig: FakeRig) -> Iterator[RigLink]:
     with RigLink(rig.url) as lk:
         yield lk
-
-
-def _until(cond, timeout: float = 3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
 
 
 def test_serial_url() -> None:
@@ -65,7 +57,7 @@ def test_info_and_telemetry(rig: FakeRig, link: RigLink) -> None:
     later = link.wait_telemetry(after=first + 20)
     assert later.t > tel.t and later.seq != tel.seq
     # heartbeats every 20 ms come back in ack_seq: round trips are measured
-    assert _until(lambda: link.stats.rtt_count >= 5)
+    assert until(lambda: link.stats.rtt_count >= 5)
     s = link.stats
     assert 0 < s.rtt_p50 <= s.rtt_p99 < 1.0
     assert s.telemetry >= 20 and s.crc_errors == s.bad_frames == s.lost == 0
@@ -80,7 +72,7 @@ def test_subscribe_unsubscribe_and_callback_errors(link: RigLink) -> None:
 
     link.subscribe(got.append)
     link.subscribe(bad)
-    assert _until(lambda: len(got) >= 10)
+    assert until(lambda: len(got) >= 10)
     link.unsubscribe(got.append)
     link.unsubscribe(bad)
     link.unsubscribe(bad)  # twice: no error
@@ -145,7 +137,7 @@ def test_heartbeats_hold_the_watchdog_off_and_closing_trips_it() -> None:
     time.sleep(1.0)  # four watchdog periods: the heartbeats keep the device armed
     assert link.latest is not None and link.latest.mode is LinkMode.BALANCE and not link.latest.faults
     link.close()
-    assert _until(lambda: rig.mode == LinkMode.FAULT and rig.faults & Fault.WATCHDOG)
+    assert until(lambda: rig.mode == LinkMode.FAULT and rig.faults & Fault.WATCHDOG)
     rig.close()
 
 
@@ -163,6 +155,22 @@ def test_send_controller_then_arm(rig: FakeRig, link: RigLink, spec) -> None:
     assert types.count(int(Msg.CTRL_BEGIN)) == 1 and parts >= 2 and int(Msg.CTRL_COMMIT) in types
     link.arm()
     assert link.wait_telemetry(after=link.telemetry_count + 1).mode is LinkMode.BALANCE
+
+
+def test_a_begin_refused_while_the_last_set_is_pending_is_retried(
+    rig: FakeRig, link: RigLink, spec
+) -> None:
+    """A second controller right after a commit whose ACK was lost: the device still holds the
+    first set until its sample boundary and refuses the BEGIN (SET_BAD); the host tries again a
+    sample later, and gives up in words after BEGIN_TRIES."""
+    rig.cfg.busy_begins = BEGIN_TRIES - 1
+    link.send_controller(spec)
+    assert rig.loaded and rig.cfg.busy_begins == 0
+    assert rig.cfg.received.count(int(Msg.CTRL_BEGIN)) >= BEGIN_TRIES  # four refused, one taken
+    rig.loaded, rig.cfg.busy_begins = False, BEGIN_TRIES
+    with pytest.raises(LinkError, match="refused the controller"):
+        link.send_controller(spec)
+    assert not rig.loaded and rig.cfg.busy_begins == 0
 
 
 @pytest.mark.parametrize(
@@ -222,7 +230,7 @@ def test_reconnect_says_hello_and_never_rearms() -> None:
         rig.drop_client()
         time.sleep(0.3)  # the fake accepts again; the watchdog (100 ms) fires meanwhile
         n = len(rig.cfg.received)
-        assert _until(lambda: link.stats.reconnects == 1 and link.connected)
+        assert until(lambda: link.stats.reconnects == 1 and link.connected)
         tel = link.wait_telemetry(after=link.telemetry_count + 5)
         assert tel.mode is LinkMode.FAULT and tel.faults & Fault.WATCHDOG
         after = rig.cfg.received[n:]
@@ -244,6 +252,6 @@ def test_a_pty_serves_like_tcp() -> None:
             assert link.info is not None and link.info.ts_us == 1000
             link.play_open_loop(np.linspace(-1.0, 1.0, 300))
             np.testing.assert_array_equal(rig.played, np.linspace(-1.0, 1.0, 300).astype(np.float32))
-            assert _until(lambda: link.stats.rtt_count >= 3)
+            assert until(lambda: link.stats.rtt_count >= 3)
     finally:
         rig.close()

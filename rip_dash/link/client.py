@@ -67,6 +67,10 @@ PART_BYTES = 64
 #: 50 ms ran the 256-sample buffer dry in most 1.5 s experiments).
 OL_CHUNK = 24
 OL_RESEND_S = 0.01
+#: Times a CTRL_BEGIN refused with ``SET_BAD`` is sent again, a device sample apart: the device
+#: refuses a new set while the last one waits for its sample boundary, and a commit whose ACK was
+#: lost is taken as applied when its repeat is refused (``done_if``), up to a sample early.
+BEGIN_TRIES = 5
 
 
 class RigLink:
@@ -269,14 +273,25 @@ class RigLink:
         total, crc = len(data), crc16(data)
         parts = [(off, data[off : off + PART_BYTES]) for off in range(0, total, PART_BYTES)]
         try:
-            begin = pack_body(Msg.CTRL_BEGIN, total=total, crc=crc)
-            self._request(Msg.CTRL_BEGIN, begin, "the controller", resend=True)
+            self._begin(pack_body(Msg.CTRL_BEGIN, total=total, crc=crc))
             for offset, part in parts:
                 body = pack_body(Msg.CTRL_PART, part, offset=offset)
                 self._request(Msg.CTRL_PART, body, "the controller", resend=True)
             self._request(Msg.CTRL_COMMIT, b"", "the controller", resend=check, done_if=Nak.SET_BAD)
         except LinkRefused as exc:
             raise LinkError(self._set_refusal(exc.reason, spec)) from None
+
+    def _begin(self, body: bytes) -> None:
+        """CTRL_BEGIN, sent again while the device still holds the last set (:data:`BEGIN_TRIES`)."""
+        period = max(1e-3, self.info.ts_us * 1e-6) if self.info is not None else 1e-3
+        for attempt in range(BEGIN_TRIES):
+            try:
+                self._request(Msg.CTRL_BEGIN, body, "the controller", resend=True)
+                return
+            except LinkRefused as exc:
+                if exc.reason != Nak.SET_BAD or attempt == BEGIN_TRIES - 1:
+                    raise
+            time.sleep(period)
 
     def _check_set(self, spec: Any) -> None:
         info = self.info
