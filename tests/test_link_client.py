@@ -157,9 +157,7 @@ def test_send_controller_then_arm(rig: FakeRig, link: RigLink, spec) -> None:
     assert link.wait_telemetry(after=link.telemetry_count + 1).mode is LinkMode.BALANCE
 
 
-def test_a_begin_refused_while_the_last_set_is_pending_is_retried(
-    rig: FakeRig, link: RigLink, spec
-) -> None:
+def test_a_begin_refused_while_the_last_set_is_pending_is_retried(rig: FakeRig, link: RigLink, spec) -> None:
     """A second controller right after a commit whose ACK was lost: the device still holds the
     first set until its sample boundary and refuses the BEGIN (SET_BAD); the host tries again a
     sample later, and gives up in words after BEGIN_TRIES."""
@@ -253,5 +251,7 @@ def test_a_pty_serves_like_tcp() -> None:
             link.play_open_loop(np.linspace(-1.0, 1.0, 300))
             np.testing.assert_array_equal(rig.played, np.linspace(-1.0, 1.0, 300).astype(np.float32))
             assert until(lambda: link.stats.rtt_count >= 3)
+            with pytest.raises(LinkError, match=r"^the rig's port .* is in use by another program"):
+                RigLink(rig.url)  # a second host cannot drive the same rig
     finally:
         rig.close()

@@ -16,6 +16,7 @@ session, owns one and says what to send.
 
 from __future__ import annotations
 
+import errno
 import math
 import select
 import socket
@@ -173,10 +174,16 @@ class Transport:
         import serial
 
         try:
+            # exclusive: a second host (another rip-dash, another worker's tab) cannot open the
+            # rig's port and drive it too (a lock on POSIX serial ports; Windows ports are so anyway)
             ser = serial.serial_for_url(
-                self._url, baudrate=self.baudrate, timeout=0, write_timeout=self.timeout
+                self._url, baudrate=self.baudrate, timeout=0, write_timeout=self.timeout, exclusive=True
             )
         except (serial.SerialException, OSError, ValueError) as exc:
+            if getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+                raise LinkError(
+                    f"the rig's port {self.port} is in use by another program (another rip-dash?)"
+                ) from None
             raise LinkError(f"cannot open the rig's port {self.port}: {_one_line(exc)}") from None
         _no_delay(ser)
         return ser
