@@ -19,7 +19,8 @@ from waiting import until
 
 from rip_dash.design import Designs
 from rip_dash.firmware.adapter import firmware_spec
-from rip_dash.link.client import BEGIN_TRIES, LinkError, LinkRefused, RigLink, serial_url
+from rip_dash.link.client import LinkError, LinkRefused, RigLink, serial_url
+from rip_dash.link.controller_upload import BEGIN_TRIES
 from rip_dash.link.protocol import Fault, LinkMode, Msg, Nak
 from rip_dash.recording import read_recording
 from rip_dash.sim.simulate import SimSpec

@@ -127,11 +127,13 @@ def _ready(link: RigLink) -> None:
     samples of telemetry: the device arms only after 16 samples at rest, so a command that arms
     right after connecting to a device that just started would be refused."""
     from rip_dash.link.protocol import LinkMode
+    from rip_dash.link.readings import fault_names
 
     tel = link.wait_telemetry(after=link.telemetry_count + 20)
     if tel.mode is LinkMode.FAULT:
-        names = ", ".join(f.name or "" for f in type(tel.faults) if tel.faults & f) or "none"
-        print(f"rip-dash rig: clearing the latched fault(s) {names} (DISARM)", file=sys.stderr)
+        print(
+            f"rip-dash rig: clearing the latched fault(s) {fault_names(tel.faults)} (DISARM)", file=sys.stderr
+        )
         link.disarm()
     elif tel.mode is not LinkMode.OFF:
         mode = getattr(tel.mode, "name", tel.mode)
@@ -272,7 +274,7 @@ def _run_for(link: RigLink, duration: float) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from rip_dash.link.protocol import Fault
+    from rip_dash.link.readings import fault_names
 
     _duration(args.duration)
     with _open(args) as link:
@@ -305,6 +307,5 @@ def _cmd_run(args: argparse.Namespace) -> int:
             f"{summary['link']['crc_errors']} CRC errors"
         )
     if faults:
-        names = ", ".join(f.name or "" for f in Fault if faults & f)
-        raise UsageError(f"the rig faulted ({names}) and was disarmed")
+        raise UsageError(f"the rig faulted ({fault_names(faults)}) and was disarmed")
     return 0

@@ -21,14 +21,11 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
-
-from rip_dash.link.controller_set import encode_set
-from rip_dash.link.protocol import Fault, Frame, LinkMode, Msg, Nak, ProtocolError, crc16, pack_body
+from rip_dash.link import controller_upload, open_loop
+from rip_dash.link.protocol import Fault, Frame, LinkMode, Msg, Nak, pack_body
 from rip_dash.link.readings import (
     NAK_WORDS,
     DeviceInfo,
@@ -56,21 +53,6 @@ __all__ = [
     "Transport",
     "serial_url",
 ]
-
-#: Bytes of the controller set per CTRL_PART (the protocol allows 1 to 200). Smaller than the
-#: most, so a part gets through a noisy line: with 1 % of bytes flipped a 200-byte part and its
-#: ACK arrive intact 1 time in 9, a 64-byte one 2 times in 5 (measured: 200 failed within 2 s).
-PART_BYTES = 64
-#: Voltages per OL_DATA (the protocol allows 1 to 48), and how soon one without an answer is sent
-#: again [s]: the device plays a sample per period from a buffer of a few hundred, so a lost frame
-#: must cost milliseconds, not tens (measured at 0.2 % flipped bytes: 48 voltages repeated after
-#: 50 ms ran the 256-sample buffer dry in most 1.5 s experiments).
-OL_CHUNK = 24
-OL_RESEND_S = 0.01
-#: Times a CTRL_BEGIN refused with ``SET_BAD`` is sent again, a device sample apart: the device
-#: refuses a new set while the last one waits for its sample boundary, and a commit whose ACK was
-#: lost is taken as applied when its repeat is refused (``done_if``), up to a sample early.
-BEGIN_TRIES = 5
 
 
 class RigLink:
@@ -181,7 +163,7 @@ class RigLink:
 
     # --- requests -------------------------------------------------------------------------------
 
-    def _request(
+    def request(
         self,
         msg: Msg,
         body: bytes = b"",
@@ -191,7 +173,11 @@ class RigLink:
         done_if: int = 0,
         every: float = RESEND_S,
     ) -> Waiter:
-        """Send ``msg``, wait for ACK; LinkError on a NAK (its reason in words) or silence.
+        """Send ``msg`` and wait for its ACK; LinkError on a NAK (its reason in words) or silence.
+
+        The one way a command reaches the device (:mod:`~rip_dash.link.controller_upload` and
+        :mod:`~rip_dash.link.open_loop` send theirs through it); returns the ACK's waiter, whose
+        ``telemetry_count`` is the telemetry received when it came.
 
         ``resend``: sent again (a new seq, the same waiter) every :data:`RESEND_S` without an
         answer, for messages a second copy cannot harm (HELLO, DISARM, STOP, CTRL_BEGIN,
@@ -226,37 +212,29 @@ class RigLink:
 
     def arm(self) -> None:
         """Arm the loaded controller. LinkError: refused (the reason in words) or no answer."""
-        self._request(Msg.ARM, pack_body(Msg.ARM, what=0), "to arm", resend=True, done_if=Nak.ARMED)
+        self.request(Msg.ARM, pack_body(Msg.ARM, what=0), "to arm", resend=True, done_if=Nak.ARMED)
 
-    def arm_open_loop(self) -> None:
-        """Play the open-loop buffer (see :meth:`play_open_loop`). LinkError if refused."""
-        self._arm_open_loop()
+    def arm_open_loop(self) -> int:
+        """Play the open-loop buffer (see :meth:`play_open_loop`); the telemetry count at the ACK.
 
-    def _arm_open_loop(self) -> Waiter:
+        LinkError if refused.
+        """
         body = pack_body(Msg.ARM, what=1)
-        return self._request(Msg.ARM, body, "to arm open loop", resend=True, done_if=Nak.ARMED)
+        return self.request(Msg.ARM, body, "to arm open loop", resend=True, done_if=Nak.ARMED).telemetry_count
 
     def disarm(self) -> None:
         """0 V, faults cleared, buffer cleared, mode OFF (always accepted)."""
-        self._request(Msg.DISARM, b"", "DISARM", resend=True)
+        self.request(Msg.DISARM, b"", "DISARM", resend=True)
 
     def stop(self) -> None:
         """0 V and the open-loop buffer cleared; a latched fault stays (always accepted)."""
-        self._request(Msg.STOP, b"", "STOP", resend=True)
+        self.request(Msg.STOP, b"", "STOP", resend=True)
 
     def send_controller(self, spec: Any, *, check: bool = True) -> None:
         """Load the controller of a :class:`~rip_dash.firmware.spec.FirmwareSpec` onto the device.
 
-        The set (rip_dash.link.controller_set) goes in parts; the commit is acknowledged once
-        the device applied it at a sample boundary (while armed, bumpless when the number of
-        states is unchanged). ``check`` first compares the set's sample period, counts, Vmax and
-        size with :attr:`info` (the device checks them again, whatever the host says; ``False``
-        leaves it to the device alone).
-
-        On a noisy line every part and the commit are sent again after :data:`RESEND_S`
-        without an answer (parts are idempotent). A repeated commit that the device answers with
-        ``SET_BAD`` means the first one arrived and its ACK was lost (the device takes one commit
-        per set): with ``check`` the set matches the device, so that is taken as applied.
+        In parts, checked against :attr:`info` unless ``check`` is False, committed at a sample
+        boundary: :func:`rip_dash.link.controller_upload.send_controller`, which says how.
 
         Raises
         ------
@@ -264,66 +242,7 @@ class RigLink:
             The device (or ``check``) refused it: the field that does not match its INFO, named
             with both values; too many states; a malformed set; or no answer.
         """
-        try:
-            data = encode_set(spec)
-        except ProtocolError as exc:
-            raise LinkError(f"cannot send the controller: {exc}") from None
-        if check:
-            self._check_set(spec)
-        total, crc = len(data), crc16(data)
-        parts = [(off, data[off : off + PART_BYTES]) for off in range(0, total, PART_BYTES)]
-        try:
-            self._begin(pack_body(Msg.CTRL_BEGIN, total=total, crc=crc))
-            for offset, part in parts:
-                body = pack_body(Msg.CTRL_PART, part, offset=offset)
-                self._request(Msg.CTRL_PART, body, "the controller", resend=True)
-            self._request(Msg.CTRL_COMMIT, b"", "the controller", resend=check, done_if=Nak.SET_BAD)
-        except LinkRefused as exc:
-            raise LinkError(self._set_refusal(exc.reason, spec)) from None
-
-    def _begin(self, body: bytes) -> None:
-        """CTRL_BEGIN, sent again while the device still holds the last set (:data:`BEGIN_TRIES`)."""
-        period = max(1e-3, self.info.ts_us * 1e-6) if self.info is not None else 1e-3
-        for attempt in range(BEGIN_TRIES):
-            try:
-                self._request(Msg.CTRL_BEGIN, body, "the controller", resend=True)
-                return
-            except LinkRefused as exc:
-                if exc.reason != Nak.SET_BAD or attempt == BEGIN_TRIES - 1:
-                    raise
-            time.sleep(period)
-
-    def _check_set(self, spec: Any) -> None:
-        info = self.info
-        if info is None:
-            return
-        reason = None
-        if round(spec.ts * 1e6) != info.ts_us:
-            reason = Nak.SET_TS
-        elif (spec.counts_theta, spec.counts_alpha) != (info.counts_theta, info.counts_alpha):
-            reason = Nak.SET_COUNTS
-        elif np.float32(spec.vmax) != np.float32(info.vmax):
-            reason = Nak.SET_VMAX
-        elif spec.nc > info.max_nc:
-            reason = Nak.SET_TOO_BIG
-        if reason is not None:
-            raise LinkError(self._set_refusal(reason, spec))
-
-    def _set_refusal(self, reason: int, spec: Any) -> str:
-        info = self.info
-        head = f"the rig refused the controller {getattr(spec, 'name', '')!r}"
-        if info is not None and reason == Nak.SET_TS:
-            return f"{head}: its sample period is {spec.ts * 1e6:g} µs, the device's {info.ts_us} µs"
-        if info is not None and reason == Nak.SET_COUNTS:
-            return (
-                f"{head}: its encoder counts per rev are {spec.counts_theta} (arm) and {spec.counts_alpha} "
-                f"(pendulum), the device's {info.counts_theta} and {info.counts_alpha}"
-            )
-        if info is not None and reason == Nak.SET_VMAX:
-            return f"{head}: its Vmax is {spec.vmax:g} V, the device's {info.vmax:g} V"
-        if info is not None and reason == Nak.SET_TOO_BIG:
-            return f"{head}: it has {spec.nc} states, the device holds at most {info.max_nc}"
-        return f"{head}: {NAK_WORDS.get(reason, f'reason {reason}')}"
+        controller_upload.send_controller(self, spec, check=check)
 
     # --- telemetry ------------------------------------------------------------------------------
 
@@ -346,19 +265,14 @@ class RigLink:
 
         Raises LinkError when none comes within ``timeout`` (default: the link's).
         """
+        return self.next_telemetry(self._telemetry if after is None else after, timeout)[0]
+
+    def next_telemetry(self, after: int, timeout: float | None = None) -> tuple[Telemetry, int]:
+        """The telemetry after the ``after``-th, and its number (LinkError as :meth:`wait_telemetry`)."""
         timeout = self.timeout if timeout is None else timeout
         with self._cond:
-            count = self._telemetry if after is None else after
-            if not self._cond.wait_for(lambda: self._telemetry > count, timeout):
+            if not self._cond.wait_for(lambda: self._telemetry > after, timeout):
                 raise LinkError(f"no telemetry from the rig at {self.port} within {timeout:g} s")
-            assert self._latest is not None
-            return self._latest
-
-    def _next_telemetry(self, after: int) -> tuple[Telemetry, int]:
-        """The telemetry after the ``after``-th, and its number."""
-        with self._cond:
-            if not self._cond.wait_for(lambda: self._telemetry > after, self.timeout):
-                raise LinkError(f"no telemetry from the rig at {self.port} within {self.timeout:g} s")
             assert self._latest is not None
             return self._latest, self._telemetry
 
@@ -402,12 +316,8 @@ class RigLink:
     def play_open_loop(self, volts: Sequence[float]) -> None:
         """Play ``volts`` [V], one per sample, open loop, and return when the device is done.
 
-        The device must be disarmed (``OFF``; a latched fault is refused by the device) and at
-        rest. The sequence goes in ``OL_DATA`` frames of :data:`OL_CHUNK` (24) voltages: the
-        buffer is filled, the device armed open loop, then the rest is streamed as the device
-        consumes it, a frame as soon as one fits, so ``ol_left`` stays within a frame of the buffer's
-        capacity. A frame without an answer is sent again after :data:`OL_RESEND_S` (on a
-        noisy line). Returns once the device is back to ``OFF``.
+        Streamed as the device's buffer empties: :func:`rip_dash.link.open_loop.play_open_loop`,
+        which says how.
 
         Raises
         ------
@@ -415,60 +325,7 @@ class RigLink:
             Non-finite or empty voltages; the rig armed, not at rest, faulted; the buffer ran dry
             (the host fell behind); a fault during the experiment; no answer.
         """
-        v = np.asarray(volts, dtype=float).ravel()
-        if v.size == 0 or not np.all(np.isfinite(v)):
-            raise LinkError("the open-loop voltages must be a non-empty sequence of finite numbers [V]")
-        info = self.info
-        assert info is not None
-        now = self.latest if self.latest is not None else self.wait_telemetry()
-        if now.mode not in (LinkMode.OFF, LinkMode.FAULT):
-            mode = getattr(now.mode, "name", now.mode)
-            raise LinkError(f"the rig is armed ({mode}): disarm it before an open-loop experiment")
-        self.stop()  # the buffer empty, the next index 0
-        cap, n = info.ol_capacity, v.size
-        sent, left, seen = 0, 0, False
-        count: int | None = None  # the telemetry seen last, once armed
-        deadline = time.monotonic() + n * info.ts + 10.0 * self.timeout
-        while time.monotonic() < deadline:
-            while sent < n and cap - left >= min(OL_CHUNK, n - sent):
-                k = min(OL_CHUNK, n - sent, cap - left)
-                tail = v[sent : sent + k].astype("<f4").tobytes()
-                body = pack_body(Msg.OL_DATA, tail, index=sent)
-                # a repeat answered OL_ORDER: the first copy arrived (the index moved on); the
-                # space cannot be short, k fits what the last telemetry after the last ACK left
-                try:
-                    w = self._request(
-                        Msg.OL_DATA, body, "open-loop data", resend=True, done_if=Nak.OL_ORDER,
-                        every=OL_RESEND_S,
-                    )  # fmt: skip
-                except LinkRefused as exc:
-                    if count is not None and exc.reason == Nak.OL_ORDER:  # armed: the buffer ran dry
-                        self._check_end(self.wait_telemetry(), sent, n)
-                    raise
-                sent += k
-                tel, count_now = self._next_telemetry(w.telemetry_count)
-                left = tel.ol_left
-                if count is not None:
-                    count = count_now
-            if count is None:
-                count = self._arm_open_loop().telemetry_count
-            tel, count = self._next_telemetry(count)
-            left = tel.ol_left
-            if tel.mode is LinkMode.OPEN_LOOP:
-                seen = True
-            elif seen or tel.faults:
-                self._check_end(tel, sent, n)
-                return
-        raise LinkError(f"the open-loop experiment on {self.port} did not end in time")
-
-    def _check_end(self, tel: Telemetry, sent: int, n: int) -> None:
-        if tel.faults:
-            raise LinkError(f"the open-loop experiment stopped on a fault: {_fault_words(tel.faults)}")
-        if sent < n:
-            raise LinkError(
-                f"the open-loop buffer ran dry after {sent} of {n} samples: the host fell behind the rig "
-                "(or the rig's own loop stalled and caught up)"
-            )
+        open_loop.play_open_loop(self, volts)
 
     # --- closing --------------------------------------------------------------------------------
 
@@ -488,8 +345,3 @@ def _mode(value: int) -> LinkMode | int:
         return LinkMode(value)
     except ValueError:  # a newer device's mode: shown as its number
         return value
-
-
-def _fault_words(faults: int) -> str:
-    names = [f.name for f in Fault if faults & f]
-    return ", ".join(n for n in names if n) or "none"

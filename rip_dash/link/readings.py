@@ -10,7 +10,16 @@ from typing import Any
 from rip_dash.errors import RipDashError
 from rip_dash.link.protocol import VERSION, Fault, LinkMode, Nak
 
-__all__ = ["NAK_WORDS", "DeviceInfo", "LinkError", "LinkRefused", "LinkStats", "Telemetry", "serial_url"]
+__all__ = [
+    "NAK_WORDS",
+    "DeviceInfo",
+    "LinkError",
+    "LinkRefused",
+    "LinkStats",
+    "Telemetry",
+    "fault_names",
+    "serial_url",
+]
 
 #: Each NAK reason in words, for :class:`LinkError`.
 NAK_WORDS: dict[int, str] = {
@@ -31,6 +40,11 @@ NAK_WORDS: dict[int, str] = {
     Nak.OL_EMPTY: "the open-loop buffer is empty",
     Nak.ARMED: "the rig is already armed",
 }
+
+
+def fault_names(faults: int) -> str:
+    """The latched fault bits by name, comma-separated (``'none'`` for 0): ``'WATCHDOG, LIMIT'``."""
+    return ", ".join(f.name or "" for f in Fault if int(faults) & f) or "none"
 
 
 class LinkError(RipDashError):
