@@ -22,11 +22,12 @@ from rip_dash.errors import RipDashError
 from rip_dash.firmware.spec import FirmwareSpec
 from rip_dash.link.protocol import Fault, LinkMode
 from rip_dash.recording import parse_recording
+from rip_dash.ui.live import experiment_folder, live_view
 from rip_dash.ui.live import live_plots as lp
-from rip_dash.ui.live import live_view
+from rip_dash.ui.live.experiment_folder import recording_csv
 from rip_dash.ui.live.feed import TelemetryFeed
 from rip_dash.ui.live.hub import LiveError, RigHub, Seat
-from rip_dash.ui.live.live_view import LiveView, recording_csv
+from rip_dash.ui.live.live_view import LiveView
 from rip_dash.ui.live.twin import rig_inputs
 from rip_dash.ui.session import Session
 
@@ -363,27 +364,28 @@ def test_record_an_experiment_into_the_rig_tab(session, hub, monkeypatch):
         n = int(round(duration / ts))
         return np.where(np.arange(n) % 100 < 50, amplitude, -amplitude)
 
-    monkeypatch.setattr(live_view, "experiment_volts", volts)
+    monkeypatch.setattr(experiment_folder, "experiment_volts", volts)
     live = session.live
     assert live.record() is None and "connect" in live.message.content
     assert not live.built  # a tab that never connects has only the port and Connect
     assert live.connect("pty") and live.built
-    live.fit_after.value = False
-    live.duration.value = 1.0
+    live.experiments.fit_after.value = False
+    live.experiments.duration.value = 1.0
     job = live.record()
     assert job is not None
     job.thread.join(10)
-    assert _wait(lambda: "✔ recorded" in live.experiment_md.content), live.experiment_md.content
+    assert _wait(lambda: "✔ recorded" in live.experiments.status.content), live.experiments.status.content
     rec = session.rig_view.recording
     assert rec.name == "live-steps.csv" and rec.n >= 500
     assert set(np.unique(rec.u)) <= {0.0, 2.0, -2.0}
-    live.amplitude.value = 20.0
+    live.experiments.amplitude.value = 20.0
     assert live.record() is None and "Vmax" in live.message.content
-    live.amplitude.value, live.fit_after.value = 2.0, True  # recorded, then the Rig tab fits it
+    live.experiments.amplitude.value = 2.0
+    live.experiments.fit_after.value = True  # recorded, then the Rig tab fits it
     job = live.record()
     assert job is not None
     job.thread.join(10)
-    assert _wait(lambda: "fitting" in live.experiment_md.content), live.experiment_md.content
+    assert _wait(lambda: "fitting" in live.experiments.status.content), live.experiments.status.content
     assert session.rig_view.running is not None or session.rig_view.result is not None
     session.rig_view.cancel()
 
@@ -462,16 +464,16 @@ def test_real_link_experiment_goes_into_the_rig_tab(real_session):
     live = real_session.live
     try:
         assert live.connect(rig.url), live.message.content
-        live.fit_after.value = False
-        live.duration.value = 1.0
-        live.amplitude.value = 1.5
+        live.experiments.fit_after.value = False
+        live.experiments.duration.value = 1.0
+        live.experiments.amplitude.value = 1.5
         job = live.record()
         assert job is not None, live.message.content
         job.thread.join(15)
-        assert "✔ recorded" in live.experiment_md.content, live.experiment_md.content
+        assert "✔ recorded" in live.experiments.status.content, live.experiments.status.content
         rec = real_session.rig_view.recording
         assert rec is not None and rec.name == "live-steps.csv"
-        expected = live_view.experiment_volts("steps", 1.5, 1.0, 1e-3).astype(np.float32)
+        expected = experiment_folder.experiment_volts("steps", 1.5, 1.0, 1e-3).astype(np.float32)
         assert np.array_equal(np.asarray(rig.played, dtype=np.float32), expected)  # the device played it all
         u = rec.u.astype(np.float32)
         k = int(np.flatnonzero(u)[0])

@@ -38,10 +38,10 @@ import viser
 from rip_dash.controllers import LABELS
 from rip_dash.errors import RipDashError
 from rip_dash.link.protocol import LinkMode
-from rip_dash.recording import Recording
 from rip_dash.ui.live import live_plots as lp
 from rip_dash.ui.live import texts as tx
-from rip_dash.ui.live.experiment import EXPERIMENTS, ExperimentJob, experiment_volts
+from rip_dash.ui.live.experiment import ExperimentJob
+from rip_dash.ui.live.experiment_folder import ExperimentFolder
 from rip_dash.ui.live.feed import Sample
 from rip_dash.ui.live.hub import HUB, LiveError, RigHub, Seat, SharedRig
 from rip_dash.ui.live.refresh import REFRESH, GainChange, LiveRefresh
@@ -49,7 +49,7 @@ from rip_dash.ui.live.twin import CHANGE_WINDOW, RigDesign, rig_design
 from rip_dash.ui.results.results_view import SentCache
 from rip_dash.ui.rig.rig_texts import escape
 
-__all__ = ["REFRESH", "SENDABLE", "GainChange", "LiveLink", "LiveView", "recording_csv", "stop_button"]
+__all__ = ["REFRESH", "SENDABLE", "GainChange", "LiveLink", "LiveView", "stop_button"]
 
 log = logging.getLogger("rip_dash.ui")
 
@@ -93,13 +93,6 @@ class LiveLink:
     fit: Callable[[], Any]
     designs_changed: Callable[[], object] = lambda: None
     label: Callable[[str], None] = lambda _: None
-
-
-def recording_csv(rec: Recording) -> bytes:
-    """A recording as the CSV ``rip-dash identify`` and the Rig tab read (``t, theta, alpha, u``)."""
-    rows = np.column_stack((rec.t, rec.theta, rec.alpha, rec.u))
-    lines = ["t,theta,alpha,u"] + [",".join(repr(float(v)) for v in row) for row in rows]
-    return ("\n".join(lines) + "\n").encode("ascii")
 
 
 def stop_button(gui: viser.GuiApi, order: float | None = None) -> Any:
@@ -157,7 +150,7 @@ class LiveView:
         self._change: GainChange | None = None
         self._sent: RigDesign | None = None
         self._token: object = None
-        self.experiment: ExperimentJob | None = None
+        self.experiments: ExperimentFolder | None = None  #: the experiment folder, once built
         self.stop_button = stop
         stop.on_click(lambda _: self._guarded(self.stop_rig))
         self._build(gui)
@@ -230,14 +223,11 @@ class LiveView:
                 )
                 for key in ("alpha", "volts")
             }
-        with gui.add_folder("Identification experiment"):
-            self.experiment_kind = gui.add_dropdown("Experiment", EXPERIMENTS, initial_value="steps")
-            self.amplitude = gui.add_number("Amplitude [V]", 2.0, min=0.1, max=24.0, step=0.1)
-            self.duration = gui.add_number("Duration [s]", 8.0, min=1.0, max=120.0, step=1.0)
-            self.fit_after = gui.add_checkbox("Fit when recorded", True, hint="start the Rig tab's fit")
-            self.record_button = gui.add_button("Record into the Rig tab", disabled=True)
-            self.record_button.on_click(lambda _: self._guarded(self.record))
-            self.experiment_md = gui.add_markdown("")
+        self.experiments = ExperimentFolder(
+            gui, put=self._put, flush=self._flush, record=self._link.record, fit=self._link.fit
+        )
+        self.record_button = self.experiments.button
+        self.record_button.on_click(lambda _: self._guarded(self.record))
 
     # ------------------------------------------------------------------ public seams
     @property
@@ -362,9 +352,8 @@ class LiveView:
             rig = self.rig
             if rig is None:
                 return self._refuse("not connected")
-            job = self.experiment
-            if job is not None:
-                job.cancel()
+            if self.experiments is not None:
+                self.experiments.cancel()
             try:
                 rig.stop()
             except RipDashError as exc:
@@ -378,22 +367,13 @@ class LiveView:
         with self._lock:
             try:
                 rig = self._holding()
-                if self.experiment is not None and self.experiment.running:
-                    raise LiveError("an experiment is running")
-                kind = str(self.experiment_kind.value)
-                ts = int(rig.info.ts_us) * 1e-6
-                volts = experiment_volts(kind, float(self.amplitude.value), float(self.duration.value), ts)
-                if float(np.max(np.abs(volts), initial=0.0)) > float(rig.info.vmax):
-                    raise LiveError(f"the amplitude exceeds the rig's Vmax {float(rig.info.vmax):g} V")
+                assert self.experiments is not None  # built at the connect
+                job = self.experiments.start(rig)
             except RipDashError as exc:
                 self._refuse(f"not recorded: {escape(str(exc))}")
                 return None
-            name = f"live-{kind}.csv"
-            job = ExperimentJob(rig, volts, name, done=self._recorded, failed=self._failed)
-            self.experiment = job.start()
-            self._put(self.experiment_md, "content", f"recording **{name}** ({volts.size * ts:g} s)…")
         self._flush()
-        return self.experiment
+        return job
 
     def stop(self) -> None:
         """The browser tab has gone: leave the rig; nothing more is sent."""
@@ -468,9 +448,8 @@ class LiveView:
         """Leave the rig (under the lock)."""
         rig, self.rig = self.rig, None
         self.refresher.wake()
-        job = self.experiment
-        if job is not None and job.running:
-            job.cancel()
+        if self.experiments is not None:
+            self.experiments.cancel()
         if rig is not None:
             self._hub.leave(rig, self.seat)
         self._link.hold(False)
@@ -483,23 +462,6 @@ class LiveView:
         self._put(self.take_button, "visible", False)
         self._put(self.disconnect_button, "disabled", True)
         self._put(self.stop_button, "visible", False)
-
-    def _recorded(self, rec: Recording) -> None:
-        """The experiment's recording: into the Rig tab, and fitted if asked (the job's thread)."""
-        shown = self._link.record(rec.name, recording_csv(rec))
-        if not shown:
-            self._failed("the Rig tab refused the recording (see its message)")
-            return
-        text = f"✔ recorded **{escape(rec.name)}** ({rec.n} samples): see the Rig tab"
-        if self.fit_after.value:
-            self._link.fit()
-            text += ", fitting"
-        self._put(self.experiment_md, "content", text)
-        self._flush()
-
-    def _failed(self, text: str) -> None:
-        self._put(self.experiment_md, "content", f"✖ {escape(text)}")
-        self._flush()
 
     # ------------------------------------------------------------------ the refresh's hooks
     def _maybe_auto_send(self, latest: Sample | None) -> None:
