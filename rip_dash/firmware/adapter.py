@@ -21,8 +21,8 @@ reset           the PID's memory (zeroed at a catch)   ``reset``: every PID stat
 ==============  =====================================  ============================================
 
 Constants other than the matrices (saturation, catch window, swing-up) come from the simulator's
-own kernel record (:func:`rip_dash.sim.simulate.kernel_constants`), bit for bit. A PID with swing-up
-carries a filtered derivative (:func:`rip_dash.sim.simulate.swing_rates`, ``'derivative'`` at the
+own kernel record (:func:`rip_dash.sim.kernel_constants.kernel_constants`), bit for bit. A PID with swing-up
+carries a filtered derivative (:func:`rip_dash.sim.kernel_constants.swing_rates`, ``'derivative'`` at the
 PID's period) in front of its cascade, for the energy law's rates; it is not reset at a catch and
 does not enter the law. The simulation runs the same compensator the same way (``Comp.ALWAYS``,
 the catch at the PID's samples), so the C in the loop gives ``rip-dash simulate``'s trajectory.
@@ -54,7 +54,7 @@ _TURN = 2.0 * math.pi
 
 
 def __getattr__(name: str) -> Any:
-    """``SWING_ON_FILTER`` is the simulation's (:data:`rip_dash.sim.simulate.SWING_ON_FILTER`): the
+    """``SWING_ON_FILTER`` is the simulation's (:data:`rip_dash.sim.kernel_constants.SWING_ON_FILTER`): the
     estimators whose swing-up reads a filtered derivative (``filter_hz``) running beside them,
     and which restart from its state at each catch. Looked up when asked for, so importing the
     adapter (``rip-dash export``) does not load the numba kernel."""

@@ -39,7 +39,7 @@ Control structure (the paper's section III-B)
 The whole loop is one numba-compiled kernel. Its constants travel in one
 structured record, :data:`~rip_dash.sim.kernel_record.KERNEL_RECORD` (its contract, in
 :mod:`rip_dash.sim.kernel_record`, which needs no numba), read by field name and filled by name
-by :func:`rip_dash.sim.simulate.kernel_constants`; laws and modes are the IntEnums
+by :func:`rip_dash.sim.kernel_constants.kernel_constants`; laws and modes are the IntEnums
 :class:`rip_dash.controllers.Law` and :class:`Mode`. The loop is made of parts, each a
 numba function inlined into it (:func:`measure`, :func:`catch`, the laws
 :func:`state_feedback_law`, :func:`pid_law` and :func:`swing_law`, the compensator's
@@ -288,7 +288,7 @@ def compensator_update(x, xn, n, E, v):
     and ``v`` the saturated voltage commanded [V].
 
     ``A, B`` are the firmware's (the compensator's own output unfolded, ``Ac - E Cc``,
-    ``Bc - E Dc``: :func:`rip_dash.sim.simulate.kernel_constants`), so this is its update.
+    ``Bc - E Dc``: :func:`rip_dash.sim.kernel_constants.kernel_constants`), so this is its update.
     """
     for i in range(n):
         x[i] = xn[i] + E[i] * v

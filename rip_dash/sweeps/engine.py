@@ -6,7 +6,7 @@ triples; :mod:`rip_dash.sweeps.robustness`, :mod:`rip_dash.sweeps.roa` and :mod:
 theirs. Run ``i`` depends only on the recipe and ``i`` (a Monte Carlo sample only on
 ``(seed, i)``), and each run is integrated by the same compiled kernel
 (:func:`rip_dash.sim.kernel.closed_loop`, on the record of
-:func:`rip_dash.sim.simulate.kernel_constants`), so the outcome of a sweep is bitwise the
+:func:`rip_dash.sim.kernel_constants.kernel_constants`), so the outcome of a sweep is bitwise the
 same for any number of workers, any chunk size, and locally or on Dask
 (``tests/test_sweep.py``, ``tests/test_sweep_dask.py``).
 
@@ -154,7 +154,8 @@ def stabiliser_on(designs: Designs) -> Designs:
 
 
 def kernel_record(run: Run) -> np.ndarray:
-    """The kernel record of ``run`` as a sweep runs it (:func:`rip_dash.sim.simulate.kernel_constants`).
+    """The kernel record of ``run`` as a sweep runs it
+    (:func:`rip_dash.sim.kernel_constants.kernel_constants`).
 
     The designs are applied to ``run.params`` unchanged, and without swing-up through
     :func:`stabiliser_on`.

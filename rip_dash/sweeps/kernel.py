@@ -189,7 +189,7 @@ def summarise_batch(records: np.ndarray, noise: np.ndarray, noisy: np.ndarray, t
     Parameters
     ----------
     records : ndarray of KERNEL_RECORD, (R,)
-        From :func:`rip_dash.sim.simulate.kernel_constants`, concatenated.
+        From :func:`rip_dash.sim.kernel_constants.kernel_constants`, concatenated.
     noise : ndarray, (R, W, 2)
         Row ``j``'s first ``n + 1`` samples are record ``j``'s measurement noise [rad]
         when ``noisy[j]``; otherwise unused (``W`` may be 1).
