@@ -358,7 +358,7 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
     ``swing_on_filter``, on the filtered derivative at the compensator's own period), 0 V off;
     saturated, and heard by the compensator (``x <- A x + B y + E v``, ``v`` that voltage).
     ``xc`` holds its state, then that filter's ``[theta, alpha, theta_dot, alpha_dot]``
-    estimate (``xn`` scratch); at ``k == 0`` it starts at ``comp_x0 + comp_x0_y y[0]`` (the
+    estimate (``xn`` scratch); at ``k == 0`` it starts at ``comp_x0_y y[0]`` (the
     firmware's ``x0_gain``: at rest at the first measured angles, the filter too; the true
     initial rates are not the controller's to know); ``turns`` are alpha's whole turns
     (:func:`wrap_turns`) and ``turns_last`` those at its last sample: a change shifts the
@@ -370,7 +370,8 @@ def compensated(cs, k, mode, V, xc, xn, cphase, turns_last, thm, turns, alw, est
     nc, f = cs.comp_n, MAX_COMP_STATES
     if k == 0:
         for i in range(nc):
-            xc[i] = cs.comp_x0[i] + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
+            # from 0, as the firmware's dot (rip_core's rip_dot(0, G[i], ...)): the same bits
+            xc[i] = 0.0 + cs.comp_x0_y[i, 0] * thm + cs.comp_x0_y[i, 1] * alw
         xc[f], xc[f + 1], xc[f + 2], xc[f + 3] = thm, alw, 0.0, 0.0  # at rest, as the firmware's
         turns_last = turns
     if cphase == 0:

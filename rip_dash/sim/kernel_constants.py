@@ -187,7 +187,6 @@ _NO_COMP: dict[str, Any] = {
     "comp_D": (0.0, 0.0),
     "comp_E": (0.0,) * MAX_COMP_STATES,
     "comp_shift": (0.0,) * MAX_COMP_STATES,
-    "comp_x0": (0.0,) * MAX_COMP_STATES,
     "comp_x0_y": (0.0,) * (2 * MAX_COMP_STATES),
     "comp_rate_C": (0.0,) * (2 * MAX_COMP_STATES),
     "comp_rate_D": (0.0,) * 4,

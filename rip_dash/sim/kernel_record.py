@@ -154,8 +154,7 @@ KERNEL_RECORD = np.dtype(
         ("comp_D", np.float64, (2,)),  # [V/rad]
         ("comp_E", np.float64, (MAX_COMP_STATES,)),  # its own output heard: v the voltage sent [1/V]
         ("comp_shift", np.float64, (MAX_COMP_STATES,)),  # times 2 pi, added per whole turn of alpha's wrap
-        ("comp_x0", np.float64, (MAX_COMP_STATES,)),  # x[0] = comp_x0 + comp_x0_y y[0]
-        ("comp_x0_y", np.float64, (MAX_COMP_STATES, 2)),
+        ("comp_x0_y", np.float64, (MAX_COMP_STATES, 2)),  # x[0] = comp_x0_y y[0]: at rest
         ("comp_rate_C", np.float64, (2, MAX_COMP_STATES)),  # the estimated rates [rad/s]
         ("comp_rate_D", np.float64, (2, 2)),  # = comp_rate_C x + comp_rate_D y, for the swing-up
         ("rate_filter", np.bool_),  # a quantised PID balance: R, the filtered derivative of measure()
